@@ -1,0 +1,49 @@
+cmake_minimum_required(VERSION 3.18)
+project(RayFusion VERSION 0.1.0 LANGUAGES CXX)
+
+# RayFusion C++: sparse depth video completion (ECCV 2024 RayFusion) on LibTorch.
+# Build against Debian's libtorch-dev by default; pass -DTorch_DIR=/path/to/libtorch/share/cmake/Torch
+# (or CMAKE_PREFIX_PATH) to build against another distribution, e.g. an official CUDA build.
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(RAYFUSION_BUILD_TESTS "Build the GoogleTest suites and register them with ctest" ON)
+option(RAYFUSION_USE_CCACHE "Use ccache when it is installed" ON)
+option(RAYFUSION_WITH_DISTRIBUTED "Build Gloo-based distributed data-parallel training (needs libgloo-dev)" ON)
+
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(RayFusionHelpers)
+rayfusion_setup_ccache()
+
+find_package(Torch REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(yaml-cpp REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 CONFIG QUIET)
+find_package(Threads REQUIRED)
+
+if(RAYFUSION_WITH_DISTRIBUTED AND NOT EXISTS "/usr/include/gloo/config.h" AND NOT DEFINED GLOO_INCLUDE_DIR)
+  message(STATUS "RayFusion: gloo headers not found, distributed training disabled")
+  set(RAYFUSION_WITH_DISTRIBUTED OFF)
+endif()
+message(STATUS "RayFusion: LibTorch ${Torch_VERSION} from ${Torch_DIR}")
+message(STATUS "RayFusion: distributed (Gloo) training: ${RAYFUSION_WITH_DISTRIBUTED}")
+
+if(RAYFUSION_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()
+
+# One precompiled header for <torch/torch.h>, reused by every target (see cmake/RayFusionHelpers.cmake).
+rayfusion_setup_pch()
+
+add_subdirectory(src)
+add_subdirectory(apps)

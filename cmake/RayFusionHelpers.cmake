@@ -1,0 +1,67 @@
+# CMake helpers: one line adds a library, a test or an executable (COLMAP style).
+
+set(RAYFUSION_WARNING_FLAGS -Wall -Wextra -Wno-unused-parameter)
+
+macro(rayfusion_setup_ccache)
+  if(RAYFUSION_USE_CCACHE)
+    find_program(RAYFUSION_CCACHE ccache)
+    if(RAYFUSION_CCACHE)
+      # Precompiled headers need these sloppiness settings to be cacheable.
+      set(CMAKE_CXX_COMPILER_LAUNCHER
+          ${CMAKE_COMMAND} -E env "CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime"
+          ${RAYFUSION_CCACHE})
+      message(STATUS "RayFusion: using ccache ${RAYFUSION_CCACHE}")
+    endif()
+  endif()
+endmacro()
+
+function(_rayfusion_common_target_setup target)
+  target_compile_options(${target} PRIVATE ${RAYFUSION_WARNING_FLAGS})
+  if(TARGET rayfusion_pch AND NOT "${target}" STREQUAL "rayfusion_pch")
+    target_precompile_headers(${target} REUSE_FROM rayfusion_pch)
+  endif()
+endfunction()
+
+# The PCH target: an object library whose only job is to compile <torch/torch.h> once.
+macro(rayfusion_setup_pch)
+  file(WRITE "${CMAKE_BINARY_DIR}/rayfusion_pch.cc" "// Translation unit that owns the precompiled header.\n")
+  add_library(rayfusion_pch OBJECT "${CMAKE_BINARY_DIR}/rayfusion_pch.cc")
+  # Same usage requirements as rayfusion_core, so every target can reuse this PCH.
+  target_link_libraries(rayfusion_pch PUBLIC ${TORCH_LIBRARIES} yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+  target_compile_options(rayfusion_pch PRIVATE ${RAYFUSION_WARNING_FLAGS})
+  target_precompile_headers(rayfusion_pch PRIVATE <torch/torch.h> <opencv2/core.hpp> <spdlog/spdlog.h>
+                            <yaml-cpp/yaml.h> <nlohmann/json.hpp>)
+  set_target_properties(rayfusion_pch PROPERTIES POSITION_INDEPENDENT_CODE OFF)
+endmacro()
+
+# rayfusion_add_library(NAME SRCS a.cc b.cc DEPS lib1 lib2)
+function(rayfusion_add_library name)
+  cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
+  add_library(${name} STATIC ${ARG_SRCS})
+  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(${name} PUBLIC ${ARG_DEPS})
+  _rayfusion_common_target_setup(${name})
+endfunction()
+
+# rayfusion_add_test(NAME SRCS foo_test.cc DEPS lib1)  -> one GoogleTest executable, discovered by ctest.
+function(rayfusion_add_test name)
+  if(NOT RAYFUSION_BUILD_TESTS)
+    return()
+  endif()
+  cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
+  add_executable(${name} ${ARG_SRCS})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS} rayfusion_testing GTest::gtest_main)
+  _rayfusion_common_target_setup(${name})
+  gtest_discover_tests(${name}
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+    PROPERTIES ENVIRONMENT "RAYFUSION_SOURCE_DIR=${PROJECT_SOURCE_DIR};RAYFUSION_BINARY_DIR=${CMAKE_BINARY_DIR}"
+    DISCOVERY_TIMEOUT 60)
+endfunction()
+
+# rayfusion_add_executable(NAME SRCS main.cc DEPS lib1)
+function(rayfusion_add_executable name)
+  cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
+  add_executable(${name} ${ARG_SRCS})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS})
+  _rayfusion_common_target_setup(${name})
+endfunction()

@@ -1,0 +1,24 @@
+# KITTI depth completion (paper settings): its LiDAR maps, d in [0.1, 90] m, 1216x240 crops,
+# milestones {30, 40, 50, 60, 70}, 100 epochs; evaluated on all GT > 0, in mm and 1/km.
+_base_: base.yaml
+data:
+  name: kitti
+  root: data/kitti
+  train_split: train
+  val_split: val
+  test_split: val
+  sparse:
+    policy: dataset
+  augment:
+    crop_height: 240
+    crop_width: 1216
+model:
+  depth_min_m: 0.1
+  depth_max_m: 90.0
+train:
+  epochs: 100
+  lr_milestones: [30, 40, 50, 60, 70]
+eval:
+  units: mm
+  depth_min_m: 0.0
+  depth_max_m: 1000000.0

@@ -1,0 +1,8 @@
+rayfusion_add_library(rayfusion_cli
+  SRCS command.cc info_command.cc info_extensions.cc
+  DEPS rayfusion_geometry)
+if(TARGET CLI11::CLI11)
+  target_link_libraries(rayfusion_cli PUBLIC CLI11::CLI11)
+endif()
+
+rayfusion_add_test(cli_test SRCS cli_test.cc DEPS rayfusion_cli)

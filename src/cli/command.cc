@@ -1,0 +1,70 @@
+#include "cli/command.h"
+
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+#include "core/error.h"
+#include "core/system_info.h"
+
+namespace rayfusion::cli {
+
+namespace {
+constexpr int kExitNotImplemented = 3;
+
+struct NotImplemented : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+}  // namespace
+
+void AddConfigOptions(CLI::App* cmd, ConfigOptions* options, bool config_required) {
+  auto* opt = cmd->add_option("-c,--config", options->config_file,
+                              "YAML config (may inherit others with _base_); defaults when omitted");
+  if (config_required) opt->required();
+  cmd->add_option("overrides", options->overrides,
+                  "config overrides key.sub=value (e.g. model.num_planes=32 train.lr=5e-4)");
+}
+
+Config ResolveConfig(const ConfigOptions& options) {
+  Config cfg = Config::Load(options.config_file, options.overrides);
+  ApplySystemConfig(cfg);
+  return cfg;
+}
+
+void AddPendingCommand(CLI::App& app, const std::string& name, const std::string& description,
+                       const std::string& issue) {
+  auto* cmd = app.add_subcommand(name, description + " [not implemented yet: " + issue + "]");
+  cmd->allow_extras();
+  cmd->callback([name, issue]() {
+    throw NotImplemented("rayfusion " + name + " is not implemented yet (" + issue +
+                         "); see README, 'Status'");
+  });
+}
+
+int RunCli(int argc, char** argv) {
+  CLI::App app{"rayfusion: sparse depth video completion (RayFusion, ECCV 2024) on LibTorch"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", std::string(GetSystemInfo().project_version));
+  AddInfoCommand(app);
+  AddPendingCommand(app, "data", "Print what a dataset reader reads, frame by frame", "issue #3, data layer");
+  AddPendingCommand(app, "generate", "Render the built-in synthetic RGB-D videos", "issue #3, data layer");
+  AddPendingCommand(app, "train", "Train a model on a dataset", "issue #5, training");
+  AddPendingCommand(app, "eval", "Evaluate a checkpoint or baseline on a dataset", "issue #6, evaluation");
+  AddPendingCommand(app, "infer", "Complete the depth of a user's recording", "issue #6, inference");
+  AddPendingCommand(app, "export", "Export the per-frame step as TorchScript", "issue #6, export");
+  AddPendingCommand(app, "bench", "Benchmark speed and memory", "issue #7, benchmarks");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const NotImplemented& e) {
+    std::cerr << e.what() << "\n";
+    return kExitNotImplemented;
+  } catch (const std::exception& e) {
+    std::cerr << "error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace rayfusion::cli

@@ -1,0 +1,36 @@
+// Shared pieces of the `rayfusion` subcommands: every command takes --config FILE and key.sub=value
+// overrides, resolves the config the same way and applies the system section.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <string>
+#include <vector>
+
+#include "core/config.h"
+
+namespace rayfusion::cli {
+
+struct ConfigOptions {
+  std::string config_file;
+  std::vector<std::string> overrides;
+};
+
+// Adds --config and the positional key=value overrides to `cmd`.
+void AddConfigOptions(CLI::App* cmd, ConfigOptions* options, bool config_required = false);
+
+// Defaults + file + overrides, then ApplySystemConfig.
+Config ResolveConfig(const ConfigOptions& options);
+
+// A command whose issue has not landed: documented in --help, exits 3 with a message saying so.
+void AddPendingCommand(CLI::App& app, const std::string& name, const std::string& description,
+                       const std::string& issue);
+
+// The subcommands, one file each.
+void AddInfoCommand(CLI::App& app);
+
+// Entry point of the `rayfusion` binary: parses, runs, turns errors into messages and exit codes
+// (0 success, 1 user error, 2 usage error, 3 not implemented yet).
+int RunCli(int argc, char** argv);
+
+}  // namespace rayfusion::cli

@@ -1,0 +1,70 @@
+// `rayfusion info`: the resolved config and the machine setup, as text or JSON.
+#include <nlohmann/json.hpp>
+
+#include <iostream>
+
+#include "cli/command.h"
+#include "cli/info_extensions.h"
+#include "core/system_info.h"
+
+namespace rayfusion::cli {
+
+namespace {
+
+nlohmann::json SystemJson(const SystemInfo& s) {
+  return {{"rayfusion_version", s.project_version}, {"libtorch_version", s.torch_version},
+          {"threads", s.intra_op_threads},          {"hardware_cores", s.hardware_cores},
+          {"blas", s.blas_library},                 {"cuda_available", s.cuda_available},
+          {"distributed_gloo", s.distributed_available}, {"build_type", s.build_type}};
+}
+
+void PrintAllKeys(const Config& cfg) {
+  for (const auto& [key, e] : cfg.Entries()) {
+    std::cout << key << " (" << ConfigTypeName(e.type) << ")";
+    if (e.min_value || e.max_value)
+      std::cout << " in [" << (e.min_value ? std::to_string(*e.min_value) : "-inf") << ", "
+                << (e.max_value ? std::to_string(*e.max_value) : "inf") << "]";
+    if (!e.choices.empty()) {
+      std::cout << " one of {";
+      for (size_t i = 0; i < e.choices.size(); ++i) std::cout << (i ? ", " : "") << e.choices[i];
+      std::cout << "}";
+    }
+    std::cout << "\n    " << e.doc << "\n";
+  }
+}
+
+}  // namespace
+
+void AddInfoCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("info", "Print the resolved config, the machine setup and the registries");
+  auto options = std::make_shared<ConfigOptions>();
+  auto json = std::make_shared<bool>(false);
+  auto all_keys = std::make_shared<bool>(false);
+  AddConfigOptions(cmd, options.get());
+  cmd->add_flag("--json", *json, "print as JSON (keys: config, system, registries, model)");
+  cmd->add_flag("--all-keys", *all_keys, "list every config key with its type, range and documentation");
+  cmd->callback([options, json, all_keys]() {
+    const Config cfg = ResolveConfig(*options);
+    if (*all_keys) {
+      PrintAllKeys(cfg);
+      return;
+    }
+    const SystemInfo sys = GetSystemInfo();
+    nlohmann::json extra = InfoExtensions(cfg);
+    if (*json) {
+      nlohmann::json out = {{"config", nlohmann::json::parse(cfg.ToJson())}, {"system", SystemJson(sys)}};
+      for (auto it = extra.begin(); it != extra.end(); ++it) out[it.key()] = it.value();
+      std::cout << out.dump(2) << "\n";
+      return;
+    }
+    std::cout << "# resolved config";
+    for (const auto& f : cfg.Files()) std::cout << " <- " << f;
+    std::cout << "\n" << cfg.ToYaml(false) << "\n# system\n";
+    const nlohmann::json sj = SystemJson(sys);
+    for (auto it = sj.begin(); it != sj.end(); ++it) std::cout << it.key() << ": " << it.value() << "\n";
+    for (auto it = extra.begin(); it != extra.end(); ++it)
+      std::cout << "\n# " << it.key() << "\n" << it.value().dump(2) << "\n";
+  });
+}
+
+}  // namespace rayfusion::cli

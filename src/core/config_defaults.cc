@@ -1,0 +1,197 @@
+// The one commented tree of defaults. Every option the project reads is declared here, with its unit.
+// YAML files under configs/ override these; `key.sub=value` on the command line overrides both.
+// Keep sections in pipeline order: system, data, synthetic, model, train, eval, infer.
+#include "core/config.h"
+
+namespace rayfusion {
+
+namespace {
+
+// Typed declaration helpers: a bare literal would convert ambiguously into the value variant.
+struct Declarer {
+  Config& cfg;
+  void Bool(const std::string& key, bool v, const std::string& doc) { cfg.Declare(key, v, doc); }
+  void Int(const std::string& key, int64_t v, const std::string& doc, double lo, double hi) {
+    cfg.Declare(key, v, doc, lo, hi);
+  }
+  void Real(const std::string& key, double v, const std::string& doc, double lo, double hi) {
+    cfg.Declare(key, v, doc, lo, hi);
+  }
+  void Str(const std::string& key, const std::string& v, const std::string& doc) {
+    cfg.Declare(key, v, doc);
+  }
+  void Choice(const std::string& key, const std::string& v, const std::string& doc,
+              std::vector<std::string> choices) {
+    cfg.DeclareChoice(key, v, doc, std::move(choices));
+  }
+  void Ints(const std::string& key, std::vector<int64_t> v, const std::string& doc, double lo, double hi) {
+    cfg.Declare(key, std::move(v), doc, lo, hi);
+  }
+  void Reals(const std::string& key, std::vector<double> v, const std::string& doc, double lo, double hi) {
+    cfg.Declare(key, std::move(v), doc, lo, hi);
+  }
+  void Strs(const std::string& key, std::vector<std::string> v, const std::string& doc) {
+    cfg.Declare(key, std::move(v), doc);
+  }
+};
+
+constexpr double kBig = 1e12;
+
+void DeclareSystem(Declarer& d) {
+  d.Int("system.threads", 0, "intra-op CPU threads for LibTorch (at::set_num_threads); 0 = all cores", 0, 1024);
+  d.Choice("system.device", "cpu", "device to run on; cuda needs a CUDA build of LibTorch", {"cpu", "cuda"});
+  d.Int("system.seed", 0, "seed for every random choice (sparse sampling, augmentation, init)", 0, 4294967295.0);
+  d.Choice("system.log_level", "info", "spdlog level", {"trace", "debug", "info", "warn", "error"});
+}
+
+void DeclareData(Declarer& d) {
+  d.Str("data.name", "scannet", "dataset reader from the dataset registry: scannet | void | kitti | folder");
+  d.Str("data.root", "data/synthetic", "dataset root folder (relative paths are relative to the working directory)");
+  d.Str("data.train_split", "train", "training split: scannet split file (e.g. scannetv2_train.txt) or 'train'; void/kitti: 'train'");
+  d.Str("data.val_split", "val", "validation split (same conventions as train_split)");
+  d.Str("data.test_split", "test", "evaluation split (same conventions as train_split)");
+  d.Int("data.frame_step", 1, "use every n-th frame of a recording (frames)", 1, 1000);
+  d.Int("data.max_frames_per_sequence", 0, "cap on frames read per sequence (0 = all)", 0, kBig);
+  d.Int("data.max_sequences", 0, "cap on sequences read per split (0 = all)", 0, kBig);
+  d.Choice("data.bad_frame_policy", "skip", "a frame with an unreadable file or invalid pose: skip (logged and counted) or error",
+           {"skip", "error"});
+
+  d.Int("data.void.density", 1500, "VOID variant: number of sparse points (150 | 500 | 1500)", 150, 1500);
+  d.Str("data.kitti.raw_root", "", "KITTI raw root (date folders with colour, oxts, calibration); empty = <data.root>/raw");
+  d.Strs("data.kitti.cameras", {"image_02", "image_03"}, "KITTI cameras to read (image_02 = left colour, image_03 = right)");
+  d.Real("data.folder.sparse_scale", 1000.0, "folder reader: sparse png value per metre (1000 = mm, 256 = KITTI/VOID)", 1e-6, kBig);
+  d.Real("data.folder.gt_scale", 1000.0, "folder reader: ground-truth png value per metre", 1e-6, kBig);
+  d.Choice("data.folder.pose_format", "auto", "folder reader poses.txt format: auto | matrix (16 numbers a line) | tum (t x y z qx qy qz qw)",
+           {"auto", "matrix", "tum"});
+
+  d.Choice("data.sparse.policy", "random_points",
+           "sparse input policy: dataset (the dataset's own sparse maps) | random_points (N valid GT pixels) | "
+           "density (a percentage of valid GT pixels) | scanlines (LiDAR-like rows)",
+           {"dataset", "random_points", "density", "scanlines"});
+  d.Int("data.sparse.num_points", 300, "random_points: samples per frame (paper ScanNet: 300)", 1, kBig);
+  d.Real("data.sparse.density_percent", 1.0, "density: percent of valid GT pixels kept", 0.0001, 100.0);
+  d.Int("data.sparse.num_lines", 64, "scanlines: number of LiDAR beams (image rows sampled)", 1, 4096);
+  d.Real("data.sparse.line_keep_fraction", 0.25, "scanlines: fraction of pixels kept along each beam", 0.0001, 1.0);
+  d.Choice("data.eval_sparse.policy", "same", "sparse policy at evaluation: same (as data.sparse) or one of its policies",
+           {"same", "dataset", "random_points", "density", "scanlines"});
+  d.Int("data.eval_sparse.num_points", 300, "eval random_points: samples per frame", 1, kBig);
+  d.Real("data.eval_sparse.density_percent", 1.0, "eval density: percent of valid GT pixels kept", 0.0001, 100.0);
+
+  d.Int("data.clip.length", 3, "frames per training clip (T)", 1, 1000);
+  d.Int("data.clip.stride", 1, "frames between the starts of consecutive training clips", 1, 100000);
+  d.Int("data.augment.crop_height", 0, "random crop height in pixels (0 = no crop; paper: 384 ScanNet/VOID, 240 KITTI)", 0, 100000);
+  d.Int("data.augment.crop_width", 0, "random crop width in pixels (0 = no crop; paper: 512 ScanNet/VOID, 1216 KITTI)", 0, 100000);
+  d.Bool("data.augment.hflip", true, "random horizontal flip of a whole clip (pose conjugated by the mirror)");
+  d.Real("data.augment.color_jitter", 0.2, "max relative brightness/contrast/saturation change (0 = off)", 0.0, 1.0);
+  d.Int("data.loader.num_workers", 2, "background threads that read and prepare clips", 0, 64);
+  d.Int("data.loader.prefetch", 4, "prepared batches kept ready ahead of the training step", 1, 1024);
+}
+
+void DeclareSynthetic(Declarer& d) {
+  d.Int("synthetic.num_train_sequences", 8, "procedural rooms written to the train split", 0, 100000);
+  d.Int("synthetic.num_test_sequences", 2, "procedural rooms (different scenes) written to the test split", 0, 100000);
+  d.Int("synthetic.num_val_sequences", 1, "procedural rooms written to the val split", 0, 100000);
+  d.Int("synthetic.frames_per_sequence", 40, "frames rendered per room", 1, 100000);
+  d.Int("synthetic.height", 240, "rendered image height in pixels", 16, 10000);
+  d.Int("synthetic.width", 320, "rendered image width in pixels", 16, 10000);
+  d.Real("synthetic.hfov_deg", 70.0, "horizontal field of view in degrees", 10.0, 170.0);
+  d.Real("synthetic.step_m", 0.05, "camera travel between consecutive frames in metres", 0.0, 10.0);
+  d.Real("synthetic.room_min_m", 3.0, "smallest room side in metres", 1.0, 100.0);
+  d.Real("synthetic.room_max_m", 6.0, "largest room side in metres", 1.0, 100.0);
+  d.Int("synthetic.num_objects", 8, "boxes, spheres and cylinders placed per room", 0, 1000);
+  d.Int("synthetic.seed", 7, "seed of the scene and trajectory generator", 0, 4294967295.0);
+}
+
+void DeclareModel(Declarer& d) {
+  d.Str("model.name", "rayfusion",
+        "model from the model registry: rayfusion | rayfusion_no_spn | rayfusion_single_view | rayfusion_no_fusion | rayfusion_convgru");
+  d.Int("model.num_planes", 16, "D, depth hypothesis planes (paper: 16)", 2, 512);
+  d.Real("model.depth_min_m", 0.001, "d_min, depth of plane 0 in metres (paper ScanNet/VOID 0.001, KITTI 0.1)", 0.0, 1e6);
+  d.Real("model.depth_max_m", 10.0, "d_max, depth of plane D-1 in metres (paper ScanNet 10, VOID 6, KITTI 90)", 1e-3, 1e6);
+  d.Choice("model.pad_mode", "pad", "inputs whose size is not a multiple of 4: pad (replicate, output cropped back) or error",
+           {"pad", "error"});
+
+  d.Ints("model.cost_volume.encoder_channels", {64, 96, 128}, "2D RGB-D encoder channels at 1/1, 1/2, 1/4 (CostDCNet)", 1, 4096);
+  d.Int("model.cost_volume.image_feature_channels", 16, "channels each encoder scale contributes to the feature volume", 1, 4096);
+  d.Ints("model.cost_volume.unet_channels", {32, 48, 64, 80}, "3D U-Net feature maps per level (CostDCNet f_maps)", 1, 4096);
+  d.Int("model.cost_volume.out_channels", 32, "C, channels of the cost volume (fusion works on C-channel tokens)", 1, 4096);
+  d.Choice("model.cost_volume.sparse_downsample", "unshuffle",
+           "bringing full-resolution occupancy/residual to 1/4: unshuffle (4x4 block -> 16 channels) or pool",
+           {"unshuffle", "pool"});
+
+  d.Int("model.fusion.heads", 4, "attention heads of ray self- and cross-attention", 1, 64);
+  d.Int("model.fusion.ffn_channels", 64, "hidden channels of the feed-forward after attention (0 = none)", 0, 4096);
+  d.Int("model.fusion.conv_layers", 2, "3D conv layers applied to both volumes before attention", 0, 16);
+  d.Real("model.fusion.dropout", 0.0, "attention dropout probability (training only)", 0.0, 1.0);
+
+  d.Int("model.spn.iterations", 18, "NLSPN propagation iterations (paper/NLSPN: 18)", 0, 1000);
+  d.Int("model.spn.channels", 32, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);
+  d.Real("model.spn.gamma_init", 0.5, "TGASS normaliser gamma, initial value (learnable)", 1e-3, 100.0);
+  d.Bool("model.spn.reset_sparse", true, "re-impose the sparse depth at its pixels after every iteration");
+  d.Choice("model.spn.confidence", "max_prob", "confidence from P_t: max_prob (max_i P_i) or two_plane (mass on planes around D_t)",
+           {"max_prob", "two_plane"});
+}
+
+void DeclareTrain(Declarer& d) {
+  d.Int("train.epochs", 30, "passes over the training clips", 1, 1000000);
+  d.Int("train.max_steps", 0, "stop after this many optimiser steps (0 = run all epochs)", 0, kBig);
+  d.Real("train.max_time_s", 0.0, "stop (with a checkpoint) after this wall time in seconds (0 = no limit)", 0.0, kBig);
+  d.Int("train.batch_size", 4, "clips per optimiser step (paper: 4)", 1, 4096);
+  d.Real("train.lr", 1e-3, "AdamW learning rate (paper: 1e-3)", 0.0, 10.0);
+  d.Real("train.weight_decay", 1e-4, "AdamW weight decay (paper: 1e-4)", 0.0, 10.0);
+  d.Ints("train.lr_milestones", {10, 15, 20, 25}, "epochs at which the learning rate is multiplied by lr_gamma", 0, 1000000);
+  d.Real("train.lr_gamma", 0.5, "learning-rate factor at each milestone (paper: 0.5)", 0.0, 1.0);
+  d.Real("train.grad_clip_norm", 0.0, "clip the global gradient norm to this value (0 = off)", 0.0, kBig);
+  d.Bool("train.detach_state", false, "detach the fused state between the frames of a clip (truncate backprop through time)");
+  d.Real("train.loss.l1_weight", 1.0, "weight of L1 on the regressed depth D_t", 0.0, kBig);
+  d.Real("train.loss.ce_weight", 1.0, "weight of the soft-label cross-entropy on P_t", 0.0, kBig);
+  d.Real("train.loss.spn_l1_weight", 1.0, "weight of L1 on the refined depth D'_t", 0.0, kBig);
+  d.Int("train.log_every_steps", 10, "steps between progress lines / JSONL log records", 1, kBig);
+  d.Int("train.val_every_steps", 200, "steps between validations (0 = only at the end)", 0, kBig);
+  d.Int("train.val_max_frames", 50, "frames evaluated per validation (0 = whole split)", 0, kBig);
+  d.Int("train.checkpoint_every_steps", 100, "steps between periodic checkpoints", 1, kBig);
+  d.Real("train.dist.timeout_s", 60.0, "distributed: seconds a rank waits for the others before failing", 1.0, kBig);
+}
+
+void DeclareEval(Declarer& d) {
+  d.Choice("eval.units", "auto", "metric units: auto (mm & 1/km for void/kitti, m & 1/m otherwise) | mm | m", {"auto", "mm", "m"});
+  d.Real("eval.depth_min_m", 0.0, "GT depths at or below this are not evaluated, metres (paper VOID 0.2)", 0.0, 1e6);
+  d.Real("eval.depth_max_m", 10.0, "GT depths above this are not evaluated, metres (paper VOID 5, ScanNet 10, KITTI 1e6)", 1e-6, 1e7);
+  d.Int("eval.max_frames", 0, "frames evaluated per sequence (0 = all)", 0, kBig);
+  d.Bool("eval.single_view", false, "drop the fused state every frame (the paper's single-view 'S' rows)");
+  d.Strs("eval.baselines", {}, "reference baselines evaluated beside the model: nearest | ip_basic");
+  d.Real("eval.max_pose_jump_m", 1.0, "a frame whose camera moved more than this from the previous one runs single-view, metres", 0.0, kBig);
+  d.Bool("eval.tsdf.enabled", false, "fuse completed and GT depths into TSDF meshes and report 3D metrics (needs Open3D)");
+  d.Real("eval.tsdf.voxel_size_m", 0.04, "TSDF voxel size in metres", 1e-4, 10.0);
+  d.Real("eval.tsdf.truncation_m", 0.12, "TSDF truncation distance in metres", 1e-4, 100.0);
+  d.Real("eval.tsdf.fscore_threshold_m", 0.05, "distance threshold of precision/recall/F-score in metres (paper: 5 cm)", 1e-4, 10.0);
+}
+
+void DeclareInfer(Declarer& d) {
+  d.Real("infer.depth_png_scale", 256.0, "written depth png value per metre (KITTI convention: 256)", 1e-6, 65535.0);
+  d.Choice("infer.color_range", "percentile", "depth colourisation range: fixed (color_min_m..color_max_m) or percentile",
+           {"fixed", "percentile"});
+  d.Real("infer.color_min_m", 0.0, "fixed colour range: depth shown as the first colour, metres", 0.0, 1e6);
+  d.Real("infer.color_max_m", 10.0, "fixed colour range: depth shown as the last colour, metres", 1e-6, 1e6);
+  d.Real("infer.color_percentile_low", 2.0, "percentile colour range: low percentile", 0.0, 100.0);
+  d.Real("infer.color_percentile_high", 98.0, "percentile colour range: high percentile", 0.0, 100.0);
+  d.Bool("infer.write_ply", false, "write a coloured .ply point cloud per frame");
+  d.Int("infer.ply_stride", 2, "keep every n-th pixel in each direction in the .ply (pixels)", 1, 1000);
+}
+
+}  // namespace
+
+Config Config::Defaults() {
+  Config cfg;
+  Declarer d{cfg};
+  DeclareSystem(d);
+  DeclareData(d);
+  DeclareSynthetic(d);
+  DeclareModel(d);
+  DeclareTrain(d);
+  DeclareEval(d);
+  DeclareInfer(d);
+  return cfg;
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,88 @@
+#include "core/system_info.h"
+
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include <fstream>
+#include <thread>
+
+#include "core/config.h"
+#include "core/error.h"
+
+#ifndef RAYFUSION_VERSION
+#define RAYFUSION_VERSION "0.0.0"
+#endif
+#ifndef RAYFUSION_BUILD_TYPE
+#define RAYFUSION_BUILD_TYPE "unknown"
+#endif
+
+namespace rayfusion {
+
+namespace {
+
+std::string MappedBlasLibrary() {
+  // Force BLAS to load (LibTorch resolves it lazily on first matmul).
+  (void)torch::mm(torch::ones({2, 2}), torch::ones({2, 2}));
+  std::ifstream maps("/proc/self/maps");
+  std::string line, found;
+  while (std::getline(maps, line)) {
+    const auto slash = line.find('/');
+    if (slash == std::string::npos) continue;
+    const std::string path = line.substr(slash);
+    const std::string name = path.substr(path.rfind('/') + 1);
+    if (name.find("openblas") != std::string::npos || name.rfind("libblas", 0) == 0 ||
+        name.find("mkl_rt") != std::string::npos || name.find("blis") != std::string::npos) {
+      found = path;
+      if (name.find("libblas") == std::string::npos) break;  // the alternative's real target wins
+    }
+  }
+  if (found.empty()) return "unknown (none mapped)";
+  std::error_code ec;
+  const auto real = std::filesystem::canonical(found, ec);
+  return ec ? found : real.string();
+}
+
+double ReadStatusMiB(const char* field) {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  const std::string prefix = std::string(field) + ":";
+  while (std::getline(status, line)) {
+    if (line.rfind(prefix, 0) == 0) return std::stod(line.substr(prefix.size())) / 1024.0;  // kB
+  }
+  return 0.0;
+}
+
+}  // namespace
+
+SystemInfo GetSystemInfo() {
+  SystemInfo info;
+  info.project_version = RAYFUSION_VERSION;
+  info.torch_version = StrCat(TORCH_VERSION_MAJOR, ".", TORCH_VERSION_MINOR, ".", TORCH_VERSION_PATCH);
+  info.intra_op_threads = at::get_num_threads();
+  info.hardware_cores = static_cast<int>(std::thread::hardware_concurrency());
+  info.blas_library = MappedBlasLibrary();
+  info.cuda_available = torch::cuda::is_available();
+#ifdef RAYFUSION_WITH_DISTRIBUTED
+  info.distributed_available = true;
+#endif
+  info.build_type = RAYFUSION_BUILD_TYPE;
+  return info;
+}
+
+void ApplySystemConfig(const Config& cfg) {
+  const int64_t threads = cfg.GetInt("system.threads");
+  const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  at::set_num_threads(threads > 0 ? static_cast<int>(threads) : cores);
+  torch::manual_seed(static_cast<uint64_t>(cfg.GetInt("system.seed")));
+  spdlog::set_level(spdlog::level::from_str(cfg.GetString("system.log_level")));
+  if (cfg.GetString("system.device") == "cuda") {
+    RAYFUSION_CHECK(torch::cuda::is_available(),
+                    "config key 'system.device' is cuda but this LibTorch build has no CUDA device; "
+                    "use system.device=cpu or build against a CUDA LibTorch (see README)");
+  }
+}
+
+double PeakResidentMemoryMiB() { return ReadStatusMiB("VmHWM"); }
+double ResidentMemoryMiB() { return ReadStatusMiB("VmRSS"); }
+
+}  // namespace rayfusion

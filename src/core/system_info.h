@@ -1,0 +1,32 @@
+// What the machine and build look like (LibTorch version, threads, BLAS), and applying the `system.*`
+// config section (threads, seed, log level) at the start of every command.
+#pragma once
+
+#include <string>
+
+namespace rayfusion {
+
+class Config;
+
+struct SystemInfo {
+  std::string project_version;
+  std::string torch_version;
+  int intra_op_threads = 0;
+  int hardware_cores = 0;
+  std::string blas_library;  // the BLAS shared object mapped into this process
+  bool cuda_available = false;
+  bool distributed_available = false;  // built with Gloo distributed training
+  std::string build_type;
+};
+
+SystemInfo GetSystemInfo();
+
+// Sets at::set_num_threads (0 = all cores), the global seed and spdlog's level from `cfg`.
+void ApplySystemConfig(const Config& cfg);
+
+// Peak resident memory of this process so far (VmHWM), in MiB; 0 where /proc is unavailable.
+double PeakResidentMemoryMiB();
+// Current resident memory (VmRSS), in MiB.
+double ResidentMemoryMiB();
+
+}  // namespace rayfusion
