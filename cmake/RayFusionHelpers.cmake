@@ -8,7 +8,7 @@ macro(rayfusion_setup_ccache)
     if(RAYFUSION_CCACHE)
       # Precompiled headers need these sloppiness settings to be cacheable.
       set(CMAKE_CXX_COMPILER_LAUNCHER
-          ${CMAKE_COMMAND} -E env "CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime"
+          ${CMAKE_COMMAND} -E env "CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime" "CCACHE_BASEDIR=${CMAKE_SOURCE_DIR}"
           ${RAYFUSION_CCACHE})
       message(STATUS "RayFusion: using ccache ${RAYFUSION_CCACHE}")
     endif()

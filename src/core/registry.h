@@ -14,10 +14,11 @@ namespace rayfusion {
 
 class Config;
 
-template <typename Product>
+// Factories take the config and any extra arguments the layer needs (e.g. the dataset split).
+template <typename Product, typename... Args>
 class Registry {
  public:
-  using Factory = std::function<Product(const Config&)>;
+  using Factory = std::function<Product(const Config&, Args...)>;
 
   explicit Registry(std::string what) : what_(std::move(what)) {}
 
@@ -29,12 +30,12 @@ class Registry {
   bool Contains(const std::string& name) const { return entries_.count(name) > 0; }
 
   // Builds `name`; an unknown name is an error that lists the known ones.
-  Product Build(const std::string& name, const Config& cfg) const {
+  Product Build(const std::string& name, const Config& cfg, Args... args) const {
     auto it = entries_.find(name);
     if (it == entries_.end()) {
       Fail("unknown ", what_, " '", name, "'; known: ", KnownList());
     }
-    return it->second.factory(cfg);
+    return it->second.factory(cfg, args...);
   }
 
   std::vector<std::string> Names() const {
