@@ -1,0 +1,79 @@
+#include "eval/depth_metrics.h"
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+
+MetricOptions MetricOptions::FromConfig(const Config& cfg) {
+  MetricOptions o;
+  o.depth_min_m = cfg.GetDouble("eval.depth_min_m");
+  o.depth_max_m = cfg.GetDouble("eval.depth_max_m");
+  o.units = cfg.GetString("eval.units");
+  if (o.units == "auto") {
+    const std::string& data = cfg.GetString("data.name");
+    o.units = (data == "void" || data == "kitti") ? "mm" : "m";
+  }
+  return o;
+}
+
+DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,
+                                 const MetricOptions& options) {
+  RAYFUSION_CHECK(prediction_m.numel() == gt_m.numel() && prediction_m.size(-1) == gt_m.size(-1) &&
+                      prediction_m.size(-2) == gt_m.size(-2),
+                  "metrics: prediction ", prediction_m.sizes(), " and ground truth ", gt_m.sizes(), " differ in shape");
+  const torch::Tensor pred = prediction_m.detach().to(torch::kCPU, torch::kFloat64).flatten();
+  const torch::Tensor gt = gt_m.detach().to(torch::kCPU, torch::kFloat64).flatten();
+  const torch::Tensor valid = (gt > options.depth_min_m) & (gt <= options.depth_max_m) & (gt > 0);
+  DepthMetrics m;
+  m.valid_pixels = valid.sum().item<int64_t>();
+  if (m.valid_pixels == 0) return m;
+  const torch::Tensor p = pred.masked_select(valid);
+  const torch::Tensor g = gt.masked_select(valid);
+  RAYFUSION_CHECK(torch::isfinite(p).all().item<bool>(), "metrics: the prediction contains NaN or infinity");
+  const torch::Tensor err = p - g;
+  const double ds = options.DistanceScale(), is = options.InverseScale();
+  m.mae = err.abs().mean().item<double>() * ds;
+  m.rmse = err.pow(2).mean().sqrt().item<double>() * ds;
+  const torch::Tensor inv_err = 1.0 / p.clamp_min(options.min_prediction_m) - 1.0 / g;
+  m.imae = inv_err.abs().mean().item<double>() * is;
+  m.irmse = inv_err.pow(2).mean().sqrt().item<double>() * is;
+  m.rel = (err.abs() / g).mean().item<double>();
+  const torch::Tensor ratio = torch::max(p / g, g / p.clamp_min(options.min_prediction_m));
+  m.delta1 = (ratio < 1.25).to(torch::kFloat64).mean().item<double>();
+  m.delta2 = (ratio < 1.25 * 1.25).to(torch::kFloat64).mean().item<double>();
+  m.delta3 = (ratio < 1.25 * 1.25 * 1.25).to(torch::kFloat64).mean().item<double>();
+  return m;
+}
+
+void MetricAccumulator::Add(const DepthMetrics& m) {
+  if (m.valid_pixels == 0) return;
+  sum_.mae += m.mae;
+  sum_.rmse += m.rmse;
+  sum_.imae += m.imae;
+  sum_.irmse += m.irmse;
+  sum_.rel += m.rel;
+  sum_.delta1 += m.delta1;
+  sum_.delta2 += m.delta2;
+  sum_.delta3 += m.delta3;
+  sum_.valid_pixels += m.valid_pixels;
+  ++frames_;
+}
+
+DepthMetrics MetricAccumulator::Mean() const {
+  DepthMetrics m;
+  if (frames_ == 0) return m;
+  const double n = static_cast<double>(frames_);
+  m.mae = sum_.mae / n;
+  m.rmse = sum_.rmse / n;
+  m.imae = sum_.imae / n;
+  m.irmse = sum_.irmse / n;
+  m.rel = sum_.rel / n;
+  m.delta1 = sum_.delta1 / n;
+  m.delta2 = sum_.delta2 / n;
+  m.delta3 = sum_.delta3 / n;
+  m.valid_pixels = sum_.valid_pixels;
+  return m;
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,53 @@
+// Depth-completion metrics per image, averaged over images (the KITTI / VOID / ScanNet convention):
+// MAE, RMSE, iMAE, iRMSE, plus REL and delta < 1.25^k. Units: "mm" gives MAE/RMSE in mm and iMAE/iRMSE
+// in 1/km (KITTI, VOID); "m" gives m and 1/m (ScanNet). Only pixels with depth_min_m < gt <= depth_max_m
+// are evaluated.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+
+namespace rayfusion {
+
+class Config;
+
+struct MetricOptions {
+  double depth_min_m = 0.0;   // GT at or below is ignored
+  double depth_max_m = 1e6;   // GT above is ignored
+  std::string units = "m";    // "m" or "mm"
+  // Predictions are clamped to at least this depth before inversion (no division by zero), metres.
+  double min_prediction_m = 1e-3;
+
+  // From eval.*; units "auto" resolves to mm for data.name void/kitti and m otherwise.
+  static MetricOptions FromConfig(const Config& cfg);
+  double DistanceScale() const { return units == "mm" ? 1000.0 : 1.0; }
+  // Inverse depth in 1/m times this gives 1/km for "mm" units.
+  double InverseScale() const { return units == "mm" ? 1000.0 : 1.0; }
+  std::string DistanceUnit() const { return units == "mm" ? "mm" : "m"; }
+  std::string InverseUnit() const { return units == "mm" ? "1/km" : "1/m"; }
+};
+
+struct DepthMetrics {
+  double mae = 0, rmse = 0, imae = 0, irmse = 0, rel = 0, delta1 = 0, delta2 = 0, delta3 = 0;
+  int64_t valid_pixels = 0;
+};
+
+// One image: prediction and GT in metres, same shape (H x W, 1 x H x W or 1 x 1 x H x W). An image without
+// valid GT returns valid_pixels = 0 (callers skip it). A prediction with NaN is an error.
+DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,
+                                 const MetricOptions& options);
+
+// Mean over images of the per-image metrics (images with no valid pixel are not counted).
+class MetricAccumulator {
+ public:
+  void Add(const DepthMetrics& m);
+  DepthMetrics Mean() const;
+  int64_t frames() const { return frames_; }
+
+ private:
+  DepthMetrics sum_;
+  int64_t frames_ = 0;
+};
+
+}  // namespace rayfusion

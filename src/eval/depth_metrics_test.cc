@@ -1,0 +1,70 @@
+#include "eval/depth_metrics.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+namespace {
+
+TEST(DepthMetrics, HandComputedMetres) {
+  // GT (1, 2, 4, 0=invalid), prediction (1.5, 2, 3, 7).
+  const auto gt = torch::tensor({1.0f, 2.0f, 4.0f, 0.0f}).view({2, 2});
+  const auto pred = torch::tensor({1.5f, 2.0f, 3.0f, 7.0f}).view({2, 2});
+  MetricOptions o;
+  const DepthMetrics m = ComputeDepthMetrics(pred, gt, o);
+  EXPECT_EQ(m.valid_pixels, 3);
+  EXPECT_NEAR(m.mae, (0.5 + 0 + 1) / 3.0, 1e-9);
+  EXPECT_NEAR(m.rmse, std::sqrt((0.25 + 0 + 1) / 3.0), 1e-9);
+  const double i1 = std::abs(1 / 1.5 - 1.0), i3 = std::abs(1 / 3.0 - 1 / 4.0);
+  EXPECT_NEAR(m.imae, (i1 + i3) / 3.0, 1e-9);
+  EXPECT_NEAR(m.irmse, std::sqrt((i1 * i1 + i3 * i3) / 3.0), 1e-9);
+  EXPECT_NEAR(m.rel, (0.5 / 1 + 0 + 1.0 / 4) / 3.0, 1e-9);
+  // Ratios 1.5, 1, 1.333: delta1 = 1/3, delta2 (1.5625) = 1.
+  EXPECT_NEAR(m.delta1, 1.0 / 3.0, 1e-9);
+  EXPECT_NEAR(m.delta2, 1.0, 1e-9);
+}
+
+TEST(DepthMetrics, MillimetreUnitsAndRange) {
+  const auto gt = torch::tensor({0.1f, 2.0f, 6.0f});
+  const auto pred = torch::tensor({5.0f, 2.001f, 1.0f});
+  MetricOptions o;
+  o.units = "mm";
+  o.depth_min_m = 0.2;  // VOID range: 0.1 and 6.0 are excluded
+  o.depth_max_m = 5.0;
+  const DepthMetrics m = ComputeDepthMetrics(pred, gt, o);
+  EXPECT_EQ(m.valid_pixels, 1);
+  EXPECT_NEAR(m.mae, 1.0, 1e-3);  // 1 mm
+  EXPECT_NEAR(m.imae, std::abs(1 / 2.001 - 1 / 2.0) * 1000.0, 1e-6);  // 1/km
+}
+
+TEST(DepthMetrics, AveragedOverImagesNotPixels) {
+  MetricAccumulator acc;
+  MetricOptions o;
+  acc.Add(ComputeDepthMetrics(torch::tensor({2.0f}), torch::tensor({1.0f}), o));                   // MAE 1, 1 px
+  acc.Add(ComputeDepthMetrics(torch::tensor({1.0f, 1.0f, 1.0f}), torch::tensor({1.0f, 1.0f, 1.0f}), o));  // MAE 0
+  acc.Add(ComputeDepthMetrics(torch::tensor({1.0f}), torch::tensor({0.0f}), o));                   // no valid GT
+  EXPECT_EQ(acc.frames(), 2);
+  EXPECT_NEAR(acc.Mean().mae, 0.5, 1e-12);
+}
+
+TEST(DepthMetrics, ZeroPredictionIsFiniteAndNaNIsAnError) {
+  MetricOptions o;
+  const auto m = ComputeDepthMetrics(torch::tensor({0.0f}), torch::tensor({1.0f}), o);
+  EXPECT_TRUE(std::isfinite(m.imae));
+  EXPECT_THROW(ComputeDepthMetrics(torch::tensor({NAN}), torch::tensor({1.0f}), o), Error);
+  EXPECT_THROW(ComputeDepthMetrics(torch::tensor({1.0f, 2.0f}), torch::tensor({1.0f}), o), Error);
+}
+
+TEST(MetricOptions, AutoUnitsFollowTheDataset) {
+  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=void"})).units, "mm");
+  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=kitti"})).units, "mm");
+  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=scannet"})).units, "m");
+  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=void", "eval.units=m"})).units, "m");
+}
+
+}  // namespace
+}  // namespace rayfusion

@@ -1,0 +1,158 @@
+#include "eval/sequence_evaluator.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+
+#include "core/config.h"
+#include "core/error.h"
+#include "data/batch.h"
+#include "data/clip_dataset.h"
+#include "data/sequence_dataset.h"
+#include "data/sparse_sampler.h"
+#include "eval/interpolation_baselines.h"
+
+namespace rayfusion {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+// Visits every evaluated frame in order; `run` returns the prediction of one frame.
+template <typename RunFrame>
+EvaluationResult Stream(const std::string& method, const SequenceDataset& dataset, const SparseSampler& sampler,
+                        const EvaluationOptions& options, const FrameCallback& callback, RunFrame&& run) {
+  EvaluationResult result;
+  result.method = method;
+  MetricAccumulator acc;
+  double total_time = 0;
+  int64_t timed = 0, visited = 0;
+  for (int64_t s = 0; s < dataset.NumSequences(); ++s) {
+    const SequenceInfo& info = dataset.Sequence(s);
+    int64_t n = info.num_frames;
+    if (options.max_frames_per_sequence > 0) n = std::min(n, options.max_frames_per_sequence);
+    bool first = true;
+    for (int64_t f = 0; f < n; ++f) {
+      if (options.max_frames_total > 0 && visited >= options.max_frames_total) break;
+      ++visited;
+      Frame frame = LoadEvalFrame(dataset, s, f, sampler, options.seed);
+      FrameResult fr;
+      fr.sequence_id = frame.sequence_id;
+      fr.frame_id = frame.frame_id;
+      fr.index = frame.index;
+      fr.sparse_points = cv::countNonZero(frame.sparse_depth_m > 0);
+      torch::Tensor confidence;
+      const auto start = Clock::now();
+      const torch::Tensor depth = run(frame, first, fr, confidence, result.notes);
+      fr.time_s = Seconds(start);
+      first = false;
+      total_time += fr.time_s;
+      ++timed;
+      if (!frame.gt_depth_m.empty()) {
+        fr.metrics = ComputeDepthMetrics(depth, DepthMatToTensor(frame.gt_depth_m), options.metric);
+        acc.Add(fr.metrics);
+      }
+      if (callback) callback(frame, depth, confidence, fr);
+      result.per_frame.push_back(fr);
+    }
+  }
+  result.mean = acc.Mean();
+  result.frames = acc.frames();
+  result.mean_time_s = timed ? total_time / timed : 0.0;
+  return result;
+}
+
+}  // namespace
+
+EvaluationOptions EvaluationOptions::FromConfig(const Config& cfg) {
+  EvaluationOptions o;
+  o.metric = MetricOptions::FromConfig(cfg);
+  o.max_frames_per_sequence = cfg.GetInt("eval.max_frames");
+  o.single_view = cfg.GetBool("eval.single_view");
+  o.max_pose_jump_m = cfg.GetDouble("eval.max_pose_jump_m");
+  o.seed = static_cast<uint64_t>(cfg.GetInt("system.seed"));
+  return o;
+}
+
+torch::Tensor DepthMatToTensor(const cv::Mat& depth_m) {
+  RAYFUSION_CHECK(depth_m.type() == CV_32F, "depth map must be CV_32F metres");
+  return torch::from_blob(depth_m.clone().data, {1, 1, depth_m.rows, depth_m.cols}, torch::kFloat32).clone();
+}
+
+cv::Mat DepthTensorToMat(const torch::Tensor& depth_m) {
+  const torch::Tensor t = depth_m.detach().to(torch::kCPU, torch::kFloat32).contiguous();
+  RAYFUSION_CHECK(t.numel() == t.size(-1) * t.size(-2), "DepthTensorToMat: expected one depth map, got ", t.sizes());
+  cv::Mat m(static_cast<int>(t.size(-2)), static_cast<int>(t.size(-1)), CV_32F);
+  std::memcpy(m.data, t.data_ptr<float>(), sizeof(float) * t.numel());
+  return m;
+}
+
+EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset& dataset,
+                               const SparseSampler& sampler, const EvaluationOptions& options,
+                               const FrameCallback& callback) {
+  const bool was_training = model.is_training();
+  model.eval();
+  torch::NoGradGuard no_grad;
+  torch::Device device = torch::kCPU;
+  for (const auto& p : model.parameters()) {
+    device = p.device();
+    break;
+  }
+  FusionState state;
+  Pose previous_pose;
+  bool previous_pose_valid = false;
+  int64_t fallbacks = 0;
+  auto run = [&](const Frame& frame, bool first, FrameResult& fr, torch::Tensor& confidence,
+                 std::vector<std::string>& notes) {
+    if (first) {
+      state = FusionState();
+      previous_pose_valid = false;
+    }
+    FrameBatch batch = ToDevice(MakeFrameBatch({frame}), device);
+    FusionState previous = options.single_view ? FusionState() : state;
+    if (previous.defined()) {
+      std::string why;
+      if (!frame.has_pose || !previous_pose_valid) {
+        why = "missing pose";
+      } else if (const double jump = cv::norm(frame.cam_to_world.t() - previous_pose.t()); jump > options.max_pose_jump_m) {
+        why = StrCat("pose jump of ", jump, " m > eval.max_pose_jump_m = ", options.max_pose_jump_m);
+      }
+      if (!why.empty()) {
+        const std::string note = StrCat("sequence '", frame.sequence_id, "' frame ", frame.frame_id, ": ", why,
+                                        "; this frame runs single-view");
+        spdlog::warn("{}", note);
+        notes.push_back(note);
+        ++fallbacks;
+        previous = FusionState();
+      }
+    }
+    StepOutput out = model.Step(ToStepInput(batch), previous);
+    fr.fused = previous.defined();
+    state = out.state;
+    previous_pose = frame.cam_to_world;
+    previous_pose_valid = frame.has_pose;
+    confidence = out.confidence;
+    return out.depth_m;
+  };
+  const std::string method = options.single_view ? model.Name() + " (single-view)" : model.Name();
+  EvaluationResult result = Stream(method, dataset, sampler, options, callback, run);
+  if (was_training) model.train();
+  return result;
+}
+
+EvaluationResult EvaluateBaseline(const std::string& baseline, const SequenceDataset& dataset,
+                                  const SparseSampler& sampler, const EvaluationOptions& options, double max_depth_m,
+                                  const FrameCallback& callback) {
+  auto run = [&](const Frame& frame, bool, FrameResult&, torch::Tensor& confidence, std::vector<std::string>&) {
+    const torch::Tensor depth = DepthMatToTensor(RunBaseline(baseline, frame.sparse_depth_m, max_depth_m));
+    confidence = torch::ones_like(depth);
+    return depth;
+  };
+  return Stream(baseline, dataset, sampler, options, callback, run);
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,70 @@
+// Streams every evaluation sequence in order, frame by frame, carrying the fused state from frame to
+// frame (online: frame t sees frames <= t only), and scores each frame against its ground truth. The
+// same loop serves `rayfusion eval`, validation during training and the interpolation baselines.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "data/frame.h"
+#include "eval/depth_metrics.h"
+#include "models/depth_video_model.h"
+
+namespace rayfusion {
+
+class Config;
+class SequenceDataset;
+class SparseSampler;
+
+struct EvaluationOptions {
+  MetricOptions metric;
+  int64_t max_frames_per_sequence = 0;  // 0 = all
+  int64_t max_frames_total = 0;         // 0 = all (validation during training caps it)
+  bool single_view = false;             // drop the state every frame (the paper's "S" rows)
+  double max_pose_jump_m = 1.0;         // a larger camera jump from the previous frame runs single-view
+  uint64_t seed = 0;                    // seeds the sparse sampling of evaluation frames
+  // eval.* and system.seed.
+  static EvaluationOptions FromConfig(const Config& cfg);
+};
+
+struct FrameResult {
+  std::string sequence_id;
+  std::string frame_id;
+  int64_t index = 0;
+  DepthMetrics metrics;
+  int64_t sparse_points = 0;
+  bool fused = false;     // whether a previous state was fused into this frame
+  double time_s = 0.0;    // model (or baseline) time for this frame
+};
+
+struct EvaluationResult {
+  std::string method;               // model name, "<model> (single-view)", or baseline name
+  DepthMetrics mean;                // per-image metrics averaged over images
+  int64_t frames = 0;               // frames with valid GT that were scored
+  std::vector<FrameResult> per_frame;
+  double mean_time_s = 0.0;
+  std::vector<std::string> notes;   // e.g. frames that fell back to single-view, and why
+};
+
+// What a caller may do with each frame's prediction (write pngs, fuse a TSDF, ...).
+using FrameCallback = std::function<void(const Frame& frame, const torch::Tensor& depth_m,
+                                         const torch::Tensor& confidence, const FrameResult& result)>;
+
+// Runs `model` (in eval mode, without gradients; restores its training flag after).
+EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset& dataset,
+                               const SparseSampler& sampler, const EvaluationOptions& options,
+                               const FrameCallback& callback = nullptr);
+
+// Runs an interpolation baseline ("nearest" | "ip_basic") on the same frames.
+EvaluationResult EvaluateBaseline(const std::string& baseline, const SequenceDataset& dataset,
+                                  const SparseSampler& sampler, const EvaluationOptions& options,
+                                  double max_depth_m, const FrameCallback& callback = nullptr);
+
+// H x W CV_32F <-> 1 x 1 x H x W float tensor.
+torch::Tensor DepthMatToTensor(const cv::Mat& depth_m);
+cv::Mat DepthTensorToMat(const torch::Tensor& depth_m);
+
+}  // namespace rayfusion

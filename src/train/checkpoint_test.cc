@@ -1,0 +1,138 @@
+#include "train/checkpoint.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "core/error.h"
+#include "core/testing.h"
+#include "train/lr_schedule.h"
+
+namespace rayfusion {
+namespace {
+
+struct TinyImpl : torch::nn::Module {
+  explicit TinyImpl(int64_t hidden = 4) {
+    fc = register_module("fc", torch::nn::Linear(3, hidden));
+    bn = register_module("bn", torch::nn::BatchNorm1d(hidden));
+  }
+  torch::Tensor forward(const torch::Tensor& x) { return bn->forward(fc->forward(x)); }
+  torch::nn::Linear fc{nullptr};
+  torch::nn::BatchNorm1d bn{nullptr};
+};
+TORCH_MODULE(Tiny);
+
+std::string ErrorOf(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Checkpoint, RoundTripRestoresWeightsOptimizerProgressAndRng) {
+  testing::TempDir dir;
+  const std::string path = (dir / "ckpt.pt").string();
+  torch::manual_seed(1);
+  Tiny a;
+  torch::optim::AdamW opt_a(a->parameters(), torch::optim::AdamWOptions(1e-2));
+  for (int i = 0; i < 3; ++i) {
+    opt_a.zero_grad();
+    a->forward(torch::randn({5, 3})).pow(2).mean().backward();
+    opt_a.step();
+  }
+  TrainingProgress progress;
+  progress.epoch = 2;
+  progress.step = 17;
+  progress.batch_in_epoch = 3;
+  progress.best_val_mae = 0.25;
+  SaveCheckpoint(path, *a, "tiny", &opt_a, progress, "model:\n  name: tiny\n");
+  const auto expected_next = torch::randn({4});
+
+  torch::manual_seed(99);
+  Tiny b;
+  torch::optim::AdamW opt_b(b->parameters(), torch::optim::AdamWOptions(1e-2));
+  const auto info = LoadCheckpoint(path, *b, &opt_b, /*restore_rng=*/true);
+  EXPECT_TRUE(torch::equal(torch::randn({4}), expected_next)) << "RNG state not restored";
+  EXPECT_EQ(info.model_name, "tiny");
+  EXPECT_EQ(info.progress.step, 17);
+  EXPECT_EQ(info.progress.batch_in_epoch, 3);
+  EXPECT_DOUBLE_EQ(info.progress.best_val_mae, 0.25);
+  EXPECT_NE(info.config_yaml.find("tiny"), std::string::npos);
+  EXPECT_TRUE(torch::equal(a->fc->weight, b->fc->weight));
+  EXPECT_TRUE(torch::equal(a->bn->running_mean, b->bn->running_mean));
+  // One more identical step on both gives identical weights: the Adam moments came back too.
+  const auto x = torch::randn({5, 3});
+  opt_a.zero_grad();
+  a->forward(x).pow(2).mean().backward();
+  opt_a.step();
+  opt_b.zero_grad();
+  b->forward(x).pow(2).mean().backward();
+  opt_b.step();
+  EXPECT_TRUE(torch::allclose(a->fc->weight, b->fc->weight));
+  EXPECT_EQ(ReadCheckpointInfo(path).progress.epoch, 2);
+}
+
+TEST(Checkpoint, MismatchedModelListsKeysAndShapes) {
+  testing::TempDir dir;
+  const std::string path = (dir / "ckpt.pt").string();
+  Tiny a(4);
+  SaveCheckpoint(path, *a, "tiny", nullptr, {}, "");
+  Tiny b(6);
+  const std::string msg = ErrorOf([&] { LoadCheckpoint(path, *b, nullptr, false); });
+  EXPECT_NE(msg.find("fc.weight"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("[4, 3]"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("[6, 3]"), std::string::npos) << msg;
+  // Resuming training from a weights-only file is refused.
+  Tiny c(4);
+  torch::optim::AdamW opt(c->parameters());
+  EXPECT_NE(ErrorOf([&] { LoadCheckpoint(path, *c, &opt, false); }).find("optimiser"), std::string::npos);
+}
+
+TEST(Checkpoint, TruncatedAndMissingFilesNameTheFile) {
+  testing::TempDir dir;
+  const std::string path = (dir / "ckpt.pt").string();
+  Tiny a;
+  SaveCheckpoint(path, *a, "tiny", nullptr, {}, "");
+  const auto size = std::filesystem::file_size(path);
+  std::filesystem::resize_file(path, size / 2);
+  Tiny b;
+  EXPECT_NE(ErrorOf([&] { LoadCheckpoint(path, *b, nullptr, false); }).find("ckpt.pt"), std::string::npos);
+  EXPECT_NE(ErrorOf([&] { ReadCheckpointInfo((dir / "none.pt").string()); }).find("does not exist"), std::string::npos);
+  testing::WriteFile(dir / "text.pt", "not a checkpoint");
+  EXPECT_NE(ErrorOf([&] { ReadCheckpointInfo((dir / "text.pt").string()); }).find("text.pt"), std::string::npos);
+}
+
+TEST(Checkpoint, NeverWritesNonFiniteWeightsOverAGoodFile) {
+  testing::TempDir dir;
+  const std::string path = (dir / "ckpt.pt").string();
+  Tiny a;
+  SaveCheckpoint(path, *a, "tiny", nullptr, {}, "");
+  const auto before = std::filesystem::file_size(path);
+  {
+    torch::NoGradGuard g;
+    a->fc->weight[0][0] = NAN;
+  }
+  EXPECT_THROW(SaveCheckpoint(path, *a, "tiny", nullptr, {}, ""), Error);
+  EXPECT_EQ(std::filesystem::file_size(path), before);
+  Tiny b;
+  EXPECT_NO_THROW(LoadCheckpoint(path, *b, nullptr, false));
+  EXPECT_TRUE(AllParametersFinite(*b));
+}
+
+TEST(MultiStepLR, HalvesAtMilestonesAndSetsTheOptimizer) {
+  MultiStepLR s(1e-3, {10, 15}, 0.5);
+  EXPECT_DOUBLE_EQ(s.LearningRateAt(0), 1e-3);
+  EXPECT_DOUBLE_EQ(s.LearningRateAt(9), 1e-3);
+  EXPECT_DOUBLE_EQ(s.LearningRateAt(10), 5e-4);
+  EXPECT_DOUBLE_EQ(s.LearningRateAt(20), 2.5e-4);
+  Tiny t;
+  torch::optim::AdamW opt(t->parameters(), torch::optim::AdamWOptions(1.0));
+  s.Apply(opt, 12);
+  EXPECT_DOUBLE_EQ(static_cast<torch::optim::AdamWOptions&>(opt.param_groups()[0].options()).lr(), 5e-4);
+}
+
+}  // namespace
+}  // namespace rayfusion

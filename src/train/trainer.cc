@@ -1,0 +1,281 @@
+#include "train/trainer.h"
+
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "core/file_util.h"
+#include "core/system_info.h"
+#include "data/batch.h"
+#include "data/clip_dataset.h"
+#include "data/prefetch_loader.h"
+#include "data/sequence_dataset.h"
+#include "data/sparse_sampler.h"
+#include "eval/sequence_evaluator.h"
+#include "models/model_registry.h"
+#include "train/checkpoint.h"
+#include "train/losses.h"
+#include "train/lr_schedule.h"
+
+namespace rayfusion {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+TrainerOptions TrainerOptions::FromConfig(const Config& cfg) {
+  TrainerOptions o;
+  o.epochs = cfg.GetInt("train.epochs");
+  o.max_steps = cfg.GetInt("train.max_steps");
+  o.max_time_s = cfg.GetDouble("train.max_time_s");
+  o.lr = cfg.GetDouble("train.lr");
+  o.weight_decay = cfg.GetDouble("train.weight_decay");
+  o.lr_milestones = cfg.GetIntList("train.lr_milestones");
+  o.lr_gamma = cfg.GetDouble("train.lr_gamma");
+  o.grad_clip_norm = cfg.GetDouble("train.grad_clip_norm");
+  o.detach_state = cfg.GetBool("train.detach_state");
+  o.log_every_steps = cfg.GetInt("train.log_every_steps");
+  o.val_every_steps = cfg.GetInt("train.val_every_steps");
+  o.val_max_frames = cfg.GetInt("train.val_max_frames");
+  o.checkpoint_every_steps = cfg.GetInt("train.checkpoint_every_steps");
+  return o;
+}
+
+Config LoadRunConfig(const std::string& run_dir, const std::vector<std::string>& overrides) {
+  const fs::path path = fs::path(run_dir) / "config.yaml";
+  RAYFUSION_CHECK(fs::exists(path), "cannot resume ", run_dir, ": ", path.string(), " does not exist (not a run folder?)");
+  return Config::Load(path.string(), overrides);
+}
+
+namespace {
+
+// Appends one JSON line and flushes, so a crash loses at most the line being written.
+class JsonlLog {
+ public:
+  explicit JsonlLog(fs::path path) : path_(std::move(path)) {}
+  // Keeps only records whose step is <= `step` (a resumed run replays the steps after its checkpoint).
+  void TruncateAfter(int64_t step) {
+    if (!fs::exists(path_)) return;
+    std::string kept;
+    for (const auto& line : ReadLines(path_)) {
+      try {
+        if (json::parse(line).value("step", int64_t{0}) <= step) kept += line + "\n";
+      } catch (const json::exception&) {
+        // A line cut by a crash: drop it.
+      }
+    }
+    AtomicWriteFile(path_, kept);
+  }
+  void Write(const json& record) {
+    std::ofstream out(path_, std::ios::app);
+    RAYFUSION_CHECK(out.good(), "cannot append to ", path_.string());
+    out << record.dump() << "\n";
+    out.flush();
+  }
+
+ private:
+  fs::path path_;
+};
+
+std::string FormatDuration(double seconds) {
+  if (seconds < 0 || !std::isfinite(seconds)) return "?";
+  const int64_t s = static_cast<int64_t>(seconds);
+  return s >= 3600 ? StrCat(s / 3600, "h", (s % 3600) / 60, "m") : StrCat(s / 60, "m", s % 60, "s");
+}
+
+json MetricsJson(const EvaluationResult& r, const MetricOptions& m) {
+  return {{"mae", r.mean.mae},       {"rmse", r.mean.rmse},   {"imae", r.mean.imae},
+          {"irmse", r.mean.irmse},   {"rel", r.mean.rel},     {"delta1", r.mean.delta1},
+          {"frames", r.frames},      {"units", m.DistanceUnit() + ", " + m.InverseUnit()}};
+}
+
+}  // namespace
+
+Trainer::Trainer(Config cfg, std::string run_dir, bool resume)
+    : cfg_(std::move(cfg)), run_dir_(std::move(run_dir)), resume_(resume) {}
+
+TrainSummary Trainer::Run() {
+  const TrainerOptions opt = TrainerOptions::FromConfig(cfg_);
+  const fs::path run(run_dir_);
+  const fs::path ckpt_dir = run / "checkpoints";
+  const fs::path last_path = ckpt_dir / "last.pt";
+  const fs::path best_path = ckpt_dir / "best.pt";
+  EnsureDirectory(ckpt_dir);
+  if (!resume_) {
+    RAYFUSION_CHECK(!fs::exists(last_path), run_dir_, " already holds a run (", last_path.string(),
+                    "); use --resume ", run_dir_, " to continue it or choose another --output");
+  }
+  cfg_.Save((run / "config.yaml").string());
+  const std::string config_yaml = cfg_.ToYaml(false);
+
+  // Data.
+  auto train_data = BuildDataset(cfg_, Split::kTrain);
+  RAYFUSION_CHECK(train_data->NumSequences() > 0 && train_data->TotalFrames() > 0, "data.root '",
+                  cfg_.GetString("data.root"), "' has no training frames for data.name '", cfg_.GetString("data.name"),
+                  "' (split '", cfg_.GetString("data.train_split"), "')");
+  for (const auto& note : train_data->Notes()) spdlog::info("train data: {}", note);
+  ClipDataset clips(*train_data, SparseSampler(SparseSamplerOptions::FromConfig(cfg_, false)), ClipOptions::FromConfig(cfg_));
+  RAYFUSION_CHECK(clips.NumClips() > 0, "no training clip of data.clip.length = ", cfg_.GetInt("data.clip.length"),
+                  " frames fits in the training sequences (the longest has fewer frames)");
+  PrefetchLoaderOptions loader_options = PrefetchLoaderOptions::FromConfig(cfg_);
+  RAYFUSION_CHECK(loader_options.batch_size <= clips.NumClips(), "train.batch_size = ", loader_options.batch_size,
+                  " does not fit: the training set has only ", clips.NumClips(), " clips");
+  PrefetchLoader loader(clips, loader_options);
+
+  std::unique_ptr<SequenceDataset> val_data;
+  try {
+    val_data = BuildDataset(cfg_, Split::kVal);
+    if (val_data->TotalFrames() == 0) val_data.reset();
+  } catch (const Error& e) {
+    spdlog::warn("no validation split ({}); validation disabled", e.what());
+  }
+  const SparseSampler val_sampler(SparseSamplerOptions::FromConfig(cfg_, true));
+  EvaluationOptions val_options = EvaluationOptions::FromConfig(cfg_);
+  val_options.max_frames_total = opt.val_max_frames;
+
+  // Model, optimiser, loss.
+  const torch::Device device(cfg_.GetString("system.device") == "cuda" ? torch::kCUDA : torch::kCPU);
+  DepthVideoModel model = BuildModel(cfg_);
+  model->to(device);
+  const bool has_refinement = model->ParameterCounts().count("refinement") && model->ParameterCounts().at("refinement") > 0;
+  torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(opt.lr).weight_decay(opt.weight_decay));
+  const MultiStepLR schedule(opt.lr, opt.lr_milestones, opt.lr_gamma);
+  RayFusionLoss loss(DepthPlanes::FromConfig(cfg_), LossWeights::FromConfig(cfg_));
+
+  TrainingProgress progress;
+  JsonlLog log(run / "log.jsonl");
+  if (resume_) {
+    RAYFUSION_CHECK(fs::exists(last_path), "cannot resume: ", last_path.string(), " does not exist");
+    const CheckpointInfo info = LoadCheckpoint(last_path.string(), *model, &optimizer, /*restore_rng=*/true);
+    progress = info.progress;
+    log.TruncateAfter(progress.step);
+    spdlog::info("resumed {} at epoch {}, step {} (batch {} of the epoch)", last_path.string(), progress.epoch,
+                 progress.step, progress.batch_in_epoch);
+  }
+
+  TrainSummary summary;
+  summary.best_val_mae = progress.best_val_mae;
+  const int64_t batches_per_epoch = loader.NumBatches();
+  const int64_t planned_steps = opt.max_steps > 0 ? std::min(opt.max_steps, opt.epochs * batches_per_epoch)
+                                                  : opt.epochs * batches_per_epoch;
+  std::vector<fs::path> snapshots;
+
+  auto save = [&](const fs::path& path) { SaveCheckpoint(path.string(), *model, model->Name(), &optimizer, progress, config_yaml); };
+  auto save_periodic = [&] {
+    save(last_path);
+    const fs::path snap = ckpt_dir / StrCat("step_", progress.step, ".pt");
+    fs::copy_file(last_path, snap, fs::copy_options::overwrite_existing);
+    snapshots.push_back(snap);
+    while (snapshots.size() > 2) {
+      fs::remove(snapshots.front());
+      snapshots.erase(snapshots.begin());
+    }
+    summary.last_checkpoint = last_path.string();
+  };
+  auto validate = [&] {
+    if (!val_data) return;
+    const auto start = Clock::now();
+    const EvaluationResult r = EvaluateModel(*model, *val_data, val_sampler, val_options);
+    json record = MetricsJson(r, val_options.metric);
+    record["type"] = "val";
+    record["step"] = progress.step;
+    record["epoch"] = progress.epoch;
+    record["seconds"] = std::chrono::duration<double>(Clock::now() - start).count();
+    log.Write(record);
+    spdlog::info("val step {}: MAE {:.4f} RMSE {:.4f} {} over {} frames", progress.step, r.mean.mae, r.mean.rmse,
+                 val_options.metric.DistanceUnit(), r.frames);
+    if (summary.first_val_mae < 0) summary.first_val_mae = r.mean.mae;
+    summary.last_val_mae = r.mean.mae;
+    if (r.frames > 0 && (progress.best_val_mae < 0 || r.mean.mae < progress.best_val_mae)) {
+      progress.best_val_mae = r.mean.mae;
+      summary.best_val_mae = r.mean.mae;
+      save(best_path);
+    }
+  };
+
+  if (!resume_ && opt.val_every_steps > 0) validate();  // the starting point of the curve
+
+  const auto start = Clock::now();
+  const int64_t start_step = progress.step;
+  bool stop = false;
+  for (int64_t epoch = progress.epoch; epoch < opt.epochs && !stop; ++epoch) {
+    progress.epoch = epoch;
+    progress.lr = schedule.Apply(optimizer, epoch);
+    loader.StartEpoch(epoch);
+    for (int64_t skip = 0; skip < progress.batch_in_epoch; ++skip) loader.Next();  // resume mid-epoch
+    while (auto batch = loader.Next()) {
+      model->train();
+      optimizer.zero_grad();
+      FusionState state;
+      torch::Tensor total;
+      std::map<std::string, double> terms;
+      for (const FrameBatch& frame_batch : *batch) {
+        const FrameBatch on_device = ToDevice(frame_batch, device);
+        RAYFUSION_CHECK(on_device.gt_depth_m.defined(), "training frame ", frame_batch.frame_ids.at(0),
+                        " of sequence ", frame_batch.sequence_ids.at(0), " has no ground truth");
+        StepOutput out = model->Step(ToStepInput(on_device), state);
+        LossTerms t = loss->forward(out.coarse_depth_m, out.depth_m, out.probabilities, on_device.gt_depth_m, has_refinement);
+        total = total.defined() ? total + t.total : t.total;
+        for (const auto& [k, v] : t.values) terms[k] += v;
+        state = out.state;
+        if (opt.detach_state && state.volume.defined()) state.volume = state.volume.detach();
+      }
+      if (!std::isfinite(total.item<double>())) {
+        Fail("loss is not finite at step ", progress.step + 1, " (epoch ", epoch, "); stopping. The last good checkpoint is ",
+             fs::exists(last_path) ? last_path.string() : std::string("none (no checkpoint yet)"),
+             ". Lower train.lr or enable train.grad_clip_norm.");
+      }
+      total.backward();
+      if (opt.grad_clip_norm > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), opt.grad_clip_norm);
+      optimizer.step();
+      ++progress.step;
+      ++progress.batch_in_epoch;
+
+      const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+      const int64_t done_here = progress.step - start_step;
+      if (progress.step % opt.log_every_steps == 0 || progress.step == planned_steps) {
+        const int64_t frames = done_here * loader_options.batch_size * static_cast<int64_t>(batch->size());
+        const double steps_per_s = done_here / std::max(elapsed, 1e-9);
+        double eta = (planned_steps - progress.step) / std::max(steps_per_s, 1e-9);
+        if (opt.max_time_s > 0) eta = std::min(eta, opt.max_time_s - elapsed);
+        spdlog::info("step {}/{} epoch {} loss {:.4f} (l1 {:.4f} ce {:.4f}{}) lr {:.2e} {:.2f} frames/s ETA {} rss {:.0f} MiB",
+                     progress.step, planned_steps, epoch, terms["total"], terms["l1"], terms["ce"],
+                     has_refinement ? fmt::format(" spn_l1 {:.4f}", terms["spn_l1"]) : "", progress.lr,
+                     frames / std::max(elapsed, 1e-9), FormatDuration(eta), ResidentMemoryMiB());
+        json record = {{"type", "train"}, {"step", progress.step}, {"epoch", epoch}, {"lr", progress.lr},
+                       {"frames_per_s", frames / std::max(elapsed, 1e-9)}, {"eta_s", eta}, {"elapsed_s", elapsed}};
+        for (const auto& [k, v] : terms) record[k == "total" ? "loss" : k] = v;
+        log.Write(record);
+      }
+      const bool out_of_steps = opt.max_steps > 0 && progress.step >= opt.max_steps;
+      const bool out_of_time = opt.max_time_s > 0 && elapsed >= opt.max_time_s;
+      // Validate first so that the checkpoint records the best MAE including this step.
+      if (opt.val_every_steps > 0 && progress.step % opt.val_every_steps == 0) validate();
+      if (progress.step % opt.checkpoint_every_steps == 0) save_periodic();
+      if (out_of_steps || out_of_time) {
+        stop = true;
+        summary.stopped_early = epoch + 1 < opt.epochs || progress.batch_in_epoch < batches_per_epoch;
+        break;
+      }
+    }
+    if (!stop) {
+      ++summary.epochs_completed;
+      progress.batch_in_epoch = 0;
+      if (epoch + 1 < opt.epochs) progress.epoch = epoch + 1;
+    }
+  }
+  if (!stop) progress.epoch = opt.epochs;
+  if (opt.val_every_steps == 0 || progress.step % opt.val_every_steps != 0) validate();
+  save_periodic();
+  summary.steps = progress.step;
+  summary.best_val_mae = progress.best_val_mae;
+  spdlog::info("training done: {} steps, last checkpoint {}", progress.step, last_path.string());
+  return summary;
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,63 @@
+// Training from scratch: clips of T frames with the fused state carried through the clip and the loss
+// summed over its frames; AdamW with a MultiStepLR; periodic, `last` and best-on-validation
+// checkpoints written atomically; exact resume from `last`; a progress line and a JSONL log.
+//
+// Run folder layout:
+//   RUN_DIR/config.yaml            the resolved config (with docs)
+//   RUN_DIR/log.jsonl              one JSON record per logged step ("type": "train") and validation ("val")
+//   RUN_DIR/checkpoints/last.pt    the newest checkpoint (resume point)
+//   RUN_DIR/checkpoints/best.pt    the best validation MAE so far
+//   RUN_DIR/checkpoints/step_<N>.pt  periodic snapshots (the two newest are kept)
+#pragma once
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "core/config.h"
+
+namespace rayfusion {
+
+struct TrainerOptions {
+  int64_t epochs = 30;
+  int64_t max_steps = 0;           // 0 = all epochs
+  double max_time_s = 0;           // 0 = no limit
+  double lr = 1e-3;
+  double weight_decay = 1e-4;
+  std::vector<int64_t> lr_milestones;
+  double lr_gamma = 0.5;
+  double grad_clip_norm = 0;       // 0 = off
+  bool detach_state = false;       // truncate backprop through the state between frames
+  int64_t log_every_steps = 10;
+  int64_t val_every_steps = 200;   // 0 = only at the end
+  int64_t val_max_frames = 50;     // 0 = whole split
+  int64_t checkpoint_every_steps = 100;
+  static TrainerOptions FromConfig(const Config& cfg);
+};
+
+struct TrainSummary {
+  int64_t steps = 0;                 // optimiser steps done in total (including before a resume)
+  int64_t epochs_completed = 0;
+  double first_val_mae = -1;         // metres (or the metric units); < 0 = no validation ran
+  double last_val_mae = -1;
+  double best_val_mae = -1;
+  bool stopped_early = false;        // max_steps or max_time_s reached before the last epoch
+  std::string last_checkpoint;
+};
+
+class Trainer {
+ public:
+  // `cfg` is the resolved config. With `resume`, training continues from RUN_DIR/checkpoints/last.pt.
+  Trainer(Config cfg, std::string run_dir, bool resume);
+  TrainSummary Run();
+
+ private:
+  Config cfg_;
+  std::string run_dir_;
+  bool resume_;
+};
+
+// The config a resumed run uses: RUN_DIR/config.yaml, then `overrides`.
+Config LoadRunConfig(const std::string& run_dir, const std::vector<std::string>& overrides);
+
+}  // namespace rayfusion
