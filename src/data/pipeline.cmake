@@ -1,3 +1,13 @@
 # Sparse input policies, clips and augmentation, the synthetic generator, prefetching and batching.
-list(APPEND RAYFUSION_DATA_PIPELINE_SRCS)
-list(APPEND RAYFUSION_DATA_TESTS)
+list(APPEND RAYFUSION_DATA_PIPELINE_SRCS
+  sparse_sampler.cc
+  clip_dataset.cc
+  batch.cc
+  prefetch_loader.cc
+  synthetic_generator.cc)
+list(APPEND RAYFUSION_DATA_TESTS
+  sparse_sampler_test
+  clip_dataset_test
+  batch_test
+  prefetch_loader_test
+  synthetic_generator_test)

@@ -1,0 +1,148 @@
+#include "data/clip_dataset.h"
+
+#include <opencv2/imgproc.hpp>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+
+ClipOptions ClipOptions::FromConfig(const Config& cfg) {
+  ClipOptions o;
+  o.length = cfg.GetInt("data.clip.length");
+  o.stride = cfg.GetInt("data.clip.stride");
+  o.crop_height_px = static_cast<int>(cfg.GetInt("data.augment.crop_height"));
+  o.crop_width_px = static_cast<int>(cfg.GetInt("data.augment.crop_width"));
+  o.hflip = cfg.GetBool("data.augment.hflip");
+  o.color_jitter = cfg.GetDouble("data.augment.color_jitter");
+  return o;
+}
+
+namespace {
+
+void CropFlip(cv::Mat& image, const ClipAugmentation& a) {
+  if (image.empty()) return;
+  if (a.crop_width_px > 0) image = image(cv::Rect(a.crop_x0_px, a.crop_y0_px, a.crop_width_px, a.crop_height_px)).clone();
+  if (a.hflip) {
+    cv::Mat flipped;
+    cv::flip(image, flipped, 1);
+    image = flipped;
+  }
+}
+
+// Brightness, contrast (about the mean grey level) and saturation (about each pixel's grey), in that order.
+void ColorJitter(cv::Mat& rgb, double brightness, double contrast, double saturation) {
+  cv::Mat f;
+  rgb.convertTo(f, CV_32FC3, brightness / 255.0);
+  cv::Mat gray;
+  cv::cvtColor(f, gray, cv::COLOR_RGB2GRAY);
+  const double mean = cv::mean(gray)[0];
+  f = (f - cv::Scalar::all(mean)) * contrast + cv::Scalar::all(mean);
+  cv::cvtColor(f, gray, cv::COLOR_RGB2GRAY);
+  cv::Mat gray3;
+  cv::cvtColor(gray, gray3, cv::COLOR_GRAY2RGB);
+  f = gray3 + (f - gray3) * saturation;
+  f.convertTo(rgb, CV_8UC3, 255.0);  // saturates to [0, 255]
+}
+
+}  // namespace
+
+void ClipAugmentation::Apply(Frame& frame) const {
+  if (crop_width_px > 0) {
+    RAYFUSION_CHECK(crop_x0_px >= 0 && crop_y0_px >= 0 && crop_x0_px + crop_width_px <= frame.width() &&
+                        crop_y0_px + crop_height_px <= frame.height(),
+                    DescribeFrame(frame), ": crop ", crop_width_px, "x", crop_height_px, " at (", crop_x0_px, ", ",
+                    crop_y0_px, ") does not fit the ", frame.width(), "x", frame.height(), " image");
+  }
+  const int width_after_crop = crop_width_px > 0 ? crop_width_px : frame.width();
+  CropFlip(frame.rgb, *this);
+  CropFlip(frame.sparse_depth_m, *this);
+  CropFlip(frame.gt_depth_m, *this);
+  if (crop_width_px > 0) frame.K = frame.K.Cropped(crop_x0_px, crop_y0_px);
+  if (hflip) {
+    frame.K = frame.K.FlippedHorizontally(width_after_crop);
+    frame.cam_to_world = frame.cam_to_world.MirroredX();
+  }
+  if (brightness != 1.0 || contrast != 1.0 || saturation != 1.0) ColorJitter(frame.rgb, brightness, contrast, saturation);
+}
+
+ClipDataset::ClipDataset(const SequenceDataset& dataset, SparseSampler sampler, ClipOptions options)
+    : dataset_(dataset), sampler_(std::move(sampler)), options_(options) {
+  RAYFUSION_CHECK(options_.length >= 1, "data.clip.length must be >= 1, got ", options_.length);
+  RAYFUSION_CHECK(options_.stride >= 1, "data.clip.stride must be >= 1, got ", options_.stride);
+  RAYFUSION_CHECK((options_.crop_width_px > 0) == (options_.crop_height_px > 0),
+                  "data.augment.crop_height and crop_width must both be 0 (no crop) or both positive, got ",
+                  options_.crop_height_px, " and ", options_.crop_width_px);
+  int64_t too_short = 0;
+  for (int64_t s = 0; s < dataset_.NumSequences(); ++s) {
+    const int64_t n = dataset_.Sequence(s).num_frames;
+    if (n < options_.length) {
+      ++too_short;
+      continue;
+    }
+    for (int64_t start = 0; start + options_.length <= n; start += options_.stride) clips_.push_back({s, start});
+  }
+  if (too_short > 0)
+    spdlog::warn("{}: {} of {} sequences are shorter than data.clip.length={} frames and give no clip", dataset_.Name(),
+                 too_short, dataset_.NumSequences(), options_.length);
+}
+
+const ClipRef& ClipDataset::Clip(int64_t clip) const {
+  RAYFUSION_CHECK(clip >= 0 && clip < NumClips(), "clip index ", clip, " out of range [0, ", NumClips(), ")");
+  return clips_[clip];
+}
+
+ClipAugmentation ClipDataset::DrawAugmentation(int64_t clip, uint64_t seed, int width_px, int height_px) const {
+  const ClipRef& ref = Clip(clip);
+  SplitMix64 rng(MixSeed(MixSeed(MixSeed(seed, 0xA06E47ULL), HashString(dataset_.Sequence(ref.sequence).id)),
+                         static_cast<uint64_t>(ref.first_frame)));
+  ClipAugmentation a;
+  if (options_.crop_width_px > 0) {
+    RAYFUSION_CHECK(options_.crop_width_px <= width_px && options_.crop_height_px <= height_px,
+                    "data.augment.crop_width x crop_height = ", options_.crop_width_px, "x", options_.crop_height_px,
+                    " is larger than the ", width_px, "x", height_px, " frames of sequence '",
+                    dataset_.Sequence(ref.sequence).id, "'");
+    a.crop_width_px = options_.crop_width_px;
+    a.crop_height_px = options_.crop_height_px;
+    a.crop_x0_px = static_cast<int>(rng.Below(width_px - a.crop_width_px + 1));
+    a.crop_y0_px = static_cast<int>(rng.Below(height_px - a.crop_height_px + 1));
+  }
+  a.hflip = options_.hflip && rng.Uniform() < 0.5;
+  if (options_.color_jitter > 0) {
+    const double j = options_.color_jitter;
+    a.brightness = rng.Uniform(1 - j, 1 + j);
+    a.contrast = rng.Uniform(1 - j, 1 + j);
+    a.saturation = rng.Uniform(1 - j, 1 + j);
+  }
+  return a;
+}
+
+std::vector<Frame> ClipDataset::LoadClip(int64_t clip, uint64_t seed) const {
+  const ClipRef& ref = Clip(clip);
+  std::vector<Frame> frames;
+  frames.reserve(options_.length);
+  for (int64_t t = 0; t < options_.length; ++t) {
+    frames.push_back(dataset_.LoadFrame(ref.sequence, ref.first_frame + t));
+    sampler_.Apply(frames.back(), seed);
+  }
+  const Frame& first = frames.front();
+  for (const Frame& f : frames)
+    RAYFUSION_CHECK(f.width() == first.width() && f.height() == first.height(), "clip of ", DescribeFrame(first),
+                    " mixes frame sizes: ", first.width(), "x", first.height(), " and ", f.width(), "x", f.height(),
+                    " (", DescribeFrame(f), ")");
+  const ClipAugmentation a = DrawAugmentation(clip, seed, first.width(), first.height());
+  for (Frame& f : frames) a.Apply(f);
+  return frames;
+}
+
+Frame LoadEvalFrame(const SequenceDataset& dataset, int64_t sequence, int64_t frame, const SparseSampler& sampler,
+                    uint64_t seed) {
+  Frame f = dataset.LoadFrame(sequence, frame);
+  sampler.Apply(f, seed);
+  return f;
+}
+
+}  // namespace rayfusion

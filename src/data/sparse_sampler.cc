@@ -1,0 +1,162 @@
+#include "data/sparse_sampler.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <vector>
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+
+const char* SparsePolicyName(SparsePolicy policy) {
+  switch (policy) {
+    case SparsePolicy::kDataset: return "dataset";
+    case SparsePolicy::kRandomPoints: return "random_points";
+    case SparsePolicy::kDensity: return "density";
+    case SparsePolicy::kScanlines: return "scanlines";
+  }
+  return "?";
+}
+
+SparsePolicy ParseSparsePolicy(const std::string& name, const std::string& key) {
+  if (name == "dataset") return SparsePolicy::kDataset;
+  if (name == "random_points") return SparsePolicy::kRandomPoints;
+  if (name == "density") return SparsePolicy::kDensity;
+  if (name == "scanlines") return SparsePolicy::kScanlines;
+  Fail(key, ": unknown sparse policy '", name, "' (known: dataset, random_points, density, scanlines)");
+}
+
+SparseSamplerOptions SparseSamplerOptions::FromConfig(const Config& cfg, bool eval) {
+  SparseSamplerOptions o;
+  o.policy = ParseSparsePolicy(cfg.GetString("data.sparse.policy"), "data.sparse.policy");
+  o.num_points = cfg.GetInt("data.sparse.num_points");
+  o.density_percent = cfg.GetDouble("data.sparse.density_percent");
+  o.num_lines = cfg.GetInt("data.sparse.num_lines");
+  o.line_keep_fraction = cfg.GetDouble("data.sparse.line_keep_fraction");
+  if (!eval) return o;
+  const std::string& eval_policy = cfg.GetString("data.eval_sparse.policy");
+  if (eval_policy == "same") return o;
+  o.policy = ParseSparsePolicy(eval_policy, "data.eval_sparse.policy");
+  o.num_points = cfg.GetInt("data.eval_sparse.num_points");
+  o.density_percent = cfg.GetDouble("data.eval_sparse.density_percent");
+  return o;
+}
+
+std::string SparseSamplerOptions::ToString() const {
+  switch (policy) {
+    case SparsePolicy::kDataset: return "dataset (the dataset's own sparse maps)";
+    case SparsePolicy::kRandomPoints: return StrCat("random_points (", num_points, " valid GT pixels)");
+    case SparsePolicy::kDensity: return StrCat("density (", density_percent, " % of valid GT pixels)");
+    case SparsePolicy::kScanlines:
+      return StrCat("scanlines (", num_lines, " rows, keeping ", line_keep_fraction, " of valid pixels)");
+  }
+  return "?";
+}
+
+std::string DescribeFrame(const Frame& frame) {
+  return StrCat("sequence '", frame.sequence_id, "' frame ", frame.index, " (id ", frame.frame_id, ")");
+}
+
+namespace {
+
+// Flat indices of the valid (positive, finite) ground-truth pixels.
+std::vector<int> ValidPixels(const cv::Mat& gt, int row_begin, int row_end) {
+  std::vector<int> valid;
+  for (int v = row_begin; v < row_end; ++v) {
+    const float* row = gt.ptr<float>(v);
+    for (int u = 0; u < gt.cols; ++u)
+      if (row[u] > 0.0f && std::isfinite(row[u])) valid.push_back(v * gt.cols + u);
+  }
+  return valid;
+}
+
+// Moves `k` uniformly chosen elements (without replacement) to the front of `items` (partial Fisher-Yates).
+void ChooseFront(std::vector<int>& items, size_t k, SplitMix64& rng) {
+  k = std::min(k, items.size());
+  for (size_t i = 0; i < k; ++i) {
+    const size_t j = i + rng.Below(items.size() - i);
+    std::swap(items[i], items[j]);
+  }
+}
+
+void CopySamples(const cv::Mat& gt, const std::vector<int>& indices, size_t count, cv::Mat& sparse) {
+  const float* src = gt.ptr<float>(0);
+  float* dst = sparse.ptr<float>(0);
+  for (size_t i = 0; i < count; ++i) dst[indices[i]] = src[indices[i]];
+}
+
+std::atomic<bool> g_logged_few_valid{false};
+
+}  // namespace
+
+SparseSampler::SparseSampler(SparseSamplerOptions options) : options_(options) {
+  RAYFUSION_CHECK(options_.num_points >= 1, "sparse sampler: num_points must be >= 1, got ", options_.num_points);
+  RAYFUSION_CHECK(options_.density_percent > 0 && options_.density_percent <= 100,
+                  "sparse sampler: density_percent must be in (0, 100], got ", options_.density_percent);
+  RAYFUSION_CHECK(options_.num_lines >= 1, "sparse sampler: num_lines must be >= 1, got ", options_.num_lines);
+  RAYFUSION_CHECK(options_.line_keep_fraction > 0 && options_.line_keep_fraction <= 1,
+                  "sparse sampler: line_keep_fraction must be in (0, 1], got ", options_.line_keep_fraction);
+}
+
+void SparseSampler::Apply(Frame& frame, uint64_t seed) const {
+  if (options_.policy == SparsePolicy::kDataset) {
+    RAYFUSION_CHECK(!frame.sparse_depth_m.empty() && frame.sparse_depth_m.type() == CV_32F,
+                    DescribeFrame(frame), ": sparse policy 'dataset' needs the dataset's sparse map, but the frame has ",
+                    frame.sparse_depth_m.empty() ? "none" : "one that is not CV_32F metres");
+    RAYFUSION_CHECK(cv::countNonZero(frame.sparse_depth_m > 0) > 0, DescribeFrame(frame),
+                    ": the dataset's sparse depth map holds no sample (all zero); the model needs sparse input");
+    return;
+  }
+  const char* name = SparsePolicyName(options_.policy);
+  RAYFUSION_CHECK(!frame.gt_depth_m.empty(), DescribeFrame(frame), ": sparse policy '", name,
+                  "' samples the ground truth, but this dataset has none; use data.sparse.policy=dataset");
+  RAYFUSION_CHECK(frame.gt_depth_m.type() == CV_32F && frame.gt_depth_m.isContinuous(), DescribeFrame(frame),
+                  ": ground truth must be a continuous CV_32F map in metres");
+  const cv::Mat& gt = frame.gt_depth_m;
+  SplitMix64 rng(MixSeed(MixSeed(seed, HashString(frame.sequence_id)), static_cast<uint64_t>(frame.index)));
+  cv::Mat sparse = cv::Mat::zeros(gt.size(), CV_32F);
+
+  switch (options_.policy) {
+    case SparsePolicy::kRandomPoints:
+    case SparsePolicy::kDensity: {
+      std::vector<int> valid = ValidPixels(gt, 0, gt.rows);
+      RAYFUSION_CHECK(!valid.empty(), DescribeFrame(frame), ": no valid ground-truth pixel to sample sparse depth from");
+      size_t k;
+      if (options_.policy == SparsePolicy::kRandomPoints) {
+        k = static_cast<size_t>(options_.num_points);
+        if (valid.size() < k && !g_logged_few_valid.exchange(true))
+          spdlog::warn("{}: only {} valid ground-truth pixels for {} random points: taking all (logged once)",
+                       DescribeFrame(frame), valid.size(), k);
+      } else {
+        k = std::max<size_t>(1, static_cast<size_t>(std::llround(valid.size() * options_.density_percent / 100.0)));
+      }
+      ChooseFront(valid, k, rng);
+      CopySamples(gt, valid, std::min(k, valid.size()), sparse);
+      break;
+    }
+    case SparsePolicy::kScanlines: {
+      const int lines = static_cast<int>(std::min<int64_t>(options_.num_lines, gt.rows));
+      const double spacing = static_cast<double>(gt.rows) / lines;
+      // One jitter per frame (the sensor's pitch wobbles), at most a quarter of the line spacing.
+      const double jitter = rng.Uniform(-0.25, 0.25) * spacing;
+      for (int j = 0; j < lines; ++j) {
+        const int v = std::clamp(static_cast<int>(std::floor((j + 0.5) * spacing + jitter)), 0, gt.rows - 1);
+        std::vector<int> valid = ValidPixels(gt, v, v + 1);
+        const size_t k = static_cast<size_t>(std::llround(valid.size() * options_.line_keep_fraction));
+        ChooseFront(valid, k, rng);
+        CopySamples(gt, valid, k, sparse);
+      }
+      RAYFUSION_CHECK(cv::countNonZero(sparse) > 0, DescribeFrame(frame), ": no valid ground-truth pixel on any of the ",
+                      lines, " scanlines");
+      break;
+    }
+    case SparsePolicy::kDataset: break;
+  }
+  frame.sparse_depth_m = sparse;
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,54 @@
+// Sparse input policies: which depth samples the model sees. The paper's ScanNet protocol keeps 300 random
+// valid ground-truth pixels per frame; VOID and KITTI bring their own sparse maps; densities and LiDAR-like
+// scanlines let a user probe other sensors. Every random choice is seeded by (seed, sequence id, frame
+// index) so a frame gets the same samples in any thread, in any order, on any run.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "data/frame.h"
+#include "data/seeded_random.h"
+
+namespace rayfusion {
+
+class Config;
+
+enum class SparsePolicy { kDataset, kRandomPoints, kDensity, kScanlines };
+const char* SparsePolicyName(SparsePolicy policy);
+// Parses "dataset" | "random_points" | "density" | "scanlines"; `key` names the option in errors.
+SparsePolicy ParseSparsePolicy(const std::string& name, const std::string& key);
+
+struct SparseSamplerOptions {
+  SparsePolicy policy = SparsePolicy::kRandomPoints;
+  int64_t num_points = 300;          // random_points: samples per frame
+  double density_percent = 1.0;      // density: percent of valid GT pixels kept, (0, 100]
+  int64_t num_lines = 64;            // scanlines: beams (image rows) per frame
+  double line_keep_fraction = 0.25;  // scanlines: fraction of valid pixels kept along each beam, (0, 1]
+
+  // Training options from data.sparse.*; with `eval`, data.eval_sparse.*: policy `same` then copies the
+  // training options unchanged, an explicit policy takes eval_sparse.num_points / density_percent (the
+  // scanline shape has no eval keys and comes from data.sparse).
+  static SparseSamplerOptions FromConfig(const Config& cfg, bool eval);
+  std::string ToString() const;
+};
+
+class SparseSampler {
+ public:
+  explicit SparseSampler(SparseSamplerOptions options);
+
+  // Replaces frame.sparse_depth_m by the policy's samples (metres, 0 = none), taken from frame.gt_depth_m
+  // for every policy but `dataset`. Throws rayfusion::Error naming the frame when the policy needs ground
+  // truth and the frame has none, or when the result would hold no sample at all.
+  void Apply(Frame& frame, uint64_t seed) const;
+
+  const SparseSamplerOptions& options() const { return options_; }
+
+ private:
+  SparseSamplerOptions options_;
+};
+
+// "sequence 'scene0000_00' frame 12 (id 12)" for error messages.
+std::string DescribeFrame(const Frame& frame);
+
+}  // namespace rayfusion
