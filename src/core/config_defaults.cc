@@ -111,21 +111,21 @@ void DeclareModel(Declarer& d) {
   d.Choice("model.pad_mode", "pad", "inputs whose size is not a multiple of 4: pad (replicate, output cropped back) or error",
            {"pad", "error"});
 
-  d.Ints("model.cost_volume.encoder_channels", {64, 96, 128}, "2D RGB-D encoder channels at 1/1, 1/2, 1/4 (CostDCNet)", 1, 4096);
+  d.Ints("model.cost_volume.encoder_channels", {32, 64, 128}, "2D RGB-D encoder channels at 1/1, 1/2, 1/4 (CostDCNet: 64, 96, 128; 32 at full resolution for CPU speed)", 1, 4096);
   d.Int("model.cost_volume.image_feature_channels", 16, "channels each encoder scale contributes to the feature volume", 1, 4096);
-  d.Ints("model.cost_volume.unet_channels", {32, 48, 64, 80}, "3D U-Net feature maps per level (CostDCNet f_maps)", 1, 4096);
+  d.Ints("model.cost_volume.unet_channels", {32, 48, 72, 96}, "3D U-Net feature maps per level (CostDCNet f_maps 32, 48, 64, 80; sized to the paper's 1.03 M base)", 1, 4096);
   d.Int("model.cost_volume.out_channels", 32, "C, channels of the cost volume (fusion works on C-channel tokens)", 1, 4096);
   d.Choice("model.cost_volume.sparse_downsample", "unshuffle",
            "bringing full-resolution occupancy/residual to 1/4: unshuffle (4x4 block -> 16 channels) or pool",
            {"unshuffle", "pool"});
 
   d.Int("model.fusion.heads", 4, "attention heads of ray self- and cross-attention", 1, 64);
-  d.Int("model.fusion.ffn_channels", 64, "hidden channels of the feed-forward after attention (0 = none)", 0, 4096);
+  d.Int("model.fusion.ffn_channels", 128, "hidden channels of the feed-forward after attention (0 = none)", 0, 4096);
   d.Int("model.fusion.conv_layers", 2, "3D conv layers applied to both volumes before attention", 0, 16);
   d.Real("model.fusion.dropout", 0.0, "attention dropout probability (training only)", 0.0, 1.0);
 
   d.Int("model.spn.iterations", 18, "NLSPN propagation iterations (paper/NLSPN: 18)", 0, 1000);
-  d.Int("model.spn.channels", 32, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);
+  d.Int("model.spn.channels", 52, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);
   d.Real("model.spn.gamma_init", 0.5, "TGASS normaliser gamma, initial value (learnable)", 1e-3, 100.0);
   d.Bool("model.spn.reset_sparse", true, "re-impose the sparse depth at its pixels after every iteration");
   d.Choice("model.spn.confidence", "max_prob", "confidence from P_t: max_prob (max_i P_i) or two_plane (mass on planes around D_t)",

@@ -1,0 +1,79 @@
+#include "models/cost_volume_builder.h"
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+
+namespace F = torch::nn::functional;
+
+CostVolumeOptions CostVolumeOptions::FromConfig(const Config& cfg) {
+  CostVolumeOptions o;
+  o.encoder_channels = cfg.GetIntList("model.cost_volume.encoder_channels");
+  o.image_feature_channels = cfg.GetInt("model.cost_volume.image_feature_channels");
+  o.unet_channels = cfg.GetIntList("model.cost_volume.unet_channels");
+  o.out_channels = cfg.GetInt("model.cost_volume.out_channels");
+  o.sparse_downsample = cfg.GetString("model.cost_volume.sparse_downsample");
+  RAYFUSION_CHECK(o.encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
+                  o.encoder_channels.size());
+  RAYFUSION_CHECK(!o.unet_channels.empty(), "model.cost_volume.unet_channels: need at least one level");
+  return o;
+}
+
+std::pair<torch::Tensor, torch::Tensor> SparseOccupancyResidual(const torch::Tensor& sparse_depth_m,
+                                                                const DepthPlanes& planes) {
+  RAYFUSION_CHECK(sparse_depth_m.dim() == 4 && sparse_depth_m.size(1) == 1,
+                  "sparse depth: expected B x 1 x H x W, got ", sparse_depth_m.sizes());
+  const int64_t D = planes.size();
+  const torch::Tensor valid = sparse_depth_m > 0;
+  const torch::Tensor coordinate = (sparse_depth_m - planes.depth_min_m()) / planes.step_m();
+  const torch::Tensor index = coordinate.round().clamp(0, static_cast<double>(D - 1));
+  const torch::Tensor residual = (coordinate - index).clamp(-0.5, 0.5);
+  const torch::Tensor plane_ids =
+      torch::arange(D, sparse_depth_m.options()).view({1, D, 1, 1});
+  const torch::Tensor occupancy = ((plane_ids == index) & valid).to(sparse_depth_m.scalar_type());
+  return {occupancy, occupancy * residual};
+}
+
+torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const DepthPlanes& planes,
+                                  const std::string& mode) {
+  RAYFUSION_CHECK(sparse_depth_m.size(2) % 4 == 0 && sparse_depth_m.size(3) % 4 == 0,
+                  "sparse volume: H and W must be multiples of 4, got ", sparse_depth_m.size(2), " x ",
+                  sparse_depth_m.size(3));
+  auto [occupancy, residual] = SparseOccupancyResidual(sparse_depth_m, planes);
+  const int64_t B = occupancy.size(0), D = occupancy.size(1);
+  const int64_t h = occupancy.size(2) / 4, w = occupancy.size(3) / 4;
+  if (mode == "pool") {
+    const torch::Tensor occ_max = F::max_pool2d(occupancy, F::MaxPool2dFuncOptions(4));
+    const torch::Tensor count = F::avg_pool2d(occupancy, F::AvgPool2dFuncOptions(4)) * 16.0;
+    const torch::Tensor res_mean = F::avg_pool2d(residual, F::AvgPool2dFuncOptions(4)) * 16.0 / count.clamp_min(1.0);
+    return torch::stack({occ_max, res_mean}, 1);  // B x 2 x D x h x w
+  }
+  RAYFUSION_CHECK(mode == "unshuffle", "model.cost_volume.sparse_downsample: unknown mode '", mode,
+                  "'; known: unshuffle, pool");
+  // pixel_unshuffle of B x D x H x W gives channel d*16 + k: per plane, the 16 pixels of the block.
+  auto per_plane = [&](const torch::Tensor& v) {
+    return torch::pixel_unshuffle(v, 4).view({B, D, 16, h, w}).permute({0, 2, 1, 3, 4});
+  };
+  return torch::cat({per_plane(occupancy), per_plane(residual)}, 1);  // B x 32 x D x h x w
+}
+
+CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, const DepthPlanes& planes)
+    : options_(options), planes_(planes) {
+  encoder = register_module("encoder", RgbdEncoder(4, options.encoder_channels, options.image_feature_channels));
+  unet = register_module("unet", UNet3d(options.SparseChannels() + encoder->out_channels(), options.unet_channels,
+                                        options.out_channels));
+}
+
+torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m) {
+  const torch::Tensor sparse_volume = SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample);
+  // The sparse depth enters the 2D encoder scaled to O(1) by d_max, beside the RGB.
+  const torch::Tensor encoder_input = torch::cat({rgb, sparse_depth_m / planes_.depth_max_m()}, 1);
+  const torch::Tensor image_features = encoder->forward(encoder_input);  // B x F x h x w
+  const int64_t D = planes_.size();
+  const torch::Tensor image_volume = image_features.unsqueeze(2).expand(
+      {image_features.size(0), image_features.size(1), D, image_features.size(2), image_features.size(3)});
+  return unet->forward(torch::cat({sparse_volume, image_volume}, 1));
+}
+
+}  // namespace rayfusion

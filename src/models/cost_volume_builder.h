@@ -1,0 +1,59 @@
+// C, the cost volume of one frame (paper; CostDCNet without its sparse 3D encoder):
+//   V_o, V_r  occupancy and residual of the sparse depth on the D planes at full resolution, brought to
+//             1/4 by per-plane pixel-unshuffle (4x4 block -> 16 channels, 32 in all) or pooling (2),
+//   V_i       multi-scale RGB(+sparse) features of a 2D residual encoder at 1/4, broadcast along D,
+//   V_t     = UNet3d([V_o, V_r, V_i])  : B x C x D x H/4 x W/4.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+#include <vector>
+
+#include "geometry/depth_planes.h"
+#include "models/rgbd_encoder.h"
+#include "models/unet3d.h"
+
+namespace rayfusion {
+
+class Config;
+
+struct CostVolumeOptions {
+  std::vector<int64_t> encoder_channels = {32, 64, 128};  // 2D stage widths at 1/1, 1/2, 1/4
+  int64_t image_feature_channels = 16;                    // per encoder scale
+  std::vector<int64_t> unet_channels = {32, 48, 72, 96};  // 3D U-Net feature maps per level
+  int64_t out_channels = 32;                              // C
+  std::string sparse_downsample = "unshuffle";            // unshuffle | pool
+  static CostVolumeOptions FromConfig(const Config& cfg);
+  // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
+  int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }
+};
+
+// Occupancy and residual of `sparse_depth_m` (B x 1 x H x W, 0 = none) on `planes`, at full resolution:
+// returns {V_o, V_r}, each B x D x H x W. A sample falls on plane round((d - d_min)/step) clamped to
+// [0, D-1] (plane 0 included, unlike CostDCNet); V_r = (d - d_i)/step clamped to [-0.5, 0.5].
+std::pair<torch::Tensor, torch::Tensor> SparseOccupancyResidual(const torch::Tensor& sparse_depth_m,
+                                                                const DepthPlanes& planes);
+
+// V_o, V_r at 1/4 resolution: B x SparseChannels() x D x H/4 x W/4 (H, W multiples of 4). unshuffle:
+// channel k of V_o (k < 16) is pixel (k / 4, k % 4) of the 4x4 block, then the same 16 for V_r; pool:
+// max of V_o and mean of V_r over the block's occupied pixels.
+torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const DepthPlanes& planes,
+                                  const std::string& mode);
+
+class CostVolumeBuilderImpl : public torch::nn::Module {
+ public:
+  CostVolumeBuilderImpl(const CostVolumeOptions& options, const DepthPlanes& planes);
+  // rgb B x 3 x H x W in [0, 1], sparse_depth_m B x 1 x H x W; H, W multiples of 4.
+  torch::Tensor forward(const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m);
+  const CostVolumeOptions& options() const { return options_; }
+
+ private:
+  CostVolumeOptions options_;
+  DepthPlanes planes_;
+  RgbdEncoder encoder{nullptr};
+  UNet3d unet{nullptr};
+};
+TORCH_MODULE(CostVolumeBuilder);
+
+}  // namespace rayfusion

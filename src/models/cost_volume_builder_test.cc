@@ -1,0 +1,55 @@
+#include "models/cost_volume_builder.h"
+
+#include <gtest/gtest.h>
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+namespace {
+
+TEST(SparseVolume, SampleLandsOnItsPlaneWithResidualIncludingPlaneZero) {
+  const DepthPlanes planes(0.0, 15.0, 16);  // step 1 m
+  torch::Tensor sparse = torch::zeros({1, 1, 8, 8});
+  sparse[0][0][1][2] = 3.25;  // plane 3, residual +0.25
+  sparse[0][0][5][6] = 0.2;   // plane 0 (kept, unlike CostDCNet), residual +0.2
+  sparse[0][0][7][7] = 40.0;  // beyond d_max: plane 15, residual clamped to 0.5
+  auto [occ, res] = SparseOccupancyResidual(sparse, planes);
+  EXPECT_EQ(occ.sum().item<float>(), 3.0f);
+  EXPECT_EQ(occ[0][3][1][2].item<float>(), 1.0f);
+  EXPECT_NEAR(res[0][3][1][2].item<float>(), 0.25f, 1e-6);
+  EXPECT_EQ(occ[0][0][5][6].item<float>(), 1.0f);
+  EXPECT_NEAR(res[0][0][5][6].item<float>(), 0.2f, 1e-6);
+  EXPECT_EQ(occ[0][15][7][7].item<float>(), 1.0f);
+  EXPECT_NEAR(res[0][15][7][7].item<float>(), 0.5f, 1e-6);
+}
+
+TEST(SparseVolume, UnshufflePutsEachBlockPixelInItsOwnChannel) {
+  const DepthPlanes planes(0.0, 15.0, 16);
+  torch::Tensor sparse = torch::zeros({1, 1, 8, 12});
+  sparse[0][0][5][6] = 7.0;  // block (1, 1), in-block pixel (1, 2) -> channel 1*4+2 = 6, plane 7
+  const torch::Tensor v = SparseVolumeQuarter(sparse, planes, "unshuffle");
+  ASSERT_EQ(v.sizes(), (std::vector<int64_t>{1, 32, 16, 2, 3}));
+  EXPECT_EQ(v.sum().item<float>(), 1.0f);
+  EXPECT_EQ(v[0][6][7][1][1].item<float>(), 1.0f);
+  const torch::Tensor p = SparseVolumeQuarter(sparse, planes, "pool");
+  ASSERT_EQ(p.sizes(), (std::vector<int64_t>{1, 2, 16, 2, 3}));
+  EXPECT_EQ(p[0][0][7][1][1].item<float>(), 1.0f);
+  EXPECT_THROW(SparseVolumeQuarter(torch::zeros({1, 1, 6, 8}), planes, "unshuffle"), Error);
+}
+
+TEST(CostVolumeBuilder, ShapesForBothSparseModes) {
+  const Config cfg = Config::Defaults();
+  const DepthPlanes planes = DepthPlanes::FromConfig(cfg);
+  for (const std::string mode : {"unshuffle", "pool"}) {
+    CostVolumeOptions options = CostVolumeOptions::FromConfig(cfg);
+    options.sparse_downsample = mode;
+    CostVolumeBuilder builder(options, planes);
+    const torch::Tensor v = builder->forward(torch::rand({2, 3, 32, 48}), torch::rand({2, 1, 32, 48}) * 5);
+    EXPECT_EQ(v.sizes(), (std::vector<int64_t>{2, options.out_channels, 16, 8, 12})) << mode;
+    EXPECT_TRUE(torch::isfinite(v).all().item<bool>());
+  }
+}
+
+}  // namespace
+}  // namespace rayfusion

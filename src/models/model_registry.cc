@@ -1,0 +1,49 @@
+#include "models/model_registry.h"
+
+#include <map>
+
+#include "core/config.h"
+#include "models/rayfusion_model.h"
+
+namespace rayfusion {
+
+namespace {
+Registry<DepthVideoModel>::Factory Variant(const std::string& name, FusionKind fusion, bool use_spn) {
+  return [name, fusion, use_spn](const Config& cfg) -> DepthVideoModel {
+    return std::make_shared<RayFusionModelImpl>(RayFusionModelOptions::FromConfig(cfg, name, fusion, use_spn));
+  };
+}
+}  // namespace
+
+const Registry<DepthVideoModel>& ModelRegistry() {
+  static const Registry<DepthVideoModel>* registry = [] {
+    auto* r = new Registry<DepthVideoModel>("model");
+    r->Add("rayfusion", "C -> ray fusion -> R -> NLSPN (the paper's full model, 1.15 M)",
+           Variant("rayfusion", FusionKind::kRay, true));
+    r->Add("rayfusion_no_spn", "C -> ray fusion -> R (1.11 M)", Variant("rayfusion_no_spn", FusionKind::kRay, false));
+    r->Add("rayfusion_single_view",
+           "the full model's parameters, self-attention only on every frame (the paper's 'S' rows)",
+           Variant("rayfusion_single_view", FusionKind::kRaySingleView, true));
+    r->Add("rayfusion_no_fusion", "C -> R, the ablation's base 'A' (1.03 M)",
+           Variant("rayfusion_no_fusion", FusionKind::kNone, false));
+    r->Add("rayfusion_convgru", "C -> 3D ConvGRU fusion (NeuralRecon style) -> R (1.09 M)",
+           Variant("rayfusion_convgru", FusionKind::kConvGru, false));
+    return r;
+  }();
+  return *registry;
+}
+
+DepthVideoModel BuildModel(const Config& cfg) { return ModelRegistry().Build(cfg.GetString("model.name"), cfg); }
+
+int64_t PaperParameterCount(const std::string& name) {
+  static const std::map<std::string, int64_t> kPaper = {{"rayfusion", 1150000},
+                                                        {"rayfusion_no_spn", 1110000},
+                                                        {"rayfusion_single_view", 1150000},
+                                                        {"rayfusion_no_fusion", 1030000},
+                                                        {"rayfusion_convgru", 1090000}};
+  auto it = kPaper.find(name);
+  RAYFUSION_CHECK(it != kPaper.end(), "no paper parameter count for model '", name, "'");
+  return it->second;
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,95 @@
+#include "models/nlspn.h"
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+
+namespace F = torch::nn::functional;
+using torch::indexing::Slice;
+
+NlspnOptions NlspnOptions::FromConfig(const Config& cfg) {
+  NlspnOptions o;
+  o.iterations = cfg.GetInt("model.spn.iterations");
+  o.channels = cfg.GetInt("model.spn.channels");
+  o.gamma_init = cfg.GetDouble("model.spn.gamma_init");
+  o.reset_sparse = cfg.GetBool("model.spn.reset_sparse");
+  o.confidence = cfg.GetString("model.spn.confidence");
+  return o;
+}
+
+torch::Tensor PlaneConfidence(const torch::Tensor& probabilities, const torch::Tensor& depth_m,
+                              const DepthPlanes& planes, const std::string& mode) {
+  if (mode == "max_prob") return std::get<0>(probabilities.max(1, /*keepdim=*/true));
+  RAYFUSION_CHECK(mode == "two_plane", "model.spn.confidence: unknown '", mode, "'; known: max_prob, two_plane");
+  const int64_t D = planes.size();
+  const torch::Tensor lower =
+      ((depth_m - planes.depth_min_m()) / planes.step_m()).floor().clamp(0, static_cast<double>(D - 2)).to(torch::kLong);
+  return probabilities.gather(1, lower) + probabilities.gather(1, lower + 1);
+}
+
+NLSPNImpl::NLSPNImpl(const NlspnOptions& options) : options_(options) {
+  const int64_t c = options.channels;
+  auto conv = [](int64_t in, int64_t out) {
+    return torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, 3).padding(1));
+  };
+  // Input: RGB, coarse depth, confidence, sparse depth.
+  conv1 = register_module("conv1", conv(6, c));
+  conv2 = register_module("conv2", conv(c, c));
+  conv_out = register_module("conv_out", conv(c, 24));
+  {
+    torch::NoGradGuard no_grad;
+    conv_out->weight.zero_();
+    conv_out->bias.zero_();
+  }
+  gamma = register_parameter("gamma", torch::full({1}, options.gamma_init));
+}
+
+torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tensor& confidence,
+                                 const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m) {
+  RAYFUSION_CHECK(depth_m.dim() == 4 && depth_m.size(1) == 1, "NLSPN: depth must be B x 1 x H x W, got ", depth_m.sizes());
+  const int64_t B = depth_m.size(0), H = depth_m.size(2), W = depth_m.size(3);
+  const auto opts = depth_m.options();
+  // The depth enters the convs in units of the sparse depth's scale-free form (relative to its mean).
+  const torch::Tensor scale = depth_m.mean({1, 2, 3}, true).clamp_min(1e-6).detach();
+  const torch::Tensor features = torch::cat({rgb, depth_m / scale, confidence, sparse_depth_m / scale}, 1);
+  const torch::Tensor out = conv_out->forward(torch::relu(conv2->forward(torch::relu(conv1->forward(features)))));
+  const torch::Tensor offsets = out.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
+  const torch::Tensor raw_affinity = out.index({Slice(), Slice(16, 24)});
+
+  // Sampling grid of the 8 neighbours at their offsets: B x 8H x W x 2 (x, y normalised, align_corners).
+  static const int kDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
+  static const int kDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
+  const torch::Tensor base_y = torch::tensor(std::vector<float>(kDy, kDy + 8), opts).view({1, 8, 1, 1});
+  const torch::Tensor base_x = torch::tensor(std::vector<float>(kDx, kDx + 8), opts).view({1, 8, 1, 1});
+  const torch::Tensor ys = torch::arange(H, opts).view({1, 1, H, 1});
+  const torch::Tensor xs = torch::arange(W, opts).view({1, 1, 1, W});
+  const torch::Tensor pos_y = ys + base_y + offsets.select(2, 0);  // B x 8 x H x W
+  const torch::Tensor pos_x = xs + base_x + offsets.select(2, 1);
+  const double sx = 2.0 / static_cast<double>(std::max<int64_t>(W - 1, 1));
+  const double sy = 2.0 / static_cast<double>(std::max<int64_t>(H - 1, 1));
+  const torch::Tensor grid = torch::stack({pos_x * sx - 1.0, pos_y * sy - 1.0}, -1).view({B, 8 * H, W, 2});
+  const auto sample_options =
+      F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true);
+  auto neighbours = [&](const torch::Tensor& image) {  // B x 1 x H x W -> B x 8 x H x W
+    return F::grid_sample(image, grid, sample_options).view({B, 8, H, W});
+  };
+
+  // TGASS.
+  torch::Tensor affinity = torch::tanh(raw_affinity) / (gamma * 8.0 + 1e-8);
+  affinity = affinity * neighbours(confidence);
+  const torch::Tensor abs_sum = affinity.abs().sum(1, true).clamp_min(1.0);
+  affinity = affinity / abs_sum;
+  const torch::Tensor centre = 1.0 - affinity.sum(1, true);
+  last_affinity_ = torch::cat({affinity, centre}, 1).detach();
+
+  torch::Tensor depth = depth_m;
+  const torch::Tensor fixed = sparse_depth_m > 0;
+  for (int64_t k = 0; k < options_.iterations; ++k) {
+    depth = centre * depth + (affinity * neighbours(depth)).sum(1, true);
+    if (options_.reset_sparse) depth = torch::where(fixed, sparse_depth_m, depth);
+  }
+  return depth;
+}
+
+}  // namespace rayfusion

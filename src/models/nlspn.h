@@ -1,0 +1,55 @@
+// H, NLSPN refinement (Park et al. 2020) without a custom op: shallow 2D convs estimate, per pixel, 8
+// affinities and 8 offsets (dy, dx) from the regular 3x3 grid; the last conv is zero-initialised so the
+// propagation starts as identity. TGASS normalisation: a_n = tanh(raw_n) / (gamma * 8) (gamma learnable),
+// scaled by the confidence at the neighbour, divided by max(1, sum |a_n|), centre = 1 - sum a_n. Each of
+// the `iterations` steps is depth <- centre * depth + sum_n a_n depth(p + grid_n + offset_n), the taps
+// read with bilinear grid_sample (zeros outside), which gives gradients to offsets, affinities and depth.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+
+#include "geometry/depth_planes.h"
+
+namespace rayfusion {
+
+class Config;
+
+struct NlspnOptions {
+  int64_t iterations = 18;           // propagation steps (NLSPN: 18)
+  int64_t channels = 40;             // width of the shallow 2D convs
+  double gamma_init = 0.5;           // TGASS gamma, initial value
+  bool reset_sparse = true;          // re-impose the sparse depth at its pixels after every step
+  std::string confidence = "max_prob";  // max_prob | two_plane
+  static NlspnOptions FromConfig(const Config& cfg);
+};
+
+// Confidence of the regressed depth from P_t (B x D x H x W): max_prob = max_i P_i; two_plane = the
+// mass on the two planes around depth_m (B x 1 x H x W). Returns B x 1 x H x W in [0, 1].
+torch::Tensor PlaneConfidence(const torch::Tensor& probabilities, const torch::Tensor& depth_m,
+                              const DepthPlanes& planes, const std::string& mode);
+
+class NLSPNImpl : public torch::nn::Module {
+ public:
+  explicit NLSPNImpl(const NlspnOptions& options);
+  // depth_m, confidence, sparse_depth_m: B x 1 x H x W; rgb B x 3 x H x W. Returns the refined depth.
+  torch::Tensor forward(const torch::Tensor& depth_m, const torch::Tensor& confidence, const torch::Tensor& rgb,
+                        const torch::Tensor& sparse_depth_m);
+  // The 8 neighbour weights and the centre weight of the last forward (for tests): B x 8 x H x W, B x 1 x H x W.
+  const torch::Tensor& last_affinity() const { return last_affinity_; }
+  const NlspnOptions& options() const { return options_; }
+  // The zero-initialised conv producing offsets and affinities (tests perturb it).
+  torch::nn::Conv2d& output_conv() { return conv_out; }
+
+ private:
+  NlspnOptions options_;
+  torch::nn::Conv2d conv1{nullptr};
+  torch::nn::Conv2d conv2{nullptr};
+  torch::nn::Conv2d conv_out{nullptr};  // 16 offset channels (dy, dx per neighbour) + 8 affinities
+  torch::Tensor gamma;
+  torch::Tensor last_affinity_;
+};
+TORCH_MODULE(NLSPN);
+
+}  // namespace rayfusion

@@ -1,0 +1,58 @@
+#include "models/nlspn.h"
+
+#include <gtest/gtest.h>
+
+namespace rayfusion {
+namespace {
+
+TEST(NLSPN, IdentityAtInitialisation) {
+  torch::manual_seed(5);
+  for (bool reset : {false, true}) {
+    NlspnOptions o;
+    o.reset_sparse = reset;
+    NLSPN spn(o);
+    const torch::Tensor depth = torch::rand({2, 1, 12, 17}) * 5 + 0.5;
+    torch::Tensor sparse = torch::zeros({2, 1, 12, 17});
+    sparse[0][0][3][4] = 1.25;
+    sparse[1][0][10][16] = 4.0;
+    const torch::Tensor out = spn->forward(depth, torch::rand({2, 1, 12, 17}), torch::rand({2, 3, 12, 17}), sparse);
+    const torch::Tensor free = sparse == 0;
+    EXPECT_EQ((out - depth).abs().masked_select(free).max().item<float>(), 0.0f) << reset;
+    if (reset) {
+      EXPECT_TRUE(out.masked_select(~free).equal(sparse.masked_select(~free)));
+    }
+    EXPECT_EQ(spn->last_affinity().index({torch::indexing::Slice(), 8}).min().item<float>(), 1.0f);
+  }
+}
+
+TEST(NLSPN, TrainedAffinitiesAreNormalisedAndSmoothDepth) {
+  torch::manual_seed(6);
+  NlspnOptions o;
+  o.reset_sparse = false;
+  NLSPN spn(o);
+  {
+    torch::NoGradGuard no_grad;
+    spn->output_conv()->weight.normal_(0.0, 0.5);
+  }
+  const torch::Tensor depth = torch::rand({1, 1, 16, 16}) * 4 + 1;
+  const torch::Tensor out = spn->forward(depth, torch::ones({1, 1, 16, 16}), torch::rand({1, 3, 16, 16}),
+                                         torch::zeros({1, 1, 16, 16}));
+  const torch::Tensor neighbours = spn->last_affinity().index({torch::indexing::Slice(), torch::indexing::Slice(0, 8)});
+  EXPECT_LE(neighbours.abs().sum(1).max().item<float>(), 1.0f + 1e-5);
+  EXPECT_TRUE(torch::isfinite(out).all().item<bool>());
+  EXPECT_GT((out - depth).abs().max().item<float>(), 1e-4);
+}
+
+TEST(PlaneConfidence, MaxProbAndTwoPlane) {
+  const DepthPlanes planes(0.0, 3.0, 4);  // step 1 m
+  torch::Tensor p = torch::zeros({1, 4, 1, 1});
+  p[0][1][0][0] = 0.6;
+  p[0][2][0][0] = 0.3;
+  p[0][3][0][0] = 0.1;
+  const torch::Tensor depth = torch::full({1, 1, 1, 1}, 1.6);
+  EXPECT_NEAR(PlaneConfidence(p, depth, planes, "max_prob").item<float>(), 0.6f, 1e-6);
+  EXPECT_NEAR(PlaneConfidence(p, depth, planes, "two_plane").item<float>(), 0.9f, 1e-6);
+}
+
+}  // namespace
+}  // namespace rayfusion

@@ -1,0 +1,85 @@
+#include "models/ray_fusion.h"
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+
+RayFusionOptions RayFusionOptions::FromConfig(const Config& cfg) {
+  RayFusionOptions o;
+  o.channels = cfg.GetInt("model.cost_volume.out_channels");
+  o.heads = cfg.GetInt("model.fusion.heads");
+  o.ffn_channels = cfg.GetInt("model.fusion.ffn_channels");
+  o.conv_layers = cfg.GetInt("model.fusion.conv_layers");
+  o.dropout = cfg.GetDouble("model.fusion.dropout");
+  RAYFUSION_CHECK(o.channels % o.heads == 0, "model.fusion.heads = ", o.heads,
+                  " must divide model.cost_volume.out_channels = ", o.channels);
+  return o;
+}
+
+RayFusionImpl::RayFusionImpl(const RayFusionOptions& options) : options_(options) {
+  const int64_t C = options.channels;
+  current_context = register_module("current_context", torch::nn::Sequential());
+  previous_context = register_module("previous_context", torch::nn::Sequential());
+  for (int64_t i = 0; i < options.conv_layers; ++i) {
+    current_context->push_back(Pseudo3dConv(C, C));
+    previous_context->push_back(Pseudo3dConv(C, C));
+  }
+  self_attention = register_module("self_attention", RayAttention(C, options.heads, options.dropout));
+  previous_self_attention =
+      register_module("previous_self_attention", RayAttention(C, options.heads, options.dropout));
+  cross_attention = register_module("cross_attention", RayAttention(C, options.heads, options.dropout));
+  norm_self = register_module("norm_self", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
+  norm_previous = register_module("norm_previous", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
+  norm_cross = register_module("norm_cross", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
+  if (options.ffn_channels > 0) {
+    ffn1 = register_module("ffn1", torch::nn::Linear(C, options.ffn_channels));
+    ffn2 = register_module("ffn2", torch::nn::Linear(options.ffn_channels, C));
+    norm_ffn = register_module("norm_ffn", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
+  }
+}
+
+torch::Tensor RayFusionImpl::FuseRays(const torch::Tensor& current_rays, const torch::Tensor& previous_rays,
+                                      const torch::Tensor& key_mask) {
+  const int64_t D = current_rays.size(1), C = current_rays.size(2);
+  const torch::Tensor pe = PlanePositionalEncoding(D, C, current_rays.options()).unsqueeze(0);  // 1 x D x C
+  const torch::Tensor cur = current_rays + pe;
+  torch::Tensor fused = norm_self->forward(cur + self_attention->forward(cur, cur, cur));
+  if (previous_rays.defined()) {
+    const torch::Tensor prev = previous_rays + pe;
+    const torch::Tensor sa_prev = norm_previous->forward(prev + previous_self_attention->forward(prev, prev, prev));
+    torch::Tensor ray_has_previous;  // N x 1 x 1 bool
+    torch::Tensor keys = key_mask;
+    if (key_mask.defined()) {
+      ray_has_previous = key_mask.any(1).view({-1, 1, 1});
+      // Rays without any valid key attend to all keys (no NaN) and are replaced by SA_t below.
+      keys = key_mask | ray_has_previous.view({-1, 1}).logical_not();
+    }
+    torch::Tensor ca = norm_cross->forward(fused + cross_attention->forward(fused, sa_prev, sa_prev, keys));
+    fused = ray_has_previous.defined() ? torch::where(ray_has_previous, ca, fused) : ca;
+  }
+  if (!ffn1.is_empty()) {
+    fused = norm_ffn->forward(fused + ffn2->forward(torch::elu(ffn1->forward(fused))));
+  }
+  return fused;
+}
+
+torch::Tensor RayFusionImpl::forward(const torch::Tensor& current, const torch::Tensor& aligned_previous,
+                                     const torch::Tensor& previous_mask) {
+  RAYFUSION_CHECK(current.dim() == 5 && current.size(1) == options_.channels, "ray fusion: expected B x ",
+                  options_.channels, " x D x h x w, got ", current.sizes());
+  const int64_t B = current.size(0), h = current.size(3), w = current.size(4);
+  const torch::Tensor cur = current_context->is_empty() ? current : current_context->forward(current);
+  torch::Tensor previous_rays, key_mask;
+  if (aligned_previous.defined()) {
+    RAYFUSION_CHECK(aligned_previous.sizes() == current.sizes(), "ray fusion: previous volume ",
+                    aligned_previous.sizes(), " does not match the current ", current.sizes());
+    const torch::Tensor prev =
+        previous_context->is_empty() ? aligned_previous : previous_context->forward(aligned_previous);
+    previous_rays = VolumeToRays(prev);
+    if (previous_mask.defined()) key_mask = VolumeToRays(previous_mask).squeeze(2) > 0.5;  // N x D
+  }
+  return RaysToVolume(FuseRays(VolumeToRays(cur), previous_rays, key_mask), B, h, w);
+}
+
+}  // namespace rayfusion

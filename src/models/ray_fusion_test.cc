@@ -1,0 +1,91 @@
+#include "models/ray_fusion.h"
+
+#include <gtest/gtest.h>
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+namespace {
+
+using torch::indexing::Slice;
+
+TEST(RayAttention, ScoresAreRaysTimesHeadsTimesDSquared) {
+  RayAttention attention(32, 4, 0.0);
+  EXPECT_EQ(attention->ScoreBytes(12288, 16), 12288LL * 4 * 16 * 16 * 4);
+  EXPECT_THROW(RayAttention(32, 5, 0.0), Error);
+}
+
+TEST(RayAttention, MaskedKeysAreIgnored) {
+  torch::manual_seed(1);
+  RayAttention attention(8, 2, 0.0);
+  const torch::Tensor q = torch::randn({3, 5, 8});
+  torch::Tensor kv = torch::randn({3, 5, 8});
+  torch::Tensor mask = torch::ones({3, 5}, torch::kBool);
+  mask.index_put_({Slice(), 4}, false);
+  const torch::Tensor before = attention->forward(q, kv, kv, mask);
+  kv.index_put_({Slice(), 4}, torch::randn({3, 8}) * 100);
+  const torch::Tensor after = attention->forward(q, kv, kv, mask);
+  EXPECT_LT((before - after).abs().max().item<float>(), 1e-5);
+}
+
+TEST(RayFusion, RaysDoNotLeakIntoEachOther) {
+  torch::manual_seed(2);
+  RayFusionOptions o;
+  RayFusion fusion(o);
+  fusion->eval();
+  const int64_t N = 20, D = 16, C = o.channels;
+  torch::Tensor cur = torch::randn({N, D, C}), prev = torch::randn({N, D, C});
+  const torch::Tensor mask = torch::rand({N, D}) > 0.3;
+  const torch::Tensor base = fusion->FuseRays(cur, prev, mask);
+  cur.index_put_({7}, torch::randn({D, C}));
+  prev.index_put_({7}, torch::randn({D, C}));
+  const torch::Tensor changed = fusion->FuseRays(cur, prev, mask);
+  torch::Tensor diff = (changed - base).abs().amax({1, 2});
+  EXPECT_GT(diff[7].item<float>(), 1e-3);
+  diff.index_put_({7}, 0.0);
+  EXPECT_EQ(diff.max().item<float>(), 0.0f);
+}
+
+TEST(RayFusion, AfterTheContextConvsOnlyRaysInTheReceptiveFieldChange) {
+  torch::manual_seed(3);
+  RayFusionOptions o;  // 2 pseudo-3D convs with 3x3 spatial kernels: receptive radius 2 pixels
+  RayFusion fusion(o);
+  fusion->eval();
+  const int64_t h = 9, w = 11;
+  torch::Tensor cur = torch::randn({1, o.channels, 16, h, w});
+  torch::Tensor prev = torch::randn({1, o.channels, 16, h, w});
+  const torch::Tensor mask = torch::ones({1, 1, 16, h, w});
+  const torch::Tensor base = fusion->forward(cur, prev, mask);
+  cur.index_put_({0, Slice(), Slice(), 4, 5}, torch::randn({o.channels, 16}));
+  const torch::Tensor changed = fusion->forward(cur, prev, mask);
+  const torch::Tensor diff = (changed - base).abs().amax({0, 1, 2});  // h x w
+  for (int64_t y = 0; y < h; ++y) {
+    for (int64_t x = 0; x < w; ++x) {
+      const bool inside = std::abs(y - 4) <= 2 && std::abs(x - 5) <= 2;
+      if (!inside) {
+        EXPECT_EQ(diff[y][x].item<float>(), 0.0f) << y << "," << x;
+      }
+    }
+  }
+  EXPECT_GT(diff[4][5].item<float>(), 1e-3);
+}
+
+TEST(RayFusion, RaysWithoutValidPreviousVoxelsTakeTheSingleViewPath) {
+  torch::manual_seed(4);
+  RayFusionOptions o;
+  RayFusion fusion(o);
+  fusion->eval();
+  const torch::Tensor cur = torch::randn({1, o.channels, 16, 4, 5});
+  const torch::Tensor prev = torch::randn({1, o.channels, 16, 4, 5});
+  torch::Tensor mask = torch::ones({1, 1, 16, 4, 5});
+  mask.index_put_({0, 0, Slice(), 1, 2}, 0.0);
+  const torch::Tensor single = fusion->forward(cur);
+  const torch::Tensor fused = fusion->forward(cur, prev, mask);
+  EXPECT_LT((fused.index({0, Slice(), Slice(), 1, 2}) - single.index({0, Slice(), Slice(), 1, 2})).abs().max().item<float>(),
+            1e-5);
+  EXPECT_GT((fused - single).abs().max().item<float>(), 1e-3);
+}
+
+}  // namespace
+}  // namespace rayfusion

@@ -1,0 +1,146 @@
+#include "models/rayfusion_model.h"
+
+#include "core/config.h"
+#include "core/error.h"
+#include "models/volume_alignment.h"
+
+namespace rayfusion {
+
+namespace F = torch::nn::functional;
+using torch::indexing::Slice;
+
+RayFusionModelOptions RayFusionModelOptions::FromConfig(const Config& cfg, const std::string& name,
+                                                        FusionKind fusion, bool use_spn) {
+  RayFusionModelOptions o;
+  o.name = name;
+  o.depth_min_m = cfg.GetDouble("model.depth_min_m");
+  o.depth_max_m = cfg.GetDouble("model.depth_max_m");
+  o.num_planes = cfg.GetInt("model.num_planes");
+  o.pad_mode = cfg.GetString("model.pad_mode");
+  o.fusion = fusion;
+  o.use_spn = use_spn;
+  o.cost_volume = CostVolumeOptions::FromConfig(cfg);
+  o.ray_fusion = RayFusionOptions::FromConfig(cfg);
+  o.spn = NlspnOptions::FromConfig(cfg);
+  return o;
+}
+
+RayFusionModelImpl::RayFusionModelImpl(const RayFusionModelOptions& options)
+    : options_(options), planes_(options.depth_min_m, options.depth_max_m, options.num_planes) {
+  cost_volume = register_module("cost_volume", CostVolumeBuilder(options.cost_volume, planes_));
+  if (options.fusion == FusionKind::kRay || options.fusion == FusionKind::kRaySingleView) {
+    fusion = register_module("fusion", RayFusion(options.ray_fusion));
+  } else if (options.fusion == FusionKind::kConvGru) {
+    conv_gru = register_module("fusion", ConvGruFusion(options.cost_volume.out_channels));
+  }
+  regression = register_module("regression", DepthRegression(options.cost_volume.out_channels, planes_));
+  if (options.use_spn) spn = register_module("refinement", NLSPN(options.spn));
+}
+
+std::map<std::string, int64_t> RayFusionModelImpl::ParameterCounts() const {
+  auto count = [](const torch::nn::Module* m) {
+    int64_t n = 0;
+    if (m)
+      for (const auto& p : m->parameters()) n += p.numel();
+    return n;
+  };
+  std::map<std::string, int64_t> counts;
+  counts["cost_volume"] = count(cost_volume.get());
+  counts["fusion"] = !fusion.is_empty() ? count(fusion.get()) : (!conv_gru.is_empty() ? count(conv_gru.get()) : 0);
+  counts["regression"] = count(regression.get());
+  counts["refinement"] = spn.is_empty() ? 0 : count(spn.get());
+  int64_t total = 0;
+  for (const auto& p : parameters()) total += p.numel();
+  counts["total"] = total;
+  return counts;
+}
+
+void RayFusionModelImpl::CheckInput(const StepInput& in) const {
+  auto check = [](const torch::Tensor& t, const char* name) {
+    RAYFUSION_CHECK(t.defined(), "model input '", name, "' is undefined");
+    RAYFUSION_CHECK(t.is_floating_point(), "model input '", name, "' must be floating point, got ", t.scalar_type());
+  };
+  check(in.rgb, "rgb");
+  check(in.sparse_depth_m, "sparse_depth_m");
+  check(in.K, "K");
+  check(in.cam_to_world, "cam_to_world");
+  RAYFUSION_CHECK(in.rgb.dim() == 4 && in.rgb.size(1) == 3, "model input 'rgb' must be B x 3 x H x W, got ", in.rgb.sizes());
+  const int64_t B = in.rgb.size(0), H = in.rgb.size(2), W = in.rgb.size(3);
+  RAYFUSION_CHECK(B > 0 && H >= 4 && W >= 4, "model input 'rgb': need B >= 1 and H, W >= 4, got ", in.rgb.sizes());
+  RAYFUSION_CHECK(in.sparse_depth_m.dim() == 4 && in.sparse_depth_m.size(0) == B && in.sparse_depth_m.size(1) == 1 &&
+                      in.sparse_depth_m.size(2) == H && in.sparse_depth_m.size(3) == W,
+                  "model input 'sparse_depth_m' must be ", B, " x 1 x ", H, " x ", W, ", got ", in.sparse_depth_m.sizes());
+  RAYFUSION_CHECK(in.K.dim() == 3 && in.K.size(0) == B && in.K.size(1) == 3 && in.K.size(2) == 3,
+                  "model input 'K' must be ", B, " x 3 x 3, got ", in.K.sizes());
+  RAYFUSION_CHECK(in.cam_to_world.dim() == 3 && in.cam_to_world.size(0) == B && in.cam_to_world.size(1) == 4 &&
+                      in.cam_to_world.size(2) == 4,
+                  "model input 'cam_to_world' must be ", B, " x 4 x 4, got ", in.cam_to_world.sizes());
+  const auto device = in.rgb.device();
+  for (const torch::Tensor* t : {&in.sparse_depth_m, &in.K, &in.cam_to_world})
+    RAYFUSION_CHECK(t->device() == device, "model inputs live on different devices (", device, " and ", t->device(), ")");
+}
+
+torch::Tensor RayFusionModelImpl::Fuse(const torch::Tensor& volume, const StepInput& input,
+                                       const torch::Tensor& K_quarter, const FusionState& previous) {
+  if (options_.fusion == FusionKind::kNone) return volume;
+  const bool use_previous = previous.defined() && options_.fusion != FusionKind::kRaySingleView;
+  torch::Tensor aligned, mask;
+  if (use_previous) {
+    RAYFUSION_CHECK(previous.volume.sizes() == volume.sizes(), "fusion state: volume ", previous.volume.sizes(),
+                    " does not match this frame's ", volume.sizes(), " (same batch and image size needed)");
+    RAYFUSION_CHECK(previous.cam_to_world.defined(), "fusion state: volume without cam_to_world");
+    const AlignedVolume a = AlignVolume(previous.volume, previous.cam_to_world.to(volume.options()),
+                                        input.cam_to_world.to(volume.options()), K_quarter, planes_);
+    aligned = a.volume;
+    mask = a.mask;
+    if (previous.valid.defined()) {
+      const torch::Tensor sample_valid = previous.valid.to(volume.device()).to(volume.scalar_type()).view({-1, 1, 1, 1, 1});
+      mask = mask * sample_valid;
+      aligned = aligned * sample_valid;
+    }
+  }
+  if (options_.fusion == FusionKind::kConvGru) return conv_gru->forward(volume, aligned);
+  return fusion->forward(volume, aligned, mask);
+}
+
+StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionState& previous) {
+  CheckInput(raw_input);
+  const int64_t H = raw_input.rgb.size(2), W = raw_input.rgb.size(3);
+  const int64_t pad_h = (4 - H % 4) % 4, pad_w = (4 - W % 4) % 4;
+  StepInput input = raw_input;
+  if (pad_h || pad_w) {
+    RAYFUSION_CHECK(options_.pad_mode == "pad", "model input of ", H, " x ", W,
+                    " pixels: height and width must be multiples of 4 (model.pad_mode=error); use model.pad_mode=pad");
+    // Right/bottom padding keeps pixel (u, v) where it was, so K stays valid.
+    input.rgb = F::pad(raw_input.rgb, F::PadFuncOptions({0, pad_w, 0, pad_h}).mode(torch::kReplicate));
+    input.sparse_depth_m = F::pad(raw_input.sparse_depth_m, F::PadFuncOptions({0, pad_w, 0, pad_h}));
+  }
+  const auto options = input.rgb.options();
+  input.K = input.K.to(options);
+  input.cam_to_world = input.cam_to_world.to(options);
+  input.sparse_depth_m = input.sparse_depth_m.to(options);
+
+  const torch::Tensor volume = cost_volume->forward(input.rgb, input.sparse_depth_m);
+  const torch::Tensor fused = Fuse(volume, input, QuarterIntrinsics(input.K), previous);
+  const DepthRegressionImpl::Output regressed = regression->forward(fused);
+
+  StepOutput out;
+  out.coarse_depth_m = regressed.depth_m;
+  out.probabilities = regressed.probabilities;
+  out.confidence = PlaneConfidence(regressed.probabilities, regressed.depth_m, planes_, options_.spn.confidence);
+  out.depth_m = !spn.is_empty() ? spn->forward(regressed.depth_m, out.confidence, input.rgb, input.sparse_depth_m)
+                    : regressed.depth_m;
+  if (pad_h || pad_w) {
+    auto crop = [&](const torch::Tensor& t) { return t.index({Slice(), Slice(), Slice(0, H), Slice(0, W)}); };
+    out.depth_m = crop(out.depth_m);
+    out.coarse_depth_m = crop(out.coarse_depth_m);
+    out.probabilities = crop(out.probabilities);
+    out.confidence = crop(out.confidence);
+  }
+  out.state.volume = fused;
+  out.state.cam_to_world = input.cam_to_world;
+  out.state.valid = torch::ones({input.rgb.size(0)}, options.dtype(torch::kBool));
+  return out;
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,61 @@
+#include "models/rgbd_encoder.h"
+
+#include "core/error.h"
+
+namespace rayfusion {
+
+namespace F = torch::nn::functional;
+
+namespace {
+torch::nn::Conv2d Conv(int64_t in, int64_t out, int64_t kernel, int64_t stride, bool bias) {
+  return torch::nn::Conv2d(
+      torch::nn::Conv2dOptions(in, out, kernel).stride(stride).padding(kernel / 2).bias(bias));
+}
+}  // namespace
+
+BasicBlock2dImpl::BasicBlock2dImpl(int64_t in_channels, int64_t out_channels, int64_t stride) {
+  conv1 = register_module("conv1", Conv(in_channels, out_channels, 3, stride, false));
+  bn1 = register_module("bn1", torch::nn::BatchNorm2d(out_channels));
+  conv2 = register_module("conv2", Conv(out_channels, out_channels, 3, 1, false));
+  bn2 = register_module("bn2", torch::nn::BatchNorm2d(out_channels));
+  if (stride != 1 || in_channels != out_channels) {
+    downsample = register_module(
+        "downsample", torch::nn::Sequential(Conv(in_channels, out_channels, 1, stride, false),
+                                            torch::nn::BatchNorm2d(out_channels)));
+  }
+}
+
+torch::Tensor BasicBlock2dImpl::forward(const torch::Tensor& x) {
+  torch::Tensor y = bn1->forward(conv1->forward(x)).relu_();
+  y = bn2->forward(conv2->forward(y));
+  y += downsample.is_empty() ? x : downsample->forward(x);
+  return y.relu_();
+}
+
+RgbdEncoderImpl::RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>& channels,
+                                 int64_t feature_channels)
+    : feature_channels_(feature_channels) {
+  RAYFUSION_CHECK(channels.size() == 3, "model.cost_volume.encoder_channels: need 3 stage widths (1/1, 1/2, 1/4), got ",
+                  channels.size());
+  conv1 = register_module("conv1", Conv(in_channels, channels[0], 3, 1, false));
+  bn1 = register_module("bn1", torch::nn::BatchNorm2d(channels[0]));
+  layer1 = register_module("layer1", BasicBlock2d(channels[0], channels[0], 1));
+  layer2 = register_module("layer2", BasicBlock2d(channels[0], channels[1], 2));
+  layer3 = register_module("layer3", BasicBlock2d(channels[1], channels[2], 2));
+  head1 = register_module("head1", Conv(channels[0], feature_channels, 1, 1, true));
+  head2 = register_module("head2", Conv(channels[1], feature_channels, 1, 1, true));
+  head3 = register_module("head3", Conv(channels[2], feature_channels, 1, 1, true));
+}
+
+torch::Tensor RgbdEncoderImpl::forward(const torch::Tensor& x) {
+  const torch::Tensor f1 = layer1->forward(bn1->forward(conv1->forward(x)).relu_());
+  const torch::Tensor f2 = layer2->forward(f1);
+  const torch::Tensor f4 = layer3->forward(f2);
+  // Pool before the (linear) 1x1 heads: the same result as pooling after, at 1/16 of the cost.
+  const torch::Tensor s1 = head1->forward(F::avg_pool2d(f1, F::AvgPool2dFuncOptions(4)));
+  const torch::Tensor s2 = head2->forward(F::avg_pool2d(f2, F::AvgPool2dFuncOptions(2)));
+  const torch::Tensor s4 = head3->forward(f4);
+  return torch::cat({s1, s2, s4}, 1);
+}
+
+}  // namespace rayfusion
