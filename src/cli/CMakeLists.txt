@@ -1,6 +1,6 @@
 rayfusion_add_library(rayfusion_cli
   SRCS command.cc info_command.cc info_extensions.cc
-  DEPS rayfusion_geometry)
+  DEPS rayfusion_geometry rayfusion_models)
 if(TARGET CLI11::CLI11)
   target_link_libraries(rayfusion_cli PUBLIC CLI11::CLI11)
 endif()
