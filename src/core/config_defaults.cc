@@ -47,17 +47,23 @@ void DeclareSystem(Declarer& d) {
 void DeclareData(Declarer& d) {
   d.Str("data.name", "scannet", "dataset reader from the dataset registry: scannet | void | kitti | folder");
   d.Str("data.root", "data/synthetic", "dataset root folder (relative paths are relative to the working directory)");
-  d.Str("data.train_split", "train", "training split: scannet split file (e.g. scannetv2_train.txt) or 'train'; void/kitti: 'train'");
+  d.Str("data.train_split", "train",
+        "training split: scannet: split file under data.root (e.g. scannetv2_train.txt; absent = every scene, with "
+        "a warning); void: train | test; kitti: a folder under data.root (train | val); folder: not used");
   d.Str("data.val_split", "val", "validation split (same conventions as train_split)");
   d.Str("data.test_split", "test", "evaluation split (same conventions as train_split)");
   d.Int("data.frame_step", 1, "use every n-th frame of a recording (frames)", 1, 1000);
   d.Int("data.max_frames_per_sequence", 0, "cap on frames read per sequence (0 = all)", 0, kBig);
   d.Int("data.max_sequences", 0, "cap on sequences read per split (0 = all)", 0, kBig);
-  d.Choice("data.bad_frame_policy", "skip", "a frame with an unreadable file or invalid pose: skip (logged and counted) or error",
+  d.Choice("data.bad_frame_policy", "skip",
+           "a frame whose pose is invalid (NaN/inf, non-rigid; ScanNet has such frames): skip (logged, counted in the "
+           "reader's notes) or error; missing, truncated or corrupt files are always errors naming the file",
            {"skip", "error"});
 
   d.Int("data.void.density", 1500, "VOID variant: number of sparse points (150 | 500 | 1500)", 150, 1500);
-  d.Str("data.kitti.raw_root", "", "KITTI raw root (date folders with colour, oxts, calibration); empty = <data.root>/raw");
+  d.Str("data.kitti.raw_root", "",
+        "KITTI raw root (date folders with colour, oxts, calibration); empty = <data.root>/raw, or <data.root> "
+        "itself when it holds the date folders");
   d.Strs("data.kitti.cameras", {"image_02", "image_03"}, "KITTI cameras to read (image_02 = left colour, image_03 = right)");
   d.Real("data.folder.sparse_scale", 1000.0, "folder reader: sparse png value per metre (1000 = mm, 256 = KITTI/VOID)", 1e-6, kBig);
   d.Real("data.folder.gt_scale", 1000.0, "folder reader: ground-truth png value per metre", 1e-6, kBig);

@@ -1,3 +1,5 @@
 # Readers and the dataset registry (sources relative to src/data).
-list(APPEND RAYFUSION_DATA_READER_SRCS sequence_dataset.cc)
-list(APPEND RAYFUSION_DATA_TESTS)
+list(APPEND RAYFUSION_DATA_READER_SRCS sequence_dataset.cc reader_io.cc scannet_reader.cc void_reader.cc
+     kitti_reader.cc folder_reader.cc)
+list(APPEND RAYFUSION_DATA_TESTS reader_io_test scannet_reader_test void_reader_test kitti_reader_test
+     folder_reader_test)

@@ -1,6 +1,10 @@
 #include "data/sequence_dataset.h"
 
 #include "core/config.h"
+#include "data/folder_reader.h"
+#include "data/kitti_reader.h"
+#include "data/scannet_reader.h"
+#include "data/void_reader.h"
 
 namespace rayfusion {
 
@@ -23,6 +27,22 @@ const Registry<std::unique_ptr<SequenceDataset>, Split>& DatasetRegistry() {
   static const auto* registry = [] {
     auto* r = new Registry<std::unique_ptr<SequenceDataset>, Split>("dataset");
     // Built-in readers are added here, explicitly (see readers.cmake).
+    r->Add("scannet", "ScanNetV2 export (scans/<scene>/{color,depth,pose,intrinsic}); also the synthetic data",
+           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
+             return std::make_unique<ScanNetReader>(cfg, split);
+           });
+    r->Add("void", "VOID void_<N> list files (data.void.density)",
+           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
+             return std::make_unique<VoidReader>(cfg, split);
+           });
+    r->Add("kitti", "KITTI depth completion + raw colour, calibration and OXTS poses",
+           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
+             return std::make_unique<KittiReader>(cfg, split);
+           });
+    r->Add("folder", "a user's recording: K.txt, rgb/, sparse/, optional gt/ and poses",
+           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
+             return std::make_unique<FolderReader>(cfg, split);
+           });
     return r;
   }();
   return *registry;

@@ -29,9 +29,10 @@ class SequenceDataset {
   virtual int64_t NumSequences() const = 0;
   virtual const SequenceInfo& Sequence(int64_t sequence) const = 0;
   // Reads frame `frame` (0-based) of sequence `sequence`. Thread-safe (loader threads call it
-  // concurrently). The sparse depth is the dataset's own (empty CV_32F zeros where it has none);
-  // sparse input policies are applied on top by SparseSampler. Throws rayfusion::Error naming the
-  // file on bad input.
+  // concurrently). The sparse depth is the dataset's own; a reader may return an all-zero CV_32F map of
+  // the frame's size (ScanNet has no sparse input), so consumers must not assume samples: the sparse
+  // input policies (SparseSampler) are applied on top. Throws rayfusion::Error naming the file on bad
+  // input (missing, truncated or corrupt image, wrong depth type or size).
   virtual Frame LoadFrame(int64_t sequence, int64_t frame) const = 0;
   // Human-readable notes gathered while indexing (e.g. "skipped 3 frames with invalid poses").
   virtual std::vector<std::string> Notes() const { return {}; }

@@ -1,0 +1,199 @@
+#include "data/folder_reader.h"
+
+#include <spdlog/spdlog.h>
+
+#include <cstdlib>
+#include <sstream>
+
+#include "core/config.h"
+#include "core/error.h"
+#include "core/file_util.h"
+#include "data/reader_io.h"
+
+namespace rayfusion {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// One entry of poses.txt, kept as numbers until the frame is selected (an invalid one may be skipped).
+struct PoseEntry {
+  std::vector<double> values;
+  std::string source;  // "poses.txt entry k"
+};
+
+std::vector<double> ParseNumbers(const std::string& line, const std::string& source) {
+  std::istringstream in(line);
+  std::vector<double> out;
+  std::string token;
+  while (in >> token) {
+    char* end = nullptr;
+    const double v = std::strtod(token.c_str(), &end);
+    RAYFUSION_CHECK(end == token.c_str() + token.size(), source, ": '", token, "' is not a number");
+    out.push_back(v);
+  }
+  return out;
+}
+
+// Why `entry` is not a valid pose in `format` ("matrix" or "tum"), or empty; sets *pose when valid.
+std::string PoseFromEntry(const PoseEntry& entry, const std::string& format, Pose* pose) {
+  const std::vector<double>& v = entry.values;
+  if (format == "tum") {
+    try {
+      *pose = Pose::FromQuaternion(v[4], v[5], v[6], v[7], cv::Vec3d(v[1], v[2], v[3]), entry.source);
+    } catch (const Error& e) {
+      return StrCat(entry.source, ": invalid TUM pose: ", e.what());
+    }
+    return std::string();
+  }
+  std::string why;
+  if (!Pose::IsValidMatrix(v, 1e-3, &why)) return StrCat(entry.source, ": invalid pose: ", why);
+  *pose = Pose::FromNumbers(v, entry.source);
+  return std::string();
+}
+
+std::string FolderName(const fs::path& dir) {
+  const fs::path normal = dir.lexically_normal();
+  std::string name = normal.filename().string();
+  if (name.empty() || name == ".") name = normal.parent_path().filename().string();
+  if (name.empty() || name == ".") name = fs::absolute(dir).lexically_normal().filename().string();
+  return name.empty() ? "recording" : name;
+}
+
+}  // namespace
+
+FolderReader::FolderReader(const Config& cfg, Split split) {
+  const ReaderOptions opt = ReaderOptions::FromConfig(cfg, split);
+  sparse_units_per_metre_ = cfg.GetDouble("data.folder.sparse_scale");
+  gt_units_per_metre_ = cfg.GetDouble("data.folder.gt_scale");
+  pose_format_ = cfg.GetString("data.folder.pose_format");
+  RAYFUSION_CHECK(fs::is_directory(opt.root), opt.root.string(), ": recording folder does not exist (data.root)");
+
+  std::vector<fs::path> dirs;
+  if (fs::is_regular_file(opt.root / "K.txt")) {
+    dirs.push_back(opt.root);
+  } else {
+    for (const fs::path& d : ListDirectories(opt.root))
+      if (fs::is_regular_file(d / "K.txt")) dirs.push_back(d);
+    RAYFUSION_CHECK(!dirs.empty(), (opt.root / "K.txt").string(),
+                    ": missing (nor does any sub-folder have a K.txt); a recording folder needs K.txt, the 3x3 "
+                    "intrinsics in pixels at the rgb resolution: intrinsics are never guessed");
+  }
+  if (opt.max_sequences > 0 && static_cast<int64_t>(dirs.size()) > opt.max_sequences)
+    dirs.resize(static_cast<size_t>(opt.max_sequences));
+  for (const fs::path& d : dirs) IndexSequence(d, opt);
+  RAYFUSION_CHECK(!sequences_.empty(), opt.root.string(), ": no recording with usable frames");
+}
+
+void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) {
+  FolderSequence seq;
+  seq.dir = dir;
+  seq.info.id = FolderName(dir);
+  const fs::path K_path = dir / "K.txt";
+  seq.K = Intrinsics::FromNumbers(ReadNumbers(K_path, 9), K_path.string());
+  const std::vector<fs::path> rgb = ListFiles(dir / "rgb", {".png", ".jpg", ".jpeg"});
+  RAYFUSION_CHECK(!rgb.empty(), (dir / "rgb").string(), ": no png or jpg images");
+  RAYFUSION_CHECK(fs::is_directory(dir / "sparse"), (dir / "sparse").string(),
+                  ": folder does not exist (sparse/<stem>.png, value / data.folder.sparse_scale = metres)");
+  seq.has_gt = fs::is_directory(dir / "gt");
+  for (size_t i = 1; i < rgb.size(); ++i)
+    RAYFUSION_CHECK(rgb[i].stem() != rgb[i - 1].stem(), rgb[i].string(), " and ", rgb[i - 1].string(),
+                    " have the same stem: frames are paired by stem, keep one");
+
+  // Poses: poses.txt, else poses/<stem>.txt, else none.
+  const fs::path poses_txt = dir / "poses.txt";
+  const fs::path poses_dir = dir / "poses";
+  std::vector<PoseEntry> entries;
+  std::string format = pose_format_;
+  if (fs::is_regular_file(poses_txt)) {
+    seq.has_poses = true;
+    const std::vector<std::string> lines = ReadLines(poses_txt);
+    for (size_t k = 0; k < lines.size(); ++k) {
+      const std::string source = StrCat(poses_txt.string(), " entry ", k + 1);
+      entries.push_back(PoseEntry{ParseNumbers(lines[k], source), source});
+    }
+    RAYFUSION_CHECK(entries.size() == rgb.size(), poses_txt.string(), " holds ", entries.size(), " poses but ",
+                    (dir / "rgb").string(), " holds ", rgb.size(), " frames: one pose per frame, in frame order");
+    if (format == "auto") {
+      const size_t n = entries.front().values.size();
+      RAYFUSION_CHECK(n == 16 || n == 12 || n == 8, entries.front().source, ": ", n,
+                      " numbers; expected 16 (flattened 4x4), 12 (3x4) or 8 (TUM t x y z qx qy qz qw)");
+      format = n == 8 ? "tum" : "matrix";
+    }
+    for (const PoseEntry& e : entries) {
+      const size_t n = e.values.size();
+      if (format == "tum")
+        RAYFUSION_CHECK(n == 8, e.source, ": ", n, " numbers; a TUM line is t x y z qx qy qz qw (data.folder.pose_format=",
+                        pose_format_, ")");
+      else
+        RAYFUSION_CHECK(n == 16 || n == 12, e.source, ": ", n,
+                        " numbers; a matrix line is a flattened 4x4 (16) or 3x4 (12) (data.folder.pose_format=",
+                        pose_format_, ")");
+    }
+  } else if (fs::is_directory(poses_dir)) {
+    seq.has_poses = true;
+    format = "matrix";
+  } else {
+    notes_.push_back(StrCat("recording ", seq.info.id, ": no poses.txt or poses/ folder: has_pose = false, frames run single-view"));
+  }
+
+  std::vector<Pose> poses(rgb.size());
+  const FrameSelection sel = SelectFrames(static_cast<int64_t>(rgb.size()), opt, [&](int64_t i) {
+    const std::string stem = rgb[i].stem().string();
+    CheckFileExists(dir / "sparse" / (stem + ".png"), StrCat("sparse depth of ", rgb[i].string()));
+    if (seq.has_gt) CheckFileExists(dir / "gt" / (stem + ".png"), StrCat("ground truth of ", rgb[i].string()));
+    if (!seq.has_poses) return std::string();
+    if (entries.empty()) {
+      const fs::path p = poses_dir / (stem + ".txt");
+      CheckFileExists(p, StrCat("pose of ", rgb[i].string()));
+      return PoseFromEntry(PoseEntry{ReadNumbers(p), p.string()}, format, &poses[i]);
+    }
+    return PoseFromEntry(entries[static_cast<size_t>(i)], format, &poses[i]);
+  });
+  for (int64_t i : sel.kept) seq.frames.push_back(FrameEntry{rgb[i].stem().string(), rgb[i], poses[i]});
+  if (sel.num_skipped > 0) {
+    const std::string msg = StrCat("recording ", seq.info.id, ": skipped ", sel.num_skipped,
+                                   " frames with invalid poses (first: ", sel.first_skip_reason, ")");
+    spdlog::warn("folder: {}", msg);
+    notes_.push_back(msg);
+  }
+  if (seq.frames.empty()) {
+    notes_.push_back(StrCat("recording ", seq.info.id, ": no usable frame, dropped"));
+    return;
+  }
+  seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
+  sequences_.push_back(std::move(seq));
+}
+
+const SequenceInfo& FolderReader::Sequence(int64_t sequence) const {
+  RAYFUSION_CHECK(sequence >= 0 && sequence < NumSequences(), "folder: sequence ", sequence, " out of range [0, ",
+                  NumSequences(), ")");
+  return sequences_[static_cast<size_t>(sequence)].info;
+}
+
+Frame FolderReader::LoadFrame(int64_t sequence, int64_t frame) const {
+  Sequence(sequence);  // bounds check
+  const FolderSequence& seq = sequences_[static_cast<size_t>(sequence)];
+  RAYFUSION_CHECK(frame >= 0 && frame < seq.info.num_frames, "folder: frame ", frame, " out of range [0, ",
+                  seq.info.num_frames, ") in recording ", seq.info.id);
+  const FrameEntry& e = seq.frames[static_cast<size_t>(frame)];
+  Frame f;
+  f.sequence_id = seq.info.id;
+  f.frame_id = e.stem;
+  f.index = frame;
+  f.rgb = ReadRgbImage(e.rgb);
+  const fs::path sparse_path = seq.dir / "sparse" / (e.stem + ".png");
+  f.sparse_depth_m = ReadDepthMetres(sparse_path, sparse_units_per_metre_);
+  CheckSameSize(f.rgb, e.rgb, f.sparse_depth_m, sparse_path);
+  if (seq.has_gt) {
+    const fs::path gt_path = seq.dir / "gt" / (e.stem + ".png");
+    f.gt_depth_m = ReadDepthMetres(gt_path, gt_units_per_metre_);
+    CheckSameSize(f.rgb, e.rgb, f.gt_depth_m, gt_path);
+  }
+  f.K = seq.K;
+  f.cam_to_world = e.cam_to_world;
+  f.has_pose = seq.has_poses;
+  return f;
+}
+
+}  // namespace rayfusion

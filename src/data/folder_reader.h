@@ -1,0 +1,64 @@
+// A user's own recording (../shared/docs/datasets.md, "A user's own data"):
+//
+//   <root>/K.txt                 3x3 intrinsics in pixels at the rgb resolution (required: never guessed)
+//   <root>/rgb/<stem>.png|jpg    colour
+//   <root>/sparse/<stem>.png     sparse depth, png value / data.folder.sparse_scale = metres, 0 = none
+//   <root>/gt/<stem>.png         optional ground truth, value / data.folder.gt_scale = metres, 0 = invalid
+//   <root>/poses.txt             optional camera-to-world poses, one frame a line, either 16 numbers (a
+//                                flattened 4x4, row-major; 12 = 3x4 also accepted) or TUM
+//                                `t x y z qx qy qz qw` (8 numbers; matched to the frames in order, the
+//                                timestamp is not used); data.folder.pose_format = auto | matrix | tum
+//   <root>/poses/<stem>.txt      or per-frame 4x4 (or 3x4) camera-to-world files instead of poses.txt
+//
+// Frames are the rgb files, sorted naturally by stem and paired with sparse/gt/poses by stem. One sequence
+// (the folder); when <root> has no K.txt but sub-folders that do, each sub-folder is one sequence. The
+// split is not used (a recording is what it is). Without poses every frame has has_pose = false (and the
+// identity pose): frames then run single-view. A poses count different from the frame count is an error
+// naming the file; an invalid pose skips the frame (counted) unless data.bad_frame_policy=error.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "data/sequence_dataset.h"
+
+namespace rayfusion {
+
+struct ReaderOptions;
+
+class FolderReader : public SequenceDataset {
+ public:
+  FolderReader(const Config& cfg, Split split);
+
+  std::string Name() const override { return "folder"; }
+  int64_t NumSequences() const override { return static_cast<int64_t>(sequences_.size()); }
+  const SequenceInfo& Sequence(int64_t sequence) const override;
+  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
+  std::vector<std::string> Notes() const override { return notes_; }
+
+ private:
+  struct FrameEntry {
+    std::string stem;
+    std::filesystem::path rgb;  // sparse/gt paths follow from the stem
+    Pose cam_to_world;
+  };
+  struct FolderSequence {
+    SequenceInfo info;
+    std::filesystem::path dir;
+    Intrinsics K;
+    bool has_gt = false;
+    bool has_poses = false;
+    std::vector<FrameEntry> frames;
+  };
+
+  void IndexSequence(const std::filesystem::path& dir, const ReaderOptions& options);
+
+  double sparse_units_per_metre_ = 1000.0;
+  double gt_units_per_metre_ = 1000.0;
+  std::string pose_format_ = "auto";
+  std::vector<FolderSequence> sequences_;
+  std::vector<std::string> notes_;
+};
+
+}  // namespace rayfusion

@@ -1,0 +1,247 @@
+#include "data/reader_io.h"
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <fstream>
+
+#include "core/config.h"
+#include "core/error.h"
+
+namespace rayfusion {
+
+namespace fs = std::filesystem;
+
+const char* SplitKey(Split split) {
+  switch (split) {
+    case Split::kTrain: return "data.train_split";
+    case Split::kVal: return "data.val_split";
+    case Split::kTest: return "data.test_split";
+  }
+  return "data.train_split";
+}
+
+ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
+  ReaderOptions o;
+  o.root = cfg.GetString("data.root");
+  o.split_key = SplitKey(split);
+  o.split_name = cfg.GetString(o.split_key);
+  o.frame_step = cfg.GetInt("data.frame_step");
+  o.max_frames_per_sequence = cfg.GetInt("data.max_frames_per_sequence");
+  o.max_sequences = cfg.GetInt("data.max_sequences");
+  o.bad_frame_is_error = cfg.GetString("data.bad_frame_policy") == "error";
+  RAYFUSION_CHECK(!o.root.empty(), "data.root is empty: set it to the dataset folder");
+  return o;
+}
+
+FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options,
+                            const std::function<std::string(int64_t)>& why_invalid) {
+  FrameSelection selection;
+  const int64_t step = std::max<int64_t>(1, options.frame_step);
+  for (int64_t i = 0; i < num_candidates; i += step) {
+    if (options.max_frames_per_sequence > 0 &&
+        static_cast<int64_t>(selection.kept.size()) >= options.max_frames_per_sequence)
+      break;
+    const std::string why = why_invalid(i);
+    if (why.empty()) {
+      selection.kept.push_back(i);
+      continue;
+    }
+    RAYFUSION_CHECK(!options.bad_frame_is_error, why, " (data.bad_frame_policy=error; use skip to drop such frames)");
+    if (selection.num_skipped++ == 0) selection.first_skip_reason = why;
+  }
+  return selection;
+}
+
+bool NaturalLess(const std::string& a, const std::string& b) {
+  size_t i = 0, j = 0;
+  while (i < a.size() && j < b.size()) {
+    if (std::isdigit(static_cast<unsigned char>(a[i])) && std::isdigit(static_cast<unsigned char>(b[j]))) {
+      // Compare the digit runs as numbers: skip leading zeros, then longer is larger, then lexicographic.
+      size_t ia = i, jb = j;
+      while (ia < a.size() && a[ia] == '0') ++ia;
+      while (jb < b.size() && b[jb] == '0') ++jb;
+      size_t ea = ia, eb = jb;
+      while (ea < a.size() && std::isdigit(static_cast<unsigned char>(a[ea]))) ++ea;
+      while (eb < b.size() && std::isdigit(static_cast<unsigned char>(b[eb]))) ++eb;
+      if (ea - ia != eb - jb) return ea - ia < eb - jb;
+      const int c = a.compare(ia, ea - ia, b, jb, eb - jb);
+      if (c != 0) return c < 0;
+      // Same number: fewer leading zeros first, so "1" < "01" and the order stays strict.
+      if (ea - i != eb - j) return ea - i < eb - j;
+      i = ea;
+      j = eb;
+    } else {
+      if (a[i] != b[j]) return static_cast<unsigned char>(a[i]) < static_cast<unsigned char>(b[j]);
+      ++i;
+      ++j;
+    }
+  }
+  return a.size() - i < b.size() - j;
+}
+
+std::string LowerExtension(const fs::path& path) {
+  std::string ext = path.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext;
+}
+
+std::vector<fs::path> ListFiles(const fs::path& dir, const std::vector<std::string>& extensions) {
+  RAYFUSION_CHECK(fs::is_directory(dir), dir.string(), ": folder does not exist");
+  std::vector<fs::path> files;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    if (!it->is_regular_file()) continue;
+    const std::string ext = LowerExtension(it->path());
+    if (std::find(extensions.begin(), extensions.end(), ext) != extensions.end()) files.push_back(it->path());
+  }
+  RAYFUSION_CHECK(!ec, dir.string(), ": cannot list folder: ", ec.message());
+  std::sort(files.begin(), files.end(),
+            [](const fs::path& a, const fs::path& b) { return NaturalLess(a.filename().string(), b.filename().string()); });
+  return files;
+}
+
+std::vector<fs::path> ListDirectories(const fs::path& dir) {
+  RAYFUSION_CHECK(fs::is_directory(dir), dir.string(), ": folder does not exist");
+  std::vector<fs::path> dirs;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec))
+    if (it->is_directory()) dirs.push_back(it->path());
+  RAYFUSION_CHECK(!ec, dir.string(), ": cannot list folder: ", ec.message());
+  std::sort(dirs.begin(), dirs.end(),
+            [](const fs::path& a, const fs::path& b) { return NaturalLess(a.filename().string(), b.filename().string()); });
+  return dirs;
+}
+
+void CheckFileExists(const fs::path& path, const std::string& what) {
+  RAYFUSION_CHECK(fs::is_regular_file(path), path.string(), ": ", what, " does not exist");
+}
+
+namespace {
+
+std::vector<uchar> ReadBytes(const fs::path& path, const std::string& what) {
+  CheckFileExists(path, what);
+  std::ifstream in(path, std::ios::binary);
+  RAYFUSION_CHECK(in.good(), path.string(), ": cannot open ", what, " for reading");
+  std::vector<uchar> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  RAYFUSION_CHECK(!bytes.empty(), path.string(), ": ", what, " is empty");
+  return bytes;
+}
+
+constexpr uchar kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+
+bool IsPng(const std::vector<uchar>& b) { return b.size() >= 8 && std::equal(kPngSignature, kPngSignature + 8, b.begin()); }
+bool IsJpeg(const std::vector<uchar>& b) { return b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF; }
+
+// Decoders fill the missing rows of a truncated jpeg with grey (a warning only) and some libpng paths do
+// the same, which would be a silent wrong answer; so check that the file ends as its format requires.
+void CheckComplete(const std::vector<uchar>& b, const fs::path& path, const std::string& what) {
+  if (IsPng(b)) {
+    static const uchar kIend[8] = {0, 0, 0, 0, 'I', 'E', 'N', 'D'};
+    const bool ok = b.size() >= 8 + 12 && std::equal(kIend, kIend + 8, b.end() - 12);
+    RAYFUSION_CHECK(ok, path.string(), ": ", what, " is truncated or corrupt (png without its IEND chunk)");
+  } else if (IsJpeg(b)) {
+    size_t end = b.size();
+    while (end > 2 && b[end - 1] == 0) --end;  // some writers pad after the end-of-image marker
+    const bool ok = end >= 4 && b[end - 2] == 0xFF && b[end - 1] == 0xD9;
+    RAYFUSION_CHECK(ok, path.string(), ": ", what, " is truncated or corrupt (jpeg without its end-of-image marker)");
+  }
+}
+
+cv::Mat Decode(const std::vector<uchar>& bytes, int flags, const fs::path& path, const std::string& what) {
+  CheckComplete(bytes, path, what);
+  cv::Mat image;
+  try {
+    image = cv::imdecode(bytes, flags);
+  } catch (const cv::Exception& e) {
+    Fail(path.string(), ": cannot decode ", what, ": ", e.what());
+  }
+  RAYFUSION_CHECK(!image.empty(), path.string(), ": cannot decode ", what, " (not an image, or corrupt)");
+  return image;
+}
+
+const char* DepthName(int depth) {
+  switch (depth) {
+    case CV_8U: return "8-bit unsigned";
+    case CV_8S: return "8-bit signed";
+    case CV_16U: return "16-bit unsigned";
+    case CV_16S: return "16-bit signed";
+    case CV_32S: return "32-bit integer";
+    case CV_32F: return "32-bit float";
+    case CV_64F: return "64-bit float";
+    default: return "unknown";
+  }
+}
+
+}  // namespace
+
+cv::Mat ReadRgbImage(const fs::path& path) {
+  const cv::Mat bgr = Decode(ReadBytes(path, "colour image"), cv::IMREAD_COLOR, path, "colour image");
+  RAYFUSION_CHECK(bgr.type() == CV_8UC3, path.string(), ": colour image decoded to an unexpected type");
+  cv::Mat rgb;
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  return rgb;
+}
+
+cv::Mat ReadDepthImage(const fs::path& path) {
+  const cv::Mat raw = Decode(ReadBytes(path, "depth image"), cv::IMREAD_UNCHANGED, path, "depth image");
+  RAYFUSION_CHECK(raw.channels() == 1, path.string(), ": depth image has ", raw.channels(),
+                  " channels; depth must be a single-channel 16-bit png");
+  const int depth = raw.depth();
+  RAYFUSION_CHECK(depth == CV_16U || depth == CV_32S || depth == CV_32F, path.string(), ": depth image is ",
+                  DepthName(depth), "; depth must be a 16-bit png (or 32-bit single-channel)");
+  return raw;
+}
+
+cv::Mat ReadDepthMetres(const fs::path& path, double units_per_metre) {
+  const cv::Mat raw = ReadDepthImage(path);
+  cv::Mat metres;
+  raw.convertTo(metres, CV_32F, 1.0 / units_per_metre);
+  if (raw.depth() != CV_16U) {
+    // Signed and float encodings can hold values no depth may take.
+    for (int v = 0; v < metres.rows; ++v) {
+      const float* row = metres.ptr<float>(v);
+      for (int u = 0; u < metres.cols; ++u)
+        RAYFUSION_CHECK(std::isfinite(row[u]) && row[u] >= 0.0f, path.string(), ": depth at pixel (", u, ", ", v,
+                        ") is ", row[u], "; depth must be finite and >= 0 (0 = invalid)");
+    }
+  }
+  return metres;
+}
+
+cv::Mat ReadValidityMask(const fs::path& path) {
+  const cv::Mat raw = Decode(ReadBytes(path, "validity map"), cv::IMREAD_UNCHANGED, path, "validity map");
+  RAYFUSION_CHECK(raw.channels() == 1, path.string(), ": validity map has ", raw.channels(),
+                  " channels; it must be single-channel (0 = no sample)");
+  cv::Mat as_float, mask;
+  raw.convertTo(as_float, CV_32F);
+  cv::compare(as_float, 0.0, mask, cv::CMP_GT);
+  return mask;
+}
+
+cv::Size ReadPngSize(const fs::path& path) {
+  CheckFileExists(path, "png");
+  std::ifstream in(path, std::ios::binary);
+  uchar header[24] = {};
+  in.read(reinterpret_cast<char*>(header), sizeof(header));
+  const bool ok = in.gcount() == 24 && std::equal(kPngSignature, kPngSignature + 8, header) &&
+                  std::equal(header + 12, header + 16, reinterpret_cast<const uchar*>("IHDR"));
+  RAYFUSION_CHECK(ok, path.string(), ": not a png file (bad signature or header)");
+  auto be32 = [&](int at) {
+    return (static_cast<uint32_t>(header[at]) << 24) | (static_cast<uint32_t>(header[at + 1]) << 16) |
+           (static_cast<uint32_t>(header[at + 2]) << 8) | static_cast<uint32_t>(header[at + 3]);
+  };
+  const uint32_t w = be32(16), h = be32(20);
+  RAYFUSION_CHECK(w > 0 && h > 0 && w < (1u << 20) && h < (1u << 20), path.string(), ": png header gives an invalid size ", w, "x", h);
+  return cv::Size(static_cast<int>(w), static_cast<int>(h));
+}
+
+void CheckSameSize(const cv::Mat& a, const fs::path& a_path, const cv::Mat& b, const fs::path& b_path) {
+  RAYFUSION_CHECK(a.size() == b.size(), b_path.string(), " is ", b.cols, "x", b.rows, " but ", a_path.string(),
+                  " is ", a.cols, "x", a.rows, ": they must have the same size");
+}
+
+}  // namespace rayfusion

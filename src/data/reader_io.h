@@ -1,0 +1,84 @@
+// What the four dataset readers share: the reader options from the config (root, frame step, caps, bad-frame
+// policy), frame selection with counted skips, natural file ordering, and image decoding that turns every
+// missing, truncated, corrupt or mistyped file into a rayfusion::Error naming the file.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "data/sequence_dataset.h"
+
+namespace rayfusion {
+
+class Config;
+
+// data.* keys every reader honours.
+struct ReaderOptions {
+  std::filesystem::path root;             // data.root
+  std::string split_name;                 // value of data.<split>_split for the requested split
+  std::string split_key;                  // "data.train_split" etc. (for error messages)
+  int64_t frame_step = 1;                 // data.frame_step (frames)
+  int64_t max_frames_per_sequence = 0;    // data.max_frames_per_sequence (0 = all)
+  int64_t max_sequences = 0;              // data.max_sequences (0 = all)
+  bool bad_frame_is_error = false;        // data.bad_frame_policy == "error"
+
+  static ReaderOptions FromConfig(const Config& cfg, Split split);
+};
+
+// The config key naming the split's value: "data.train_split", "data.val_split" or "data.test_split".
+const char* SplitKey(Split split);
+
+// Which candidate frames a sequence returns: every frame_step-th candidate, minus those `why_invalid`
+// rejects (a non-empty reason), up to max_frames_per_sequence. Candidates past the cap are never checked,
+// so indexing costs no more than the frames used. With bad_frame_is_error, a rejected frame throws.
+struct FrameSelection {
+  std::vector<int64_t> kept;               // candidate indices, in order
+  int64_t num_skipped = 0;                 // rejected candidates
+  std::string first_skip_reason;           // e.g. "pose/17.txt: invalid pose: pose contains NaN or infinity"
+};
+FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options,
+                            const std::function<std::string(int64_t)>& why_invalid);
+
+// True when a sorts before b in natural order ("2" < "10", "frame9" < "frame10").
+bool NaturalLess(const std::string& a, const std::string& b);
+
+// Regular files in `dir` whose extension (lower-cased, with the dot) is one of `extensions`, sorted
+// naturally by file name. A missing folder is an error naming it.
+std::vector<std::filesystem::path> ListFiles(const std::filesystem::path& dir,
+                                             const std::vector<std::string>& extensions);
+// Sub-folders of `dir`, sorted naturally.
+std::vector<std::filesystem::path> ListDirectories(const std::filesystem::path& dir);
+
+// Colour image (png or jpg) as CV_8UC3 in RGB order. 16-bit colour is scaled to 8 bits.
+cv::Mat ReadRgbImage(const std::filesystem::path& path);
+
+// A single-channel depth-like png (CV_16U, or CV_32S / CV_32F where the decoder gives those), undecoded
+// values. 8-bit or multi-channel images are errors naming the file: depth needs 16 bits.
+cv::Mat ReadDepthImage(const std::filesystem::path& path);
+
+// ReadDepthImage converted to CV_32F metres: value / units_per_metre (0 stays 0 = invalid; negative or
+// non-finite values are errors).
+cv::Mat ReadDepthMetres(const std::filesystem::path& path, double units_per_metre);
+
+// A single-channel validity map of any integer or float type (VOID: 0 / 256) as a CV_8U mask, 255 where > 0.
+cv::Mat ReadValidityMask(const std::filesystem::path& path);
+
+// Width and height from a png's IHDR header, without decoding the image (cheap enough for indexing).
+cv::Size ReadPngSize(const std::filesystem::path& path);
+
+// Throws naming both files unless the two images have the same size.
+void CheckSameSize(const cv::Mat& a, const std::filesystem::path& a_path, const cv::Mat& b,
+                   const std::filesystem::path& b_path);
+
+// Throws naming `path` unless it is a regular file (`what` says which file it is, e.g. "colour image").
+void CheckFileExists(const std::filesystem::path& path, const std::string& what);
+
+// Lower-cased extension with the dot (".png").
+std::string LowerExtension(const std::filesystem::path& path);
+
+}  // namespace rayfusion

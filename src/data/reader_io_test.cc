@@ -1,0 +1,122 @@
+#include "data/reader_io.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+
+#include "core/config.h"
+#include "data/reader_test_util.h"
+
+namespace rayfusion {
+namespace {
+
+using testing::ExpectErrorContaining;
+using testing::TempDir;
+
+TEST(NaturalLess, SortsNumbersByValue) {
+  std::vector<std::string> names = {"10.png", "2.png", "0.png", "1.png", "frame10", "frame9", "01.png"};
+  std::sort(names.begin(), names.end(), NaturalLess);
+  EXPECT_EQ(names, (std::vector<std::string>{"0.png", "1.png", "01.png", "2.png", "10.png", "frame9", "frame10"}));
+  EXPECT_FALSE(NaturalLess("a", "a"));
+  EXPECT_TRUE(NaturalLess("a", "ab"));
+}
+
+TEST(ReadDepthImage, OpenCvAndPilStyle16BitPngsReadTheSame) {
+  TempDir dir;
+  cv::Mat values(5, 7, CV_16UC1);
+  for (int v = 0; v < values.rows; ++v)
+    for (int u = 0; u < values.cols; ++u) values.at<uint16_t>(v, u) = static_cast<uint16_t>(v * 10000 + u * 257 + 1);
+  values.at<uint16_t>(0, 0) = 0;
+  values.at<uint16_t>(4, 6) = 65535;
+  testing::WriteImage(dir / "opencv.png", values);
+  testing::WritePilStylePng16(dir / "pil.png", values);
+  for (const char* name : {"opencv.png", "pil.png"}) {
+    const cv::Mat read = ReadDepthImage(dir / name);
+    ASSERT_EQ(read.type(), CV_16UC1) << name;
+    EXPECT_EQ(cv::countNonZero(read != values), 0) << name << ": 16-bit values must round-trip (big-endian samples)";
+  }
+  const cv::Mat metres = ReadDepthMetres(dir / "pil.png", 256.0);
+  EXPECT_FLOAT_EQ(metres.at<float>(4, 6), 65535.0f / 256.0f);
+  EXPECT_EQ(metres.at<float>(0, 0), 0.0f);
+  EXPECT_EQ(ReadPngSize(dir / "pil.png"), cv::Size(7, 5));
+  EXPECT_EQ(ReadPngSize(dir / "opencv.png"), cv::Size(7, 5));
+}
+
+TEST(ReadDepthImage, RejectsEightBitAndColourDepth) {
+  TempDir dir;
+  testing::WriteImage(dir / "d8.png", cv::Mat(4, 4, CV_8UC1, cv::Scalar(3)));
+  testing::WriteImage(dir / "d3.png", cv::Mat(4, 4, CV_16UC3, cv::Scalar(3, 3, 3)));
+  ExpectErrorContaining([&] { ReadDepthImage(dir / "d8.png"); }, {"d8.png", "8-bit"});
+  ExpectErrorContaining([&] { ReadDepthImage(dir / "d3.png"); }, {"d3.png", "3 channels"});
+}
+
+TEST(ReadImages, MissingGarbageAndTruncatedFilesNameTheFile) {
+  TempDir dir;
+  ExpectErrorContaining([&] { ReadRgbImage(dir / "missing.png"); }, {"missing.png", "does not exist"});
+  testing::WriteFile(dir / "garbage.png", "this is not a png at all, just bytes");
+  ExpectErrorContaining([&] { ReadRgbImage(dir / "garbage.png"); }, {"garbage.png", "cannot decode"});
+  ExpectErrorContaining([&] { ReadDepthImage(dir / "garbage.png"); }, {"garbage.png"});
+  testing::WriteFile(dir / "empty.png", "");
+  ExpectErrorContaining([&] { ReadDepthImage(dir / "empty.png"); }, {"empty.png", "empty"});
+
+  cv::Mat colour(40, 60, CV_8UC3);
+  cv::randu(colour, 0, 255);  // noise does not compress: truncation cuts into the image data
+  testing::WriteImage(dir / "cut.png", colour);
+  testing::WriteImage(dir / "cut.jpg", colour);
+  testing::WriteImage(dir / "depth_cut.png", cv::Mat(40, 60, CV_16UC1, cv::Scalar(1234)));
+  testing::TruncateFile(dir / "cut.png", 0.5);
+  testing::TruncateFile(dir / "cut.jpg", 0.5);
+  testing::TruncateFile(dir / "depth_cut.png", 0.7);
+  ExpectErrorContaining([&] { ReadRgbImage(dir / "cut.png"); }, {"cut.png", "truncated"});
+  ExpectErrorContaining([&] { ReadRgbImage(dir / "cut.jpg"); }, {"cut.jpg", "truncated"});
+  ExpectErrorContaining([&] { ReadDepthImage(dir / "depth_cut.png"); }, {"depth_cut.png", "truncated"});
+
+  // A png with a corrupt body but an intact end: the decoder itself must refuse it.
+  testing::WriteImage(dir / "flipped.png", colour);
+  std::string bytes = testing::ReadAllBytes(dir / "flipped.png");
+  for (size_t i = 60; i < bytes.size() - 20; i += 7) bytes[i] = static_cast<char>(bytes[i] ^ 0x5A);
+  testing::WriteFile(dir / "flipped.png", bytes);
+  ExpectErrorContaining([&] { ReadRgbImage(dir / "flipped.png"); }, {"flipped.png"});
+}
+
+TEST(ReadRgbImage, ReturnsRgbOrder) {
+  TempDir dir;
+  testing::WriteImage(dir / "red.png", cv::Mat(3, 3, CV_8UC3, cv::Scalar(0, 0, 255)));  // BGR on disk
+  const cv::Mat rgb = ReadRgbImage(dir / "red.png");
+  ASSERT_EQ(rgb.type(), CV_8UC3);
+  EXPECT_EQ(rgb.at<cv::Vec3b>(1, 1), cv::Vec3b(255, 0, 0));
+}
+
+TEST(ReadValidityMask, AcceptsVoidEncoding) {
+  TempDir dir;
+  cv::Mat v(2, 3, CV_16UC1, cv::Scalar(0));
+  v.at<uint16_t>(1, 2) = 256;
+  testing::WriteImage(dir / "valid.png", v);
+  const cv::Mat mask = ReadValidityMask(dir / "valid.png");
+  EXPECT_EQ(cv::countNonZero(mask), 1);
+  EXPECT_EQ(mask.at<uint8_t>(1, 2), 255);
+}
+
+TEST(SelectFrames, StepSkipAndCap) {
+  Config cfg = Config::Defaults();
+  cfg.Set("data.frame_step", int64_t{2});
+  cfg.Set("data.max_frames_per_sequence", int64_t{3});
+  ReaderOptions opt = ReaderOptions::FromConfig(cfg, Split::kTrain);
+  std::vector<int64_t> checked;
+  const FrameSelection sel = SelectFrames(20, opt, [&](int64_t i) {
+    checked.push_back(i);
+    return i == 2 ? std::string("frame 2 is bad") : std::string();
+  });
+  EXPECT_EQ(sel.kept, (std::vector<int64_t>{0, 4, 6}));
+  EXPECT_EQ(sel.num_skipped, 1);
+  EXPECT_EQ(sel.first_skip_reason, "frame 2 is bad");
+  EXPECT_EQ(checked, (std::vector<int64_t>{0, 2, 4, 6})) << "frames past the cap must not be read";
+
+  cfg.Set("data.bad_frame_policy", std::string("error"));
+  opt = ReaderOptions::FromConfig(cfg, Split::kTrain);
+  ExpectErrorContaining([&] { SelectFrames(20, opt, [](int64_t i) { return i == 2 ? std::string("frame 2 is bad") : std::string(); }); },
+                        {"frame 2 is bad", "bad_frame_policy"});
+}
+
+}  // namespace
+}  // namespace rayfusion

@@ -1,0 +1,135 @@
+#include "data/scannet_reader.h"
+
+#include <opencv2/imgproc.hpp>
+#include <spdlog/spdlog.h>
+
+#include <map>
+
+#include "core/config.h"
+#include "core/error.h"
+#include "core/file_util.h"
+#include "data/reader_io.h"
+
+namespace rayfusion {
+
+namespace fs = std::filesystem;
+
+namespace {
+constexpr double kScanNetDepthUnitsPerMetre = 1000.0;  // uint16 millimetres
+}
+
+ScanNetReader::ScanNetReader(const Config& cfg, Split split) {
+  const ReaderOptions opt = ReaderOptions::FromConfig(cfg, split);
+  RAYFUSION_CHECK(fs::is_directory(opt.root), opt.root.string(), ": ScanNet root does not exist (data.root)");
+  const fs::path scans = opt.root / "scans";
+  RAYFUSION_CHECK(fs::is_directory(scans), scans.string(),
+                  ": folder does not exist; a ScanNet root holds scans/<scene>/{color,depth,pose,intrinsic} (data.root=",
+                  opt.root.string(), ")");
+
+  std::vector<std::string> scene_ids;
+  const fs::path split_file = opt.root / opt.split_name;
+  if (!opt.split_name.empty() && fs::is_regular_file(split_file)) {
+    for (const std::string& id : ReadLines(split_file)) {
+      RAYFUSION_CHECK(fs::is_directory(scans / id), split_file.string(), " names scene '", id, "' but ",
+                      (scans / id).string(), " does not exist");
+      scene_ids.push_back(id);
+    }
+    RAYFUSION_CHECK(!scene_ids.empty(), split_file.string(), ": split file lists no scenes");
+  } else {
+    for (const fs::path& dir : ListDirectories(scans)) scene_ids.push_back(dir.filename().string());
+    RAYFUSION_CHECK(!scene_ids.empty(), scans.string(), ": no scene folders");
+    const std::string msg = StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
+                                   ") does not exist: using all ", scene_ids.size(), " scenes under ", scans.string());
+    spdlog::warn("scannet: {}", msg);
+    notes_.push_back(msg);
+  }
+  if (opt.max_sequences > 0 && static_cast<int64_t>(scene_ids.size()) > opt.max_sequences)
+    scene_ids.resize(static_cast<size_t>(opt.max_sequences));
+
+  for (const std::string& id : scene_ids) {
+    Scene scene;
+    scene.info.id = id;
+    scene.dir = scans / id;
+    const std::vector<fs::path> depths = ListFiles(scene.dir / "depth", {".png"});
+    RAYFUSION_CHECK(!depths.empty(), (scene.dir / "depth").string(), ": no depth pngs");
+    std::map<std::string, std::string> color_ext;  // stem -> extension as written
+    for (const fs::path& c : ListFiles(scene.dir / "color", {".jpg", ".jpeg", ".png"}))
+      color_ext.emplace(c.stem().string(), c.extension().string());
+    scene.K_depth = Intrinsics::FromFile((scene.dir / "intrinsic" / "intrinsic_depth.txt").string());
+
+    std::vector<Pose> poses(depths.size());
+    const FrameSelection sel = SelectFrames(static_cast<int64_t>(depths.size()), opt, [&](int64_t i) {
+      const std::string stem = depths[i].stem().string();
+      // Missing files are never skipped silently: the export is incomplete and the user must know.
+      RAYFUSION_CHECK(color_ext.count(stem), (scene.dir / "color" / (stem + ".jpg")).string(),
+                      ": colour image does not exist (depth ", depths[i].string(), " has no colour .jpg or .png)");
+      const fs::path pose_path = scene.dir / "pose" / (stem + ".txt");
+      const std::vector<double> values = ReadNumbers(pose_path);
+      std::string why;
+      if (!Pose::IsValidMatrix(values, 1e-3, &why)) return StrCat(pose_path.string(), ": invalid pose: ", why);
+      poses[i] = Pose::FromNumbers(values, pose_path.string());
+      return std::string();
+    });
+    for (int64_t i : sel.kept) {
+      const std::string stem = depths[i].stem().string();
+      scene.frames.push_back(FrameEntry{stem, color_ext.at(stem), poses[i]});
+    }
+    if (sel.num_skipped > 0) {
+      const std::string msg = StrCat("scene ", id, ": skipped ", sel.num_skipped, " frames with invalid poses (first: ",
+                                     sel.first_skip_reason, ")");
+      spdlog::warn("scannet: {}", msg);
+      notes_.push_back(msg);
+    }
+    if (scene.frames.empty()) {
+      const std::string msg = StrCat("scene ", id, ": no usable frame, scene dropped");
+      spdlog::warn("scannet: {}", msg);
+      notes_.push_back(msg);
+      continue;
+    }
+    scene.depth_size = ReadPngSize(scene.dir / "depth" / (scene.frames.front().id + ".png"));
+    scene.info.num_frames = static_cast<int64_t>(scene.frames.size());
+    scenes_.push_back(std::move(scene));
+  }
+  RAYFUSION_CHECK(!scenes_.empty(), opt.root.string(), ": no ScanNet scene with usable frames for split ",
+                  SplitName(split), " (", opt.split_key, "=", opt.split_name, ")");
+}
+
+const SequenceInfo& ScanNetReader::Sequence(int64_t sequence) const {
+  RAYFUSION_CHECK(sequence >= 0 && sequence < NumSequences(), "scannet: sequence ", sequence, " out of range [0, ",
+                  NumSequences(), ")");
+  return scenes_[static_cast<size_t>(sequence)].info;
+}
+
+Frame ScanNetReader::LoadFrame(int64_t sequence, int64_t frame) const {
+  Sequence(sequence);  // bounds check
+  const Scene& scene = scenes_[static_cast<size_t>(sequence)];
+  RAYFUSION_CHECK(frame >= 0 && frame < scene.info.num_frames, "scannet: frame ", frame, " out of range [0, ",
+                  scene.info.num_frames, ") in scene ", scene.info.id);
+  const FrameEntry& entry = scene.frames[static_cast<size_t>(frame)];
+  const fs::path depth_path = scene.dir / "depth" / (entry.id + ".png");
+  const fs::path color_path = scene.dir / "color" / (entry.id + entry.color_ext);
+
+  const cv::Mat raw_depth = ReadDepthImage(depth_path);
+  RAYFUSION_CHECK(raw_depth.type() == CV_16UC1, depth_path.string(), ": ScanNet depth must be uint16 millimetres");
+  RAYFUSION_CHECK(raw_depth.size() == scene.depth_size, depth_path.string(), " is ", raw_depth.cols, "x", raw_depth.rows,
+                  " but the scene's depth (and intrinsic_depth.txt) is ", scene.depth_size.width, "x",
+                  scene.depth_size.height);
+  Frame f;
+  f.sequence_id = scene.info.id;
+  f.frame_id = entry.id;
+  f.index = frame;
+  raw_depth.convertTo(f.gt_depth_m, CV_32F, 1.0 / kScanNetDepthUnitsPerMetre);
+  const cv::Mat rgb = ReadRgbImage(color_path);
+  if (rgb.size() == scene.depth_size) {
+    f.rgb = rgb;
+  } else {
+    cv::resize(rgb, f.rgb, scene.depth_size, 0, 0, cv::INTER_AREA);
+  }
+  f.sparse_depth_m = cv::Mat::zeros(scene.depth_size, CV_32F);
+  f.K = scene.K_depth;
+  f.cam_to_world = entry.cam_to_world;
+  f.has_pose = true;
+  return f;
+}
+
+}  // namespace rayfusion
