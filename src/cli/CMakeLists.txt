@@ -1,6 +1,6 @@
 rayfusion_add_library(rayfusion_cli
-  SRCS command.cc info_command.cc info_extensions.cc
-  DEPS rayfusion_geometry rayfusion_models)
+  SRCS command.cc info_command.cc info_extensions.cc generate_command.cc
+  DEPS rayfusion_geometry rayfusion_data rayfusion_models)
 if(TARGET CLI11::CLI11)
   target_link_libraries(rayfusion_cli PUBLIC CLI11::CLI11)
 endif()

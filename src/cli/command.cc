@@ -47,7 +47,7 @@ int RunCli(int argc, char** argv) {
   app.set_version_flag("--version", std::string(GetSystemInfo().project_version));
   AddInfoCommand(app);
   AddPendingCommand(app, "data", "Print what a dataset reader reads, frame by frame", "issue #3, data layer");
-  AddPendingCommand(app, "generate", "Render the built-in synthetic RGB-D videos", "issue #3, data layer");
+  AddGenerateCommand(app);
   AddPendingCommand(app, "train", "Train a model on a dataset", "issue #5, training");
   AddPendingCommand(app, "eval", "Evaluate a checkpoint or baseline on a dataset", "issue #6, evaluation");
   AddPendingCommand(app, "infer", "Complete the depth of a user's recording", "issue #6, inference");
