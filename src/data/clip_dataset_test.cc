@@ -14,7 +14,7 @@ class ClipDatasetTest : public ::testing::Test {
   static void SetUpTestSuite() {
     dir_ = new testing::TempDir();
     GenerateSyntheticDataset(testing::SmallSyntheticOptions(/*train=*/2, /*frames=*/6, 96, 72), dir_->path());
-    dataset_ = new testing::GeneratedFilesDataset(dir_->path(), "scannetv2_train.txt");
+    dataset_ = testing::OpenGenerated(dir_->path()).release();
   }
   static void TearDownTestSuite() {
     delete dataset_;
@@ -26,10 +26,10 @@ class ClipDatasetTest : public ::testing::Test {
     return SparseSampler(o);
   }
   static testing::TempDir* dir_;
-  static testing::GeneratedFilesDataset* dataset_;
+  static SequenceDataset* dataset_;
 };
 testing::TempDir* ClipDatasetTest::dir_ = nullptr;
-testing::GeneratedFilesDataset* ClipDatasetTest::dataset_ = nullptr;
+SequenceDataset* ClipDatasetTest::dataset_ = nullptr;
 
 TEST_F(ClipDatasetTest, WindowsOverEverySequence) {
   ClipOptions o;

@@ -19,7 +19,7 @@ class PrefetchLoaderTest : public ::testing::Test {
   static void SetUpTestSuite() {
     dir_ = new testing::TempDir();
     GenerateSyntheticDataset(testing::SmallSyntheticOptions(/*train=*/3, /*frames=*/5, 32, 24), dir_->path());
-    dataset_ = new testing::GeneratedFilesDataset(dir_->path(), "scannetv2_train.txt");
+    dataset_ = testing::OpenGenerated(dir_->path()).release();
   }
   static void TearDownTestSuite() {
     delete dataset_;
@@ -53,10 +53,10 @@ class PrefetchLoaderTest : public ::testing::Test {
     return seen;
   }
   static testing::TempDir* dir_;
-  static testing::GeneratedFilesDataset* dataset_;
+  static SequenceDataset* dataset_;
 };
 testing::TempDir* PrefetchLoaderTest::dir_ = nullptr;
-testing::GeneratedFilesDataset* PrefetchLoaderTest::dataset_ = nullptr;
+SequenceDataset* PrefetchLoaderTest::dataset_ = nullptr;
 
 TEST_F(PrefetchLoaderTest, EveryClipOncePerEpochInABoundedWindow) {
   const ClipDataset clips = Clips(*dataset_);
@@ -116,8 +116,8 @@ TEST_F(PrefetchLoaderTest, WorkerErrorReachesTheConsumerNamingTheFile) {
   GenerateSyntheticDataset(testing::SmallSyntheticOptions(1, 4, 32, 24), broken.path());
   const std::filesystem::path bad = broken / "scans/synth_train_000/depth/2.png";
   testing::WriteFile(bad, "not a png");
-  testing::GeneratedFilesDataset dataset(broken.path(), "scannetv2_train.txt");
-  const ClipDataset clips = Clips(dataset);
+  const auto dataset = testing::OpenGenerated(broken.path());
+  const ClipDataset clips = Clips(*dataset);
   for (int workers : {0, 2}) {
     PrefetchLoaderOptions o = Options(workers);
     o.batch_size = 1;

@@ -116,6 +116,15 @@ TEST(SyntheticGenerator, WritesTheScanNetLayoutDeterministicallyAndResumes) {
   ASSERT_EQ(depth.type(), CV_16U);
   EXPECT_EQ(depth.cols, 64);
   EXPECT_EQ(depth.rows, 48);
+  // The scannet reader loads every split of it.
+  const auto test_split = testing::OpenGenerated(a.path(), Split::kTest);
+  ASSERT_EQ(test_split->NumSequences(), 1);
+  EXPECT_EQ(test_split->Sequence(0).id, "synth_test_000");
+  EXPECT_EQ(test_split->Sequence(0).num_frames, 4);
+  const Frame frame = test_split->LoadFrame(0, 3);
+  EXPECT_EQ(frame.width(), 64);
+  EXPECT_NEAR(frame.K.fx_px, SyntheticIntrinsics(o).fx_px, 1e-6);
+  EXPECT_EQ(testing::OpenGenerated(a.path(), Split::kTrain)->NumSequences(), 2);
   // Same options: byte-identical files.
   for (const char* file : {"color/2.jpg", "depth/2.png", "pose/2.txt"})
     EXPECT_EQ(ReadTextFile(scene / file), ReadTextFile(b / "scans/synth_train_001" / file)) << file;
@@ -142,14 +151,14 @@ TEST(SyntheticGenerator, DepthAndPosesAreGeometricallyExact) {
   testing::TempDir dir;
   SyntheticOptions o = testing::SmallSyntheticOptions(/*train=*/2, /*frames=*/6, 160, 120);
   GenerateSyntheticDataset(o, dir.path());
-  testing::GeneratedFilesDataset dataset(dir.path(), "scannetv2_train.txt");
-  for (int64_t s = 0; s < dataset.NumSequences(); ++s) {
-    const Frame f0 = dataset.LoadFrame(s, 0);
+  const auto dataset = testing::OpenGenerated(dir.path());
+  for (int64_t s = 0; s < dataset->NumSequences(); ++s) {
+    const Frame f0 = dataset->LoadFrame(s, 0);
     for (int64_t j : {1, 5}) {
-      const Frame fj = dataset.LoadFrame(s, j);
+      const Frame fj = dataset->LoadFrame(s, j);
       const ReprojectionStats stats =
           ReprojectDepth(f0.gt_depth_m, f0.K, f0.cam_to_world, fj.gt_depth_m, fj.K, fj.cam_to_world, 1);
-      SCOPED_TRACE(StrCat(dataset.Sequence(s).id, " frame 0 -> ", j));
+      SCOPED_TRACE(StrCat(dataset->Sequence(s).id, " frame 0 -> ", j));
       EXPECT_GT(stats.num_compared, 160 * 120 / 3);
       EXPECT_LT(stats.median_relative_error, 0.002);
       // Control: a wrong pose (10 cm further along the viewing direction) breaks the agreement.
