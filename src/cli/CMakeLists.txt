@@ -1,8 +1,9 @@
 rayfusion_add_library(rayfusion_cli
-  SRCS command.cc info_command.cc info_extensions.cc generate_command.cc
+  SRCS command.cc info_command.cc info_extensions.cc generate_command.cc data_command.cc
   DEPS rayfusion_geometry rayfusion_data rayfusion_models)
 if(TARGET CLI11::CLI11)
   target_link_libraries(rayfusion_cli PUBLIC CLI11::CLI11)
 endif()
 
 rayfusion_add_test(cli_test SRCS cli_test.cc DEPS rayfusion_cli)
+rayfusion_add_test(cli_data_command_test SRCS data_command_test.cc DEPS rayfusion_cli)

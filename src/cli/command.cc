@@ -46,7 +46,7 @@ int RunCli(int argc, char** argv) {
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string(GetSystemInfo().project_version));
   AddInfoCommand(app);
-  AddPendingCommand(app, "data", "Print what a dataset reader reads, frame by frame", "issue #3, data layer");
+  AddDataCommand(app);
   AddGenerateCommand(app);
   AddPendingCommand(app, "train", "Train a model on a dataset", "issue #5, training");
   AddPendingCommand(app, "eval", "Evaluate a checkpoint or baseline on a dataset", "issue #6, evaluation");

@@ -28,6 +28,7 @@ void AddPendingCommand(CLI::App& app, const std::string& name, const std::string
 
 // The subcommands, one file each.
 void AddInfoCommand(CLI::App& app);
+void AddDataCommand(CLI::App& app);
 void AddGenerateCommand(CLI::App& app);
 
 // Entry point of the `rayfusion` binary: parses, runs, turns errors into messages and exit codes

@@ -1,0 +1,116 @@
+// `rayfusion data` end to end: a user's folder recording written here, and the real ScanNet sample.
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <string>
+#include <vector>
+
+#include "cli/command.h"
+#include "core/testing.h"
+
+namespace rayfusion {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct CliResult {
+  int code;
+  std::string out;
+  std::string err;
+};
+
+CliResult RunRayfusion(std::vector<std::string> args) {
+  args.insert(args.begin(), "rayfusion");
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  ::testing::internal::CaptureStdout();
+  ::testing::internal::CaptureStderr();
+  const int code = cli::RunCli(static_cast<int>(argv.size()), argv.data());
+  CliResult r{code, ::testing::internal::GetCapturedStdout(), ::testing::internal::GetCapturedStderr()};
+  return r;
+}
+
+// Three frames, 8x6, sparse in mm at two pixels, GT everywhere at 2 m except one invalid pixel, poses.
+void WriteRecording(const fs::path& dir) {
+  testing::WriteFile(dir / "K.txt", "8 0 3.5\n0 8 2.5\n0 0 1\n");
+  std::string poses;
+  for (int i = 0; i < 3; ++i) {
+    fs::create_directories(dir / "rgb");
+    fs::create_directories(dir / "sparse");
+    fs::create_directories(dir / "gt");
+    ASSERT_TRUE(cv::imwrite((dir / "rgb" / (std::to_string(i) + ".png")).string(), cv::Mat(6, 8, CV_8UC3, cv::Scalar(1, 2, 3))));
+    cv::Mat sparse(6, 8, CV_16UC1, cv::Scalar(0));
+    sparse.at<uint16_t>(1, 1) = 1500;
+    sparse.at<uint16_t>(4, 6) = 2500;
+    ASSERT_TRUE(cv::imwrite((dir / "sparse" / (std::to_string(i) + ".png")).string(), sparse));
+    cv::Mat gt(6, 8, CV_16UC1, cv::Scalar(2000));
+    gt.at<uint16_t>(0, 0) = 0;
+    gt.at<uint16_t>(5, 7) = 3000;
+    ASSERT_TRUE(cv::imwrite((dir / "gt" / (std::to_string(i) + ".png")).string(), gt));
+    poses += "1 0 0 0 0 1 0 0 0 0 1 " + std::to_string(0.01 * i) + " 0 0 0 1\n";
+  }
+  testing::WriteFile(dir / "poses.txt", poses);
+}
+
+TEST(DataCommand, PrintsFramesAsText) {
+  testing::TempDir dir;
+  WriteRecording(dir.path());
+  const auto r = RunRayfusion({"data", "data.name=folder", "data.root=" + dir.path().string(), "data.folder.gt_scale=1000",
+                               "--limit", "2"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("dataset folder"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("8x6 sparse=2 gt_valid=97.9% gt=[2.000, 3.000] m"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("K=[fx 8.00 fy 8.00 cx 3.50 cy 2.50]"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("cam=(0.000, 0.000, 0.010) m"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("read 2 of 3 frames"), std::string::npos) << r.out;
+}
+
+TEST(DataCommand, JsonIsOneDocument) {
+  testing::TempDir dir;
+  WriteRecording(dir.path());
+  const auto r = RunRayfusion({"data", "data.name=folder", "data.root=" + dir.path().string(), "data.folder.gt_scale=1000",
+                               "data.folder.sparse_scale=1000", "--json", "--split", "test"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["dataset"], "folder");
+  EXPECT_EQ(j["split"], "test");
+  EXPECT_EQ(j["total_frames"], 3);
+  ASSERT_EQ(j["frames"].size(), 3u);
+  const auto& f1 = j["frames"][1];
+  EXPECT_EQ(f1["sparse_points"], 2);
+  EXPECT_NEAR(f1["gt_min_m"].get<double>(), 2.0, 1e-6);
+  EXPECT_NEAR(f1["gt_max_m"].get<double>(), 3.0, 1e-6);
+  EXPECT_NEAR(f1["camera_position_m"][2].get<double>(), 0.01, 1e-9);
+  EXPECT_TRUE(j["frames"][0]["reprojection_median_rel_error"].is_null());
+  EXPECT_TRUE(f1["reprojection_median_rel_error"].is_number());
+}
+
+TEST(DataCommand, ErrorsNameTheProblem) {
+  testing::TempDir dir;
+  auto r = RunRayfusion({"data", "data.name=folder", "data.root=" + dir.path().string()});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("K.txt"), std::string::npos) << r.err;
+  r = RunRayfusion({"data", "data.name=nope"});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("known: "), std::string::npos) << r.err;
+  r = RunRayfusion({"data", "--split", "dev"});
+  EXPECT_NE(r.code, 0);
+}
+
+TEST(DataCommand, RealScanNetSample) {
+  RAYFUSION_REQUIRE_SHARED_DATA();
+  const auto r = RunRayfusion({"data", "data.name=scannet", "data.root=" + (testing::SharedDataDir() / "scannet").string(),
+                               "data.frame_step=5", "--limit", "3", "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["total_frames"], 40);
+  ASSERT_EQ(j["frames"].size(), 3u);
+  EXPECT_EQ(j["frames"][1]["frame"], "5");
+  EXPECT_EQ(j["frames"][1]["width"], 540);
+  EXPECT_LT(j["frames"][1]["reprojection_median_rel_error"].get<double>(), 0.02);
+  ASSERT_FALSE(j["notes"].empty());  // no split file in the sample: all scenes, noted
+}
+
+}  // namespace
+}  // namespace rayfusion
