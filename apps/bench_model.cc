@@ -65,6 +65,7 @@ int main(int argc, char** argv) {
       std::cout << r.variant << " " << r.height_px << "x" << r.width_px << " threads " << r.threads << ": median "
                 << r.median_ms << " ms/frame over " << r.frame_ms.size() << " frames, peak RSS " << r.peak_rss_mib
                 << " MiB, " << r.parameters << " parameters\n";
+      for (const auto& [stage, ms] : r.stage_ms) std::cout << "  " << stage << ": " << ms << " ms\n";
     }
     return 0;
   } catch (const std::exception& e) {

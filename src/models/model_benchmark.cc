@@ -11,6 +11,7 @@
 #include "core/config.h"
 #include "core/system_info.h"
 #include "models/model_registry.h"
+#include "models/rayfusion_model.h"
 
 namespace rayfusion {
 
@@ -35,7 +36,7 @@ void SetThreads(int threads) {
 std::string ModelBenchmarkResult::ToJson() const {
   nlohmann::json j = {{"variant", variant},     {"height_px", height_px},   {"width_px", width_px},
                       {"threads", threads},     {"parameters", parameters}, {"frame_ms", frame_ms},
-                      {"median_ms", median_ms}, {"peak_rss_mib", peak_rss_mib}};
+                      {"median_ms", median_ms}, {"peak_rss_mib", peak_rss_mib}, {"stage_ms", stage_ms}};
   return j.dump();
 }
 
@@ -73,6 +74,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
     const double elapsed = NowMs() - start;
     state = out.state;
     if (f >= options.warmup_frames) result.frame_ms.push_back(elapsed);
+    if (auto* rf = dynamic_cast<RayFusionModelImpl*>(model.get())) result.stage_ms = rf->LastStageTimesMs();
   }
   result.median_ms = MedianOf(result.frame_ms);
   result.peak_rss_mib = PeakResidentMemoryMiB();
@@ -109,6 +111,8 @@ AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w,
   // The same projected tokens for both: Q, K as (groups, heads, tokens, dh).
   const torch::Tensor tokens = torch::randn({rays, planes, heads, dh}).transpose(1, 2).contiguous();
   const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
+  // Warm-up: the first matmul of a process pays one-off initialisation.
+  (void)torch::matmul(tokens.narrow(0, 0, 1), tokens.narrow(0, 0, 1).transpose(-2, -1));
   {
     const double rss0 = ResidentMemoryMiB();
     const double start = NowMs();

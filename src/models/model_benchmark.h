@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -26,6 +27,7 @@ struct ModelBenchmarkResult {
   std::vector<double> frame_ms;  // timed frames, in order
   double median_ms = 0.0;
   double peak_rss_mib = 0.0;     // of the whole process, after the run
+  std::map<std::string, double> stage_ms;  // per stage, last timed frame
   std::string ToJson() const;
 };
 

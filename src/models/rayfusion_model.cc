@@ -1,5 +1,7 @@
 #include "models/rayfusion_model.h"
 
+#include <chrono>
+
 #include "core/config.h"
 #include "core/error.h"
 #include "models/volume_alignment.h"
@@ -120,8 +122,16 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   input.cam_to_world = input.cam_to_world.to(options);
   input.sparse_depth_m = input.sparse_depth_m.to(options);
 
+  auto clock = std::chrono::steady_clock::now();
+  auto lap = [&](const char* stage) {
+    const auto now = std::chrono::steady_clock::now();
+    last_stage_ms_[stage] = std::chrono::duration<double, std::milli>(now - clock).count();
+    clock = now;
+  };
   const torch::Tensor volume = cost_volume->forward(input.rgb, input.sparse_depth_m);
+  lap("cost_volume");
   const torch::Tensor fused = Fuse(volume, input, QuarterIntrinsics(input.K), previous);
+  lap("fusion");
   const DepthRegressionImpl::Output regressed = regression->forward(fused);
 
   StepOutput out;
@@ -130,6 +140,7 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   out.confidence = PlaneConfidence(regressed.probabilities, regressed.depth_m, planes_, options_.spn.confidence);
   out.depth_m = !spn.is_empty() ? spn->forward(regressed.depth_m, out.confidence, input.rgb, input.sparse_depth_m)
                     : regressed.depth_m;
+  lap("regression_refinement");
   if (pad_h || pad_w) {
     auto crop = [&](const torch::Tensor& t) { return t.index({Slice(), Slice(), Slice(0, H), Slice(0, W)}); };
     out.depth_m = crop(out.depth_m);

@@ -68,6 +68,9 @@ class RayFusionModelImpl : public DepthVideoModelImpl {
   std::string Name() const override { return options_.name; }
   const RayFusionModelOptions& options() const { return options_; }
   const DepthPlanes& planes() const { return planes_; }
+  // Wall time of each stage of the last Step, in ms (cost_volume, alignment+fusion, regression,
+  // refinement); what the benchmark prints to show where a frame's time goes.
+  const std::map<std::string, double>& LastStageTimesMs() const { return last_stage_ms_; }
 
  private:
   // Throws naming the field unless `input` has consistent shapes, float dtypes and one device.
@@ -77,6 +80,7 @@ class RayFusionModelImpl : public DepthVideoModelImpl {
 
   RayFusionModelOptions options_;
   DepthPlanes planes_;
+  std::map<std::string, double> last_stage_ms_;
   CostVolumeBuilder cost_volume{nullptr};
   RayFusion fusion{nullptr};
   ConvGruFusion conv_gru{nullptr};
