@@ -216,8 +216,9 @@ TEST(KittiReader, RealSampleLidarReprojectsWithOxtsPoses) {
     EXPECT_NEAR(a.K.fx_px, 721.5377, 1e-3);
     const ReprojectionStats st = ReprojectDepth(a.sparse_depth_m, a.K, a.cam_to_world, b.sparse_depth_m, b.K, b.cam_to_world, 1);
     EXPECT_GT(st.num_compared, 1000);
-    EXPECT_LT(st.median_relative_error, 0.05);
-    // Without the poses (identity) the same check is much worse: the car moved.
+    EXPECT_LT(st.median_relative_error, 0.02);  // measured 0.65 % (image_02), 0.69 % (image_03)
+    // Without the poses (identity) the check is worse, though not by much over one frame: on a flat road
+    // driving straight ahead leaves the depth seen at each pixel nearly unchanged.
     const ReprojectionStats still = ReprojectDepth(a.sparse_depth_m, a.K, Pose(), b.sparse_depth_m, b.K, Pose(), 1);
     EXPECT_GT(still.median_relative_error, st.median_relative_error);
     std::printf("%s: LiDAR t->t+1 median relative error %.4f with OXTS poses, %.4f without (%lld compared), moved %.3f m\n",
@@ -232,6 +233,10 @@ TEST(KittiReader, RealSampleLidarReprojectsWithOxtsPoses) {
     std::printf("%s: LiDAR t->t+6 median relative error %.4f with OXTS poses, %.4f inverse, %.4f without, moved %.3f m\n",
                 reader.Sequence(s).id.c_str(), far.median_relative_error, inverse.median_relative_error,
                 far_still.median_relative_error, RelativePose(c.cam_to_world, d.cam_to_world).TranslationNorm());
+    EXPECT_GT(far.num_compared, 500);
+    EXPECT_LT(far.median_relative_error, 0.05);  // measured 2.8 % / 3.1 % over 5.6 m
+    EXPECT_GT(inverse.median_relative_error, 3 * far.median_relative_error);  // measured 13 %
+    EXPECT_NEAR(RelativePose(c.cam_to_world, d.cam_to_world).TranslationNorm(), 5.6, 0.5);
   }
 }
 

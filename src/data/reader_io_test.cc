@@ -42,6 +42,21 @@ TEST(ReadDepthImage, OpenCvAndPilStyle16BitPngsReadTheSame) {
   EXPECT_EQ(ReadPngSize(dir / "opencv.png"), cv::Size(7, 5));
 }
 
+TEST(ReadDepthMetres, AcceptsThirtyTwoBitFloatDepth) {
+  // 32-bit single-channel depth (VOID mentions it) cannot be a png; tiff carries it.
+  TempDir dir;
+  cv::Mat depth(3, 4, CV_32FC1, cv::Scalar(512.0f));
+  depth.at<float>(1, 1) = 0.0f;
+  testing::WriteImage(dir / "d32.tiff", depth);
+  const cv::Mat m = ReadDepthMetres(dir / "d32.tiff", 256.0);
+  ASSERT_EQ(m.type(), CV_32FC1);
+  EXPECT_FLOAT_EQ(m.at<float>(0, 0), 2.0f);
+  EXPECT_EQ(m.at<float>(1, 1), 0.0f);
+  depth.at<float>(2, 3) = -1.0f;
+  testing::WriteImage(dir / "negative.tiff", depth);
+  ExpectErrorContaining([&] { ReadDepthMetres(dir / "negative.tiff", 256.0); }, {"negative.tiff", "pixel (3, 2)"});
+}
+
 TEST(ReadDepthImage, RejectsEightBitAndColourDepth) {
   TempDir dir;
   testing::WriteImage(dir / "d8.png", cv::Mat(4, 4, CV_8UC1, cv::Scalar(3)));

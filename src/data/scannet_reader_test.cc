@@ -5,6 +5,7 @@
 
 #include "core/config.h"
 #include "data/reader_test_util.h"
+#include "data/synthetic_generator.h"
 #include "geometry/projection.h"
 
 namespace rayfusion {
@@ -189,6 +190,36 @@ TEST(ScanNetReader, BadFilesAreErrorsNamingThem) {
   testing::WriteImage(dir / "scans/s/color/7.png", cv::Mat(kColorH, kColorW, CV_8UC3, cv::Scalar(1, 1, 1)));
   fs::remove(dir / "scans/s/intrinsic/intrinsic_depth.txt");
   ExpectErrorContaining([&] { ScanNetReader r(cfg, Split::kTrain); }, {"intrinsic_depth.txt", "does not exist"});
+}
+
+TEST(ScanNetReader, ReadsTheSyntheticGeneratorsOutput) {
+  TempDir dir;
+  SyntheticOptions o;
+  o.num_train_sequences = 2;
+  o.num_val_sequences = 1;
+  o.num_test_sequences = 1;
+  o.frames_per_sequence = 4;
+  o.width_px = 48;
+  o.height_px = 36;
+  o.num_objects = 2;
+  GenerateSyntheticDataset(o, dir.path());
+  Config cfg = TestConfig(dir.path());
+  cfg.Set("data.train_split", std::string("scannetv2_train.txt"));
+  cfg.Set("data.val_split", std::string("scannetv2_val.txt"));
+  ScanNetReader train(cfg, Split::kTrain);
+  ASSERT_EQ(train.NumSequences(), 2);
+  EXPECT_EQ(train.Sequence(0).id, SyntheticSceneId(Split::kTrain, 0));
+  EXPECT_TRUE(train.Notes().empty());
+  EXPECT_EQ(train.TotalFrames(), 8);
+  ScanNetReader val(cfg, Split::kVal);
+  ASSERT_EQ(val.NumSequences(), 1);
+  EXPECT_EQ(val.Sequence(0).id, SyntheticSceneId(Split::kVal, 0));
+  const Frame a = train.LoadFrame(1, 0), b = train.LoadFrame(1, 2);
+  EXPECT_EQ(a.rgb.size(), cv::Size(48, 36));
+  EXPECT_NEAR(a.K.fx_px, SyntheticIntrinsics(o).fx_px, 1e-4);
+  const ReprojectionStats s = ReprojectDepth(a.gt_depth_m, a.K, a.cam_to_world, b.gt_depth_m, b.K, b.cam_to_world, 1);
+  EXPECT_GT(s.num_compared, 200);
+  EXPECT_LT(s.median_relative_error, 0.01);
 }
 
 TEST(ScanNetReader, RealSample) {
