@@ -241,6 +241,8 @@ TEST(ScanNetReader, RealSample) {
   const ReprojectionStats s = ReprojectDepth(a.gt_depth_m, a.K, a.cam_to_world, b.gt_depth_m, b.K, b.cam_to_world);
   EXPECT_GT(s.num_compared, 10000);
   EXPECT_LT(s.median_relative_error, 0.01) << "pose convention: camera-to-world";
+  std::printf("hololens_000 frame 0 -> 3: GT median relative error %.4f (%lld compared)\n", s.median_relative_error,
+              static_cast<long long>(s.num_compared));
   // The inverse convention must fail the same check (so the check can fail at all).
   const ReprojectionStats wrong =
       ReprojectDepth(a.gt_depth_m, a.K, a.cam_to_world.Inverse(), b.gt_depth_m, b.K, b.cam_to_world.Inverse());

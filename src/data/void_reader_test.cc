@@ -159,6 +159,8 @@ TEST(VoidReader, RealSamples) {
     const ReprojectionStats s = ReprojectDepth(a.gt_depth_m, a.K, a.cam_to_world, b.gt_depth_m, b.K, b.cam_to_world);
     EXPECT_GT(s.num_compared, 10000);
     EXPECT_LT(s.median_relative_error, 0.01);
+    std::printf("void_%lld frame 0 -> 3: GT median relative error %.4f, %d sparse points\n", static_cast<long long>(density),
+                s.median_relative_error, sparse);
     // The sample ships train lists only: the test split is a clear error naming the missing list.
     Config test_cfg = cfg;
     test_cfg.Set("data.test_split", std::string("test"));
