@@ -175,15 +175,17 @@ SyntheticScene MakeSyntheticScene(const SyntheticOptions& options, Split split, 
   double phi = rng.Uniform(0, 2 * M_PI);
   const double yaw_phase = rng.Uniform(0, 2 * M_PI), pitch_phase = rng.Uniform(0, 2 * M_PI);
   const double height_phase = rng.Uniform(0, 2 * M_PI);
-  const double yaw_amplitude = rng.Uniform(0.15, 0.45);
+  const double yaw_amplitude = rng.Uniform(0.15, 0.4);
+  const double inward_rad = rng.Uniform(0.4, 0.9);
   for (int64_t i = 0; i < options.frames_per_sequence; ++i) {
     const double travelled_m = i * options.step_m;
     const cv::Vec2d xy = path.At(phi);
     const cv::Vec3d position(xy[0], xy[1], eye_height_m + 0.08 * std::sin(travelled_m / 0.9 + height_phase));
-    // Heading along the tangent, with a gentle yaw sway and pitch nod.
+    // Heading along the tangent, turned towards the room's centre (which lies on the left of the tangent
+    // for counter-clockwise travel) so the view spans the room, with a gentle yaw sway and pitch nod.
     const cv::Vec2d tangent(-path.radii[0] * std::sin(phi) * direction, path.radii[1] * std::cos(phi) * direction);
     const double heading = std::atan2(tangent[1], tangent[0]);
-    const double yaw = heading + yaw_amplitude * std::sin(travelled_m / 1.7 + yaw_phase);
+    const double yaw = heading + direction * inward_rad + yaw_amplitude * std::sin(travelled_m / 1.7 + yaw_phase);
     const double pitch = -0.12 + 0.08 * std::sin(travelled_m / 1.3 + pitch_phase);
     scene.cam_to_world.push_back(LookPose(position, yaw, pitch));
     // Advance by step_m of arc length (sub-steps: the speed varies along an ellipse).
