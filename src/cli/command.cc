@@ -48,8 +48,9 @@ int RunCli(int argc, char** argv) {
   AddInfoCommand(app);
   AddDataCommand(app);
   AddGenerateCommand(app);
-  AddPendingCommand(app, "train", "Train a model on a dataset", "issue #5, training");
-  AddPendingCommand(app, "eval", "Evaluate a checkpoint or baseline on a dataset", "issue #6, evaluation");
+  AddTrainCommand(app);
+  AddEvalCommand(app);
+  AddReportCommand(app);
   AddPendingCommand(app, "infer", "Complete the depth of a user's recording", "issue #6, inference");
   AddPendingCommand(app, "export", "Export the per-frame step as TorchScript", "issue #6, export");
   AddPendingCommand(app, "bench", "Benchmark speed and memory", "issue #7, benchmarks");

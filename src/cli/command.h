@@ -30,6 +30,11 @@ void AddPendingCommand(CLI::App& app, const std::string& name, const std::string
 void AddInfoCommand(CLI::App& app);
 void AddDataCommand(CLI::App& app);
 void AddGenerateCommand(CLI::App& app);
+void AddTrainCommand(CLI::App& app);
+void AddEvalCommand(CLI::App& app);
+void AddReportCommand(CLI::App& app);
+void AddTrainCommand(CLI::App& app);
+void AddEvalCommand(CLI::App& app);
 
 // Entry point of the `rayfusion` binary: parses, runs, turns errors into messages and exit codes
 // (0 success, 1 user error, 2 usage error, 3 not implemented yet).

@@ -5,3 +5,4 @@ rayfusion_add_library(rayfusion_train
 
 rayfusion_add_test(train_losses_test SRCS losses_test.cc DEPS rayfusion_train)
 rayfusion_add_test(train_checkpoint_test SRCS checkpoint_test.cc DEPS rayfusion_train)
+rayfusion_add_test(train_trainer_test SRCS trainer_test.cc DEPS rayfusion_train)

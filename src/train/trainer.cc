@@ -46,6 +46,13 @@ TrainerOptions TrainerOptions::FromConfig(const Config& cfg) {
   return o;
 }
 
+void CheckFiniteLoss(double loss, int64_t step, int64_t epoch, const std::string& last_checkpoint) {
+  if (std::isfinite(loss)) return;
+  Fail("loss is not finite (", loss, ") at step ", step, " (epoch ", epoch, "); stopping. The last good checkpoint is ",
+       fs::exists(last_checkpoint) ? last_checkpoint : std::string("none (no checkpoint written yet)"),
+       "; resume from it with a lower train.lr or with train.grad_clip_norm set.");
+}
+
 Config LoadRunConfig(const std::string& run_dir, const std::vector<std::string>& overrides) {
   const fs::path path = fs::path(run_dir) / "config.yaml";
   RAYFUSION_CHECK(fs::exists(path), "cannot resume ", run_dir, ": ", path.string(), " does not exist (not a run folder?)");
@@ -140,6 +147,8 @@ TrainSummary Trainer::Run() {
 
   // Model, optimiser, loss.
   const torch::Device device(cfg_.GetString("system.device") == "cuda" ? torch::kCUDA : torch::kCPU);
+  // Seed right before building so that initial weights depend on system.seed alone.
+  torch::manual_seed(static_cast<uint64_t>(cfg_.GetInt("system.seed")));
   DepthVideoModel model = BuildModel(cfg_);
   model->to(device);
   const bool has_refinement = model->ParameterCounts().count("refinement") && model->ParameterCounts().at("refinement") > 0;
@@ -160,7 +169,10 @@ TrainSummary Trainer::Run() {
 
   TrainSummary summary;
   summary.best_val_mae = progress.best_val_mae;
-  const int64_t batches_per_epoch = loader.NumBatches();
+  // Batches per epoch of this rank (the loader plans an epoch only when it starts).
+  const int64_t per_batch = loader_options.batch_size * loader_options.world_size;
+  const int64_t batches_per_epoch = loader_options.drop_last ? clips.NumClips() / per_batch
+                                                             : (clips.NumClips() + per_batch - 1) / per_batch;
   const int64_t planned_steps = opt.max_steps > 0 ? std::min(opt.max_steps, opt.epochs * batches_per_epoch)
                                                   : opt.epochs * batches_per_epoch;
   std::vector<fs::path> snapshots;
@@ -225,11 +237,7 @@ TrainSummary Trainer::Run() {
         state = out.state;
         if (opt.detach_state && state.volume.defined()) state.volume = state.volume.detach();
       }
-      if (!std::isfinite(total.item<double>())) {
-        Fail("loss is not finite at step ", progress.step + 1, " (epoch ", epoch, "); stopping. The last good checkpoint is ",
-             fs::exists(last_path) ? last_path.string() : std::string("none (no checkpoint yet)"),
-             ". Lower train.lr or enable train.grad_clip_norm.");
-      }
+      CheckFiniteLoss(total.item<double>(), progress.step + 1, epoch, last_path.string());
       total.backward();
       if (opt.grad_clip_norm > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), opt.grad_clip_norm);
       optimizer.step();

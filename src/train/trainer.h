@@ -57,6 +57,10 @@ class Trainer {
   bool resume_;
 };
 
+// Stops training on a NaN or infinite loss with a message naming the step and the last good checkpoint
+// (`last_checkpoint` may not exist yet). Checkpoints themselves refuse non-finite weights.
+void CheckFiniteLoss(double loss, int64_t step, int64_t epoch, const std::string& last_checkpoint);
+
 // The config a resumed run uses: RUN_DIR/config.yaml, then `overrides`.
 Config LoadRunConfig(const std::string& run_dir, const std::vector<std::string>& overrides);
 

@@ -1,0 +1,143 @@
+#include "train/trainer.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include "core/error.h"
+#include "core/file_util.h"
+#include "core/testing.h"
+#include "data/synthetic_generator.h"
+#include "models/model_registry.h"
+#include "train/checkpoint.h"
+
+namespace rayfusion {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Tiny synthetic videos (the built-in generator) so a few training steps take seconds.
+class TrainerTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    data_ = new testing::TempDir();
+    SyntheticOptions o;
+    o.num_train_sequences = 2;
+    o.num_val_sequences = 1;
+    o.num_test_sequences = 0;
+    o.frames_per_sequence = 4;
+    o.height_px = 32;
+    o.width_px = 48;
+    o.num_objects = 3;
+    GenerateSyntheticDataset(o, data_->path());
+  }
+  static void TearDownTestSuite() { delete data_; }
+
+  static Config MakeConfig(std::vector<std::string> extra) {
+    std::vector<std::string> overrides = {"data.name=scannet",
+                                          "data.root=" + data_->path().string(),
+                                          "data.train_split=scannetv2_train.txt",
+                                          "data.val_split=scannetv2_val.txt",
+                                          "data.sparse.num_points=40",
+                                          "data.clip.length=2",
+                                          "data.clip.stride=2",
+                                          "data.loader.num_workers=1",
+                                          "model.depth_max_m=8",
+                                          "model.spn.iterations=2",
+                                          "system.threads=1",
+                                          "train.batch_size=2",
+                                          "train.log_every_steps=1",
+                                          "train.val_every_steps=0",
+                                          "train.val_max_frames=2",
+                                          "train.checkpoint_every_steps=2",
+                                          "system.log_level=warn"};
+    overrides.insert(overrides.end(), extra.begin(), extra.end());
+    Config cfg = Config::Load("", overrides);
+    return cfg;
+  }
+
+  static std::vector<torch::Tensor> Weights(const std::string& checkpoint, const Config& cfg) {
+    DepthVideoModel model = BuildModel(cfg);
+    LoadCheckpoint(checkpoint, *model, nullptr, false);
+    std::vector<torch::Tensor> w;
+    for (const auto& p : model->parameters()) w.push_back(p.detach().clone());
+    for (const auto& b : model->buffers()) w.push_back(b.detach().clone());
+    return w;
+  }
+
+  static testing::TempDir* data_;
+};
+testing::TempDir* TrainerTest::data_ = nullptr;
+
+TEST_F(TrainerTest, InterruptedAndResumedRunMatchesUninterruptedRun) {
+  testing::TempDir runs;
+  const Config full = MakeConfig({"train.max_steps=4"});
+  const TrainSummary a = Trainer(full, (runs / "a").string(), false).Run();
+  EXPECT_EQ(a.steps, 4);
+  EXPECT_GT(a.last_val_mae, 0.0);
+
+  // The same run stopped after 2 steps, then resumed to 4 with the run folder's own config.
+  Trainer(MakeConfig({"train.max_steps=2"}), (runs / "b").string(), false).Run();
+  const Config resumed = LoadRunConfig((runs / "b").string(), {"train.max_steps=4"});
+  const TrainSummary b = Trainer(resumed, (runs / "b").string(), true).Run();
+  EXPECT_EQ(b.steps, 4);
+
+  const auto wa = Weights((runs / "a" / "checkpoints" / "last.pt").string(), full);
+  const auto wb = Weights((runs / "b" / "checkpoints" / "last.pt").string(), full);
+  ASSERT_EQ(wa.size(), wb.size());
+  for (size_t i = 0; i < wa.size(); ++i) EXPECT_TRUE(torch::allclose(wa[i], wb[i], 1e-5, 1e-6)) << "tensor " << i;
+
+  // The run folder has everything a user looks for.
+  for (const char* f : {"config.yaml", "log.jsonl", "checkpoints/last.pt", "checkpoints/best.pt"})
+    EXPECT_TRUE(fs::exists(runs / "b" / f)) << f;
+  // The log of the resumed run has each step once.
+  int train_records = 0;
+  for (const auto& line : ReadLines(runs / "b" / "log.jsonl")) train_records += line.find("\"type\":\"train\"") != std::string::npos;
+  EXPECT_EQ(train_records, 4);
+}
+
+TEST_F(TrainerTest, RefusesToOverwriteARunAndReportsEmptyDataAndOversizedBatches) {
+  testing::TempDir runs;
+  Trainer(MakeConfig({"train.max_steps=1"}), (runs / "a").string(), false).Run();
+  EXPECT_THROW(Trainer(MakeConfig({"train.max_steps=1"}), (runs / "a").string(), false).Run(), Error);
+
+  testing::TempDir empty;
+  try {
+    Trainer(MakeConfig({"data.root=" + empty.path().string()}), (runs / "e").string(), false).Run();
+    ADD_FAILURE() << "an empty data root was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(empty.path().string()), std::string::npos) << e.what();
+  }
+  try {
+    Trainer(MakeConfig({"train.batch_size=64"}), (runs / "f").string(), false).Run();
+    ADD_FAILURE() << "an oversized batch was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("train.batch_size"), std::string::npos) << e.what();
+  }
+}
+
+TEST(CheckFiniteLoss, NamesTheStepAndTheLastGoodCheckpoint) {
+  EXPECT_NO_THROW(CheckFiniteLoss(1.5, 3, 0, "/nonexistent/last.pt"));
+  testing::TempDir dir;
+  testing::WriteFile(dir / "last.pt", "x");
+  for (double bad : {std::nan(""), std::numeric_limits<double>::infinity()}) {
+    try {
+      CheckFiniteLoss(bad, 17, 2, (dir / "last.pt").string());
+      ADD_FAILURE() << "accepted a non-finite loss";
+    } catch (const Error& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find("step 17"), std::string::npos) << msg;
+      EXPECT_NE(msg.find((dir / "last.pt").string()), std::string::npos) << msg;
+    }
+  }
+  try {
+    CheckFiniteLoss(std::nan(""), 1, 0, (dir / "none.pt").string());
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("none (no checkpoint written yet)"), std::string::npos);
+  }
+}
+
+}  // namespace
+}  // namespace rayfusion
