@@ -8,7 +8,10 @@ data:
   test_split: scannetv2_test.txt
   sparse:
     policy: random_points
-    num_points: 300
+    num_points: 100       # about 0.8 % of a 96x128 frame, like 300 points of a 240x320 ScanNet frame (0.4 %)
+  clip:
+    length: 2
+    stride: 2
   augment:
     crop_height: 0
     crop_width: 0
@@ -19,12 +22,17 @@ synthetic:
   num_val_sequences: 1
   num_test_sequences: 2
   frames_per_sequence: 40
-  height: 240
-  width: 320
+  # Small frames so that a CPU demo trains enough steps in minutes (the model's cost grows with pixels).
+  height: 96
+  width: 128
 train:
-  epochs: 1000
+  epochs: 1000            # bounded by train.max_time_s in scripts/demo.sh
   batch_size: 2
   lr_milestones: []
+  log_every_steps: 10
+  val_every_steps: 50
+  val_max_frames: 20
+  checkpoint_every_steps: 25
 eval:
   units: m
   depth_max_m: 8.0

@@ -51,7 +51,7 @@ int RunCli(int argc, char** argv) {
   AddTrainCommand(app);
   AddEvalCommand(app);
   AddReportCommand(app);
-  AddPendingCommand(app, "infer", "Complete the depth of a user's recording", "issue #6, inference");
+  AddInferCommand(app);
   AddPendingCommand(app, "export", "Export the per-frame step as TorchScript", "issue #6, export");
   AddPendingCommand(app, "bench", "Benchmark speed and memory", "issue #7, benchmarks");
   try {

@@ -8,6 +8,8 @@
 #include <vector>
 
 #include "core/config.h"
+#include "data/sequence_dataset.h"
+#include "models/depth_video_model.h"
 
 namespace rayfusion::cli {
 
@@ -33,6 +35,13 @@ void AddGenerateCommand(CLI::App& app);
 void AddTrainCommand(CLI::App& app);
 void AddEvalCommand(CLI::App& app);
 void AddReportCommand(CLI::App& app);
+void AddInferCommand(CLI::App& app);
+
+// Shared by eval and infer (eval_command.cc); splits are parsed by ParseSplit (data/sequence_dataset.h).
+// --config + overrides; without --config, the checkpoint's embedded config + overrides.
+Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::string& checkpoint);
+// Builds the model named by the config and loads the checkpoint strictly (moved to system.device).
+DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint);
 void AddTrainCommand(CLI::App& app);
 void AddEvalCommand(CLI::App& app);
 

@@ -19,13 +19,6 @@ namespace rayfusion::cli {
 
 namespace {
 
-Split ParseSplit(const std::string& name) {
-  if (name == "train") return Split::kTrain;
-  if (name == "val") return Split::kVal;
-  if (name == "test") return Split::kTest;
-  Fail("--split: unknown split '", name, "' (train | val | test)");
-}
-
 struct FrameSummary {
   std::string sequence_id, frame_id;
   int64_t index = 0;

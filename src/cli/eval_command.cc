@@ -22,13 +22,6 @@ namespace rayfusion::cli {
 
 namespace fs = std::filesystem;
 
-Split ParseSplit(const std::string& name) {
-  if (name == "train") return Split::kTrain;
-  if (name == "val") return Split::kVal;
-  if (name == "test") return Split::kTest;
-  Fail("unknown split '", name, "'; known: train, val, test");
-}
-
 Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::string& checkpoint) {
   if (!options.config_file.empty() || checkpoint.empty()) return ResolveConfig(options);
   // No --config: the checkpoint's own resolved config, then the overrides.

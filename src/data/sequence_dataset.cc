@@ -1,6 +1,7 @@
 #include "data/sequence_dataset.h"
 
 #include "core/config.h"
+#include "core/error.h"
 #include "data/folder_reader.h"
 #include "data/kitti_reader.h"
 #include "data/scannet_reader.h"
@@ -15,6 +16,13 @@ const char* SplitName(Split split) {
     case Split::kTest: return "test";
   }
   return "?";
+}
+
+Split ParseSplit(const std::string& name) {
+  if (name == "train") return Split::kTrain;
+  if (name == "val") return Split::kVal;
+  if (name == "test") return Split::kTest;
+  Fail("unknown split '", name, "' (train | val | test)");
 }
 
 int64_t SequenceDataset::TotalFrames() const {

@@ -16,6 +16,8 @@ class Config;
 
 enum class Split { kTrain, kVal, kTest };
 const char* SplitName(Split split);
+// "train" | "val" | "test"; anything else is an error listing them.
+Split ParseSplit(const std::string& name);
 
 struct SequenceInfo {
   std::string id;          // e.g. "scene0000_00", "void_1500/birthplace_of_internet", "2011_09_26_drive_0023_sync/image_02"

@@ -19,9 +19,12 @@ MetricOptions MetricOptions::FromConfig(const Config& cfg) {
 
 DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,
                                  const MetricOptions& options) {
-  RAYFUSION_CHECK(prediction_m.numel() == gt_m.numel() && prediction_m.size(-1) == gt_m.size(-1) &&
-                      prediction_m.size(-2) == gt_m.size(-2),
-                  "metrics: prediction ", prediction_m.sizes(), " and ground truth ", gt_m.sizes(), " differ in shape");
+  // Same image size; leading singleton dimensions (1 x 1 x H x W against H x W) may differ.
+  const bool same_shape = prediction_m.numel() == gt_m.numel() && prediction_m.dim() > 0 && gt_m.dim() > 0 &&
+                          prediction_m.size(-1) == gt_m.size(-1) &&
+                          (prediction_m.dim() < 2 || gt_m.dim() < 2 || prediction_m.size(-2) == gt_m.size(-2));
+  RAYFUSION_CHECK(same_shape, "metrics: prediction ", prediction_m.sizes(), " and ground truth ", gt_m.sizes(),
+                  " differ in shape");
   const torch::Tensor pred = prediction_m.detach().to(torch::kCPU, torch::kFloat64).flatten();
   const torch::Tensor gt = gt_m.detach().to(torch::kCPU, torch::kFloat64).flatten();
   const torch::Tensor valid = (gt > options.depth_min_m) & (gt <= options.depth_max_m) & (gt > 0);

@@ -38,7 +38,8 @@ TEST(DepthMetrics, MillimetreUnitsAndRange) {
   const DepthMetrics m = ComputeDepthMetrics(pred, gt, o);
   EXPECT_EQ(m.valid_pixels, 1);
   EXPECT_NEAR(m.mae, 1.0, 1e-3);  // 1 mm
-  EXPECT_NEAR(m.imae, std::abs(1 / 2.001 - 1 / 2.0) * 1000.0, 1e-6);  // 1/km
+  // 1/km; 2.001 m is stored as float32, so compare at float precision of the difference.
+  EXPECT_NEAR(m.imae, std::abs(1 / 2.001 - 1 / 2.0) * 1000.0, 1e-4);
 }
 
 TEST(DepthMetrics, AveragedOverImagesNotPixels) {
