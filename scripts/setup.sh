@@ -26,12 +26,15 @@ case "$blas_target" in
   *) echo "[setup] warning: libblas.so.3 -> ${blas_target:-none}, not OpenBLAS; matmuls will be slow" ;;
 esac
 
-BUILD_TESTS=OFF
-[ "${1:-}" = "--tests" ] && BUILD_TESTS=ON
+# Tests stay on once a build tree has them, so test.sh and demo.sh share one tree and never reconfigure
+# each other's builds.
+WANT_TESTS=OFF
+[ "${1:-}" = "--tests" ] && WANT_TESTS=ON
 JOBS=${RAYFUSION_BUILD_JOBS:-$(nproc)}
-if [ ! -f build/build.ninja ] || [ "$(grep -c "RAYFUSION_BUILD_TESTS:BOOL=$BUILD_TESTS" build/CMakeCache.txt 2>/dev/null || true)" = 0 ]; then
-  # Tests stay on once a build tree has them, so test.sh and demo.sh share one tree.
-  [ -f build/CMakeCache.txt ] && grep -q "RAYFUSION_BUILD_TESTS:BOOL=ON" build/CMakeCache.txt && BUILD_TESTS=ON
+HAVE_TESTS=$(grep -s "^RAYFUSION_BUILD_TESTS:BOOL=" build/CMakeCache.txt | cut -d= -f2 || true)
+if [ ! -f build/build.ninja ] || { [ "$WANT_TESTS" = ON ] && [ "$HAVE_TESTS" != ON ]; }; then
+  BUILD_TESTS=$WANT_TESTS
+  [ "$HAVE_TESTS" = ON ] && BUILD_TESTS=ON
   cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DRAYFUSION_BUILD_TESTS=$BUILD_TESTS
 fi
 cmake --build build -j "$JOBS"

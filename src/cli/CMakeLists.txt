@@ -7,3 +7,4 @@ endif()
 
 rayfusion_add_test(cli_test SRCS cli_test.cc DEPS rayfusion_cli)
 rayfusion_add_test(cli_data_command_test SRCS data_command_test.cc DEPS rayfusion_cli)
+rayfusion_add_test(cli_infer_command_test SRCS infer_command_test.cc DEPS rayfusion_cli)

@@ -4,28 +4,13 @@
 #include <string>
 
 #include "cli/command.h"
+#include "cli/cli_testing.h"
 #include "core/testing.h"
 
 namespace rayfusion {
 namespace {
 
-// Runs RunCli with args, capturing stdout and stderr.
-struct CliResult {
-  int code;
-  std::string out;
-  std::string err;
-};
-
-CliResult RunRayfusion(std::vector<std::string> args) {
-  args.insert(args.begin(), "rayfusion");
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  ::testing::internal::CaptureStdout();
-  ::testing::internal::CaptureStderr();
-  const int code = cli::RunCli(static_cast<int>(argv.size()), argv.data());
-  CliResult r{code, ::testing::internal::GetCapturedStdout(), ::testing::internal::GetCapturedStderr()};
-  return r;
-}
+using testing::RunRayfusion;
 
 const std::string kScannet = (testing::SourceDir() / "configs" / "scannet.yaml").string();
 

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "cli/command.h"
+#include "cli/cli_testing.h"
 #include "core/testing.h"
 
 namespace rayfusion {
@@ -14,22 +15,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct CliResult {
-  int code;
-  std::string out;
-  std::string err;
-};
-
-CliResult RunRayfusion(std::vector<std::string> args) {
-  args.insert(args.begin(), "rayfusion");
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  ::testing::internal::CaptureStdout();
-  ::testing::internal::CaptureStderr();
-  const int code = cli::RunCli(static_cast<int>(argv.size()), argv.data());
-  CliResult r{code, ::testing::internal::GetCapturedStdout(), ::testing::internal::GetCapturedStderr()};
-  return r;
-}
+using testing::RunRayfusion;
 
 // Three frames, 8x6, sparse in mm at two pixels, GT everywhere at 2 m except one invalid pixel, poses.
 void WriteRecording(const fs::path& dir) {

@@ -49,45 +49,36 @@ TEST(Config, BaseCycleIsAnError) {
   EXPECT_THROW(Config::Load((dir / "a.yaml").string()), ConfigError);
 }
 
-std::string ErrorOf(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "";
-}
-
 TEST(Config, UnknownKeyNamesKeyAndFile) {
   TempDir dir;
   WriteFile(dir / "typo.yaml", "model:\n  num_plane: 32\n");
-  const std::string msg = ErrorOf([&] { Config::Load((dir / "typo.yaml").string()); });
+  const std::string msg = testing::ErrorMessageOf([&] { Config::Load((dir / "typo.yaml").string()); });
   EXPECT_NE(msg.find("model.num_plane"), std::string::npos) << msg;
   EXPECT_NE(msg.find("typo.yaml"), std::string::npos) << msg;
   EXPECT_NE(msg.find("model.num_planes"), std::string::npos) << "suggestion missing: " << msg;
-  const std::string cli = ErrorOf([&] { Config::Load("", {"modle.num_planes=3"}); });
+  const std::string cli = testing::ErrorMessageOf([&] { Config::Load("", {"modle.num_planes=3"}); });
   EXPECT_NE(cli.find("modle.num_planes"), std::string::npos) << cli;
   EXPECT_NE(cli.find("command line"), std::string::npos) << cli;
 }
 
 TEST(Config, WrongTypesAndRangesAreErrors) {
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"model.num_planes=abc"}); }).find("integer"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"model.num_planes=2.5"}); }).find("integer"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"model.num_planes=1"}); }).find("out of range"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"train.lr_milestones=3"}); }).find("list"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"data.augment.hflip=maybe"}); }).find("true/false"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"system.device=tpu"}); }).find("not one of"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"train.lr=.nan"}); }).find("finite"), std::string::npos);
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"novalue"}); }).find("key.sub=value"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model.num_planes=abc"}); }).find("integer"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model.num_planes=2.5"}); }).find("integer"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model.num_planes=1"}); }).find("out of range"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"train.lr_milestones=3"}); }).find("list"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"data.augment.hflip=maybe"}); }).find("true/false"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"system.device=tpu"}); }).find("not one of"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"train.lr=.nan"}); }).find("finite"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"novalue"}); }).find("key.sub=value"), std::string::npos);
   // A section given a scalar is a type error on the first leaf it would hide: the key is unknown.
-  EXPECT_NE(ErrorOf([] { Config::Load("", {"model=3"}); }).find("unknown config key 'model'"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model=3"}); }).find("unknown config key 'model'"), std::string::npos);
 }
 
 TEST(Config, InvalidYamlNamesTheFile) {
   TempDir dir;
   WriteFile(dir / "bad.yaml", "model: [unclosed\n");
-  EXPECT_NE(ErrorOf([&] { Config::Load((dir / "bad.yaml").string()); }).find("bad.yaml"), std::string::npos);
-  EXPECT_NE(ErrorOf([&] { Config::Load((dir / "missing.yaml").string()); }).find("does not exist"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "bad.yaml").string()); }).find("bad.yaml"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "missing.yaml").string()); }).find("does not exist"), std::string::npos);
 }
 
 TEST(Config, SavedYamlReloadsToTheSameValues) {

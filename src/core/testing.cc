@@ -33,6 +33,15 @@ fs::path SharedDataDir() {
   return fs::is_directory(dir) ? fs::weakly_canonical(dir) : fs::path();
 }
 
+std::string ErrorMessageOf(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
 void WriteFile(const fs::path& path, const std::string& text) {
   if (path.has_parent_path()) fs::create_directories(path.parent_path());
   std::ofstream out(path, std::ios::binary);

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <functional>
 #include <string>
 
 namespace rayfusion::testing {
@@ -27,6 +28,9 @@ std::filesystem::path SourceDir();
 
 // ../shared/data relative to the source folder; empty when absent.
 std::filesystem::path SharedDataDir();
+
+// The message of the exception `fn` throws; empty when it throws nothing.
+std::string ErrorMessageOf(const std::function<void()>& fn);
 
 // Writes `text` to `path` (creating folders).
 void WriteFile(const std::filesystem::path& path, const std::string& text);

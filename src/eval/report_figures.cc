@@ -76,7 +76,7 @@ void PlotTrainingCurves(const std::string& log_jsonl_path, const std::string& pn
   }
   RAYFUSION_CHECK(!loss.x.empty() || !mae.x.empty(), log_jsonl_path, ": no training or validation records to plot");
   cv::Mat canvas(320, 900, CV_8UC3, cv::Scalar(255, 255, 255));
-  DrawPanel(canvas, {40, 40, 380, 240}, loss, "training loss (L1 + CE + SPN L1, summed over the clip)", cv::Scalar(200, 80, 0));
+  DrawPanel(canvas, {40, 40, 380, 240}, loss, "training loss (sum over the clip)", cv::Scalar(200, 80, 0));
   DrawPanel(canvas, {480, 40, 380, 240}, mae, "validation MAE", cv::Scalar(0, 0, 200));
   WriteImageAtomic(png_path, canvas);
 }

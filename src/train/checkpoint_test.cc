@@ -23,15 +23,6 @@ struct TinyImpl : torch::nn::Module {
 };
 TORCH_MODULE(Tiny);
 
-std::string ErrorOf(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "";
-}
-
 TEST(Checkpoint, RoundTripRestoresWeightsOptimizerProgressAndRng) {
   testing::TempDir dir;
   const std::string path = (dir / "ckpt.pt").string();
@@ -81,14 +72,14 @@ TEST(Checkpoint, MismatchedModelListsKeysAndShapes) {
   Tiny a(4);
   SaveCheckpoint(path, *a, "tiny", nullptr, {}, "");
   Tiny b(6);
-  const std::string msg = ErrorOf([&] { LoadCheckpoint(path, *b, nullptr, false); });
+  const std::string msg = testing::ErrorMessageOf([&] { LoadCheckpoint(path, *b, nullptr, false); });
   EXPECT_NE(msg.find("fc.weight"), std::string::npos) << msg;
   EXPECT_NE(msg.find("[4, 3]"), std::string::npos) << msg;
   EXPECT_NE(msg.find("[6, 3]"), std::string::npos) << msg;
   // Resuming training from a weights-only file is refused.
   Tiny c(4);
   torch::optim::AdamW opt(c->parameters());
-  EXPECT_NE(ErrorOf([&] { LoadCheckpoint(path, *c, &opt, false); }).find("optimiser"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { LoadCheckpoint(path, *c, &opt, false); }).find("optimiser"), std::string::npos);
 }
 
 TEST(Checkpoint, TruncatedAndMissingFilesNameTheFile) {
@@ -99,10 +90,10 @@ TEST(Checkpoint, TruncatedAndMissingFilesNameTheFile) {
   const auto size = std::filesystem::file_size(path);
   std::filesystem::resize_file(path, size / 2);
   Tiny b;
-  EXPECT_NE(ErrorOf([&] { LoadCheckpoint(path, *b, nullptr, false); }).find("ckpt.pt"), std::string::npos);
-  EXPECT_NE(ErrorOf([&] { ReadCheckpointInfo((dir / "none.pt").string()); }).find("does not exist"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { LoadCheckpoint(path, *b, nullptr, false); }).find("ckpt.pt"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { ReadCheckpointInfo((dir / "none.pt").string()); }).find("does not exist"), std::string::npos);
   testing::WriteFile(dir / "text.pt", "not a checkpoint");
-  EXPECT_NE(ErrorOf([&] { ReadCheckpointInfo((dir / "text.pt").string()); }).find("text.pt"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { ReadCheckpointInfo((dir / "text.pt").string()); }).find("text.pt"), std::string::npos);
 }
 
 TEST(Checkpoint, NeverWritesNonFiniteWeightsOverAGoodFile) {
