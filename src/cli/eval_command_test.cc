@@ -1,0 +1,64 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "cli/cli_testing.h"
+#include "core/file_util.h"
+#include "core/testing.h"
+#include "data/synthetic_generator.h"
+
+namespace rayfusion {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::RunRayfusion;
+
+TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
+  testing::TempDir dir;
+  SyntheticOptions o;
+  o.num_train_sequences = 0;
+  o.num_val_sequences = 0;
+  o.num_test_sequences = 2;
+  o.frames_per_sequence = 3;
+  o.height_px = 32;
+  o.width_px = 48;
+  GenerateSyntheticDataset(o, dir / "data");
+  const std::vector<std::string> common = {"--config", (testing::SourceDir() / "configs" / "synthetic.yaml").string(),
+                                           "data.root=" + (dir / "data").string(), "data.sparse.num_points=40",
+                                           "system.log_level=warn"};
+  for (const char* baseline : {"nearest", "ip_basic"}) {
+    std::vector<std::string> args = {"eval", "--baseline", baseline, "--output", (dir / baseline).string(), "--save-images", "1"};
+    args.insert(args.end(), common.begin(), common.end());
+    const auto r = RunRayfusion(args);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto metrics = nlohmann::json::parse(ReadTextFile(dir / baseline / "metrics.json"));
+    for (const char* key : {"mae", "rmse", "imae", "irmse", "rel", "delta1", "delta2", "delta3", "frames", "units"})
+      EXPECT_TRUE(metrics.contains(key)) << key;
+    EXPECT_EQ(metrics["frames"].get<int>(), 6);
+    EXPECT_EQ(metrics["units"]["mae"].get<std::string>(), "m");
+    EXPECT_GT(metrics["mae"].get<double>(), 0.0);
+    EXPECT_LT(metrics["mae"].get<double>(), 1.0) << "a dense fill of 40 exact samples should be within a metre";
+    EXPECT_EQ(ReadLines(dir / baseline / "per_frame.csv").size(), 7u);  // header + 6 frames
+    EXPECT_TRUE(fs::exists(dir / baseline / "images" / "synth_test_000_0_depth.png"));
+  }
+  const auto report = RunRayfusion({"report", (dir / "nearest").string(), (dir / "ip_basic").string(), "--output",
+                                    (dir / "report").string()});
+  ASSERT_EQ(report.code, 0) << report.err;
+  EXPECT_NE(report.out.find("| nearest |"), std::string::npos) << report.out;
+  EXPECT_NE(report.out.find("| ip_basic |"), std::string::npos);
+  EXPECT_TRUE(fs::exists(dir / "report" / "table.json"));
+
+  // Exactly one of --checkpoint and --baseline; an unknown baseline lists the known ones.
+  std::vector<std::string> none = {"eval", "--output", (dir / "x").string()};
+  none.insert(none.end(), common.begin(), common.end());
+  EXPECT_EQ(RunRayfusion(none).code, 1);
+  std::vector<std::string> unknown = {"eval", "--baseline", "bilinear", "--output", (dir / "y").string()};
+  unknown.insert(unknown.end(), common.begin(), common.end());
+  const auto u = RunRayfusion(unknown);
+  EXPECT_EQ(u.code, 1);
+  EXPECT_NE(u.err.find("nearest"), std::string::npos) << u.err;
+}
+
+}  // namespace
+}  // namespace rayfusion
