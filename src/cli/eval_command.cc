@@ -37,6 +37,16 @@ DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& ch
   const CheckpointInfo info = LoadCheckpoint(checkpoint, *model, nullptr, /*restore_rng=*/false);
   if (info.model_name != model->Name())
     spdlog::info("checkpoint trained as '{}' evaluated as '{}'", info.model_name, model->Name());
+  // The network's weights do not depend on every model.* key (the plane count and depth range change no
+  // shape), so a checkpoint can load into a differently configured model: say so, key by key.
+  Config trained = Config::Defaults();
+  trained.MergeYamlText(info.config_yaml, checkpoint + " (embedded config)");
+  for (const auto& [key, entry] : cfg.Entries()) {
+    if (key.rfind("model.", 0) != 0 || key == "model.name") continue;
+    if (trained.Entry(key).value != entry.value)
+      spdlog::warn("{}: trained with {} = {}, now run with {}: results may not match the trained model", checkpoint, key,
+                   trained.ToYamlValue(key), cfg.ToYamlValue(key));
+  }
   const torch::Device device(cfg.GetString("system.device") == "cuda" ? torch::kCUDA : torch::kCPU);
   model->to(device);
   return model;

@@ -406,6 +406,12 @@ std::string Config::ToJson(int indent) const {
   return root.dump(indent);
 }
 
+std::string Config::ToYamlValue(const std::string& key) const {
+  YAML::Emitter out;
+  EmitValue(out, Entry(key).value);
+  return out.c_str();
+}
+
 void Config::Save(const std::string& path) const { AtomicWriteFile(path, ToYaml(true)); }
 
 }  // namespace rayfusion

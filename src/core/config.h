@@ -75,6 +75,8 @@ class Config {
   std::string ToYaml(bool with_docs = false) const;
   // Nested JSON text of the resolved values.
   std::string ToJson(int indent = 2) const;
+  // One leaf's value as YAML text (e.g. "32", "[1, 2]", "\"scannet\"").
+  std::string ToYamlValue(const std::string& key) const;
   // Writes ToYaml(true) atomically to `path`.
   void Save(const std::string& path) const;
 
