@@ -80,7 +80,9 @@ EvaluationOptions EvaluationOptions::FromConfig(const Config& cfg) {
 
 torch::Tensor DepthMatToTensor(const cv::Mat& depth_m) {
   RAYFUSION_CHECK(depth_m.type() == CV_32F, "depth map must be CV_32F metres");
-  return torch::from_blob(depth_m.clone().data, {1, 1, depth_m.rows, depth_m.cols}, torch::kFloat32).clone();
+  // One copy: from_blob needs contiguous rows, and the tensor must own its memory.
+  const cv::Mat contiguous = depth_m.isContinuous() ? depth_m : depth_m.clone();
+  return torch::from_blob(contiguous.data, {1, 1, depth_m.rows, depth_m.cols}, torch::kFloat32).clone();
 }
 
 cv::Mat DepthTensorToMat(const torch::Tensor& depth_m) {

@@ -151,7 +151,8 @@ TrainSummary Trainer::Run() {
   torch::manual_seed(static_cast<uint64_t>(cfg_.GetInt("system.seed")));
   DepthVideoModel model = BuildModel(cfg_);
   model->to(device);
-  const bool has_refinement = model->ParameterCounts().count("refinement") && model->ParameterCounts().at("refinement") > 0;
+  const auto counts = model->ParameterCounts();
+  const bool has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
   torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(opt.lr).weight_decay(opt.weight_decay));
   const MultiStepLR schedule(opt.lr, opt.lr_milestones, opt.lr_gamma);
   RayFusionLoss loss(DepthPlanes::FromConfig(cfg_), LossWeights::FromConfig(cfg_));
