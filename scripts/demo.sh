@@ -7,17 +7,21 @@
 #   scripts/demo.sh            about 10 minutes of training
 #   scripts/demo.sh --quick    about 2 minutes of training
 #   scripts/demo.sh --retrain  discard a previous demo run and train again
-# Output: out/demo/ (run folder, eval folders, report/table.md + table.json + images).
+#   scripts/demo.sh --real     the same on the real HoloLens 2 walk in ../shared/data (configs/hololens.yaml):
+#                              trains on frames 0-139, evaluates on the held-out frames 150-199
+# Output: out/demo/ (out/real/ with --real): run folder, eval folders, report/table.md + table.json + images.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 TRAIN_SECONDS=600
 RETRAIN=0
+REAL=0
 for arg in "$@"; do
   case "$arg" in
     --quick) TRAIN_SECONDS=120 ;;
     --retrain) RETRAIN=1 ;;
-    *) echo "usage: scripts/demo.sh [--quick] [--retrain]" >&2; exit 2 ;;
+    --real) REAL=1 ;;
+    *) echo "usage: scripts/demo.sh [--quick] [--retrain] [--real]" >&2; exit 2 ;;
   esac
 done
 
@@ -26,9 +30,18 @@ RF=build/rayfusion
 CONFIG=configs/synthetic.yaml
 OUT=out/demo
 DATA=data/synthetic
-
-echo "== 1/4 synthetic RGB-D videos -> $DATA"
-$RF generate --config $CONFIG --output $DATA
+if [ "$REAL" = 1 ]; then
+  CONFIG=configs/hololens.yaml
+  OUT=out/real
+  [ -d ../shared/data/scannet/scans/hololens_000 ] || {
+    echo "demo.sh --real: ../shared/data/scannet/scans/hololens_000 is missing (the real sample lives beside the repository)" >&2
+    exit 1
+  }
+  echo "== 1/4 real data: ../shared/data/scannet (HoloLens 2 walk, 200 frames, 540x360)"
+else
+  echo "== 1/4 synthetic RGB-D videos -> $DATA"
+  $RF generate --config $CONFIG --output $DATA
+fi
 
 if [ "$RETRAIN" = 1 ]; then rm -rf "$OUT"; fi
 echo "== 2/4 training RayFusion for ${TRAIN_SECONDS}s on the CPU -> $OUT/run"
@@ -41,7 +54,7 @@ fi
 CKPT=$OUT/run/checkpoints/best.pt
 [ -f "$CKPT" ] || CKPT=$OUT/run/checkpoints/last.pt
 
-echo "== 3/4 evaluating on the held-out test scenes"
+echo "== 3/4 evaluating on the held-out test frames"
 $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest > /dev/null
 $RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic > /dev/null
 $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view --save-images 4 > /dev/null

@@ -41,6 +41,13 @@ void DeclareSystem(Declarer& d) {
   d.Int("system.threads", 0, "intra-op CPU threads for LibTorch (at::set_num_threads); 0 = all cores", 0, 1024);
   d.Choice("system.device", "cpu", "device to run on; cuda needs a CUDA build of LibTorch", {"cpu", "cuda"});
   d.Int("system.seed", 0, "seed for every random choice (sparse sampling, augmentation, init)", 0, 4294967295.0);
+  d.Choice("system.cpu_allocator", "caching",
+           "LibTorch CPU allocator: caching keeps large blocks (>= 1 MiB, huge pages) for reuse, so a step "
+           "does not re-fault its memory every frame (src/core/cpu_allocator.h); default = c10's malloc-based one. "
+           "Takes effect at the start of a process",
+           {"caching", "default"});
+  d.Int("system.cpu_allocator_slack_mib", 256,
+        "caching allocator: free blocks kept beyond the peak of live blocks, MiB", 0, 1048576);
   d.Choice("system.log_level", "info", "spdlog level", {"trace", "debug", "info", "warn", "error"});
 }
 
@@ -52,6 +59,11 @@ void DeclareData(Declarer& d) {
         "a warning); void: train | test; kitti: a folder under data.root (train | val); folder: not used");
   d.Str("data.val_split", "val", "validation split (same conventions as train_split)");
   d.Str("data.test_split", "test", "evaluation split (same conventions as train_split)");
+  d.Ints("data.train_frames", {0, 0},
+         "[first, end) frame indices of every training sequence, in the recording's order before frame_step "
+         "(end 0 = to the last): hold out the rest of one recording for testing", 0, kBig);
+  d.Ints("data.val_frames", {0, 0}, "[first, end) frame indices of every validation sequence (as train_frames)", 0, kBig);
+  d.Ints("data.test_frames", {0, 0}, "[first, end) frame indices of every evaluation sequence (as train_frames)", 0, kBig);
   d.Int("data.frame_step", 1, "use every n-th frame of a recording (frames)", 1, 1000);
   d.Int("data.max_frames_per_sequence", 0, "cap on frames read per sequence (0 = all)", 0, kBig);
   d.Int("data.max_sequences", 0, "cap on sequences read per split (0 = all)", 0, kBig);

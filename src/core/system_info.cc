@@ -7,6 +7,7 @@
 #include <thread>
 
 #include "core/config.h"
+#include "core/cpu_allocator.h"
 #include "core/error.h"
 
 #ifndef RAYFUSION_VERSION
@@ -75,6 +76,11 @@ void ApplySystemConfig(const Config& cfg) {
   at::set_num_threads(threads > 0 ? static_cast<int>(threads) : cores);
   torch::manual_seed(static_cast<uint64_t>(cfg.GetInt("system.seed")));
   spdlog::set_level(spdlog::level::from_str(cfg.GetString("system.log_level")));
+  if (cfg.GetString("system.cpu_allocator") == "caching") {
+    CachingCpuAllocatorOptions allocator;
+    allocator.slack_mib = cfg.GetInt("system.cpu_allocator_slack_mib");
+    InstallCachingCpuAllocator(allocator);
+  }
   if (cfg.GetString("system.device") == "cuda") {
     RAYFUSION_CHECK(torch::cuda::is_available(),
                     "config key 'system.device' is cuda but this LibTorch build has no CUDA device; "

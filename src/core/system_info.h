@@ -21,7 +21,7 @@ struct SystemInfo {
 
 SystemInfo GetSystemInfo();
 
-// Sets at::set_num_threads (0 = all cores), the global seed and spdlog's level from `cfg`.
+// Sets at::set_num_threads (0 = all cores), the global seed, spdlog's level and the CPU allocator from `cfg`.
 void ApplySystemConfig(const Config& cfg);
 
 // Peak resident memory of this process so far (VmHWM), in MiB; 0 where /proc is unavailable.

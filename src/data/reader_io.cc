@@ -33,6 +33,15 @@ ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
   o.max_frames_per_sequence = cfg.GetInt("data.max_frames_per_sequence");
   o.max_sequences = cfg.GetInt("data.max_sequences");
   o.bad_frame_is_error = cfg.GetString("data.bad_frame_policy") == "error";
+  const char* range_key = split == Split::kTrain ? "data.train_frames"
+                          : split == Split::kVal ? "data.val_frames"
+                                                 : "data.test_frames";
+  const std::vector<int64_t> range = cfg.GetIntList(range_key);
+  RAYFUSION_CHECK(range.size() == 2 && range[0] >= 0 && (range[1] == 0 || range[1] > range[0]), range_key,
+                  ": expected [first, end] with 0 <= first < end (end 0 = to the last frame), got ", range.size(),
+                  " values", range.size() == 2 ? " [" + std::to_string(range[0]) + ", " + std::to_string(range[1]) + "]" : "");
+  o.first_frame = range[0];
+  o.end_frame = range[1];
   RAYFUSION_CHECK(!o.root.empty(), "data.root is empty: set it to the dataset folder");
   return o;
 }
@@ -41,7 +50,8 @@ FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options
                             const std::function<std::string(int64_t)>& why_invalid) {
   FrameSelection selection;
   const int64_t step = std::max<int64_t>(1, options.frame_step);
-  for (int64_t i = 0; i < num_candidates; i += step) {
+  const int64_t end = options.end_frame > 0 ? std::min(options.end_frame, num_candidates) : num_candidates;
+  for (int64_t i = options.first_frame; i < end; i += step) {
     if (options.max_frames_per_sequence > 0 &&
         static_cast<int64_t>(selection.kept.size()) >= options.max_frames_per_sequence)
       break;

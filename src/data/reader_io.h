@@ -26,6 +26,10 @@ struct ReaderOptions {
   int64_t max_frames_per_sequence = 0;    // data.max_frames_per_sequence (0 = all)
   int64_t max_sequences = 0;              // data.max_sequences (0 = all)
   bool bad_frame_is_error = false;        // data.bad_frame_policy == "error"
+  // data.<split>_frames: [first, end) candidate frame indices of every sequence (end 0 = to the last), so
+  // that one recording can give training frames and held-out test frames.
+  int64_t first_frame = 0;
+  int64_t end_frame = 0;
 
   static ReaderOptions FromConfig(const Config& cfg, Split split);
 };
@@ -33,7 +37,8 @@ struct ReaderOptions {
 // The config key naming the split's value: "data.train_split", "data.val_split" or "data.test_split".
 const char* SplitKey(Split split);
 
-// Which candidate frames a sequence returns: every frame_step-th candidate, minus those `why_invalid`
+// Which candidate frames a sequence returns: every frame_step-th candidate of [first_frame, end_frame)
+// (counted from first_frame), minus those `why_invalid`
 // rejects (a non-empty reason), up to max_frames_per_sequence. Candidates past the cap are never checked,
 // so indexing costs no more than the frames used. With bad_frame_is_error, a rejected frame throws.
 struct FrameSelection {

@@ -133,5 +133,25 @@ TEST(SelectFrames, StepSkipAndCap) {
                         {"frame 2 is bad", "bad_frame_policy"});
 }
 
+TEST(SelectFrames, PerSplitFrameRangeHoldsOutTheRestOfARecording) {
+  Config cfg = Config::Defaults();
+  cfg.Set("data.train_frames", std::vector<int64_t>{0, 6});
+  cfg.Set("data.test_frames", std::vector<int64_t>{6, 0});
+  cfg.Set("data.frame_step", int64_t{2});
+  auto all_valid = [](int64_t) { return std::string(); };
+  EXPECT_EQ(SelectFrames(10, ReaderOptions::FromConfig(cfg, Split::kTrain), all_valid).kept,
+            (std::vector<int64_t>{0, 2, 4}));
+  EXPECT_EQ(SelectFrames(10, ReaderOptions::FromConfig(cfg, Split::kTest), all_valid).kept,
+            (std::vector<int64_t>{6, 8}));
+  EXPECT_EQ(SelectFrames(10, ReaderOptions::FromConfig(cfg, Split::kVal), all_valid).kept.size(), 5u);
+  // A range past the recording's end gives no frames rather than reading outside it.
+  cfg.Set("data.test_frames", std::vector<int64_t>{20, 30});
+  EXPECT_TRUE(SelectFrames(10, ReaderOptions::FromConfig(cfg, Split::kTest), all_valid).kept.empty());
+  cfg.Set("data.test_frames", std::vector<int64_t>{5, 3});
+  ExpectErrorContaining([&] { ReaderOptions::FromConfig(cfg, Split::kTest); }, {"data.test_frames", "[5, 3]"});
+  cfg.Set("data.test_frames", std::vector<int64_t>{5});
+  ExpectErrorContaining([&] { ReaderOptions::FromConfig(cfg, Split::kTest); }, {"data.test_frames", "1 values"});
+}
+
 }  // namespace
 }  // namespace rayfusion

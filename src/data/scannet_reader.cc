@@ -38,10 +38,14 @@ ScanNetReader::ScanNetReader(const Config& cfg, Split split) {
   } else {
     for (const fs::path& dir : ListDirectories(scans)) scene_ids.push_back(dir.filename().string());
     RAYFUSION_CHECK(!scene_ids.empty(), scans.string(), ": no scene folders");
-    const std::string msg = StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
-                                   ") does not exist: using all ", scene_ids.size(), " scenes under ", scans.string());
-    spdlog::warn("scannet: {}", msg);
-    notes_.push_back(msg);
+    if (opt.split_name.empty()) {  // asked for: every scene (e.g. one recording split by data.<split>_frames)
+      notes_.push_back(StrCat(opt.split_key, " is empty: using all ", scene_ids.size(), " scenes under ", scans.string()));
+    } else {
+      const std::string msg = StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
+                                     ") does not exist: using all ", scene_ids.size(), " scenes under ", scans.string());
+      spdlog::warn("scannet: {}", msg);
+      notes_.push_back(msg);
+    }
   }
   if (opt.max_sequences > 0 && static_cast<int64_t>(scene_ids.size()) > opt.max_sequences)
     scene_ids.resize(static_cast<size_t>(opt.max_sequences));

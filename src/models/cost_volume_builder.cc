@@ -2,6 +2,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "models/volume_layout.h"
 
 namespace rayfusion {
 
@@ -68,12 +69,14 @@ CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, c
 torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m) {
   const torch::Tensor sparse_volume = SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample);
   // The sparse depth enters the 2D encoder scaled to O(1) by d_max, beside the RGB.
-  const torch::Tensor encoder_input = torch::cat({rgb, sparse_depth_m / planes_.depth_max_m()}, 1);
+  // Channels-last: LibTorch's 2D convs run about twice as fast on this machine in that layout.
+  const torch::Tensor encoder_input =
+      torch::cat({rgb, sparse_depth_m / planes_.depth_max_m()}, 1).contiguous(at::MemoryFormat::ChannelsLast);
   const torch::Tensor image_features = encoder->forward(encoder_input);  // B x F x h x w
   const int64_t D = planes_.size();
   const torch::Tensor image_volume = image_features.unsqueeze(2).expand(
       {image_features.size(0), image_features.size(1), D, image_features.size(2), image_features.size(3)});
-  return unet->forward(torch::cat({sparse_volume, image_volume}, 1));
+  return unet->forward(CatChannels({sparse_volume, image_volume}));
 }
 
 }  // namespace rayfusion

@@ -6,51 +6,78 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <thread>
 
 #include "core/config.h"
+#include "core/cpu_allocator.h"
 #include "core/system_info.h"
 #include "models/model_registry.h"
+#include "models/op_profile.h"
+#include "models/cpu_kernels.h"
 #include "models/rayfusion_model.h"
 
 namespace rayfusion {
 
-namespace {
-double MedianOf(std::vector<double> v) {
+double Median(std::vector<double> v) {
   if (v.empty()) return 0.0;
   std::sort(v.begin(), v.end());
   const size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
+namespace {
+
 double NowMs() {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-void SetThreads(int threads) {
-  if (threads > 0) at::set_num_threads(threads);
-  else at::set_num_threads(static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+// Threads (and, for the model benchmark, the allocator) exactly as the executables set them.
+Config BenchmarkConfig(int threads, const std::string& cpu_allocator) {
+  Config cfg = Config::Defaults();
+  cfg.Set("system.threads", static_cast<int64_t>(threads));
+  cfg.Set("system.cpu_allocator", cpu_allocator);
+  ApplySystemConfig(cfg);
+  return cfg;
 }
 }  // namespace
 
 std::string ModelBenchmarkResult::ToJson() const {
-  nlohmann::json j = {{"variant", variant},     {"height_px", height_px},   {"width_px", width_px},
-                      {"threads", threads},     {"parameters", parameters}, {"frame_ms", frame_ms},
-                      {"median_ms", median_ms}, {"peak_rss_mib", peak_rss_mib}, {"stage_ms", stage_ms}};
+  nlohmann::json ops = nlohmann::json::array();
+  for (const ProfiledOp& op : top_ops)
+    ops.push_back({{"name", op.name}, {"calls", op.calls}, {"self_ms", op.self_ms}, {"gflop", op.gflop}});
+  nlohmann::json j = {{"variant", variant},
+                      {"height_px", height_px},
+                      {"width_px", width_px},
+                      {"num_planes", num_planes},
+                      {"threads", threads},
+                      {"cpu_allocator", cpu_allocator},
+                      {"parameters", parameters},
+                      {"frame_ms", frame_ms},
+                      {"median_ms", median_ms},
+                      {"peak_rss_mib", peak_rss_mib},
+                      {"tensor_peak_mib", tensor_peak_mib},
+                      {"stage_ms", stage_ms}};
+  if (!top_ops.empty()) {
+    j["counted_gflop"] = counted_gflop;
+    j["achieved_gflops"] = achieved_gflops;
+    j["profiled_frame_ms"] = profiled_frame_ms;
+    j["top_ops"] = ops;
+  }
   return j.dump();
 }
 
 ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
-  SetThreads(options.threads);
-  Config cfg = Config::Defaults();
+  Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
+  cfg.Set("model.num_planes", options.num_planes);
   DepthVideoModel model = BuildModel(cfg);
   model->eval();
   ModelBenchmarkResult result;
   result.variant = options.variant;
   result.height_px = options.height_px;
   result.width_px = options.width_px;
+  result.num_planes = options.num_planes;
   result.threads = at::get_num_threads();
+  result.cpu_allocator = options.cpu_allocator;
   result.parameters = model->ParameterCounts().at("total");
 
   torch::manual_seed(0);
@@ -61,7 +88,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
                               .view({1, 3, 3});
   c10::InferenceMode inference;
   FusionState state;
-  for (int64_t f = 0; f < options.warmup_frames + options.frames; ++f) {
+  auto frame_input = [&](int64_t f) {
     StepInput in;
     in.rgb = torch::rand({1, 3, H, W});
     const torch::Tensor keep = torch::rand({1, 1, H, W}) < 0.01;
@@ -69,15 +96,62 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
     in.K = K;
     in.cam_to_world = torch::eye(4).unsqueeze(0);
     in.cam_to_world.index_put_({0, 0, 3}, 0.02 * static_cast<double>(f));
+    return in;
+  };
+  std::map<std::string, std::vector<double>> stage_ms;
+  const int64_t timed_end = options.warmup_frames + options.frames;
+  for (int64_t f = 0; f < timed_end; ++f) {
+    const StepInput in = frame_input(f);
     const double start = NowMs();
     StepOutput out = model->Step(in, state);
     const double elapsed = NowMs() - start;
     state = out.state;
-    if (f >= options.warmup_frames) result.frame_ms.push_back(elapsed);
-    if (auto* rf = dynamic_cast<RayFusionModelImpl*>(model.get())) result.stage_ms = rf->LastStageTimesMs();
+    if (f < options.warmup_frames) continue;
+    result.frame_ms.push_back(elapsed);
+    if (auto* rf = dynamic_cast<RayFusionModelImpl*>(model.get()))
+      for (const auto& [stage, ms] : rf->LastStageTimesMs()) stage_ms[stage].push_back(ms);
   }
-  result.median_ms = MedianOf(result.frame_ms);
+  result.median_ms = Median(result.frame_ms);
+  for (const auto& [stage, times] : stage_ms) result.stage_ms[stage] = Median(times);
   result.peak_rss_mib = PeakResidentMemoryMiB();
+  if (CachingCpuAllocatorInstalled())
+    result.tensor_peak_mib = static_cast<double>(GetCachingCpuAllocatorStats().peak_live_bytes) / 1048576.0;
+  if (options.profile) {
+    const StepInput in = frame_input(timed_end);
+    OpProfile profile;
+    const double start = NowMs();
+    (void)model->Step(in, state);
+    result.profiled_frame_ms = NowMs() - start;
+    profile.Stop();
+    result.counted_gflop = profile.TotalFlops() * 1e-9;
+    result.achieved_gflops = result.counted_gflop / std::max(result.median_ms * 1e-3, 1e-9);
+    for (const auto& [name, s] : profile.ops()) result.top_ops.push_back({name, s.calls, s.self_ms, s.flops * 1e-9});
+    std::sort(result.top_ops.begin(), result.top_ops.end(),
+              [](const ProfiledOp& a, const ProfiledOp& b) { return a.self_ms > b.self_ms; });
+    if (static_cast<int64_t>(result.top_ops.size()) > options.profile_top_ops) result.top_ops.resize(options.profile_top_ops);
+  }
+  return result;
+}
+
+std::string SgemmResult::ToJson() const {
+  return nlohmann::json({{"n", n}, {"threads", threads}, {"gflops", gflops}}).dump();
+}
+
+SgemmResult MeasureSgemm(int threads, int64_t n, int repeats) {
+  BenchmarkConfig(threads, "default");
+  c10::InferenceMode inference;
+  const torch::Tensor a = torch::randn({n, n}), b = torch::randn({n, n});
+  torch::Tensor c = torch::mm(a, b);  // warm-up: first-call initialisation, pages of c
+  double best_ms = 1e300;
+  for (int r = 0; r < repeats; ++r) {
+    const double start = NowMs();
+    torch::mm_out(c, a, b);
+    best_ms = std::min(best_ms, NowMs() - start);
+  }
+  SgemmResult result;
+  result.n = n;
+  result.threads = at::get_num_threads();
+  result.gflops = 2.0 * static_cast<double>(n) * n * n / (best_ms * 1e-3) * 1e-9;
   return result;
 }
 
@@ -89,16 +163,18 @@ std::string AttentionMemoryResult::ToJson() const {
                       {"heads", heads},
                       {"per_ray_score_bytes", per_ray_score_bytes},
                       {"whole_volume_score_bytes", whole_volume_score_bytes},
+                      {"whole_volume_ran", whole_volume_ran},
                       {"per_ray_rss_delta_mib", per_ray_rss_delta_mib},
                       {"whole_volume_rss_delta_mib", whole_volume_rss_delta_mib},
                       {"per_ray_ms", per_ray_ms},
+                      {"per_ray_kernel_ms", per_ray_kernel_ms},
                       {"whole_volume_ms", whole_volume_ms}};
   return j.dump();
 }
 
 AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w, int64_t planes, int64_t channels,
-                                             int64_t heads, int threads) {
-  SetThreads(threads);
+                                             int64_t heads, int threads, double whole_volume_limit_mib) {
+  BenchmarkConfig(threads, "caching");
   c10::InferenceMode inference;
   AttentionMemoryResult r;
   r.volume_h = volume_h;
@@ -123,6 +199,20 @@ AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w,
     r.per_ray_rss_delta_mib = ResidentMemoryMiB() - rss0;
   }
   {
+    // The inference kernel the model runs without gradients: no score tensor at all.
+    const torch::Tensor q =
+        tokens.transpose(1, 2).reshape({rays, planes, channels}).transpose(0, 1).unsqueeze(0).contiguous();
+    // Second call timed: the first pays the page faults of its output.
+    for (int call = 0; call < 2; ++call) {
+      const double start = NowMs();
+      const torch::Tensor out = RayAttentionCoreCpu(q, q, q, {}, heads, scale);
+      r.per_ray_kernel_ms = NowMs() - start;
+    }
+  }
+  const double tokens_total = static_cast<double>(rays) * static_cast<double>(planes);
+  r.whole_volume_score_bytes = static_cast<int64_t>(heads * tokens_total * tokens_total * sizeof(float));
+  if (r.whole_volume_score_bytes / 1048576.0 <= whole_volume_limit_mib) {
+    r.whole_volume_ran = true;
     // All D h w tokens of the volume in one sequence: 1 x heads x (D h w) x dh.
     const torch::Tensor whole = tokens.permute({1, 0, 2, 3}).reshape({1, heads, rays * planes, dh});
     const double rss0 = ResidentMemoryMiB();

@@ -1,5 +1,6 @@
-// The model benchmark (apps/bench_model.cc): per-frame forward time of a registered variant on synthetic
-// frames carrying the fused state, and the memory of per-ray against whole-volume attention.
+// The model benchmark (apps/bench_model.cc, scripts/bench.sh): per-frame forward time, peak memory, stage
+// times, per-op profile and achieved GFLOP/s of a registered variant on synthetic frames carrying the
+// fused state; the machine's sgemm rate; and the memory of per-ray against whole-volume attention.
 #pragma once
 
 #include <cstdint>
@@ -9,25 +10,47 @@
 
 namespace rayfusion {
 
+// Median of timings (mean of the middle two for an even count; 0 for none).
+double Median(std::vector<double> values);
+
 struct ModelBenchmarkOptions {
   std::string variant = "rayfusion";
   int64_t height_px = 384;
   int64_t width_px = 512;
-  int64_t frames = 3;         // timed frames, each carrying the state of the previous one
-  int64_t warmup_frames = 1;  // untimed frames before them
-  int threads = 0;            // intra-op threads (0 = all cores)
+  int64_t num_planes = 16;                // D (model.num_planes)
+  int64_t frames = 3;                     // timed frames, each carrying the state of the previous one
+  int64_t warmup_frames = 1;              // untimed frames before them
+  int threads = 0;                        // intra-op threads (0 = all cores)
+  std::string cpu_allocator = "caching";  // system.cpu_allocator: caching | default
+  bool profile = false;                   // one more frame under OpProfile: per-op times and FLOPs
+  int64_t profile_top_ops = 12;           // ops listed, by self time
+};
+
+struct ProfiledOp {
+  std::string name;
+  int64_t calls = 0;
+  double self_ms = 0.0;
+  double gflop = 0.0;
 };
 
 struct ModelBenchmarkResult {
   std::string variant;
   int64_t height_px = 0;
   int64_t width_px = 0;
+  int64_t num_planes = 0;
   int threads = 0;
+  std::string cpu_allocator;
   int64_t parameters = 0;
-  std::vector<double> frame_ms;  // timed frames, in order
+  std::vector<double> frame_ms;            // timed frames, in order
   double median_ms = 0.0;
-  double peak_rss_mib = 0.0;     // of the whole process, after the run
-  std::map<std::string, double> stage_ms;  // per stage, last timed frame
+  double peak_rss_mib = 0.0;               // of the whole process, after the run
+  double tensor_peak_mib = 0.0;            // caching allocator: peak of live large (>= 1 MiB) blocks
+  std::map<std::string, double> stage_ms;  // per stage, median over the timed frames
+  // With options.profile:
+  double counted_gflop = 0.0;              // conv / matmul / attention FLOPs of one frame (op_profile.h)
+  double achieved_gflops = 0.0;            // counted_gflop / median frame time
+  double profiled_frame_ms = 0.0;          // the profiled frame (profiling adds a little overhead)
+  std::vector<ProfiledOp> top_ops;         // by self time
   std::string ToJson() const;
 };
 
@@ -35,20 +58,33 @@ struct ModelBenchmarkResult {
 // sparse samples and a camera moving 2 cm per frame.
 ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options);
 
+struct SgemmResult {
+  int64_t n = 0;
+  int threads = 0;
+  double gflops = 0.0;  // best of the repeats
+  std::string ToJson() const;
+};
+
+// The machine's single-precision matrix-multiply rate: the best of `repeats` n x n x n torch::mm.
+SgemmResult MeasureSgemm(int threads, int64_t n = 2048, int repeats = 5);
+
 struct AttentionMemoryResult {
   int64_t volume_h = 0, volume_w = 0, planes = 0, channels = 0, heads = 0;
   int64_t per_ray_score_bytes = 0;       // N x heads x D x D floats, measured from the tensor
-  int64_t whole_volume_score_bytes = 0;  // 1 x heads x (D h w) x (D h w) floats, measured from the tensor
+  int64_t whole_volume_score_bytes = 0;  // 1 x heads x (D h w) x (D h w) floats (from the tensor, or computed)
+  bool whole_volume_ran = false;         // false: its scores would exceed the memory limit, not run
   double per_ray_rss_delta_mib = 0.0;    // resident memory while the scores are alive, minus before
   double whole_volume_rss_delta_mib = 0.0;
-  double per_ray_ms = 0.0;
+  double per_ray_ms = 0.0;         // torch ops (as in training), scores materialised
+  double per_ray_kernel_ms = 0.0;  // the inference kernel (cpu_kernels.h), no score tensor
   double whole_volume_ms = 0.0;
   std::string ToJson() const;
 };
 
 // Attention over a B = 1 volume of D planes at h x w (the 1/4 grid), C channels: per ray (tokens = the D
-// planes of one pixel) against whole volume (all D h w tokens attend to each other).
+// planes of one pixel) against whole volume (all D h w tokens attend to each other). The whole-volume
+// case runs only while its score tensor stays under `whole_volume_limit_mib`.
 AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w, int64_t planes, int64_t channels,
-                                             int64_t heads, int threads);
+                                             int64_t heads, int threads, double whole_volume_limit_mib = 4096.0);
 
 }  // namespace rayfusion

@@ -2,6 +2,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "models/cpu_kernels.h"
 
 namespace rayfusion {
 
@@ -53,7 +54,8 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   // The depth enters the convs in units of the sparse depth's scale-free form (relative to its mean).
   const torch::Tensor scale = depth_m.mean({1, 2, 3}, true).clamp_min(1e-6).detach();
   const torch::Tensor features = torch::cat({rgb, depth_m / scale, confidence, sparse_depth_m / scale}, 1);
-  const torch::Tensor out = conv_out->forward(torch::relu(conv2->forward(torch::relu(conv1->forward(features)))));
+  // In-place ReLUs: at full resolution each 52-channel map is ~40 MiB at 384 x 512.
+  const torch::Tensor out = conv_out->forward(conv2->forward(conv1->forward(features).relu_()).relu_());
   const torch::Tensor offsets = out.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
   const torch::Tensor raw_affinity = out.index({Slice(), Slice(16, 24)});
 
@@ -69,24 +71,33 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   const double sx = 2.0 / static_cast<double>(std::max<int64_t>(W - 1, 1));
   const double sy = 2.0 / static_cast<double>(std::max<int64_t>(H - 1, 1));
   const torch::Tensor grid = torch::stack({pos_x * sx - 1.0, pos_y * sy - 1.0}, -1).view({B, 8 * H, W, 2});
-  const auto sample_options =
-      F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true);
-  auto neighbours = [&](const torch::Tensor& image) {  // B x 1 x H x W -> B x 8 x H x W
-    return F::grid_sample(image, grid, sample_options).view({B, 8, H, W});
+  // Outside the image the confidence is 0 (such a neighbour gets no weight) but the depth is the border's:
+  // zeros there would pull every border pixel towards 0 m over the iterations (near-zero depths that blow up
+  // iMAE / iRMSE) whenever an offset reaches past the edge.
+  auto options_with = [](auto padding) {
+    return F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(padding).align_corners(true);
+  };
+  const auto zeros_outside = options_with(torch::kZeros), border_outside = options_with(torch::kBorder);
+  auto neighbours = [&](const torch::Tensor& image, const F::GridSampleFuncOptions& o) {  // B x 1 x H x W -> B x 8 x H x W
+    return F::grid_sample(image, grid, o).view({B, 8, H, W});
   };
 
   // TGASS.
   torch::Tensor affinity = torch::tanh(raw_affinity) / (gamma * 8.0 + 1e-8);
-  affinity = affinity * neighbours(confidence);
+  affinity = affinity * neighbours(confidence, zeros_outside);
   const torch::Tensor abs_sum = affinity.abs().sum(1, true).clamp_min(1.0);
   affinity = affinity / abs_sum;
   const torch::Tensor centre = 1.0 - affinity.sum(1, true);
   last_affinity_ = torch::cat({affinity, centre}, 1).detach();
 
+  if (UseCpuInferenceKernel(depth_m)) {
+    return NlspnPropagateCpu(depth_m, affinity, centre, pos_x, pos_y,
+                             options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
+  }
   torch::Tensor depth = depth_m;
   const torch::Tensor fixed = sparse_depth_m > 0;
   for (int64_t k = 0; k < options_.iterations; ++k) {
-    depth = centre * depth + (affinity * neighbours(depth)).sum(1, true);
+    depth = centre * depth + (affinity * neighbours(depth, border_outside)).sum(1, true);
     if (options_.reset_sparse) depth = torch::where(fixed, sparse_depth_m, depth);
   }
   return depth;

@@ -25,6 +25,47 @@ TEST(NLSPN, IdentityAtInitialisation) {
   }
 }
 
+TEST(NLSPN, OffsetsPastTheImageEdgeDoNotPullBorderDepthsToZero) {
+  NlspnOptions o;
+  NLSPN spn(o);
+  {
+    torch::NoGradGuard no_grad;
+    // Every neighbour half a pixel further out and a strong affinity: border pixels sample past the edge.
+    torch::Tensor bias = spn->named_parameters()["conv_out.bias"];
+    bias.index_put_({torch::indexing::Slice(0, 16)}, 0.5);
+    bias.index_put_({torch::indexing::Slice(16, 24)}, 2.0);
+  }
+  const torch::Tensor depth = torch::full({1, 1, 10, 12}, 3.0);
+  const torch::Tensor out =
+      spn->forward(depth, torch::ones({1, 1, 10, 12}), torch::rand({1, 3, 10, 12}), torch::zeros({1, 1, 10, 12}));
+  // A constant depth is a fixed point of the propagation, at the border as inside.
+  EXPECT_LT((out - 3.0).abs().max().item<float>(), 1e-4);
+}
+
+TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
+  torch::manual_seed(9);
+  for (int iterations : {1, 2, 18})
+  for (bool reset : {false, true}) {
+    NlspnOptions o;
+    o.reset_sparse = reset;
+    o.iterations = iterations;
+    NLSPN spn(o);
+    {
+      torch::NoGradGuard no_grad;
+      for (auto& p : spn->parameters()) p.copy_(torch::randn_like(p) * 0.3);  // offsets up to a few pixels
+    }
+    const torch::Tensor depth = torch::rand({2, 1, 13, 18}) * 5 + 0.5;
+    const torch::Tensor sparse = torch::where(torch::rand({2, 1, 13, 18}) < 0.1, torch::rand({2, 1, 13, 18}) * 5 + 0.5,
+                                              torch::zeros({2, 1, 13, 18}));
+    const torch::Tensor conf = torch::rand({2, 1, 13, 18}), rgb = torch::rand({2, 3, 13, 18});
+    const torch::Tensor reference = spn->forward(depth, conf, rgb, sparse);  // gradients on: torch ops
+    ASSERT_TRUE(reference.requires_grad());
+    torch::InferenceMode guard;
+    const torch::Tensor fast = spn->forward(depth, conf, rgb, sparse);
+    EXPECT_LT((fast - reference.detach()).abs().max().item<float>(), 1e-3) << reset << " " << iterations;
+  }
+}
+
 TEST(NLSPN, TrainedAffinitiesAreNormalisedAndSmoothDepth) {
   torch::manual_seed(6);
   NlspnOptions o;

@@ -1,5 +1,7 @@
 #include "models/pseudo3d_conv.h"
 
+#include "models/volume_layout.h"
+
 namespace rayfusion {
 
 namespace F = torch::nn::functional;
@@ -9,16 +11,23 @@ Pseudo3dConvImpl::Pseudo3dConvImpl(int64_t in_channels, int64_t out_channels) {
   conv1 = register_module("conv1", torch::nn::Conv3d(torch::nn::Conv3dOptions(in_channels, out_channels, {1, 3, 3})
                                                          .padding({0, 1, 1})
                                                          .bias(false)));
-  bn1 = register_module("bn1", torch::nn::BatchNorm3d(out_channels));
+  bn1 = register_module("bn1", torch::nn::BatchNorm2d(out_channels));
   conv2 = register_module("conv2", torch::nn::Conv3d(torch::nn::Conv3dOptions(out_channels, out_channels, {3, 1, 1})
                                                          .padding({1, 0, 0})
                                                          .bias(false)));
-  bn2 = register_module("bn2", torch::nn::BatchNorm3d(out_channels));
+  bn2 = register_module("bn2", torch::nn::BatchNorm2d(out_channels));
 }
 
 torch::Tensor Pseudo3dConvImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = F::elu(bn1->forward(conv1->forward(x)), F::ELUFuncOptions().inplace(true));
-  return F::elu(bn2->forward(conv2->forward(y)), F::ELUFuncOptions().inplace(true));
+  const int64_t B = x.size(0), h = x.size(3), w = x.size(4);
+  const auto elu = F::ELUFuncOptions().inplace(true);
+  // Channels-last weights: LibTorch's channels-last conv2d is fastest with both operands in that layout.
+  const torch::Tensor w1 = conv1->weight.squeeze(2).contiguous(at::MemoryFormat::ChannelsLast);  // Co x Ci x 3 x 3
+  const torch::Tensor w2 = conv2->weight.squeeze(4).contiguous(at::MemoryFormat::ChannelsLast);  // Co x Co x 3 x 1
+  const torch::Tensor y = F::elu(bn1->forward(F::conv2d(PlaneView(x), w1, F::Conv2dFuncOptions().padding({1, 1}))), elu);
+  const torch::Tensor z = F::elu(
+      bn2->forward(F::conv2d(RayView(FromPlaneView(y, B)), w2, F::Conv2dFuncOptions().padding({1, 0}))), elu);
+  return FromRayView(z, h, w);
 }
 
 }  // namespace rayfusion

@@ -1,6 +1,8 @@
 // The pseudo-3D convolution of CostDCNet's dense 3D U-Net: a spatial Conv3d(1,3,3)+BN+ELU followed by a
 // depth Conv3d(3,1,1)+BN+ELU. It sees a 3x3x3 neighbourhood at about a third of a full 3x3x3 conv's
 // parameters and multiply-adds, which is what keeps the 1/4-resolution volumes affordable on a CPU.
+// Both run as 2D convs on channels-last views of the volume (volume_layout.h); a BatchNorm2d over the
+// (B D) x C x h x w or B x C x D x (h w) view has exactly the statistics of a BatchNorm3d over the volume.
 #pragma once
 
 #include <torch/torch.h>
@@ -10,14 +12,16 @@ namespace rayfusion {
 class Pseudo3dConvImpl : public torch::nn::Module {
  public:
   Pseudo3dConvImpl(int64_t in_channels, int64_t out_channels);
-  // x: B x in_channels x D x h x w -> B x out_channels x D x h x w.
+  // x: B x in_channels x D x h x w -> B x out_channels x D x h x w, ChannelsLast3d.
   torch::Tensor forward(const torch::Tensor& x);
 
  private:
+  // Conv3d modules hold the weights (names and shapes as CostDCNet's, so checkpoints read either way);
+  // forward runs them as conv2d on views.
   torch::nn::Conv3d conv1{nullptr};  // (1, 3, 3): spatial
-  torch::nn::BatchNorm3d bn1{nullptr};
+  torch::nn::BatchNorm2d bn1{nullptr};
   torch::nn::Conv3d conv2{nullptr};  // (3, 1, 1): along the rays (depth planes)
-  torch::nn::BatchNorm3d bn2{nullptr};
+  torch::nn::BatchNorm2d bn2{nullptr};
 };
 TORCH_MODULE(Pseudo3dConv);
 

@@ -3,18 +3,9 @@
 #include <cmath>
 
 #include "core/error.h"
+#include "models/cpu_kernels.h"
 
 namespace rayfusion {
-
-torch::Tensor VolumeToRays(const torch::Tensor& volume) {
-  const int64_t B = volume.size(0), C = volume.size(1), D = volume.size(2);
-  return volume.permute({0, 3, 4, 2, 1}).reshape({B * volume.size(3) * volume.size(4), D, C});
-}
-
-torch::Tensor RaysToVolume(const torch::Tensor& rays, int64_t B, int64_t h, int64_t w) {
-  const int64_t D = rays.size(1), C = rays.size(2);
-  return rays.view({B, h, w, D, C}).permute({0, 4, 3, 1, 2}).contiguous();
-}
 
 torch::Tensor PlanePositionalEncoding(int64_t num_planes, int64_t channels, const torch::TensorOptions& options) {
   const auto f32 = options.dtype(torch::kFloat32);
@@ -40,19 +31,28 @@ RayAttentionImpl::RayAttentionImpl(int64_t channels, int64_t heads, double dropo
 
 torch::Tensor RayAttentionImpl::forward(const torch::Tensor& query, const torch::Tensor& key,
                                         const torch::Tensor& value, const torch::Tensor& key_mask) {
-  const int64_t N = query.size(0), Dq = query.size(1), Dk = key.size(1);
+  RAYFUSION_CHECK(query.dim() == 4 && key.dim() == 4 && value.sizes() == key.sizes() && query.size(0) == key.size(0) &&
+                      query.size(2) == key.size(2) && query.size(3) == channels_ && key.size(3) == channels_,
+                  "ray attention: expected query B x Dq x P x ", channels_, " and key, value B x Dk x P x ", channels_,
+                  ", got ", query.sizes(), ", ", key.sizes(), ", ", value.sizes());
+  const int64_t B = query.size(0), Dq = query.size(1), P = query.size(2), Dk = key.size(1);
   const int64_t dh = channels_ / heads_;
-  auto split = [&](const torch::Tensor& x, int64_t L) { return x.view({N, L, heads_, dh}).transpose(1, 2); };
-  const torch::Tensor q = split(q_proj->forward(query), Dq);  // N x heads x Dq x dh
-  const torch::Tensor k = split(k_proj->forward(key), Dk);
-  const torch::Tensor v = split(v_proj->forward(value), Dk);
-  torch::Tensor scores = torch::matmul(q, k.transpose(-2, -1)) * (1.0 / std::sqrt(static_cast<double>(dh)));
+  const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
+  const torch::Tensor q = q_proj->forward(query), k = k_proj->forward(key), v = v_proj->forward(value);
+  if (UseCpuInferenceKernel(query) && !(dropout_ > 0.0 && is_training())) {
+    return out_proj->forward(RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale));
+  }
+  // B x L x P x C -> B x P x heads x L x dh: one batch of tiny matrices per ray and head.
+  auto split = [&](const torch::Tensor& x, int64_t L) { return x.view({B, L, P, heads_, dh}).permute({0, 2, 3, 1, 4}); };
+  torch::Tensor scores = torch::matmul(split(q, Dq), split(k, Dk).transpose(-2, -1)) * scale;  // B P heads Dq Dk
   if (key_mask.defined()) {
-    scores = scores.masked_fill(key_mask.logical_not().view({N, 1, 1, Dk}), -1e9);
+    scores = scores.masked_fill(key_mask.logical_not().permute({0, 2, 1}).view({B, P, 1, 1, Dk}), -1e9);
   }
   torch::Tensor attention = torch::softmax(scores, -1);
   if (dropout_ > 0.0 && is_training()) attention = torch::dropout(attention, dropout_, true);
-  const torch::Tensor out = torch::matmul(attention, v).transpose(1, 2).reshape({N, Dq, channels_});
+  const torch::Tensor out = torch::matmul(attention, split(v, Dk))  // B P heads Dq dh
+                                .permute({0, 3, 1, 2, 4})
+                                .reshape({B, Dq, P, channels_});
   return out_proj->forward(out);
 }
 

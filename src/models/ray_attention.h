@@ -1,16 +1,13 @@
 // Per-ray multi-head attention: each pixel's ray is a sequence of D tokens (one per depth plane) of C
-// channels, and tokens attend only within their ray. Written with torch::matmul + softmax on tensors shaped
-// (rays, heads, D, C/heads), so the scores take rays * heads * D^2 floats (D^2 H W), never (H W)^2.
+// channels, and tokens attend only within their ray. Tokens come as B x D x P x C (P = h w rays; the
+// memory of a ChannelsLast3d volume, volume_layout.h TokenView), so the scores take B P heads D^2 floats
+// (D^2 h w), never (D h w)^2. With gradients off on the CPU (inference) the core runs in a kernel that
+// never materialises the scores (cpu_kernels.h); otherwise in torch::matmul + softmax.
 #pragma once
 
 #include <torch/torch.h>
 
 namespace rayfusion {
-
-// B x C x D x h x w -> (B h w) x D x C (one copy; the ray layout attention needs).
-torch::Tensor VolumeToRays(const torch::Tensor& volume);
-// Inverse of VolumeToRays.
-torch::Tensor RaysToVolume(const torch::Tensor& rays, int64_t B, int64_t h, int64_t w);
 
 // Sinusoidal encoding of the plane index (Vaswani et al.): D x C, pe[i, 2k] = sin(i / 10000^(2k/C)),
 // pe[i, 2k+1] = cos(...).
@@ -20,11 +17,11 @@ torch::Tensor PlanePositionalEncoding(int64_t num_planes, int64_t channels, cons
 class RayAttentionImpl : public torch::nn::Module {
  public:
   RayAttentionImpl(int64_t channels, int64_t heads, double dropout);
-  // query: N x Dq x C, key/value: N x Dk x C; key_mask (optional): N x Dk bool, false = masked key
-  // (every ray must keep at least one key). Returns N x Dq x C.
+  // query: B x Dq x P x C, key/value: B x Dk x P x C; key_mask (optional): B x Dk x P bool, false = masked
+  // key (every ray must keep at least one key). Returns B x Dq x P x C (contiguous).
   torch::Tensor forward(const torch::Tensor& query, const torch::Tensor& key, const torch::Tensor& value,
                         const torch::Tensor& key_mask = {});
-  // Bytes the score tensor of one call takes for N rays of D tokens (the measured memory term).
+  // Bytes the score tensor of one torch-op call takes for N rays of D tokens (the measured memory term).
   int64_t ScoreBytes(int64_t num_rays, int64_t num_tokens) const;
 
  private:

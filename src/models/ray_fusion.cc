@@ -2,8 +2,11 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "models/volume_layout.h"
 
 namespace rayfusion {
+
+namespace F = torch::nn::functional;
 
 RayFusionOptions RayFusionOptions::FromConfig(const Config& cfg) {
   RayFusionOptions o;
@@ -39,27 +42,28 @@ RayFusionImpl::RayFusionImpl(const RayFusionOptions& options) : options_(options
   }
 }
 
-torch::Tensor RayFusionImpl::FuseRays(const torch::Tensor& current_rays, const torch::Tensor& previous_rays,
+torch::Tensor RayFusionImpl::FuseRays(const torch::Tensor& current_tokens, const torch::Tensor& previous_tokens,
                                       const torch::Tensor& key_mask) {
-  const int64_t D = current_rays.size(1), C = current_rays.size(2);
-  const torch::Tensor pe = PlanePositionalEncoding(D, C, current_rays.options()).unsqueeze(0);  // 1 x D x C
-  const torch::Tensor cur = current_rays + pe;
+  const int64_t D = current_tokens.size(1), C = current_tokens.size(3);
+  const torch::Tensor pe = PlanePositionalEncoding(D, C, current_tokens.options()).view({1, D, 1, C});
+  const torch::Tensor cur = current_tokens + pe;
   torch::Tensor fused = norm_self->forward(cur + self_attention->forward(cur, cur, cur));
-  if (previous_rays.defined()) {
-    const torch::Tensor prev = previous_rays + pe;
+  if (previous_tokens.defined()) {
+    const torch::Tensor prev = previous_tokens + pe;
     const torch::Tensor sa_prev = norm_previous->forward(prev + previous_self_attention->forward(prev, prev, prev));
-    torch::Tensor ray_has_previous;  // N x 1 x 1 bool
+    torch::Tensor ray_has_previous;  // B x 1 x P bool
     torch::Tensor keys = key_mask;
     if (key_mask.defined()) {
-      ray_has_previous = key_mask.any(1).view({-1, 1, 1});
+      ray_has_previous = key_mask.any(1, /*keepdim=*/true);
       // Rays without any valid key attend to all keys (no NaN) and are replaced by SA_t below.
-      keys = key_mask | ray_has_previous.view({-1, 1}).logical_not();
+      keys = key_mask | ray_has_previous.logical_not();
     }
     torch::Tensor ca = norm_cross->forward(fused + cross_attention->forward(fused, sa_prev, sa_prev, keys));
-    fused = ray_has_previous.defined() ? torch::where(ray_has_previous, ca, fused) : ca;
+    fused = ray_has_previous.defined() ? torch::where(ray_has_previous.unsqueeze(3), ca, fused) : ca;
   }
   if (!ffn1.is_empty()) {
-    fused = norm_ffn->forward(fused + ffn2->forward(torch::elu(ffn1->forward(fused))));
+    // In-place ELU on the widest tensor of the step (B x D x P x ffn_channels, 96 MiB at 384 x 512).
+    fused = norm_ffn->forward(fused + ffn2->forward(F::elu(ffn1->forward(fused), F::ELUFuncOptions().inplace(true))));
   }
   return fused;
 }
@@ -68,18 +72,18 @@ torch::Tensor RayFusionImpl::forward(const torch::Tensor& current, const torch::
                                      const torch::Tensor& previous_mask) {
   RAYFUSION_CHECK(current.dim() == 5 && current.size(1) == options_.channels, "ray fusion: expected B x ",
                   options_.channels, " x D x h x w, got ", current.sizes());
-  const int64_t B = current.size(0), h = current.size(3), w = current.size(4);
+  const int64_t B = current.size(0), D = current.size(2), h = current.size(3), w = current.size(4);
   const torch::Tensor cur = current_context->is_empty() ? current : current_context->forward(current);
-  torch::Tensor previous_rays, key_mask;
+  torch::Tensor previous_tokens, key_mask;
   if (aligned_previous.defined()) {
     RAYFUSION_CHECK(aligned_previous.sizes() == current.sizes(), "ray fusion: previous volume ",
                     aligned_previous.sizes(), " does not match the current ", current.sizes());
     const torch::Tensor prev =
         previous_context->is_empty() ? aligned_previous : previous_context->forward(aligned_previous);
-    previous_rays = VolumeToRays(prev);
-    if (previous_mask.defined()) key_mask = VolumeToRays(previous_mask).squeeze(2) > 0.5;  // N x D
+    previous_tokens = TokenView(prev);
+    if (previous_mask.defined()) key_mask = previous_mask.reshape({B, D, h * w}) > 0.5;  // B x D x P
   }
-  return RaysToVolume(FuseRays(VolumeToRays(cur), previous_rays, key_mask), B, h, w);
+  return FromTokenView(FuseRays(TokenView(cur), previous_tokens, key_mask), h, w);
 }
 
 }  // namespace rayfusion

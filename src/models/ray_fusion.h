@@ -34,11 +34,12 @@ class RayFusionImpl : public torch::nn::Module {
  public:
   explicit RayFusionImpl(const RayFusionOptions& options);
   // current: B x C x D x h x w. aligned_previous / previous_mask (B x 1 x D x h x w, 0/1): undefined for
-  // the single-view path. Returns V'_t, B x C x D x h x w.
+  // the single-view path. Returns V'_t, B x C x D x h x w (ChannelsLast3d).
   torch::Tensor forward(const torch::Tensor& current, const torch::Tensor& aligned_previous = {},
                         const torch::Tensor& previous_mask = {});
-  // Token-level part (steps 2-5) on rays N x D x C; exposed for the ray-independence test.
-  torch::Tensor FuseRays(const torch::Tensor& current_rays, const torch::Tensor& previous_rays,
+  // Token-level part (steps 2-5) on tokens B x D x P x C (P rays; volume_layout.h TokenView), key_mask
+  // B x D x P; exposed for the ray-independence test. Returns B x D x P x C.
+  torch::Tensor FuseRays(const torch::Tensor& current_tokens, const torch::Tensor& previous_tokens,
                          const torch::Tensor& key_mask);
   const RayFusionOptions& options() const { return options_; }
 

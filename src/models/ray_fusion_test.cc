@@ -16,35 +16,47 @@ TEST(RayAttention, ScoresAreRaysTimesHeadsTimesDSquared) {
   EXPECT_THROW(RayAttention(32, 5, 0.0), Error);
 }
 
+// Both paths of the attention core: torch ops (gradients on) and the inference kernel (InferenceMode).
+template <typename Fn>
+void ForBothAttentionPaths(Fn fn) {
+  fn("torch ops");
+  torch::InferenceMode guard;
+  fn("inference kernel");
+}
+
 TEST(RayAttention, MaskedKeysAreIgnored) {
-  torch::manual_seed(1);
-  RayAttention attention(8, 2, 0.0);
-  const torch::Tensor q = torch::randn({3, 5, 8});
-  torch::Tensor kv = torch::randn({3, 5, 8});
-  torch::Tensor mask = torch::ones({3, 5}, torch::kBool);
-  mask.index_put_({Slice(), 4}, false);
-  const torch::Tensor before = attention->forward(q, kv, kv, mask);
-  kv.index_put_({Slice(), 4}, torch::randn({3, 8}) * 100);
-  const torch::Tensor after = attention->forward(q, kv, kv, mask);
-  EXPECT_LT((before - after).abs().max().item<float>(), 1e-5);
+  ForBothAttentionPaths([](const char* path) {
+    torch::manual_seed(1);
+    RayAttention attention(8, 2, 0.0);
+    const torch::Tensor q = torch::randn({1, 5, 3, 8});  // B x D x P x C
+    torch::Tensor kv = torch::randn({1, 5, 3, 8});
+    torch::Tensor mask = torch::ones({1, 5, 3}, torch::kBool);
+    mask.index_put_({0, 4}, false);
+    const torch::Tensor before = attention->forward(q, kv, kv, mask);
+    kv.index_put_({0, 4}, torch::randn({3, 8}) * 100);
+    const torch::Tensor after = attention->forward(q, kv, kv, mask);
+    EXPECT_LT((before - after).abs().max().item<float>(), 1e-5) << path;
+  });
 }
 
 TEST(RayFusion, RaysDoNotLeakIntoEachOther) {
-  torch::manual_seed(2);
-  RayFusionOptions o;
-  RayFusion fusion(o);
-  fusion->eval();
-  const int64_t N = 20, D = 16, C = o.channels;
-  torch::Tensor cur = torch::randn({N, D, C}), prev = torch::randn({N, D, C});
-  const torch::Tensor mask = torch::rand({N, D}) > 0.3;
-  const torch::Tensor base = fusion->FuseRays(cur, prev, mask);
-  cur.index_put_({7}, torch::randn({D, C}));
-  prev.index_put_({7}, torch::randn({D, C}));
-  const torch::Tensor changed = fusion->FuseRays(cur, prev, mask);
-  torch::Tensor diff = (changed - base).abs().amax({1, 2});
-  EXPECT_GT(diff[7].item<float>(), 1e-3);
-  diff.index_put_({7}, 0.0);
-  EXPECT_EQ(diff.max().item<float>(), 0.0f);
+  ForBothAttentionPaths([](const char* path) {
+    torch::manual_seed(2);
+    RayFusionOptions o;
+    RayFusion fusion(o);
+    fusion->eval();
+    const int64_t N = 20, D = 16, C = o.channels;
+    torch::Tensor cur = torch::randn({1, D, N, C}), prev = torch::randn({1, D, N, C});
+    const torch::Tensor mask = torch::rand({1, D, N}) > 0.3;
+    const torch::Tensor base = fusion->FuseRays(cur, prev, mask);
+    cur.index_put_({0, Slice(), 7}, torch::randn({D, C}));
+    prev.index_put_({0, Slice(), 7}, torch::randn({D, C}));
+    const torch::Tensor changed = fusion->FuseRays(cur, prev, mask);
+    torch::Tensor diff = (changed - base).abs().amax({0, 1, 3});  // per ray
+    EXPECT_GT(diff[7].item<float>(), 1e-3) << path;
+    diff.index_put_({7}, 0.0);
+    EXPECT_EQ(diff.max().item<float>(), 0.0f) << path;
+  });
 }
 
 TEST(RayFusion, AfterTheContextConvsOnlyRaysInTheReceptiveFieldChange) {

@@ -100,9 +100,16 @@ torch::Tensor RayFusionModelImpl::Fuse(const torch::Tensor& volume, const StepIn
       mask = mask * sample_valid;
       aligned = aligned * sample_valid;
     }
+    LapStage("alignment");
   }
   if (options_.fusion == FusionKind::kConvGru) return conv_gru->forward(volume, aligned);
   return fusion->forward(volume, aligned, mask);
+}
+
+void RayFusionModelImpl::LapStage(const char* stage) {
+  const auto now = std::chrono::steady_clock::now();
+  last_stage_ms_[stage] = std::chrono::duration<double, std::milli>(now - stage_clock_).count();
+  stage_clock_ = now;
 }
 
 StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionState& previous) {
@@ -122,25 +129,24 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   input.cam_to_world = input.cam_to_world.to(options);
   input.sparse_depth_m = input.sparse_depth_m.to(options);
 
-  auto clock = std::chrono::steady_clock::now();
-  auto lap = [&](const char* stage) {
-    const auto now = std::chrono::steady_clock::now();
-    last_stage_ms_[stage] = std::chrono::duration<double, std::milli>(now - clock).count();
-    clock = now;
-  };
+  last_stage_ms_.clear();
+  stage_clock_ = std::chrono::steady_clock::now();
   const torch::Tensor volume = cost_volume->forward(input.rgb, input.sparse_depth_m);
-  lap("cost_volume");
+  LapStage("cost_volume");
   const torch::Tensor fused = Fuse(volume, input, QuarterIntrinsics(input.K), previous);
-  lap("fusion");
+  if (options_.fusion != FusionKind::kNone) LapStage("fusion");
   const DepthRegressionImpl::Output regressed = regression->forward(fused);
 
   StepOutput out;
   out.coarse_depth_m = regressed.depth_m;
   out.probabilities = regressed.probabilities;
   out.confidence = PlaneConfidence(regressed.probabilities, regressed.depth_m, planes_, options_.spn.confidence);
-  out.depth_m = !spn.is_empty() ? spn->forward(regressed.depth_m, out.confidence, input.rgb, input.sparse_depth_m)
-                    : regressed.depth_m;
-  lap("regression_refinement");
+  LapStage("regression");
+  out.depth_m = regressed.depth_m;
+  if (!spn.is_empty()) {
+    out.depth_m = spn->forward(regressed.depth_m, out.confidence, input.rgb, input.sparse_depth_m);
+    LapStage("refinement");
+  }
   if (pad_h || pad_w) {
     auto crop = [&](const torch::Tensor& t) { return t.index({Slice(), Slice(), Slice(0, H), Slice(0, W)}); };
     out.depth_m = crop(out.depth_m);

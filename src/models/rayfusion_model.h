@@ -28,6 +28,8 @@
 
 #include <torch/torch.h>
 
+#include <chrono>
+
 #include <map>
 #include <string>
 
@@ -68,19 +70,23 @@ class RayFusionModelImpl : public DepthVideoModelImpl {
   std::string Name() const override { return options_.name; }
   const RayFusionModelOptions& options() const { return options_; }
   const DepthPlanes& planes() const { return planes_; }
-  // Wall time of each stage of the last Step, in ms (cost_volume, alignment+fusion, regression,
-  // refinement); what the benchmark prints to show where a frame's time goes.
+  // Wall time of each stage of the last Step, in ms (cost_volume, alignment, fusion, regression,
+  // refinement; a stage the variant lacks is absent); what the benchmark prints to show where a frame's
+  // time goes.
   const std::map<std::string, double>& LastStageTimesMs() const { return last_stage_ms_; }
 
  private:
   // Throws naming the field unless `input` has consistent shapes, float dtypes and one device.
   void CheckInput(const StepInput& input) const;
+  // Records the time since the previous lap (or the start of Step) as `stage`.
+  void LapStage(const char* stage);
   torch::Tensor Fuse(const torch::Tensor& volume, const StepInput& input, const torch::Tensor& K_quarter,
                      const FusionState& previous);
 
   RayFusionModelOptions options_;
   DepthPlanes planes_;
   std::map<std::string, double> last_stage_ms_;
+  std::chrono::steady_clock::time_point stage_clock_;
   CostVolumeBuilder cost_volume{nullptr};
   RayFusion fusion{nullptr};
   ConvGruFusion conv_gru{nullptr};

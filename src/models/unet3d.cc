@@ -1,10 +1,9 @@
 #include "models/unet3d.h"
 
 #include "core/error.h"
+#include "models/volume_layout.h"
 
 namespace rayfusion {
-
-namespace F = torch::nn::functional;
 
 UNet3dImpl::UNet3dImpl(int64_t in_channels, const std::vector<int64_t>& feature_maps, int64_t out_channels) {
   RAYFUSION_CHECK(!feature_maps.empty(), "model.cost_volume.unet_channels: need at least one level");
@@ -23,20 +22,20 @@ UNet3dImpl::UNet3dImpl(int64_t in_channels, const std::vector<int64_t>& feature_
 }
 
 torch::Tensor UNet3dImpl::forward(const torch::Tensor& x) {
+  // Channels-last throughout (volume_layout.h): the pseudo-3D convs run as 2D convs on views.
   std::vector<torch::Tensor> skips;
-  torch::Tensor y = x;
+  torch::Tensor y = ToChannelsLast3d(x);
   for (size_t l = 0; l < encoders->size(); ++l) {
-    if (l > 0) y = F::max_pool3d(y, F::MaxPool3dFuncOptions(2).ceil_mode(true));
+    if (l > 0) y = MaxPoolVolume2(y);
     y = encoders[l]->as<torch::nn::Sequential>()->forward(y);
     skips.push_back(y);
   }
   for (size_t j = 0; j < decoders->size(); ++j) {
     const torch::Tensor& skip = skips[skips.size() - 2 - j];
-    const std::vector<int64_t> size = {skip.size(2), skip.size(3), skip.size(4)};
-    const torch::Tensor up = F::interpolate(y, F::InterpolateFuncOptions().size(size).mode(torch::kNearest));
-    y = decoders[j]->as<torch::nn::Sequential>()->forward(torch::cat({skip, up}, 1));
+    const torch::Tensor up = UpsampleNearestVolume(y, {skip.size(2), skip.size(3), skip.size(4)});
+    y = decoders[j]->as<torch::nn::Sequential>()->forward(CatChannels({skip, up}));
   }
-  return final_conv->forward(y);
+  return PointwiseConv3d(y, final_conv->weight, final_conv->bias);
 }
 
 }  // namespace rayfusion

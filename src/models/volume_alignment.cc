@@ -1,6 +1,7 @@
 #include "models/volume_alignment.h"
 
 #include "core/error.h"
+#include "models/cpu_kernels.h"
 
 namespace rayfusion {
 
@@ -67,6 +68,11 @@ AlignedVolume AlignVolume(const torch::Tensor& previous, const torch::Tensor& pr
   auto inside = [&](const torch::Tensor& c, int64_t size) { return (c >= -kTol) & (c <= size - 1 + kTol); };
   const torch::Tensor valid = in_front & inside(u_prev, w) & inside(v_prev, h) & inside(i_prev, D);
 
+  const torch::Tensor mask = valid.view({B, 1, D, h, w}).to(opts.dtype());
+  if (UseCpuInferenceKernel(previous)) {
+    const torch::Tensor coords = torch::stack({u_prev, v_prev, i_prev}, -1).view({B, D, h, w, 3});
+    return {SampleVolumeTrilinearCpu(previous, coords, valid.view({B, D, h, w})), mask};
+  }
   // align_corners = true: normalised -1 / +1 are the centres of the first / last voxel, so c -> 2c/(n-1)-1
   // maps integer voxel coordinates exactly. Invalid voxels are sent far outside (zeros padding).
   auto normalise = [](const torch::Tensor& c, int64_t size) {
@@ -79,7 +85,6 @@ AlignedVolume AlignVolume(const torch::Tensor& previous, const torch::Tensor& pr
                                           -1)
                                  .view({B, D, h, w, 3})
                                  .to(opts.dtype());
-  const torch::Tensor mask = valid.view({B, 1, D, h, w}).to(opts.dtype());
   const torch::Tensor sampled = F::grid_sample(
       previous, grid,
       F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true));

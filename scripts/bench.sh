@@ -1,0 +1,103 @@
+#!/usr/bin/env bash
+# The benchmarks of the README's "Speed" table, one process per measurement (peak RSS is per process):
+#   1. the machine's sgemm GFLOP/s,
+#   2. per-frame inference time and peak RSS of every variant at 240x320, 384x512 (ScanNet/VOID) and
+#      240x1216 (KITTI), with the fused state carried frame to frame,
+#   3. the 384x512 step profiled: time per stage, top ops, counted GFLOP and achieved GFLOP/s against sgemm,
+#      and the same step with LibTorch's default allocator (what the caching allocator buys),
+#   4. scaling with the number of depth planes D = 8, 16, 32,
+#   5. per-ray against whole-volume attention memory for D = 8, 16, 32 (the D^2 h w against (D h w)^2 terms),
+#   6. one training step on a clip (T = 3 frames, batch 1, 240x320).
+# Prints the tables and writes everything to out/bench/bench.json.
+#   scripts/bench.sh [--quick] [BUILD_DIR]     (--quick: 384x512 and the profile only)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+QUICK=0
+BUILD_DIR=build
+for arg in "$@"; do
+  case "$arg" in
+    --quick) QUICK=1 ;;
+    -*) echo "usage: scripts/bench.sh [--quick] [BUILD_DIR]" >&2; exit 2 ;;
+    *) BUILD_DIR=$arg ;;
+  esac
+done
+BIN="$BUILD_DIR/apps/rayfusion_bench_model"
+if [[ ! -x "$BIN" ]]; then
+  scripts/setup.sh
+  cmake --build "$BUILD_DIR" --target rayfusion_bench_model
+fi
+THREADS=${RAYFUSION_BENCH_THREADS:-$(nproc)}
+OUT=out/bench
+mkdir -p "$OUT"
+LINES="$OUT/bench.jsonl.partial"
+: > "$LINES"
+run() {  # run KIND ARGS...: one measurement, its JSON line tagged with KIND
+  local kind=$1; shift
+  echo "[bench] $kind $*" >&2
+  local json
+  json=$("$BIN" --threads "$THREADS" --json "$@")
+  echo "{\"kind\": \"$kind\", \"result\": $json}" >> "$LINES"
+}
+
+run sgemm --sgemm
+SIZES="240x320 384x512 240x1216"
+VARIANTS="rayfusion rayfusion_no_spn rayfusion_single_view rayfusion_no_fusion rayfusion_convgru"
+if [[ $QUICK = 1 ]]; then SIZES="384x512"; VARIANTS="rayfusion"; fi
+for v in $VARIANTS; do
+  for size in $SIZES; do
+    run inference --variant "$v" --height "${size%x*}" --width "${size#*x}" --frames 3
+  done
+done
+run profile --variant rayfusion --height 384 --width 512 --frames 3 --profile
+run default_allocator --variant rayfusion --height 384 --width 512 --frames 3 --allocator default
+if [[ $QUICK = 0 ]]; then
+  for d in 8 32; do run planes --variant rayfusion --height 384 --width 512 --planes $d --frames 2; done
+  for d in 8 16 32; do run attention --attention-memory --planes $d; done
+  run attention --attention-memory --height 384 --width 512 --planes 16
+  run train_step --train-step --variant rayfusion --height 240 --width 320 --clip 3 --batch 1
+fi
+run sgemm --sgemm  # again at the end: the machine's rate may drift during the run
+
+python3 - "$LINES" "$OUT/bench.json" <<'PY'
+import json, os, platform, sys
+lines = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
+by = {}
+for l in lines: by.setdefault(l["kind"], []).append(l["result"])
+cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+sgemm = max(r["gflops"] for r in by["sgemm"])
+doc = {"machine": {"cpu": cpu, "cores": os.cpu_count(), "threads": by["sgemm"][0]["threads"]},
+       "sgemm_gflops": sgemm, "runs": lines}
+print(f"\nmachine: {cpu}, {os.cpu_count()} cores, {doc['machine']['threads']} threads; sgemm {sgemm:.1f} GFLOP/s")
+print("\n| variant | size | params | ms/frame | peak RSS MiB | stages (ms) |")
+print("|---|---|---|---|---|---|")
+for r in by.get("inference", []) + by.get("planes", []) + by.get("default_allocator", []):
+    stages = ", ".join(f"{k} {v:.0f}" for k, v in r["stage_ms"].items())
+    size = f"{r['height_px']}x{r['width_px']}" + (f" D={r['num_planes']}" if r["num_planes"] != 16 else "")
+    if r["cpu_allocator"] != "caching": size += " (default allocator)"
+    print(f"| {r['variant']} | {size} | {r['parameters']} | {r['median_ms']:.0f} | {r['peak_rss_mib']:.0f} | {stages} |")
+for p in by.get("profile", []):
+    frac = p["achieved_gflops"] / sgemm
+    print(f"\nprofile {p['variant']} {p['height_px']}x{p['width_px']}: {p['counted_gflop']:.1f} GFLOP/frame counted, "
+          f"{p['median_ms']:.0f} ms/frame -> {p['achieved_gflops']:.1f} GFLOP/s = {100 * frac:.0f} % of sgemm")
+    total = sum(p["stage_ms"].values())
+    print("  stage shares: " + ", ".join(f"{k} {100 * v / total:.0f} %" for k, v in p["stage_ms"].items()))
+    for op in p["top_ops"]:
+        print(f"  {op['name']:<36} {op['calls']:>5} calls {op['self_ms']:>8.1f} ms self {op['gflop']:>7.2f} GFLOP")
+    doc["profile_fraction_of_sgemm"] = frac
+att = by.get("attention", [])
+if att:
+    print("\n| grid h x w x D | per-ray scores MiB | per-ray ms (torch / kernel) | whole-volume scores MiB | whole-volume ms |")
+    print("|---|---|---|---|---|")
+    for a in att:
+        wv = f"{a['whole_volume_ms']:.0f}" if a["whole_volume_ran"] else "does not fit"
+        print(f"| {a['volume_h']}x{a['volume_w']}x{a['planes']} | {a['per_ray_score_bytes'] / 2**20:.2f} | "
+              f"{a['per_ray_ms']:.1f} / {a['per_ray_kernel_ms']:.1f} | {a['whole_volume_score_bytes'] / 2**20:.0f} | {wv} |")
+for t in by.get("train_step", []):
+    print(f"\ntraining step {t['variant']} {t['height_px']}x{t['width_px']}, clip {t['clip_length']} x batch "
+          f"{t['batch_size']}: {t['median_ms']:.0f} ms/step, peak RSS {t['peak_rss_mib']:.0f} MiB")
+tmp = sys.argv[2] + ".tmp"
+with open(tmp, "w") as f: json.dump(doc, f, indent=1)
+os.replace(tmp, sys.argv[2])
+print(f"\nwrote {sys.argv[2]}")
+PY
+rm -f "$LINES"

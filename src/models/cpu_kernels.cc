@@ -1,0 +1,273 @@
+#include "models/cpu_kernels.h"
+
+#include <ATen/Parallel.h>
+#include <ATen/record_function.h>
+#include <torch/csrc/jit/frontend/tracer.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include "core/error.h"
+
+namespace rayfusion {
+
+namespace {
+
+// Compiled three times (AVX-512, AVX2, baseline x86-64) and picked at load time for the CPU at hand, so
+// the loops below vectorise to the machine's width without building the project for one CPU.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define RAYFUSION_CPU_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define RAYFUSION_CPU_CLONES
+#endif
+
+// exp(x) for x <= 0 to ~2 ulp, written so that GCC vectorises a loop of it (std::exp does not): Cody-Waite
+// reduction x = n ln2 + r, |r| <= ln2 / 2, a degree-6 polynomial for e^r, and 2^n through the exponent
+// bits. Arguments below -87 give ~1e-38 instead of denormals or 0 (only masked keys get there).
+inline float ExpNonPositive(float x) {
+  x = x < -87.0f ? -87.0f : x;
+  const float n = __builtin_floorf(x * 1.44269504088896341f + 0.5f);
+  const float r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
+  float p = 1.9875691500e-4f;
+  p = p * r + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  p = p * r * r + r + 1.0f;
+  const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
+  float scale;
+  __builtin_memcpy(&scale, &bits, sizeof(scale));
+  return p * scale;
+}
+
+struct AttentionProblem {
+  const float* q;
+  const float* k;
+  const float* v;
+  const bool* mask;  // null = no mask
+  float* out;
+  int64_t Dq, Dk, P, C, heads;
+  float scale;
+};
+
+// Rays [begin, end) of the flattened B x P rays. kDk / kDh > 0 fix the number of keys / channels per head
+// at compile time (the common D = 8, 16, 32 with C / heads = 8): the short loops then unroll into a few
+// vector instructions instead of paying loop and alias-check overhead every 16 iterations.
+template <int64_t kDk, int64_t kDh>
+inline __attribute__((always_inline)) void AttentionRaysImpl(const AttentionProblem& pr, int64_t begin, int64_t end) {
+  const int64_t Dq = pr.Dq, P = pr.P, C = pr.C;
+  const int64_t Dk = kDk > 0 ? kDk : pr.Dk, dh = kDh > 0 ? kDh : C / pr.heads;
+  const int64_t token_stride = P * C;  // between the planes of one ray
+  constexpr int64_t kMaxKeys = 256, kMaxHead = 64;
+  float kt[kMaxKeys * kMaxHead];  // one head's keys, transposed: dh x Dk (limits checked by the caller)
+  float a[kMaxKeys];
+  for (int64_t ray = begin; ray < end; ++ray) {
+    const int64_t b = ray / P, p = ray % P;
+    const float* qn = pr.q + (b * Dq * P + p) * C;  // token i at qn + i * token_stride
+    const float* kn = pr.k + (b * Dk * P + p) * C;
+    const float* vn = pr.v + (b * Dk * P + p) * C;
+    const bool* mn = pr.mask ? pr.mask + b * Dk * P + p : nullptr;  // key j at mn[j * P]
+    float* on = pr.out + (b * Dq * P + p) * C;
+    for (int64_t h = 0; h < pr.heads; ++h) {
+      const int64_t c0 = h * dh;
+      for (int64_t j = 0; j < Dk; ++j)
+        for (int64_t c = 0; c < dh; ++c) kt[c * Dk + j] = kn[j * token_stride + c0 + c];
+      for (int64_t i = 0; i < Dq; ++i) {
+        const float* qi = qn + i * token_stride + c0;
+        for (int64_t j = 0; j < Dk; ++j) a[j] = 0.0f;
+        for (int64_t c = 0; c < dh; ++c) {  // vectorises over the keys j
+          const float qc = qi[c] * pr.scale;
+          const float* kc = kt + c * Dk;
+          for (int64_t j = 0; j < Dk; ++j) a[j] += qc * kc[j];
+        }
+        if (mn)
+          for (int64_t j = 0; j < Dk; ++j) a[j] = mn[j * P] ? a[j] : -1e9f;
+        float max_score = a[0];
+        for (int64_t j = 1; j < Dk; ++j) max_score = a[j] > max_score ? a[j] : max_score;
+        float sum = 0.0f;
+        for (int64_t j = 0; j < Dk; ++j) {
+          a[j] = ExpNonPositive(a[j] - max_score);
+          sum += a[j];
+        }
+        const float inv = 1.0f / sum;
+        float o[kMaxHead];
+        for (int64_t c = 0; c < dh; ++c) o[c] = 0.0f;
+        for (int64_t j = 0; j < Dk; ++j) {  // vectorises over the head's channels c
+          const float w = a[j] * inv;
+          const float* vj = vn + j * token_stride + c0;
+          for (int64_t c = 0; c < dh; ++c) o[c] += w * vj[c];
+        }
+        float* oi = on + i * token_stride + c0;
+        for (int64_t c = 0; c < dh; ++c) oi[c] = o[c];
+      }
+    }
+  }
+}
+
+RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begin, int64_t end) {
+  const int64_t dh = pr.C / pr.heads;
+  if (dh == 8 && pr.Dk == 16) return AttentionRaysImpl<16, 8>(pr, begin, end);
+  if (dh == 8 && pr.Dk == 8) return AttentionRaysImpl<8, 8>(pr, begin, end);
+  if (dh == 8 && pr.Dk == 32) return AttentionRaysImpl<32, 8>(pr, begin, end);
+  AttentionRaysImpl<0, 0>(pr, begin, end);
+}
+
+struct SamplingProblem {
+  const float* volume;  // B x D x h x w x C
+  const float* coords;  // voxels x 3
+  const bool* valid;    // voxels
+  float* out;           // voxels x C, zero-initialised
+  int64_t D, h, w, C, per_batch;
+};
+
+// Output voxels [begin, end).
+RAYFUSION_CPU_CLONES void SampleVoxels(const SamplingProblem& pr, int64_t begin, int64_t end) {
+  const int64_t D = pr.D, h = pr.h, w = pr.w, C = pr.C;
+  for (int64_t n = begin; n < end; ++n) {
+    if (!pr.valid[n]) continue;
+    const int64_t b = n / pr.per_batch;
+    const float x = pr.coords[3 * n], y = pr.coords[3 * n + 1], z = pr.coords[3 * n + 2];
+    const float fx = __builtin_floorf(x), fy = __builtin_floorf(y), fz = __builtin_floorf(z);
+    const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
+    const float tx = x - fx, ty = y - fy, tz = z - fz;
+    float* o = pr.out + n * C;
+    for (int corner = 0; corner < 8; ++corner) {
+      const int64_t xi = x0 + (corner & 1), yi = y0 + ((corner >> 1) & 1), zi = z0 + ((corner >> 2) & 1);
+      if (xi < 0 || xi >= w || yi < 0 || yi >= h || zi < 0 || zi >= D) continue;  // zeros padding
+      const float weight = ((corner & 1) ? tx : 1.0f - tx) * (((corner >> 1) & 1) ? ty : 1.0f - ty) *
+                           (((corner >> 2) & 1) ? tz : 1.0f - tz);
+      if (weight == 0.0f) continue;
+      const float* src = pr.volume + (((b * D + zi) * h + yi) * w + xi) * C;
+      for (int64_t c = 0; c < C; ++c) o[c] += weight * src[c];  // vectorises over channels
+    }
+  }
+}
+
+struct PropagationProblem {
+  const float* affinity;  // B x 8 x H x W
+  const float* centre;    // B x 1 x H x W
+  const float* pos_x;     // B x 8 x H x W, column of each neighbour, pixels
+  const float* pos_y;     // B x 8 x H x W, row
+  const float* sparse;    // B x 1 x H x W, or null (no reset)
+  int64_t H, W;
+};
+
+// One propagation step for the image rows [begin, end) of the flattened B x H rows: dst from src.
+RAYFUSION_CPU_CLONES void PropagateRows(const PropagationProblem& pr, const float* src, float* dst, int64_t begin,
+                                        int64_t end) {
+  const int64_t H = pr.H, W = pr.W;
+  const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
+  for (int64_t row = begin; row < end; ++row) {
+    const int64_t b = row / H, y = row % H;
+    const float* image = src + b * H * W;
+    for (int64_t x = 0; x < W; ++x) {
+      const int64_t idx = row * W + x;
+      float acc = pr.centre[idx] * src[idx];
+      for (int64_t k = 0; k < 8; ++k) {
+        const int64_t kidx = ((b * 8 + k) * H + y) * W + x;
+        // Border padding: the coordinate is clamped into the image, then sampled bilinearly.
+        // (Written so that a NaN position lands on the image too, never outside it.)
+        const float sx = pr.pos_x[kidx], sy = pr.pos_y[kidx];
+        const float px = sx <= x_max ? (sx >= 0.0f ? sx : 0.0f) : x_max;
+        const float py = sy <= y_max ? (sy >= 0.0f ? sy : 0.0f) : y_max;
+        const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
+        const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
+        const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
+        const float top = (1.0f - tx) * image[y0 * W + x0] + tx * image[y0 * W + x1];
+        const float bottom = (1.0f - tx) * image[y1 * W + x0] + tx * image[y1 * W + x1];
+        acc += pr.affinity[kidx] * ((1.0f - ty) * top + ty * bottom);
+      }
+      dst[idx] = (pr.sparse && pr.sparse[idx] > 0.0f) ? pr.sparse[idx] : acc;
+    }
+  }
+}
+
+}  // namespace
+
+bool UseCpuInferenceKernel(const torch::Tensor& q) {
+  return q.device().is_cpu() && q.scalar_type() == torch::kFloat32 && !torch::GradMode::is_enabled() &&
+         !torch::jit::tracer::isTracing();
+}
+
+torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in,
+                                  const torch::Tensor& key_mask, int64_t heads, double scale) {
+  RAYFUSION_CHECK(q_in.dim() == 4 && k_in.dim() == 4 && v_in.sizes() == k_in.sizes() && q_in.size(0) == k_in.size(0) &&
+                      q_in.size(2) == k_in.size(2) && q_in.size(3) == k_in.size(3),
+                  "ray attention kernel: expected q B x Dq x P x C and k, v B x Dk x P x C, got ", q_in.sizes(), ", ",
+                  k_in.sizes(), ", ", v_in.sizes());
+  // Named for OpProfile (op_profile.h), which counts its FLOPs from q and k.
+  const std::vector<c10::IValue> profiled_inputs = {q_in, k_in};
+  RECORD_FUNCTION("rayfusion::ray_attention_core", profiled_inputs);
+  const int64_t B = q_in.size(0), Dq = q_in.size(1), P = q_in.size(2), C = q_in.size(3), Dk = k_in.size(1);
+  RAYFUSION_CHECK(heads > 0 && C % heads == 0, "ray attention kernel: ", heads, " heads do not divide ", C, " channels");
+  const torch::Tensor q = q_in.contiguous(), k = k_in.contiguous(), v = v_in.contiguous();
+  torch::Tensor mask;
+  if (key_mask.defined()) {
+    RAYFUSION_CHECK(key_mask.dim() == 3 && key_mask.size(0) == B && key_mask.size(1) == Dk && key_mask.size(2) == P,
+                    "ray attention kernel: key mask must be ", B, " x ", Dk, " x ", P, ", got ", key_mask.sizes());
+    mask = key_mask.to(torch::kBool).contiguous();
+  }
+  RAYFUSION_CHECK(Dk <= 256 && C / heads <= 64, "ray attention kernel: at most 256 keys and 64 channels per head, got ",
+                  Dk, " and ", C / heads);
+  torch::Tensor out = torch::empty({B, Dq, P, C}, q.options());
+  const AttentionProblem problem{q.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(),
+                                 mask.defined() ? mask.data_ptr<bool>() : nullptr, out.data_ptr<float>(),
+                                 Dq, Dk, P, C, heads, static_cast<float>(scale)};
+  // Rays are independent: split them over the threads; ~50 rays is enough work per task.
+  at::parallel_for(0, B * P, 48, [&](int64_t begin, int64_t end) { AttentionRays(problem, begin, end); });
+  return out;
+}
+
+torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume_in, const torch::Tensor& coords_in,
+                                       const torch::Tensor& valid_in) {
+  RAYFUSION_CHECK(volume_in.dim() == 5 && coords_in.dim() == 5 && coords_in.size(4) == 3 &&
+                      coords_in.size(0) == volume_in.size(0) && valid_in.sizes() == coords_in.sizes().slice(0, 4),
+                  "volume sampling kernel: expected volume B x C x D x h x w, coords B x D' x h' x w' x 3 and valid "
+                  "B x D' x h' x w', got ", volume_in.sizes(), ", ", coords_in.sizes(), ", ", valid_in.sizes());
+  const int64_t B = volume_in.size(0), C = volume_in.size(1), D = volume_in.size(2), h = volume_in.size(3),
+                w = volume_in.size(4);
+  const int64_t Do = coords_in.size(1), ho = coords_in.size(2), wo = coords_in.size(3);
+  // B x D x h x w x C contiguous: the C channels of a voxel are adjacent.
+  const torch::Tensor volume = volume_in.permute({0, 2, 3, 4, 1}).contiguous();
+  const torch::Tensor coords = coords_in.to(torch::kFloat32).contiguous();
+  const torch::Tensor valid = valid_in.to(torch::kBool).contiguous();
+  torch::Tensor out = torch::zeros({B, Do, ho, wo, C}, volume.options());
+  const float* vp = volume.data_ptr<float>();
+  const float* cp = coords.data_ptr<float>();
+  const bool* mp = valid.data_ptr<bool>();
+  float* op = out.data_ptr<float>();
+  const int64_t voxels = B * Do * ho * wo, per_batch = Do * ho * wo;
+  const SamplingProblem problem{vp, cp, mp, op, D, h, w, C, per_batch};
+  at::parallel_for(0, voxels, 256, [&](int64_t begin, int64_t end) { SampleVoxels(problem, begin, end); });
+  return out.permute({0, 4, 1, 2, 3});
+}
+
+torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
+                                const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
+                                int64_t iterations) {
+  RAYFUSION_CHECK(depth_m.dim() == 4 && depth_m.size(1) == 1 && affinity.dim() == 4 && affinity.size(1) == 8 &&
+                      centre.sizes() == depth_m.sizes() && pos_x.sizes() == affinity.sizes() &&
+                      pos_y.sizes() == affinity.sizes() && affinity.size(0) == depth_m.size(0) &&
+                      affinity.size(2) == depth_m.size(2) && affinity.size(3) == depth_m.size(3) &&
+                      (!sparse_depth_m.defined() || sparse_depth_m.sizes() == depth_m.sizes()),
+                  "NLSPN kernel: expected depth, centre (and sparse) B x 1 x H x W and affinity, positions B x 8 x H x W, "
+                  "got ", depth_m.sizes(), ", ", affinity.sizes(), ", ", centre.sizes(), ", ", pos_x.sizes());
+  const int64_t B = depth_m.size(0), H = depth_m.size(2), W = depth_m.size(3);
+  const torch::Tensor a = affinity.contiguous(), c = centre.contiguous(), px = pos_x.contiguous(), py = pos_y.contiguous();
+  const torch::Tensor sparse = sparse_depth_m.defined() ? sparse_depth_m.contiguous() : torch::Tensor();
+  torch::Tensor current = depth_m.contiguous().clone(), next = torch::empty_like(current);
+  const PropagationProblem problem{a.data_ptr<float>(), c.data_ptr<float>(), px.data_ptr<float>(), py.data_ptr<float>(),
+                                   sparse.defined() ? sparse.data_ptr<float>() : nullptr, H, W};
+  for (int64_t it = 0; it < iterations; ++it) {
+    const float* src = current.data_ptr<float>();
+    float* dst = next.data_ptr<float>();
+    at::parallel_for(0, B * H, 8, [&](int64_t begin, int64_t end) { PropagateRows(problem, src, dst, begin, end); });
+    std::swap(current, next);
+  }
+  return current;
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,46 @@
+// Hand-written CPU kernels for the two steps of a frame that LibTorch 1.13 runs far below the machine's
+// speed at inference time:
+//  - the core of per-ray attention, softmax(q k^T * scale) v for every ray and head in one pass over the
+//    ray's D x C tokens. The torch-op path runs D x D matmuls of (rays * heads) tiny matrices (16 x 8)
+//    through batched GEMM: 250-870 ms per attention block at 384 x 512 on 2 cores for ~0.1 GFLOP of work.
+//  - trilinear sampling of the previous fused volume for the alignment; grid_sample's 3D CPU kernel is
+//    not vectorised over channels (150-380 ms at 384 x 512) while channels-last voxels are contiguous.
+//  - NLSPN's 18 propagation steps, each a grid_sample of the depth at 8 neighbours (220 ms in all at
+//    384 x 512); the kernel samples in place, one pass over the image per step.
+// They have no autograd and no tracer support, so the model uses them only for plain CPU float inference
+// (UseCpuInferenceKernel) and keeps the torch ops for training and TorchScript export; tests check both
+// paths agree.
+#pragma once
+
+#include <torch/torch.h>
+
+namespace rayfusion {
+
+// q: B x Dq x P x C, k and v: B x Dk x P x C (P rays; the token layout of RayAttention), float32 on the
+// CPU (any strides; made contiguous), C divisible by `heads`. key_mask: B x Dk x P bool (false = masked
+// key, score -1e9 as in the torch path) or undefined. Returns B x Dq x P x C: per head h, channels
+// [h C/heads, (h+1) C/heads).
+torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                  const torch::Tensor& key_mask, int64_t heads, double scale);
+
+// Trilinear sampling with zero padding, as F::grid_sample(volume, grid, bilinear, zeros, align_corners =
+// true) times `valid`, but from voxel coordinates: volume B x C x D x h x w (any layout; read
+// channels-last), coords B x D' x h' x w' x 3 float32 holding (x = column, y = row, z = plane) in voxels
+// of `volume`, valid B x D' x h' x w' bool (false = output 0). Returns B x C x D' x h' x w' ChannelsLast3d.
+torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume, const torch::Tensor& coords,
+                                       const torch::Tensor& valid);
+
+// NLSPN's propagation (nlspn.h), `iterations` times: depth <- centre * depth + sum_k affinity_k *
+// bilinear(depth at (pos_x_k, pos_y_k), border padding), then depth <- sparse where sparse > 0 (when
+// sparse_depth_m is defined). depth_m, centre, sparse_depth_m: B x 1 x H x W; affinity, pos_x, pos_y
+// (pixel coordinates of the 8 neighbours): B x 8 x H x W. As the torch ops of NLSPNImpl::forward,
+// without a B x 8 x H x W sampling grid per iteration.
+torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
+                                const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
+                                int64_t iterations);
+
+// True when the kernels may replace the torch ops for `t`: CPU float32, gradients off and not being
+// traced (so the result needs no graph).
+bool UseCpuInferenceKernel(const torch::Tensor& q);
+
+}  // namespace rayfusion

@@ -1,0 +1,35 @@
+// Training-step benchmark (apps/bench_model.cc --train-step, scripts/bench.sh): the wall time and peak
+// memory of one optimiser step on a clip, as the trainer runs it (forward over T frames carrying the
+// state, the paper's losses, backward through the clip, AdamW), on synthetic frames.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace rayfusion {
+
+struct TrainStepBenchmarkOptions {
+  std::string variant = "rayfusion";
+  int64_t height_px = 240;     // training crop height, pixels
+  int64_t width_px = 320;      // training crop width, pixels
+  int64_t clip_length = 3;     // T (data.clip.length)
+  int64_t batch_size = 1;      // clips per step (train.batch_size)
+  int64_t steps = 2;           // timed steps
+  int64_t warmup_steps = 1;    // untimed steps before them
+  int threads = 0;             // intra-op threads (0 = all cores)
+  std::string cpu_allocator = "caching";
+};
+
+struct TrainStepBenchmarkResult {
+  TrainStepBenchmarkOptions options;
+  int64_t parameters = 0;
+  std::vector<double> step_ms;  // timed steps, in order
+  double median_ms = 0.0;
+  double peak_rss_mib = 0.0;    // of the whole process, after the run
+  std::string ToJson() const;
+};
+
+TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& options);
+
+}  // namespace rayfusion
