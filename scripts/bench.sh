@@ -7,7 +7,8 @@
 #      and the same step with LibTorch's default allocator (what the caching allocator buys),
 #   4. scaling with the number of depth planes D = 8, 16, 32,
 #   5. per-ray against whole-volume attention memory for D = 8, 16, 32 (the D^2 h w against (D h w)^2 terms),
-#   6. one training step on a clip (T = 3 frames, batch 1, 240x320).
+#   6. one training step on a clip (T = 3 frames, batch 1, 240x320),
+#   7. the same network in eager PyTorch (scripts/reference_model.py) at 384x512, for the side-by-side.
 # Prints the tables and writes everything to out/bench/bench.json.
 #   scripts/bench.sh [--quick] [BUILD_DIR]     (--quick: 384x512 and the profile only)
 set -euo pipefail
@@ -49,6 +50,18 @@ for v in $VARIANTS; do
   done
 done
 run profile --variant rayfusion --height 384 --width 512 --frames 3 --profile
+# The same network in eager PyTorch (scripts/reference_model.py), where python3 has torch: the baseline we
+# are measured against, run in the same session.
+if /usr/bin/python3 -c "import torch" 2> /dev/null; then
+  for v in rayfusion; do
+    echo "[bench] python eager reference $v 384x512" >&2
+    json=$(/usr/bin/python3 scripts/reference_model.py --variant $v --height 384 --width 512 --frames 3 \
+           --threads "$THREADS" --json | tail -1)
+    echo "{\"kind\": \"python_reference\", \"result\": $json}" >> "$LINES"
+  done
+else
+  echo "[bench] /usr/bin/python3 has no torch (apt-get install python3-torch): no Python reference" >&2
+fi
 run default_allocator --variant rayfusion --height 384 --width 512 --frames 3 --allocator default
 if [[ $QUICK = 0 ]]; then
   for d in 8 32; do run planes --variant rayfusion --height 384 --width 512 --planes $d --frames 2; done
@@ -84,6 +97,16 @@ for p in by.get("profile", []):
     for op in p["top_ops"]:
         print(f"  {op['name']:<36} {op['calls']:>5} calls {op['self_ms']:>8.1f} ms self {op['gflop']:>7.2f} GFLOP")
     doc["profile_fraction_of_sgemm"] = frac
+for p in by.get("python_reference", []):
+    ours = next((r for r in by.get("profile", []) + by.get("inference", [])
+                 if r["variant"] == p["variant"] and r["height_px"] == p["height_px"] and r["width_px"] == p["width_px"]), None)
+    line = (f"\npython eager reference {p['variant']} {p['height_px']}x{p['width_px']} (torch {p['torch_version']}): "
+            f"{p['median_ms']:.0f} ms/frame, peak RSS {p['peak_rss_mib']:.0f} MiB")
+    if ours:
+        line += (f"; C++ {ours['median_ms']:.0f} ms/frame, {ours['peak_rss_mib']:.0f} MiB -> "
+                 f"{p['median_ms'] / ours['median_ms']:.2f}x faster")
+        doc["speedup_vs_python"] = p["median_ms"] / ours["median_ms"]
+    print(line)
 att = by.get("attention", [])
 if att:
     print("\n| grid h x w x D | per-ray scores MiB | per-ray ms (torch / kernel) | whole-volume scores MiB | whole-volume ms |")
