@@ -3,10 +3,13 @@
 rayfusion_add_library(rayfusion_models
   SRCS pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc volume_alignment.cc
        ray_attention.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
-       rayfusion_model.cc model_registry.cc model_benchmark.cc
+       rayfusion_model.cc model_registry.cc model_benchmark.cc torchscript_export.cc
   DEPS rayfusion_geometry)
 
 rayfusion_add_test(models_test
   SRCS cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_test.cc depth_regression_test.cc
        nlspn_test.cc rayfusion_model_test.cc
   DEPS rayfusion_models)
+
+# TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
+rayfusion_add_test(models_torchscript_test SRCS torchscript_export_test.cc DEPS rayfusion_models)
