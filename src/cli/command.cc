@@ -52,7 +52,7 @@ int RunCli(int argc, char** argv) {
   AddEvalCommand(app);
   AddReportCommand(app);
   AddInferCommand(app);
-  AddPendingCommand(app, "export", "Export the per-frame step as TorchScript", "issue #6, export");
+  AddExportCommand(app);
   AddPendingCommand(app, "bench", "Benchmark speed and memory", "issue #7, benchmarks");
   try {
     app.parse(argc, argv);

@@ -36,6 +36,7 @@ void AddTrainCommand(CLI::App& app);
 void AddEvalCommand(CLI::App& app);
 void AddReportCommand(CLI::App& app);
 void AddInferCommand(CLI::App& app);
+void AddExportCommand(CLI::App& app);
 
 // Shared by eval and infer (eval_command.cc); splits are parsed by ParseSplit (data/sequence_dataset.h).
 // --config + overrides; without --config, the checkpoint's embedded config + overrides.

@@ -99,11 +99,7 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
   const bool was_training = model.is_training();
   model.eval();
   torch::NoGradGuard no_grad;
-  torch::Device device = torch::kCPU;
-  for (const auto& p : model.parameters()) {
-    device = p.device();
-    break;
-  }
+  const torch::Device device = ModuleDevice(model);
   FusionState state;
   Pose previous_pose;
   bool previous_pose_valid = false;

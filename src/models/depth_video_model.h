@@ -50,4 +50,10 @@ class DepthVideoModelImpl : public torch::nn::Module {
 
 using DepthVideoModel = std::shared_ptr<DepthVideoModelImpl>;
 
+// The device of a module's parameters; CPU for one without any (a loaded TorchScript file).
+inline torch::Device ModuleDevice(const torch::nn::Module& module) {
+  for (const auto& p : module.parameters()) return p.device();
+  return torch::kCPU;
+}
+
 }  // namespace rayfusion

@@ -152,11 +152,7 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
   const bool was_training = model.is_training();
   model.eval();
   torch::NoGradGuard no_grad;
-  torch::Device device = torch::kCPU;
-  for (const auto& p : model.parameters()) {
-    device = p.device();
-    break;
-  }
+  const torch::Device device = ModuleDevice(model);
   const RayFusionModelOptions& mo = model.options();
   const StepInput example = ExampleFrame(B, H, W, 0, mo.depth_min_m, mo.depth_max_m, device);
   // The state's shape is whatever the model hands on (padded size / 4); take it from one eager step.
@@ -237,11 +233,7 @@ TorchScriptMetadata ExportTorchScript(RayFusionModelImpl& model, const TorchScri
     const bool was_training = model.is_training();
     model.eval();
     torch::NoGradGuard no_grad;
-    torch::Device device = torch::kCPU;
-    for (const auto& p : model.parameters()) {
-      device = p.device();
-      break;
-    }
+    const torch::Device device = ModuleDevice(model);
     c10::IValue traced_state = module.run_method("initial_state");
     FusionState eager_state;
     double worst = 0.0;
