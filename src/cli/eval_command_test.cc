@@ -60,5 +60,29 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
   EXPECT_NE(u.err.find("nearest"), std::string::npos) << u.err;
 }
 
+// Every frame loop (models and baselines alike) refuses a sequence that changes size, naming the frame.
+TEST(EvalCommand, FramesOfMixedSizesInOneSequenceAreRefusedNamingTheFrame) {
+  testing::TempDir dir;
+  SyntheticOptions o;
+  o.num_train_sequences = 0;
+  o.num_val_sequences = 0;
+  o.num_test_sequences = 1;
+  o.frames_per_sequence = 3;
+  o.height_px = 32;
+  o.width_px = 48;
+  GenerateSyntheticDataset(o, dir / "data");
+  testing::WriteFolderRecording(dir / "data" / "scans" / "synth_test_000", dir / "recording", 3);
+  const std::vector<std::string> args = {"eval", "--baseline", "nearest", "--output", (dir / "eval").string(),
+                                         "data.name=folder", "data.root=" + (dir / "recording").string(),
+                                         "data.eval_sparse.policy=dataset", "system.log_level=warn"};
+  ASSERT_EQ(RunRayfusion(args).code, 0) << "the unchanged recording evaluates";
+  testing::ResizeFolderFrame(dir / "recording", "1", cv::Size(40, 30));
+  const auto r = RunRayfusion(args);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("folder: sequence 'recording' frame 1 (id 1) is 40x30 but its frame 0 (id 0) is 48x32"),
+            std::string::npos)
+      << r.err;
+}
+
 }  // namespace
 }  // namespace rayfusion

@@ -37,6 +37,15 @@ TEST(InferCommand, CompletesAFolderRecordingAndWritesScaledPngs) {
   }
   EXPECT_NE(r.out.find("scale_per_metre"), std::string::npos);
 
+  // A recording whose third frame has another size is refused on that frame, naming it and both sizes.
+  fs::copy(run.recording, dir / "mixed", fs::copy_options::recursive);
+  testing::ResizeFolderFrame(dir / "mixed", "2", cv::Size(24, 16));
+  const auto mixed = RunRayfusion({"infer", "--checkpoint", ckpt, "--input", (dir / "mixed").string(), "--output",
+                                   (dir / "out_mixed").string(), "system.log_level=warn"});
+  EXPECT_EQ(mixed.code, 1);
+  EXPECT_NE(mixed.err.find("sequence 'mixed' frame 2 (id 2) is 24x16 but its frame 0 (id 0) is 48x32"),
+            std::string::npos)
+      << mixed.err;
 
   // A recording without K.txt is refused: intrinsics are never guessed.
   fs::remove(run.recording / "K.txt");

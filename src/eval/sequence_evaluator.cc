@@ -36,10 +36,22 @@ EvaluationResult Stream(const std::string& method, const SequenceDataset& datase
     int64_t n = info.num_frames;
     if (options.max_frames_per_sequence > 0) n = std::min(n, options.max_frames_per_sequence);
     bool first = true;
+    std::string first_frame;  // the sequence's first frame, and its size
+    cv::Size sequence_size;
     for (int64_t f = 0; f < n; ++f) {
       if (options.max_frames_total > 0 && visited >= options.max_frames_total) break;
       ++visited;
       Frame frame = LoadEvalFrame(dataset, s, f, sampler, options.seed);
+      // The fused state is a volume of the first frame's size (and an export takes one size only), so a
+      // recording that changes resolution mid-sequence is refused here rather than deep inside the model.
+      if (first) {
+        first_frame = StrCat("frame ", frame.index, " (id ", frame.frame_id, ")");
+        sequence_size = frame.rgb.size();
+      }
+      RAYFUSION_CHECK(frame.rgb.size() == sequence_size, dataset.Name(), ": ", DescribeFrame(frame), " is ",
+                      frame.width(), "x", frame.height(), " but its ", first_frame, " is ", sequence_size.width, "x",
+                      sequence_size.height, ": all frames of a sequence must have one size (resize the images, "
+                      "with K scaled to match, or split the recording into sequences of one size)");
       FrameResult fr;
       fr.sequence_id = frame.sequence_id;
       fr.frame_id = frame.frame_id;
