@@ -55,5 +55,39 @@ TEST(InferCommand, CompletesAFolderRecordingAndWritesScaledPngs) {
   EXPECT_NE(bad.err.find("K.txt"), std::string::npos) << bad.err;
 }
 
+// A checkpoint that does not fit the configured model, and a cut-off one, are errors naming the file and
+// (for the former) the differing keys and shapes.
+TEST(InferCommand, CheckpointOfAnotherModelOrConfigAndTruncatedCheckpointAreRefused) {
+  testing::TempDir dir;
+  const auto run = testing::TrainTinyRun(dir.path());
+  const std::string ckpt = run.checkpoint.string();
+  auto infer = [&](const std::string& checkpoint, const std::string& override_key) {
+    std::vector<std::string> args = {"infer", "--checkpoint", checkpoint, "--input", run.recording.string(), "--output",
+                                     (dir / "out").string(), "system.log_level=warn"};
+    if (!override_key.empty()) args.push_back(override_key);
+    return RunRayfusion(args);
+  };
+  const auto channels = infer(ckpt, "model.cost_volume.out_channels=16");
+  EXPECT_EQ(channels.code, 1);
+  EXPECT_NE(channels.err.find(ckpt), std::string::npos) << channels.err;
+  EXPECT_NE(channels.err.find("does not match this model"), std::string::npos) << channels.err;
+  EXPECT_NE(channels.err.find("checkpoint [32"), std::string::npos) << "the stored shape: " << channels.err;
+  EXPECT_NE(channels.err.find("model [16"), std::string::npos) << "the configured shape: " << channels.err;
+
+  // Another registered variant: its extra or missing modules are listed by name.
+  const auto variant = infer(ckpt, "model.name=rayfusion_no_fusion");
+  EXPECT_EQ(variant.code, 1);
+  EXPECT_NE(variant.err.find("fusion"), std::string::npos) << variant.err;
+  EXPECT_NE(variant.err.find("differences"), std::string::npos) << variant.err;
+
+  const fs::path cut = dir / "cut.pt";
+  fs::copy_file(run.checkpoint, cut);
+  fs::resize_file(cut, fs::file_size(cut) / 2);
+  const auto truncated = infer(cut.string(), "");
+  EXPECT_EQ(truncated.code, 1);
+  EXPECT_NE(truncated.err.find(cut.string()), std::string::npos) << truncated.err;
+  EXPECT_NE(truncated.err.find("truncated"), std::string::npos) << truncated.err;
+}
+
 }  // namespace
 }  // namespace rayfusion
