@@ -1,7 +1,9 @@
 // `rayfusion eval`: streams every sequence of a split in order (fused state carried frame to frame) and
-// writes metrics.json, per_frame.csv and, on request, colourised depth / error maps of the first frames.
+// writes metrics.json, per_frame.csv and, on request, colourised depth / error maps of the first frames and
+// 3D reconstruction metrics (TSDF meshes fused from the completed and the GT depth, needs Open3D).
 #include <spdlog/spdlog.h>
 
+#include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -15,6 +17,7 @@
 #include "eval/depth_visualization.h"
 #include "eval/interpolation_baselines.h"
 #include "eval/sequence_evaluator.h"
+#include "eval/tsdf_reconstruction.h"
 #include "models/model_registry.h"
 #include "train/checkpoint.h"
 
@@ -82,6 +85,60 @@ std::string PerFrameCsv(const EvaluationResult& r) {
   return csv;
 }
 
+// JSON has no infinity: a distance that is infinite (nothing reconstructed) or undefined is null.
+nlohmann::json Number(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+
+nlohmann::json ReconstructionToJson(const ReconstructionMetrics& m) {
+  return {{"accuracy_m", Number(m.accuracy_m)},   {"completeness_m", Number(m.completeness_m)},
+          {"chamfer_m", Number(m.chamfer_m)},     {"precision", Number(m.precision)},
+          {"recall", Number(m.recall)},           {"fscore", Number(m.fscore)},
+          {"pred_points", m.pred_points},         {"gt_points", m.gt_points},
+          {"pred_vertices", m.pred_vertices},     {"gt_vertices", m.gt_vertices}};
+}
+
+nlohmann::json ReconstructionBlock(const std::vector<SequenceReconstruction>& sequences, const TsdfOptions& o,
+                                   const fs::path& output) {
+  nlohmann::json per_sequence = nlohmann::json::array();
+  int64_t scored = 0;
+  double time_s = 0.0;
+  for (const auto& s : sequences) {
+    nlohmann::json j = {{"sequence", s.sequence_id},
+                        {"frames_integrated", s.frames_integrated},
+                        {"frames_without_pose", s.frames_without_pose},
+                        {"frames_without_gt", s.frames_without_gt},
+                        {"time_s", s.time_s}};
+    if (s.error.empty()) {
+      j.update(ReconstructionToJson(s.metrics));
+      ++scored;
+    } else {
+      j["error"] = s.error;
+    }
+    if (!s.pred_mesh.empty()) {
+      j["pred_mesh"] = fs::relative(s.pred_mesh, output).string();
+      j["gt_mesh"] = fs::relative(s.gt_mesh, output).string();
+    }
+    time_s += s.time_s;
+    per_sequence.push_back(std::move(j));
+  }
+  return {{"mean", ReconstructionToJson(MeanReconstructionMetrics(sequences))},
+          {"sequences_scored", scored},
+          {"sequences", per_sequence},
+          {"voxel_size_m", o.voxel_size_m},
+          {"truncation_m", o.truncation_m},
+          {"max_depth_m", o.max_depth_m},
+          {"fscore_threshold_m", o.fscore_threshold_m},
+          {"downsample_m", o.downsample_m},
+          {"units", {{"accuracy_m", "m"}, {"completeness_m", "m"}, {"chamfer_m", "m"}, {"precision", "fraction"},
+                     {"recall", "fraction"}, {"fscore", "fraction"}}},
+          {"convention",
+           "points = mesh vertices thinned on a downsample_m grid; accuracy = mean pred->GT distance, completeness = "
+           "mean GT->pred, chamfer = their mean, precision / recall = fraction of pred / GT points closer than "
+           "fscore_threshold_m, F = 2PR/(P+R); mean = average over scored sequences; null distance = nothing "
+           "reconstructed; frames without a valid pose are not integrated"},
+          {"open3d_version", Open3DVersion()},
+          {"time_s", time_s}};
+}
+
 }  // namespace
 
 void AddEvalCommand(CLI::App& app) {
@@ -93,6 +150,7 @@ void AddEvalCommand(CLI::App& app) {
   auto split = std::make_shared<std::string>("test");
   auto single_view = std::make_shared<bool>(false);
   auto save_images = std::make_shared<int>(0);
+  auto reconstruction = std::make_shared<bool>(false);
   AddConfigOptions(cmd, options.get());
   cmd->add_option("--checkpoint", *checkpoint, "checkpoint to evaluate (its embedded config is used when --config is omitted)");
   cmd->add_option("--baseline", *baseline, "evaluate an interpolation baseline instead: nearest | ip_basic");
@@ -100,10 +158,17 @@ void AddEvalCommand(CLI::App& app) {
   cmd->add_option("--split", *split, "split to evaluate: train | val | test (default test)");
   cmd->add_flag("--single-view", *single_view, "drop the fused state every frame (the paper's single-view rows)");
   cmd->add_option("--save-images", *save_images, "write colourised depth / error pngs for the first N frames");
+  cmd->add_flag("--reconstruction", *reconstruction,
+                "also fuse TSDF meshes of the completed and the GT depth and report 3D metrics "
+                "(= eval.reconstruction.enabled=true; needs a build with Open3D)");
   cmd->callback([=]() {
     RAYFUSION_CHECK(checkpoint->empty() != baseline->empty(), "rayfusion eval: give exactly one of --checkpoint CKPT or --baseline NAME");
     Config cfg = ResolveConfigWithCheckpoint(*options, *checkpoint);
     if (*single_view) cfg.Set("eval.single_view", true, "--single-view");
+    if (*reconstruction) cfg.Set("eval.reconstruction.enabled", true, "--reconstruction");
+    const bool reconstruct = cfg.GetBool("eval.reconstruction.enabled");
+    RAYFUSION_CHECK(!reconstruct || Open3DAvailable(), "eval.reconstruction.enabled: ", Open3DMissingMessage());
+    const TsdfOptions tsdf_options = reconstruct ? TsdfOptions::FromConfig(cfg) : TsdfOptions{};
     EnsureDirectory(*output);
     cfg.Save((fs::path(*output) / "config.yaml").string());
     const auto dataset = BuildDataset(cfg, ParseSplit(*split));
@@ -112,15 +177,21 @@ void AddEvalCommand(CLI::App& app) {
     const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, true));
     const EvaluationOptions eval_options = EvaluationOptions::FromConfig(cfg);
     const VisualizationOptions vis = VisualizationOptions::FromConfig(cfg);
+    std::unique_ptr<SequenceReconstructions> reconstructions;
+    if (reconstruct)
+      reconstructions = std::make_unique<SequenceReconstructions>(
+          tsdf_options, cfg.GetBool("eval.reconstruction.save_meshes") ? fs::path(*output) / "meshes" : fs::path());
     int written = 0;
     const int64_t total = dataset->TotalFrames();
     int64_t seen = 0;
     FrameCallback callback = [&](const Frame& frame, const torch::Tensor& depth, const torch::Tensor&, const FrameResult& fr) {
       ++seen;
       if (seen % 20 == 0 || seen == total) spdlog::info("eval: {}/{} frames", seen, total);
+      if (!reconstructions && written >= *save_images) return;
+      const cv::Mat pred = DepthTensorToMat(depth);
+      if (reconstructions) reconstructions->AddFrame(frame, pred);
       if (written >= *save_images) return;
       ++written;
-      const cv::Mat pred = DepthTensorToMat(depth);
       const fs::path dir = fs::path(*output) / "images";
       const std::string stem = StrCat(frame.sequence_id, "_", frame.frame_id);
       std::string safe = stem;
@@ -141,7 +212,13 @@ void AddEvalCommand(CLI::App& app) {
     } else {
       result = EvaluateBaseline(*baseline, *dataset, sampler, eval_options, cfg.GetDouble("model.depth_max_m"), callback);
     }
-    const nlohmann::json metrics = MetricsToJson(result, eval_options.metric);
+    nlohmann::json metrics = MetricsToJson(result, eval_options.metric);
+    if (reconstructions) {
+      const auto& sequences = reconstructions->Finish();
+      for (const auto& seq : sequences)
+        if (!seq.error.empty()) spdlog::warn("reconstruction: sequence '{}' not scored: {}", seq.sequence_id, seq.error);
+      metrics["reconstruction"] = ReconstructionBlock(sequences, tsdf_options, *output);
+    }
     AtomicWriteFile(fs::path(*output) / "metrics.json", metrics.dump(2) + "\n");
     AtomicWriteFile(fs::path(*output) / "per_frame.csv", PerFrameCsv(result));
     std::cout << metrics.dump(2) << "\n";

@@ -7,6 +7,7 @@
 #include "core/file_util.h"
 #include "core/testing.h"
 #include "data/synthetic_generator.h"
+#include "eval/tsdf_reconstruction.h"
 
 namespace rayfusion {
 namespace {
@@ -58,6 +59,65 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
   const auto u = RunRayfusion(unknown);
   EXPECT_EQ(u.code, 1);
   EXPECT_NE(u.err.find("nearest"), std::string::npos) << u.err;
+}
+
+TEST(EvalCommand, ReconstructionWritesMeshesAndAMetricsBlockPerSequence) {
+  testing::TempDir dir;
+  SyntheticOptions o;
+  o.num_train_sequences = 0;
+  o.num_val_sequences = 0;
+  o.num_test_sequences = 2;
+  o.frames_per_sequence = 3;
+  o.height_px = 48;
+  o.width_px = 64;
+  GenerateSyntheticDataset(o, dir / "data");
+  std::vector<std::string> args = {"eval", "--baseline", "nearest", "--output", (dir / "eval").string(), "--reconstruction",
+                                   "--config", (testing::SourceDir() / "configs" / "synthetic.yaml").string(),
+                                   "data.root=" + (dir / "data").string(), "data.sparse.num_points=200",
+                                   "eval.reconstruction.max_depth_m=8", "eval.reconstruction.voxel_size_m=0.08",
+                                   "eval.reconstruction.truncation_m=0.24", "system.log_level=warn"};
+  const auto r = RunRayfusion(args);
+  if (!Open3DAvailable()) {
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("built without Open3D; install libopen3d-dev and reconfigure"), std::string::npos) << r.err;
+    GTEST_SKIP() << Open3DMissingMessage();
+  }
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto metrics = nlohmann::json::parse(ReadTextFile(dir / "eval" / "metrics.json"));
+  ASSERT_TRUE(metrics.contains("reconstruction")) << metrics.dump(2);
+  const auto& rec = metrics["reconstruction"];
+  EXPECT_EQ(rec["sequences_scored"].get<int>(), 2);
+  EXPECT_DOUBLE_EQ(rec["voxel_size_m"].get<double>(), 0.08);
+  EXPECT_DOUBLE_EQ(rec["fscore_threshold_m"].get<double>(), 0.05);
+  EXPECT_EQ(rec["units"]["accuracy_m"].get<std::string>(), "m");
+  ASSERT_EQ(rec["sequences"].size(), 2u);
+  double fscore_sum = 0.0;
+  for (const auto& seq : rec["sequences"]) {
+    const std::string id = seq["sequence"].get<std::string>();
+    EXPECT_EQ(seq["frames_integrated"].get<int>(), 3) << id;
+    EXPECT_FALSE(seq.contains("error")) << seq.dump();
+    // A dense fill of 200 exact samples is close to GT: most of the surface within 5 cm at 8 cm voxels.
+    EXPECT_GT(seq["fscore"].get<double>(), 0.3) << seq.dump();
+    EXPECT_LE(seq["fscore"].get<double>(), 1.0);
+    EXPECT_GT(seq["accuracy_m"].get<double>(), 0.0);
+    EXPECT_LT(seq["accuracy_m"].get<double>(), 0.5);
+    fscore_sum += seq["fscore"].get<double>();
+    for (const char* mesh : {"pred_mesh", "gt_mesh"}) {
+      const fs::path path = dir / "eval" / seq[mesh].get<std::string>();
+      EXPECT_TRUE(fs::exists(path)) << path;
+      EXPECT_EQ(ReadTextFile(path).rfind("ply\n", 0), 0u) << path;
+    }
+  }
+  EXPECT_NEAR(rec["mean"]["fscore"].get<double>(), fscore_sum / 2, 1e-9);
+  EXPECT_TRUE(fs::exists(dir / "eval" / "meshes" / "synth_test_000_gt.ply"));
+  EXPECT_TRUE(fs::exists(dir / "eval" / "meshes" / "synth_test_001_pred.ply"));
+
+  // A truncation band thinner than a voxel is refused, naming the key.
+  args[4] = (dir / "bad").string();
+  args.push_back("eval.reconstruction.truncation_m=0.01");
+  const auto bad = RunRayfusion(args);
+  EXPECT_EQ(bad.code, 1);
+  EXPECT_NE(bad.err.find("eval.reconstruction.truncation_m"), std::string::npos) << bad.err;
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include "cli/command.h"
 #include "cli/info_extensions.h"
 #include "core/system_info.h"
+#include "eval/tsdf_reconstruction.h"
 
 namespace rayfusion::cli {
 
@@ -15,7 +16,9 @@ nlohmann::json SystemJson(const SystemInfo& s) {
   return {{"rayfusion_version", s.project_version}, {"libtorch_version", s.torch_version},
           {"threads", s.intra_op_threads},          {"hardware_cores", s.hardware_cores},
           {"blas", s.blas_library},                 {"cuda_available", s.cuda_available},
-          {"distributed_gloo", s.distributed_available}, {"build_type", s.build_type}};
+          {"distributed_gloo", s.distributed_available}, {"build_type", s.build_type},
+          // Optional: TSDF reconstruction metrics (eval.reconstruction.*) need it.
+          {"open3d", Open3DAvailable() ? "yes (" + Open3DVersion() + ")" : std::string("no")}};
 }
 
 void PrintAllKeys(const Config& cfg) {

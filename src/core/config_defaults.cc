@@ -167,10 +167,17 @@ void DeclareEval(Declarer& d) {
   d.Bool("eval.single_view", false, "drop the fused state every frame (the paper's single-view 'S' rows)");
   d.Strs("eval.baselines", {}, "reference baselines evaluated beside the model: nearest | ip_basic");
   d.Real("eval.max_pose_jump_m", 1.0, "a frame whose camera moved more than this from the previous one runs single-view, metres", 0.0, kBig);
-  d.Bool("eval.tsdf.enabled", false, "fuse completed and GT depths into TSDF meshes and report 3D metrics (needs Open3D)");
-  d.Real("eval.tsdf.voxel_size_m", 0.04, "TSDF voxel size in metres", 1e-4, 10.0);
-  d.Real("eval.tsdf.truncation_m", 0.12, "TSDF truncation distance in metres", 1e-4, 100.0);
-  d.Real("eval.tsdf.fscore_threshold_m", 0.05, "distance threshold of precision/recall/F-score in metres (paper: 5 cm)", 1e-4, 10.0);
+  // 3D reconstruction metrics (needs a build with Open3D): TSDF fusion of the completed and of the GT depth.
+  d.Bool("eval.reconstruction.enabled", false,
+         "fuse each sequence's completed depth and its GT depth (frames with a valid pose only) into TSDF meshes and "
+         "report accuracy / completeness / chamfer / precision / recall / F-score (needs a build with Open3D)");
+  d.Real("eval.reconstruction.voxel_size_m", 0.04, "TSDF voxel size, metres", 1e-3, 10.0);
+  d.Real("eval.reconstruction.truncation_m", 0.12, "TSDF truncation distance, metres (at least the voxel size)", 1e-3, 100.0);
+  d.Real("eval.reconstruction.max_depth_m", 3.0, "depths beyond this are not integrated (pred and GT alike), metres", 1e-3, 1e6);
+  d.Real("eval.reconstruction.fscore_threshold_m", 0.05, "distance threshold of precision / recall / F-score, metres (paper: 5 cm)", 1e-4, 10.0);
+  d.Real("eval.reconstruction.downsample_m", 0.02,
+         "mesh vertices are thinned on a voxel grid of this size before the comparison, metres (NeuralRecon: 2 cm; 0 = none)", 0.0, 10.0);
+  d.Bool("eval.reconstruction.save_meshes", true, "write OUTPUT/meshes/<sequence>_pred.ply and <sequence>_gt.ply");
 }
 
 void DeclareInfer(Declarer& d) {
