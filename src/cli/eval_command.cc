@@ -128,6 +128,7 @@ nlohmann::json ReconstructionBlock(const std::vector<SequenceReconstruction>& se
           {"max_depth_m", o.max_depth_m},
           {"fscore_threshold_m", o.fscore_threshold_m},
           {"downsample_m", o.downsample_m},
+          {"mask_pred_to_gt", o.mask_pred_to_gt},
           {"units", {{"accuracy_m", "m"}, {"completeness_m", "m"}, {"chamfer_m", "m"}, {"precision", "fraction"},
                      {"recall", "fraction"}, {"fscore", "fraction"}}},
           {"convention",

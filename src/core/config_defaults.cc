@@ -177,6 +177,9 @@ void DeclareEval(Declarer& d) {
   d.Real("eval.reconstruction.fscore_threshold_m", 0.05, "distance threshold of precision / recall / F-score, metres (paper: 5 cm)", 1e-4, 10.0);
   d.Real("eval.reconstruction.downsample_m", 0.02,
          "mesh vertices are thinned on a voxel grid of this size before the comparison, metres (NeuralRecon: 2 cm; 0 = none)", 0.0, 10.0);
+  d.Bool("eval.reconstruction.mask_pred_to_gt", false,
+         "integrate the completed depth only where the frame's GT depth is valid (surfaces GT never saw then do not "
+         "lower precision); false = the whole completed depth map, as a user would fuse it");
   d.Bool("eval.reconstruction.save_meshes", true, "write OUTPUT/meshes/<sequence>_pred.ply and <sequence>_gt.ply");
 }
 

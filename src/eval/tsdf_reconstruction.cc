@@ -56,6 +56,7 @@ TsdfOptions TsdfOptions::FromConfig(const Config& cfg) {
   o.max_depth_m = cfg.GetDouble("eval.reconstruction.max_depth_m");
   o.fscore_threshold_m = cfg.GetDouble("eval.reconstruction.fscore_threshold_m");
   o.downsample_m = cfg.GetDouble("eval.reconstruction.downsample_m");
+  o.mask_pred_to_gt = cfg.GetBool("eval.reconstruction.mask_pred_to_gt");
   o.Validate("eval.reconstruction");
   return o;
 }
@@ -257,7 +258,16 @@ void SequenceReconstructions::AddFrame(const Frame& frame, const cv::Mat& pred_d
     return;
   }
   const auto start = std::chrono::steady_clock::now();
-  pred_->Integrate(frame.rgb, pred_depth_m, frame.K, frame.cam_to_world);
+  if (options_.mask_pred_to_gt && !frame.gt_depth_m.empty()) {
+    RAYFUSION_CHECK(frame.gt_depth_m.size() == pred_depth_m.size(), "reconstruction: frame ", frame.sequence_id, "/",
+                    frame.frame_id, ": GT depth ", frame.gt_depth_m.cols, "x", frame.gt_depth_m.rows,
+                    " and prediction ", pred_depth_m.cols, "x", pred_depth_m.rows, " differ in size");
+    cv::Mat masked = pred_depth_m.clone();
+    masked.setTo(0, frame.gt_depth_m <= 0);
+    pred_->Integrate(frame.rgb, masked, frame.K, frame.cam_to_world);
+  } else {
+    pred_->Integrate(frame.rgb, pred_depth_m, frame.K, frame.cam_to_world);
+  }
   if (frame.gt_depth_m.empty()) {
     ++current_->frames_without_gt;
   } else {

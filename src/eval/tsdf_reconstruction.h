@@ -36,6 +36,9 @@ struct TsdfOptions {
   double max_depth_m = 3.0;          // depths beyond this (and <= 0) are not integrated, metres
   double fscore_threshold_m = 0.05;  // distance under which a point counts as matched, metres (paper: 5 cm)
   double downsample_m = 0.02;        // voxel grid the mesh vertices are thinned on before comparing, metres (0 = none)
+  // SequenceReconstructions only: integrate the prediction only where the frame's GT depth is valid, so
+  // that surfaces GT never saw (sensor holes, out-of-range areas) do not count against precision.
+  bool mask_pred_to_gt = false;
   // eval.reconstruction.*; throws naming the key when truncation < voxel size.
   static TsdfOptions FromConfig(const Config& cfg);
   void Validate(const std::string& source) const;
@@ -101,7 +104,7 @@ struct SequenceReconstruction {
   std::string sequence_id;
   int64_t frames_integrated = 0;    // frames with a valid pose (their prediction, and their GT where present)
   int64_t frames_without_pose = 0;  // skipped: a TSDF needs the camera pose
-  int64_t frames_without_gt = 0;    // prediction integrated, no GT depth to integrate
+  int64_t frames_without_gt = 0;    // prediction integrated (unmasked), no GT depth to integrate
   ReconstructionMetrics metrics;
   std::string error;                // why the sequence could not be scored (then `metrics` is unset)
   std::filesystem::path pred_mesh, gt_mesh;  // written meshes (empty when not saved)

@@ -167,6 +167,60 @@ TEST(TsdfReconstruction, WritesBinaryPlyAtomicallyAndChecksItsInputs) {
   EXPECT_NE(testing::ErrorMessageOf([&] { TsdfFusion f(thin); }).find("truncation_m"), std::string::npos);
 }
 
+// Two sequences of the scene whose GT misses the left third of every image; the prediction is exact and
+// dense. One frame has no pose.
+std::vector<SequenceReconstruction> ReconstructTwoSequences(const TsdfOptions& options, const fs::path& mesh_dir) {
+  SequenceReconstructions rec(options, mesh_dir);
+  for (const char* id : {"scene/a", "scene/b"}) {
+    int64_t index = 0;
+    for (const Pose& pose : TestPoses()) {
+      Frame f;
+      f.sequence_id = id;
+      f.frame_id = std::to_string(index);
+      f.index = index++;
+      f.rgb = TestRgb();
+      f.K = TestK();
+      f.cam_to_world = pose;
+      const cv::Mat pred = RenderDepth(f.K, pose);
+      f.gt_depth_m = pred.clone();
+      f.gt_depth_m.colRange(0, kWidth / 3).setTo(0);
+      f.has_pose = index != 2;
+      rec.AddFrame(f, pred);
+    }
+  }
+  return rec.Finish();
+}
+
+TEST(TsdfReconstruction, SequencesAreFusedApartAndMaskingThePredictionToGtRestoresPrecision) {
+  REQUIRE_OPEN3D();
+  testing::TempDir dir;
+  const auto plain = ReconstructTwoSequences(TsdfOptions{}, dir / "meshes");
+  ASSERT_EQ(plain.size(), 2u);
+  EXPECT_EQ(plain[0].sequence_id, "scene/a");
+  EXPECT_EQ(plain[1].sequence_id, "scene/b");
+  for (const auto& s : plain) {
+    EXPECT_TRUE(s.error.empty()) << s.error;
+    EXPECT_EQ(s.frames_integrated, 3);
+    EXPECT_EQ(s.frames_without_pose, 1);
+    EXPECT_EQ(s.frames_without_gt, 0);
+    // Exact depth: everything GT saw is reconstructed, but so are surfaces GT never saw.
+    EXPECT_GT(s.metrics.recall, 0.99);
+    EXPECT_LT(s.metrics.precision, 0.9);
+    EXPECT_TRUE(fs::exists(s.pred_mesh) && fs::exists(s.gt_mesh)) << s.pred_mesh;
+  }
+  EXPECT_EQ(plain[0].pred_mesh, dir / "meshes" / "scene_a_pred.ply");
+  EXPECT_DOUBLE_EQ(MeanReconstructionMetrics(plain).fscore, 0.5 * (plain[0].metrics.fscore + plain[1].metrics.fscore));
+
+  TsdfOptions masked;
+  masked.mask_pred_to_gt = true;
+  const auto m = ReconstructTwoSequences(masked, "");
+  ASSERT_EQ(m.size(), 2u);
+  EXPECT_GT(m[0].metrics.precision, 0.99);
+  EXPECT_GT(m[0].metrics.recall, 0.99);
+  EXPECT_LT(m[0].metrics.accuracy_m, 0.005);
+  EXPECT_TRUE(m[0].pred_mesh.empty()) << "no mesh folder, no meshes";
+}
+
 TEST(TsdfReconstruction, WithoutOpen3DEveryCallSaysHowToGetIt) {
   if (Open3DAvailable()) GTEST_SKIP() << "built with Open3D " << Open3DVersion();
   EXPECT_TRUE(Open3DVersion().empty());
