@@ -41,6 +41,9 @@ void AddExportCommand(CLI::App& app);
 // Shared by eval and infer (eval_command.cc); splits are parsed by ParseSplit (data/sequence_dataset.h).
 // --config + overrides; without --config, the checkpoint's embedded config + overrides.
 Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::string& checkpoint);
+// Without --config: defaults, then `embedded_yaml` (a config stored in a checkpoint or export, named
+// `source` in errors), then the overrides. With --config (or no embedded config): ResolveConfig.
+Config ResolveConfigWithEmbedded(const ConfigOptions& options, const std::string& embedded_yaml, const std::string& source);
 // Builds the model named by the config and loads the checkpoint strictly (moved to system.device).
 DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint);
 void AddTrainCommand(CLI::App& app);

@@ -25,14 +25,19 @@ namespace rayfusion::cli {
 
 namespace fs = std::filesystem;
 
-Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::string& checkpoint) {
-  if (!options.config_file.empty() || checkpoint.empty()) return ResolveConfig(options);
-  // No --config: the checkpoint's own resolved config, then the overrides.
+Config ResolveConfigWithEmbedded(const ConfigOptions& options, const std::string& embedded_yaml, const std::string& source) {
+  if (!options.config_file.empty() || embedded_yaml.empty()) return ResolveConfig(options);
   Config cfg = Config::Defaults();
-  cfg.MergeYamlText(ReadCheckpointInfo(checkpoint).config_yaml, checkpoint + " (embedded config)");
+  cfg.MergeYamlText(embedded_yaml, source + " (embedded config)");
   cfg.MergeOverrides(options.overrides);
   ApplySystemConfig(cfg);
   return cfg;
+}
+
+Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::string& checkpoint) {
+  if (!options.config_file.empty() || checkpoint.empty()) return ResolveConfig(options);
+  // No --config: the checkpoint's own resolved config, then the overrides.
+  return ResolveConfigWithEmbedded(options, ReadCheckpointInfo(checkpoint).config_yaml, checkpoint);
 }
 
 DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint) {

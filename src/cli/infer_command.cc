@@ -62,16 +62,6 @@ void RunInfer(const Config& cfg, DepthVideoModelImpl& model, const std::string& 
   std::cout << summary.dump(2) << "\n";
 }
 
-// Like ResolveConfigWithCheckpoint: without --config, the export's embedded config is the base.
-Config ResolveConfigWithTorchScript(const ConfigOptions& options, const TorchScriptModelImpl& model) {
-  if (!options.config_file.empty() || model.config_yaml().empty()) return ResolveConfig(options);
-  Config cfg = Config::Defaults();
-  cfg.MergeYamlText(model.config_yaml(), model.path() + " (embedded config)");
-  cfg.MergeOverrides(options.overrides);
-  ApplySystemConfig(cfg);
-  return cfg;
-}
-
 }  // namespace
 
 void AddInferCommand(CLI::App& app) {
@@ -101,7 +91,7 @@ void AddInferCommand(CLI::App& app) {
     }
     if (!torchscript->empty()) {
       const auto model = LoadTorchScriptModel(*torchscript);
-      const Config cfg = ResolveConfigWithTorchScript(resolved, *model);
+      const Config cfg = ResolveConfigWithEmbedded(resolved, model->config_yaml(), *torchscript);
       const TorchScriptMetadata& m = model->metadata();
       spdlog::info("infer: {} ({}, {} x {} frames, {} planes in [{}, {}] m)", *torchscript, m.model_name, m.height_px,
                    m.width_px, m.num_planes, m.depth_min_m, m.depth_max_m);
