@@ -97,8 +97,11 @@ TEST(ExportCommand, BadArgumentsAreErrorsNamingTheProblem) {
   EXPECT_NE(unwritable.err.find((dir / "file").string()), std::string::npos) << unwritable.err;
   EXPECT_FALSE(fs::exists(dir / "m.pt"));
 
-  EXPECT_EQ(RunRayfusion({"export", "--height", "32", "--width", "48", "--output", (dir / "m.pt").string()}).code, 2)
-      << "--checkpoint is required";
+  // A missing required option is CLI11's usage error (its own non-zero code, not a user error's 1).
+  const auto no_checkpoint = RunRayfusion({"export", "--height", "32", "--width", "48", "--output", (dir / "m.pt").string()});
+  EXPECT_NE(no_checkpoint.code, 0);
+  EXPECT_NE(no_checkpoint.code, 1);
+  EXPECT_NE(no_checkpoint.err.find("--checkpoint"), std::string::npos) << no_checkpoint.err;
   const auto both = RunRayfusion({"infer", "--output", (dir / "o").string()});
   EXPECT_EQ(both.code, 1);
   EXPECT_NE(both.err.find("--torchscript"), std::string::npos) << both.err;
