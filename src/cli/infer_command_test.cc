@@ -5,12 +5,7 @@
 #include <filesystem>
 
 #include "cli/cli_testing.h"
-#include "core/config.h"
-#include "core/error.h"
-#include "core/file_util.h"
 #include "core/testing.h"
-#include "data/synthetic_generator.h"
-#include "train/trainer.h"
 
 namespace rayfusion {
 namespace {
@@ -18,50 +13,13 @@ namespace {
 namespace fs = std::filesystem;
 using testing::RunRayfusion;
 
-// A user's recording in the folder layout, made from synthetic frames: K.txt, rgb/, sparse/ (mm png),
-// gt/, poses.txt (flattened 4x4 per line).
-void WriteFolderRecording(const fs::path& synthetic_scene, const fs::path& out, int frames) {
-  fs::create_directories(out / "rgb");
-  fs::create_directories(out / "sparse");
-  fs::create_directories(out / "gt");
-  const auto K = Intrinsics::FromFile((synthetic_scene / "intrinsic" / "intrinsic_depth.txt").string());
-  testing::WriteFile(out / "K.txt", StrCat(K.fx_px, " 0 ", K.cx_px, "\n0 ", K.fy_px, " ", K.cy_px, "\n0 0 1\n"));
-  std::string poses;
-  for (int i = 0; i < frames; ++i) {
-    const std::string n = std::to_string(i);
-    fs::copy_file(synthetic_scene / "color" / (n + ".jpg"), out / "rgb" / (n + ".jpg"));
-    const cv::Mat depth_mm = cv::imread((synthetic_scene / "depth" / (n + ".png")).string(), cv::IMREAD_UNCHANGED);
-    cv::imwrite((out / "gt" / (n + ".png")).string(), depth_mm);
-    cv::Mat sparse = cv::Mat::zeros(depth_mm.size(), CV_16U);
-    for (int y = 1; y < depth_mm.rows; y += 5)
-      for (int x = 2; x < depth_mm.cols; x += 7) sparse.at<uint16_t>(y, x) = depth_mm.at<uint16_t>(y, x);
-    cv::imwrite((out / "sparse" / (n + ".png")).string(), sparse);
-    const auto pose = ReadNumbers(synthetic_scene / "pose" / (n + ".txt"), 16);
-    for (double v : pose) poses += StrCat(v, " ");
-    poses += "\n";
-  }
-  testing::WriteFile(out / "poses.txt", poses);
-}
-
 TEST(InferCommand, CompletesAFolderRecordingAndWritesScaledPngs) {
   testing::TempDir dir;
-  SyntheticOptions o;
-  o.num_train_sequences = 1;
-  o.num_val_sequences = 0;
-  o.num_test_sequences = 0;
-  o.frames_per_sequence = 3;
-  o.height_px = 32;
-  o.width_px = 48;
-  GenerateSyntheticDataset(o, dir / "synthetic");
-  const Config cfg = Config::Load("", {"data.root=" + (dir / "synthetic").string(), "data.train_split=scannetv2_train.txt",
-                                       "data.val_split=none.txt", "data.sparse.num_points=30", "data.clip.length=2",
-                                       "train.batch_size=1", "train.max_steps=1", "train.val_every_steps=0",
-                                       "model.spn.iterations=2", "model.depth_max_m=8", "system.log_level=warn"});
-  Trainer(cfg, (dir / "run").string(), false).Run();
-  WriteFolderRecording(dir / "synthetic" / "scans" / "synth_train_000", dir / "recording", 3);
+  const auto run = testing::TrainTinyRun(dir.path());
+  const std::string ckpt = run.checkpoint.string();
 
-  const auto r = RunRayfusion({"infer", "--checkpoint", (dir / "run" / "checkpoints" / "last.pt").string(), "--input",
-                               (dir / "recording").string(), "--output", (dir / "out").string(), "infer.write_ply=true",
+  const auto r = RunRayfusion({"infer", "--checkpoint", ckpt, "--input",
+                               run.recording.string(), "--output", (dir / "out").string(), "infer.write_ply=true",
                                "system.log_level=warn"});
   ASSERT_EQ(r.code, 0) << r.err;
   for (int i = 0; i < 3; ++i) {
@@ -79,12 +37,56 @@ TEST(InferCommand, CompletesAFolderRecordingAndWritesScaledPngs) {
   }
   EXPECT_NE(r.out.find("scale_per_metre"), std::string::npos);
 
+  // A recording whose third frame has another size is refused on that frame, naming it and both sizes.
+  fs::copy(run.recording, dir / "mixed", fs::copy_options::recursive);
+  testing::ResizeFolderFrame(dir / "mixed", "2", cv::Size(24, 16));
+  const auto mixed = RunRayfusion({"infer", "--checkpoint", ckpt, "--input", (dir / "mixed").string(), "--output",
+                                   (dir / "out_mixed").string(), "system.log_level=warn"});
+  EXPECT_EQ(mixed.code, 1);
+  EXPECT_NE(mixed.err.find("sequence 'mixed' frame 2 (id 2) is 24x16 but its frame 0 (id 0) is 48x32"),
+            std::string::npos)
+      << mixed.err;
+
   // A recording without K.txt is refused: intrinsics are never guessed.
-  fs::remove(dir / "recording" / "K.txt");
-  const auto bad = RunRayfusion({"infer", "--checkpoint", (dir / "run" / "checkpoints" / "last.pt").string(), "--input",
-                                 (dir / "recording").string(), "--output", (dir / "out2").string()});
+  fs::remove(run.recording / "K.txt");
+  const auto bad = RunRayfusion({"infer", "--checkpoint", ckpt, "--input",
+                                 run.recording.string(), "--output", (dir / "out2").string()});
   EXPECT_EQ(bad.code, 1);
   EXPECT_NE(bad.err.find("K.txt"), std::string::npos) << bad.err;
+}
+
+// A checkpoint that does not fit the configured model, and a cut-off one, are errors naming the file and
+// (for the former) the differing keys and shapes.
+TEST(InferCommand, CheckpointOfAnotherModelOrConfigAndTruncatedCheckpointAreRefused) {
+  testing::TempDir dir;
+  const auto run = testing::TrainTinyRun(dir.path());
+  const std::string ckpt = run.checkpoint.string();
+  auto infer = [&](const std::string& checkpoint, const std::string& override_key) {
+    std::vector<std::string> args = {"infer", "--checkpoint", checkpoint, "--input", run.recording.string(), "--output",
+                                     (dir / "out").string(), "system.log_level=warn"};
+    if (!override_key.empty()) args.push_back(override_key);
+    return RunRayfusion(args);
+  };
+  const auto channels = infer(ckpt, "model.cost_volume.out_channels=16");
+  EXPECT_EQ(channels.code, 1);
+  EXPECT_NE(channels.err.find(ckpt), std::string::npos) << channels.err;
+  EXPECT_NE(channels.err.find("does not match this model"), std::string::npos) << channels.err;
+  EXPECT_NE(channels.err.find("checkpoint [32"), std::string::npos) << "the stored shape: " << channels.err;
+  EXPECT_NE(channels.err.find("model [16"), std::string::npos) << "the configured shape: " << channels.err;
+
+  // Another registered variant: its extra or missing modules are listed by name.
+  const auto variant = infer(ckpt, "model.name=rayfusion_no_fusion");
+  EXPECT_EQ(variant.code, 1);
+  EXPECT_NE(variant.err.find("fusion"), std::string::npos) << variant.err;
+  EXPECT_NE(variant.err.find("differences"), std::string::npos) << variant.err;
+
+  const fs::path cut = dir / "cut.pt";
+  fs::copy_file(run.checkpoint, cut);
+  fs::resize_file(cut, fs::file_size(cut) / 2);
+  const auto truncated = infer(cut.string(), "");
+  EXPECT_EQ(truncated.code, 1);
+  EXPECT_NE(truncated.err.find(cut.string()), std::string::npos) << truncated.err;
+  EXPECT_NE(truncated.err.find("truncated"), std::string::npos) << truncated.err;
 }
 
 }  // namespace

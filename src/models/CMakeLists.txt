@@ -3,7 +3,7 @@
 rayfusion_add_library(rayfusion_models
   SRCS volume_layout.cc pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc volume_alignment.cc
        ray_attention.cc cpu_kernels.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
-       rayfusion_model.cc model_registry.cc model_benchmark.cc op_profile.cc
+       rayfusion_model.cc model_registry.cc model_benchmark.cc op_profile.cc torchscript_export.cc
   DEPS rayfusion_geometry)
 
 rayfusion_add_test(models_test
@@ -11,3 +11,6 @@ rayfusion_add_test(models_test
        depth_regression_test.cc
        nlspn_test.cc rayfusion_model_test.cc
   DEPS rayfusion_models)
+
+# TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
+rayfusion_add_test(models_torchscript_test SRCS torchscript_export_test.cc DEPS rayfusion_models)
