@@ -3,10 +3,13 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdlib>
+#include <filesystem>
 #include <string>
 #include <vector>
 
 #include "cli/command.h"
+#include "core/testing.h"
 
 namespace rayfusion::testing {
 
@@ -25,6 +28,13 @@ inline CliResult RunRayfusion(std::vector<std::string> args) {
   const int code = cli::RunCli(static_cast<int>(argv.size()), argv.data());
   CliResult r{code, ::testing::internal::GetCapturedStdout(), ::testing::internal::GetCapturedStderr()};
   return r;
+}
+
+// The real `rayfusion` binary (RAYFUSION_BINARY_DIR/rayfusion, set by ctest; else build/rayfusion under the
+// source folder), for tests that need separate processes.
+inline std::string RayfusionBinary() {
+  const char* dir = std::getenv("RAYFUSION_BINARY_DIR");
+  return ((dir != nullptr ? std::filesystem::path(dir) : SourceDir() / "build") / "rayfusion").string();
 }
 
 }  // namespace rayfusion::testing

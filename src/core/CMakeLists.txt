@@ -1,5 +1,5 @@
 rayfusion_add_library(rayfusion_core
-  SRCS config.cc config_defaults.cc file_util.cc system_info.cc
+  SRCS config.cc config_defaults.cc file_util.cc subprocess.cc system_info.cc
   DEPS ${TORCH_LIBRARIES} yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json ${OpenCV_LIBS} Threads::Threads)
 target_compile_definitions(rayfusion_core PRIVATE
   RAYFUSION_VERSION="${PROJECT_VERSION}" RAYFUSION_BUILD_TYPE="${CMAKE_BUILD_TYPE}")

@@ -142,7 +142,7 @@ void DeclareTrain(Declarer& d) {
   d.Int("train.epochs", 30, "passes over the training clips", 1, 1000000);
   d.Int("train.max_steps", 0, "stop after this many optimiser steps (0 = run all epochs)", 0, kBig);
   d.Real("train.max_time_s", 0.0, "stop (with a checkpoint) after this wall time in seconds (0 = no limit)", 0.0, kBig);
-  d.Int("train.batch_size", 4, "clips per optimiser step (paper: 4)", 1, 4096);
+  d.Int("train.batch_size", 4, "clips per optimiser step, all ranks together (paper: 4)", 1, 4096);
   d.Real("train.lr", 1e-3, "AdamW learning rate (paper: 1e-3)", 0.0, 10.0);
   d.Real("train.weight_decay", 1e-4, "AdamW weight decay (paper: 1e-4)", 0.0, 10.0);
   d.Ints("train.lr_milestones", {10, 15, 20, 25}, "epochs at which the learning rate is multiplied by lr_gamma", 0, 1000000);
@@ -156,7 +156,17 @@ void DeclareTrain(Declarer& d) {
   d.Int("train.val_every_steps", 200, "steps between validations (0 = only at the end)", 0, kBig);
   d.Int("train.val_max_frames", 50, "frames evaluated per validation (0 = whole split)", 0, kBig);
   d.Int("train.checkpoint_every_steps", 100, "steps between periodic checkpoints", 1, kBig);
-  d.Real("train.dist.timeout_s", 60.0, "distributed: seconds a rank waits for the others before failing", 1.0, kBig);
+  // Distributed data-parallel training (rayfusion train --nproc N, or RANK / WORLD_SIZE / MASTER_ADDR /
+  // MASTER_PORT in the environment) on c10d Gloo. train.batch_size stays the global batch: each rank takes
+  // batch_size / world_size clips per step.
+  d.Real("train.distributed.timeout_s", 60.0,
+         "distributed: seconds a rank waits for the others (rendezvous and every collective) before failing", 1.0, kBig);
+  d.Real("train.distributed.main_wait_s", 3600.0,
+         "distributed: seconds ranks > 0 wait for rank 0's validation and final checkpoint (rank 0 dying ends the "
+         "wait at once)", 1.0, kBig);
+  d.Bool("train.distributed.sync_batchnorm", true,
+         "distributed: BatchNorm statistics over the global batch (N ranks x b clips train like one process with "
+         "N*b); false = per rank, saving one all-reduce per BatchNorm layer and pass");
 }
 
 void DeclareEval(Declarer& d) {

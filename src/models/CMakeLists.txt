@@ -1,7 +1,7 @@
 # The model layer: the RayFusion network stage by stage, its variants (model_registry.cc) and the
 # model benchmark.
 rayfusion_add_library(rayfusion_models
-  SRCS pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc volume_alignment.cc
+  SRCS batch_norm.cc pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc volume_alignment.cc
        ray_attention.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
        rayfusion_model.cc model_registry.cc model_benchmark.cc
   DEPS rayfusion_geometry)
@@ -10,3 +10,4 @@ rayfusion_add_test(models_test
   SRCS cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_test.cc depth_regression_test.cc
        nlspn_test.cc rayfusion_model_test.cc
   DEPS rayfusion_models)
+rayfusion_add_test(models_batch_norm_test SRCS batch_norm_test.cc DEPS rayfusion_models)

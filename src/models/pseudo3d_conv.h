@@ -5,6 +5,8 @@
 
 #include <torch/torch.h>
 
+#include "models/batch_norm.h"
+
 namespace rayfusion {
 
 class Pseudo3dConvImpl : public torch::nn::Module {
@@ -15,9 +17,9 @@ class Pseudo3dConvImpl : public torch::nn::Module {
 
  private:
   torch::nn::Conv3d conv1{nullptr};  // (1, 3, 3): spatial
-  torch::nn::BatchNorm3d bn1{nullptr};
+  SyncBatchNorm3d bn1{nullptr};  // synchronous under data-parallel training
   torch::nn::Conv3d conv2{nullptr};  // (3, 1, 1): along the rays (depth planes)
-  torch::nn::BatchNorm3d bn2{nullptr};
+  SyncBatchNorm3d bn2{nullptr};  // synchronous under data-parallel training
 };
 TORCH_MODULE(Pseudo3dConv);
 

@@ -15,13 +15,13 @@ torch::nn::Conv2d Conv(int64_t in, int64_t out, int64_t kernel, int64_t stride, 
 
 BasicBlock2dImpl::BasicBlock2dImpl(int64_t in_channels, int64_t out_channels, int64_t stride) {
   conv1 = register_module("conv1", Conv(in_channels, out_channels, 3, stride, false));
-  bn1 = register_module("bn1", torch::nn::BatchNorm2d(out_channels));
+  bn1 = register_module("bn1", SyncBatchNorm2d(out_channels));
   conv2 = register_module("conv2", Conv(out_channels, out_channels, 3, 1, false));
-  bn2 = register_module("bn2", torch::nn::BatchNorm2d(out_channels));
+  bn2 = register_module("bn2", SyncBatchNorm2d(out_channels));
   if (stride != 1 || in_channels != out_channels) {
     downsample = register_module(
         "downsample", torch::nn::Sequential(Conv(in_channels, out_channels, 1, stride, false),
-                                            torch::nn::BatchNorm2d(out_channels)));
+                                            SyncBatchNorm2d(out_channels)));
   }
 }
 
@@ -38,7 +38,7 @@ RgbdEncoderImpl::RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>
   RAYFUSION_CHECK(channels.size() == 3, "model.cost_volume.encoder_channels: need 3 stage widths (1/1, 1/2, 1/4), got ",
                   channels.size());
   conv1 = register_module("conv1", Conv(in_channels, channels[0], 3, 1, false));
-  bn1 = register_module("bn1", torch::nn::BatchNorm2d(channels[0]));
+  bn1 = register_module("bn1", SyncBatchNorm2d(channels[0]));
   layer1 = register_module("layer1", BasicBlock2d(channels[0], channels[0], 1));
   layer2 = register_module("layer2", BasicBlock2d(channels[0], channels[1], 2));
   layer3 = register_module("layer3", BasicBlock2d(channels[1], channels[2], 2));

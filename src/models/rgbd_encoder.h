@@ -8,6 +8,8 @@
 
 #include <vector>
 
+#include "models/batch_norm.h"
+
 namespace rayfusion {
 
 // A ResNet basic block: two 3x3 convs with BN and ReLU, a 1x1 projection shortcut when the shape changes.
@@ -18,9 +20,9 @@ class BasicBlock2dImpl : public torch::nn::Module {
 
  private:
   torch::nn::Conv2d conv1{nullptr};
-  torch::nn::BatchNorm2d bn1{nullptr};
+  SyncBatchNorm2d bn1{nullptr};
   torch::nn::Conv2d conv2{nullptr};
-  torch::nn::BatchNorm2d bn2{nullptr};
+  SyncBatchNorm2d bn2{nullptr};
   torch::nn::Sequential downsample{nullptr};  // empty when the identity shortcut fits
 };
 TORCH_MODULE(BasicBlock2d);
@@ -36,7 +38,7 @@ class RgbdEncoderImpl : public torch::nn::Module {
  private:
   int64_t feature_channels_;
   torch::nn::Conv2d conv1{nullptr};
-  torch::nn::BatchNorm2d bn1{nullptr};
+  SyncBatchNorm2d bn1{nullptr};
   BasicBlock2d layer1{nullptr};  // 1/1
   BasicBlock2d layer2{nullptr};  // 1/2
   BasicBlock2d layer3{nullptr};  // 1/4

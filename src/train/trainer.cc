@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "core/error.h"
 #include "core/file_util.h"
@@ -17,8 +18,10 @@
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
 #include "eval/sequence_evaluator.h"
+#include "models/batch_norm.h"
 #include "models/model_registry.h"
 #include "train/checkpoint.h"
+#include "train/distributed.h"
 #include "train/losses.h"
 #include "train/lr_schedule.h"
 
@@ -103,8 +106,8 @@ json MetricsJson(const EvaluationResult& r, const MetricOptions& m) {
 
 }  // namespace
 
-Trainer::Trainer(Config cfg, std::string run_dir, bool resume)
-    : cfg_(std::move(cfg)), run_dir_(std::move(run_dir)), resume_(resume) {}
+Trainer::Trainer(Config cfg, std::string run_dir, bool resume, DistributedContext* distributed)
+    : cfg_(std::move(cfg)), run_dir_(std::move(run_dir)), resume_(resume), distributed_(distributed) {}
 
 TrainSummary Trainer::Run() {
   const TrainerOptions opt = TrainerOptions::FromConfig(cfg_);
@@ -112,12 +115,19 @@ TrainSummary Trainer::Run() {
   const fs::path ckpt_dir = run / "checkpoints";
   const fs::path last_path = ckpt_dir / "last.pt";
   const fs::path best_path = ckpt_dir / "best.pt";
-  EnsureDirectory(ckpt_dir);
+  // A single process is a world of one: every collective below is then a no-op.
+  std::unique_ptr<DistributedContext> single;
+  if (distributed_ == nullptr) single = std::make_unique<DistributedContext>(DistributedOptions{});
+  DistributedContext& dist = distributed_ != nullptr ? *distributed_ : *single;
+  const bool is_main = dist.is_main();
   if (!resume_) {
     RAYFUSION_CHECK(!fs::exists(last_path), run_dir_, " already holds a run (", last_path.string(),
                     "); use --resume ", run_dir_, " to continue it or choose another --output");
   }
-  cfg_.Save((run / "config.yaml").string());
+  if (is_main) {
+    EnsureDirectory(ckpt_dir);
+    cfg_.Save((run / "config.yaml").string());
+  }
   const std::string config_yaml = cfg_.ToYaml(false);
 
   // Data.
@@ -130,8 +140,16 @@ TrainSummary Trainer::Run() {
   RAYFUSION_CHECK(clips.NumClips() > 0, "no training clip of data.clip.length = ", cfg_.GetInt("data.clip.length"),
                   " frames fits in the training sequences (the longest has fewer frames)");
   PrefetchLoaderOptions loader_options = PrefetchLoaderOptions::FromConfig(cfg_);
-  RAYFUSION_CHECK(loader_options.batch_size <= clips.NumClips(), "train.batch_size = ", loader_options.batch_size,
+  // train.batch_size is the global batch: each rank takes its share, so N ranks train like one process.
+  const int64_t global_batch = loader_options.batch_size;
+  RAYFUSION_CHECK(global_batch <= clips.NumClips(), "train.batch_size = ", global_batch,
                   " does not fit: the training set has only ", clips.NumClips(), " clips");
+  RAYFUSION_CHECK(global_batch % dist.world_size() == 0, "train.batch_size = ", global_batch,
+                  " (the global batch) does not divide over ", dist.world_size(), " ranks: use a multiple of ",
+                  dist.world_size());
+  loader_options.batch_size = global_batch / dist.world_size();
+  loader_options.rank = dist.rank();
+  loader_options.world_size = dist.world_size();
   PrefetchLoader loader(clips, loader_options);
 
   std::unique_ptr<SequenceDataset> val_data;
@@ -163,17 +181,24 @@ TrainSummary Trainer::Run() {
     RAYFUSION_CHECK(fs::exists(last_path), "cannot resume: ", last_path.string(), " does not exist");
     const CheckpointInfo info = LoadCheckpoint(last_path.string(), *model, &optimizer, /*restore_rng=*/true);
     progress = info.progress;
-    log.TruncateAfter(progress.step);
+    if (is_main) log.TruncateAfter(progress.step);
     spdlog::info("resumed {} at epoch {}, step {} (batch {} of the epoch)", last_path.string(), progress.epoch,
                  progress.step, progress.batch_in_epoch);
   }
+  // Same starting weights everywhere (the seed already gives them; this makes it a guarantee).
+  dist.BroadcastParameters(*model);
+  const bool sync_batchnorm = dist.world_size() > 1 && cfg_.GetBool("train.distributed.sync_batchnorm");
+  std::optional<ScopedBatchNormReducer> batchnorm_scope;
+  if (sync_batchnorm) batchnorm_scope.emplace(dist.MakeBatchNormReducer());
 
   TrainSummary summary;
   summary.best_val_mae = progress.best_val_mae;
-  // Batches per epoch of this rank (the loader plans an epoch only when it starts).
-  const int64_t per_batch = loader_options.batch_size * loader_options.world_size;
-  const int64_t batches_per_epoch = loader_options.drop_last ? clips.NumClips() / per_batch
-                                                             : (clips.NumClips() + per_batch - 1) / per_batch;
+  // Batches per epoch of this rank (the loader plans an epoch only when it starts): whole rank-sized
+  // batches (or all of them), dealt round-robin, the remainder that does not divide over the ranks skipped.
+  const int64_t per_rank = loader_options.batch_size;
+  const int64_t batches_per_epoch = (loader_options.drop_last ? clips.NumClips() / per_rank
+                                                              : (clips.NumClips() + per_rank - 1) / per_rank) /
+                                    dist.world_size();
   const int64_t planned_steps = opt.max_steps > 0 ? std::min(opt.max_steps, opt.epochs * batches_per_epoch)
                                                   : opt.epochs * batches_per_epoch;
   std::vector<fs::path> snapshots;
@@ -211,7 +236,7 @@ TrainSummary Trainer::Run() {
     }
   };
 
-  if (!resume_ && opt.val_every_steps > 0) validate();  // the starting point of the curve
+  if (!resume_ && opt.val_every_steps > 0) dist.MainOnly(validate, "validation");  // the starting point of the curve
 
   const auto start = Clock::now();
   const int64_t start_step = progress.step;
@@ -238,17 +263,26 @@ TrainSummary Trainer::Run() {
         state = out.state;
         if (opt.detach_state && state.volume.defined()) state.volume = state.volume.detach();
       }
-      CheckFiniteLoss(total.item<double>(), progress.step + 1, epoch, last_path.string());
       total.backward();
+      const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+      // The loss terms and this rank's time-limit flag travel with the gradients: every rank logs the
+      // global-batch loss, and all stop on the same step (one rank's clock running out stops all).
+      std::vector<double> scalars;
+      for (const auto& [k, v] : terms) scalars.push_back(v);
+      scalars.push_back(opt.max_time_s > 0 && elapsed >= opt.max_time_s ? 1.0 : 0.0);
+      scalars = dist.AllReduceGradients(*model, scalars);
+      size_t next_scalar = 0;
+      for (auto& [k, v] : terms) v = scalars[next_scalar++];
+      const bool out_of_time = scalars.back() > 0;
+      CheckFiniteLoss(terms["total"], progress.step + 1, epoch, last_path.string());
       if (opt.grad_clip_norm > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), opt.grad_clip_norm);
       optimizer.step();
       ++progress.step;
       ++progress.batch_in_epoch;
 
-      const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
       const int64_t done_here = progress.step - start_step;
-      if (progress.step % opt.log_every_steps == 0 || progress.step == planned_steps) {
-        const int64_t frames = done_here * loader_options.batch_size * static_cast<int64_t>(batch->size());
+      if (is_main && (progress.step % opt.log_every_steps == 0 || progress.step == planned_steps)) {
+        const int64_t frames = done_here * global_batch * static_cast<int64_t>(batch->size());
         const double steps_per_s = done_here / std::max(elapsed, 1e-9);
         double eta = (planned_steps - progress.step) / std::max(steps_per_s, 1e-9);
         if (opt.max_time_s > 0) eta = std::min(eta, opt.max_time_s - elapsed);
@@ -262,10 +296,10 @@ TrainSummary Trainer::Run() {
         log.Write(record);
       }
       const bool out_of_steps = opt.max_steps > 0 && progress.step >= opt.max_steps;
-      const bool out_of_time = opt.max_time_s > 0 && elapsed >= opt.max_time_s;
       // Validate first so that the checkpoint records the best MAE including this step.
-      if (opt.val_every_steps > 0 && progress.step % opt.val_every_steps == 0) validate();
-      if (progress.step % opt.checkpoint_every_steps == 0) save_periodic();
+      if (opt.val_every_steps > 0 && progress.step % opt.val_every_steps == 0) dist.MainOnly(validate, "validation");
+      // The others go on to the next step and wait for rank 0 in its gradient all-reduce.
+      if (is_main && progress.step % opt.checkpoint_every_steps == 0) save_periodic();
       if (out_of_steps || out_of_time) {
         stop = true;
         summary.stopped_early = epoch + 1 < opt.epochs || progress.batch_in_epoch < batches_per_epoch;
@@ -279,8 +313,24 @@ TrainSummary Trainer::Run() {
     }
   }
   if (!stop) progress.epoch = opt.epochs;
-  if (opt.val_every_steps == 0 || progress.step % opt.val_every_steps != 0) validate();
-  save_periodic();
+  if (dist.world_size() > 1) {
+    // Identical updates keep the ranks' weights bit-identical; a difference means a rank diverged.
+    // Unsynchronised BatchNorm statistics legitimately differ (rank 0's are the ones saved).
+    const double difference = dist.MaxDifferenceFromMain(*model, /*include_buffers=*/sync_batchnorm);
+    if (difference != 0.0)
+      spdlog::warn("distributed: the ranks' weights differ from rank 0's by up to {} after step {}", difference,
+                   progress.step);
+    if (is_main)
+      log.Write({{"type", "distributed"}, {"step", progress.step}, {"world_size", dist.world_size()},
+                 {"sync_batchnorm", sync_batchnorm}, {"max_weight_difference", difference}});
+  }
+  dist.MainOnly(
+      [&] {
+        if (opt.val_every_steps == 0 || progress.step % opt.val_every_steps != 0) validate();
+        save_periodic();
+      },
+      "final validation and checkpoint");
+  summary.last_checkpoint = last_path.string();
   summary.steps = progress.step;
   summary.best_val_mae = progress.best_val_mae;
   spdlog::info("training done: {} steps, last checkpoint {}", progress.step, last_path.string());

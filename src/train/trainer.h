@@ -18,6 +18,8 @@
 
 namespace rayfusion {
 
+class DistributedContext;
+
 struct TrainerOptions {
   int64_t epochs = 30;
   int64_t max_steps = 0;           // 0 = all epochs
@@ -48,13 +50,18 @@ struct TrainSummary {
 class Trainer {
  public:
   // `cfg` is the resolved config. With `resume`, training continues from RUN_DIR/checkpoints/last.pt.
-  Trainer(Config cfg, std::string run_dir, bool resume);
+  // With `distributed` (a world of N ranks, train/distributed.h), this process is one data-parallel rank:
+  // it trains on its shard of every global batch of train.batch_size clips, gradients are averaged over
+  // the ranks, and rank 0 alone writes the run folder (config, log, checkpoints) and validates. Every rank
+  // reads RUN_DIR/checkpoints/last.pt on resume (one machine, or a folder every host sees).
+  Trainer(Config cfg, std::string run_dir, bool resume, DistributedContext* distributed = nullptr);
   TrainSummary Run();
 
  private:
   Config cfg_;
   std::string run_dir_;
   bool resume_;
+  DistributedContext* distributed_;
 };
 
 // Stops training on a NaN or infinite loss with a message naming the step and the last good checkpoint

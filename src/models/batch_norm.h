@@ -1,0 +1,83 @@
+// Batch normalisation that can compute its batch statistics over every process of a data-parallel run
+// (synchronous BatchNorm), so that N processes with batch b train exactly like one with batch N*b.
+//
+// The model layer knows nothing of process groups: the trainer installs a BatchNormReducer (a sum over
+// processes) with ScopedBatchNormReducer. Without one, or in eval mode, the modules run the ordinary
+// torch batch_norm, bit for bit. The modules derive from torch::nn::BatchNorm{2,3}dImpl, so parameter
+// and buffer names (weight, bias, running_mean, running_var, num_batches_tracked) and therefore
+// checkpoints are unchanged.
+//
+// Synchronous forward: every process all-reduces per-channel (count, sum, sum of squares) and normalises
+// with the global mean and biased variance; running_var is updated with the unbiased variance of the
+// global batch. Backward all-reduces the per-channel sums of dy and dy * (x - mean), so the input gradient
+// is that of the sum of every process's loss; weight and bias gradients stay local (the trainer's gradient
+// all-reduce averages them like every other parameter).
+#pragma once
+
+#include <torch/torch.h>
+
+#include <memory>
+
+namespace rayfusion {
+
+// Sums a tensor over every process, in place. Every process calls it the same number of times in the same
+// order (the same model on the same shapes guarantees that).
+class BatchNormReducer {
+ public:
+  virtual ~BatchNormReducer() = default;
+  virtual void SumInPlace(torch::Tensor& t) = 0;
+};
+
+// Installs `reducer` process-wide for the object's lifetime (null = ordinary per-process statistics).
+class ScopedBatchNormReducer {
+ public:
+  explicit ScopedBatchNormReducer(std::shared_ptr<BatchNormReducer> reducer);
+  ~ScopedBatchNormReducer();
+  ScopedBatchNormReducer(const ScopedBatchNormReducer&) = delete;
+  ScopedBatchNormReducer& operator=(const ScopedBatchNormReducer&) = delete;
+
+ private:
+  std::shared_ptr<BatchNormReducer> previous_;
+};
+
+// The reducer in force, or null.
+std::shared_ptr<BatchNormReducer> ActiveBatchNormReducer();
+
+// Synchronous batch norm of `x` (N x C x ...) with the global statistics; updates the running buffers
+// when they are defined. `momentum` < 0 = cumulative average (1 / num_batches_tracked).
+torch::Tensor SyncBatchNormForward(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
+                                   torch::Tensor running_mean, torch::Tensor running_var,
+                                   torch::Tensor num_batches_tracked, double momentum, double eps,
+                                   BatchNormReducer& reducer);
+
+template <typename Base>
+class SyncBatchNormImpl : public Base {
+ public:
+  using Base::Base;
+  torch::Tensor forward(const torch::Tensor& x) {
+    const auto reducer = ActiveBatchNormReducer();
+    if (!reducer || !this->is_training()) return Base::forward(x);
+    this->_check_input_dim(x);
+    const auto& o = this->options;
+    return SyncBatchNormForward(x, this->weight, this->bias, this->running_mean, this->running_var,
+                                this->num_batches_tracked, o.momentum() ? *o.momentum() : -1.0, o.eps(), *reducer);
+  }
+  // (The base's pretty_print is not exported by libtorch.)
+  void pretty_print(std::ostream& stream) const override {
+    stream << "rayfusion::SyncBatchNorm(" << this->options.num_features() << ", eps=" << this->options.eps() << ")";
+  }
+};
+
+class SyncBatchNorm2dImpl : public SyncBatchNormImpl<torch::nn::BatchNorm2dImpl> {
+ public:
+  using SyncBatchNormImpl::SyncBatchNormImpl;
+};
+TORCH_MODULE(SyncBatchNorm2d);
+
+class SyncBatchNorm3dImpl : public SyncBatchNormImpl<torch::nn::BatchNorm3dImpl> {
+ public:
+  using SyncBatchNormImpl::SyncBatchNormImpl;
+};
+TORCH_MODULE(SyncBatchNorm3d);
+
+}  // namespace rayfusion
