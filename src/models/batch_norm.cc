@@ -141,4 +141,45 @@ torch::Tensor SyncBatchNormForward(const torch::Tensor& x, const torch::Tensor& 
   return SyncBatchNormFunction::apply(x, weight, bias, mean, invstd, count, &reducer);
 }
 
+template <int SpatialDims>
+SyncBatchNormNdImpl<SpatialDims>::SyncBatchNormNdImpl(int64_t features) : num_features(features) {
+  reset();
+}
+
+template <int SpatialDims>
+void SyncBatchNormNdImpl<SpatialDims>::reset() {
+  weight = this->register_parameter("weight", torch::ones({num_features}));
+  bias = this->register_parameter("bias", torch::zeros({num_features}));
+  running_mean = this->register_buffer("running_mean", torch::zeros({num_features}));
+  running_var = this->register_buffer("running_var", torch::ones({num_features}));
+  num_batches_tracked = this->register_buffer("num_batches_tracked", torch::tensor(0, torch::kLong));
+}
+
+template <int SpatialDims>
+torch::Tensor SyncBatchNormNdImpl<SpatialDims>::forward(const torch::Tensor& x) {
+  RAYFUSION_CHECK(x.dim() == SpatialDims + 2, "BatchNorm", SpatialDims, "d: expected a ", SpatialDims + 2,
+                  "-D input (N x C x ...), got ", x.sizes());
+  const auto reducer = ActiveBatchNormReducer();
+  if (reducer && this->is_training())
+    return SyncBatchNormForward(x, weight, bias, running_mean, running_var, num_batches_tracked, momentum, eps,
+                                *reducer);
+  // What torch::nn::BatchNorm's forward does.
+  double factor = 0.0;
+  if (this->is_training()) {
+    num_batches_tracked += 1;
+    factor = momentum;
+  }
+  return torch::batch_norm(x, weight, bias, running_mean, running_var, this->is_training(), factor, eps,
+                           at::globalContext().userEnabledCuDNN());
+}
+
+template <int SpatialDims>
+void SyncBatchNormNdImpl<SpatialDims>::pretty_print(std::ostream& stream) const {
+  stream << "rayfusion::SyncBatchNorm" << SpatialDims << "d(" << num_features << ", eps=" << eps
+         << ", momentum=" << momentum << ")";
+}
+
+template class SyncBatchNormNdImpl<2>;
+template class SyncBatchNormNdImpl<3>;
+
 }  // namespace rayfusion

@@ -3,9 +3,8 @@
 //
 // The model layer knows nothing of process groups: the trainer installs a BatchNormReducer (a sum over
 // processes) with ScopedBatchNormReducer. Without one, or in eval mode, the modules run the ordinary
-// torch batch_norm, bit for bit. The modules derive from torch::nn::BatchNorm{2,3}dImpl, so parameter
-// and buffer names (weight, bias, running_mean, running_var, num_batches_tracked) and therefore
-// checkpoints are unchanged.
+// torch batch_norm, bit for bit. Parameter and buffer names are torch's (weight, bias, running_mean,
+// running_var, num_batches_tracked), so checkpoints are unchanged.
 //
 // Synchronous forward: every process all-reduces per-channel (count, sum, sum of squares) and normalises
 // with the global mean and biased variance; running_var is updated with the unbiased variance of the
@@ -50,34 +49,29 @@ torch::Tensor SyncBatchNormForward(const torch::Tensor& x, const torch::Tensor& 
                                    torch::Tensor num_batches_tracked, double momentum, double eps,
                                    BatchNormReducer& reducer);
 
-template <typename Base>
-class SyncBatchNormImpl : public Base {
+// BatchNorm over N x C x (SpatialDims spatial axes) with torch's defaults (eps 1e-5, momentum 0.1,
+// affine, running statistics) and torch's parameter and buffer names. Its own module rather than a
+// subclass of torch::nn::BatchNorm{2,3}dImpl: libtorch does not export the base's virtual pretty_print,
+// so a subclass does not link.
+template <int SpatialDims>
+class SyncBatchNormNdImpl : public torch::nn::Cloneable<SyncBatchNormNdImpl<SpatialDims>> {
  public:
-  using Base::Base;
-  torch::Tensor forward(const torch::Tensor& x) {
-    const auto reducer = ActiveBatchNormReducer();
-    if (!reducer || !this->is_training()) return Base::forward(x);
-    this->_check_input_dim(x);
-    const auto& o = this->options;
-    return SyncBatchNormForward(x, this->weight, this->bias, this->running_mean, this->running_var,
-                                this->num_batches_tracked, o.momentum() ? *o.momentum() : -1.0, o.eps(), *reducer);
-  }
-  // (The base's pretty_print is not exported by libtorch.)
-  void pretty_print(std::ostream& stream) const override {
-    stream << "rayfusion::SyncBatchNorm(" << this->options.num_features() << ", eps=" << this->options.eps() << ")";
-  }
+  explicit SyncBatchNormNdImpl(int64_t num_features);
+  void reset() override;
+  // Ordinary batch norm (torch::batch_norm, as torch::nn::BatchNorm does) unless a reducer is installed
+  // and the module is training.
+  torch::Tensor forward(const torch::Tensor& x);
+  void pretty_print(std::ostream& stream) const override;
+
+  int64_t num_features;
+  double eps = 1e-5;
+  double momentum = 0.1;  // weight of the new batch in the running statistics
+  torch::Tensor weight, bias, running_mean, running_var, num_batches_tracked;
 };
 
-class SyncBatchNorm2dImpl : public SyncBatchNormImpl<torch::nn::BatchNorm2dImpl> {
- public:
-  using SyncBatchNormImpl::SyncBatchNormImpl;
-};
+using SyncBatchNorm2dImpl = SyncBatchNormNdImpl<2>;
 TORCH_MODULE(SyncBatchNorm2d);
-
-class SyncBatchNorm3dImpl : public SyncBatchNormImpl<torch::nn::BatchNorm3dImpl> {
- public:
-  using SyncBatchNormImpl::SyncBatchNormImpl;
-};
+using SyncBatchNorm3dImpl = SyncBatchNormNdImpl<3>;
 TORCH_MODULE(SyncBatchNorm3d);
 
 }  // namespace rayfusion
