@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <functional>
+#include <mutex>
 #include <thread>
 
 #include "core/config.h"
@@ -102,7 +103,10 @@ void RunTwoRanks(double timeout_s, const std::function<void(DistributedContext&)
   EXPECT_EQ(errors[1], "");
 }
 
+// (The ranks are threads here, and the seed is process-wide: one at a time.)
 torch::nn::Linear TinyModel(int seed) {
+  static std::mutex mutex;
+  std::lock_guard<std::mutex> lock(mutex);
   torch::manual_seed(seed);
   return torch::nn::Linear(3, 2);
 }
