@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -102,6 +103,13 @@ inline TinyRun TrainTinyRun(const std::filesystem::path& dir, int frames = 3) {
   Trainer(cfg, (dir / "run").string(), false).Run();
   WriteFolderRecording(dir / "synthetic" / "scans" / "synth_train_000", dir / "recording", frames);
   return {dir / "run" / "checkpoints" / "last.pt", dir / "recording"};
+}
+
+// The real `rayfusion` binary (RAYFUSION_BINARY_DIR/rayfusion, set by ctest; else build/rayfusion under the
+// source folder), for tests that need separate processes.
+inline std::string RayfusionBinary() {
+  const char* dir = std::getenv("RAYFUSION_BINARY_DIR");
+  return ((dir != nullptr ? std::filesystem::path(dir) : SourceDir() / "build") / "rayfusion").string();
 }
 
 }  // namespace rayfusion::testing

@@ -1,8 +1,8 @@
 # The model layer: the RayFusion network stage by stage, its variants (model_registry.cc) and the
 # model benchmark.
 rayfusion_add_library(rayfusion_models
-  SRCS volume_layout.cc pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc volume_alignment.cc
-       ray_attention.cc cpu_kernels.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
+  SRCS batch_norm.cc volume_layout.cc pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc
+       volume_alignment.cc ray_attention.cc cpu_kernels.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
        rayfusion_model.cc model_registry.cc model_benchmark.cc op_profile.cc torchscript_export.cc
   DEPS rayfusion_geometry)
 
@@ -14,3 +14,4 @@ rayfusion_add_test(models_test
 
 # TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
 rayfusion_add_test(models_torchscript_test SRCS torchscript_export_test.cc DEPS rayfusion_models)
+rayfusion_add_test(models_batch_norm_test SRCS batch_norm_test.cc DEPS rayfusion_models)

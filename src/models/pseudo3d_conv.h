@@ -7,6 +7,8 @@
 
 #include <torch/torch.h>
 
+#include "models/batch_norm.h"
+
 namespace rayfusion {
 
 class Pseudo3dConvImpl : public torch::nn::Module {
@@ -19,9 +21,9 @@ class Pseudo3dConvImpl : public torch::nn::Module {
   // Conv3d modules hold the weights (names and shapes as CostDCNet's, so checkpoints read either way);
   // forward runs them as conv2d on views.
   torch::nn::Conv3d conv1{nullptr};  // (1, 3, 3): spatial
-  torch::nn::BatchNorm2d bn1{nullptr};
+  SyncBatchNorm2d bn1{nullptr};  // synchronous under data-parallel training
   torch::nn::Conv3d conv2{nullptr};  // (3, 1, 1): along the rays (depth planes)
-  torch::nn::BatchNorm2d bn2{nullptr};
+  SyncBatchNorm2d bn2{nullptr};
 };
 TORCH_MODULE(Pseudo3dConv);
 
