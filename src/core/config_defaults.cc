@@ -46,7 +46,7 @@ void DeclareSystem(Declarer& d) {
            "does not re-fault its memory every frame (src/core/cpu_allocator.h); default = c10's malloc-based one. "
            "Takes effect at the start of a process",
            {"caching", "default"});
-  d.Int("system.cpu_allocator_slack_mib", 256,
+  d.Int("system.cpu_allocator_slack_mib", 32,
         "caching allocator: free blocks kept beyond the peak of live blocks, MiB", 0, 1048576);
   d.Choice("system.log_level", "info", "spdlog level", {"trace", "debug", "info", "warn", "error"});
 }

@@ -11,7 +11,7 @@ namespace rayfusion {
 
 struct CachingCpuAllocatorOptions {
   int64_t min_block_bytes = 1 << 20;   // smaller requests go to c10's default allocator
-  int64_t slack_mib = 256;             // cached (free) blocks kept beyond the peak of live blocks, MiB
+  int64_t slack_mib = 32;              // cached (free) blocks kept beyond the peak of live blocks, MiB
 };
 
 struct CachingCpuAllocatorStats {

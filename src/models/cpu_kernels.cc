@@ -23,12 +23,14 @@ namespace {
 #define RAYFUSION_CPU_CLONES
 #endif
 
-// exp(x) for x <= 0 to ~2 ulp, written so that GCC vectorises a loop of it (std::exp does not): Cody-Waite
+// exp(x) for x <= 0 to a few ulp, written so that GCC vectorises a loop of it (std::exp does not): Cody-Waite
 // reduction x = n ln2 + r, |r| <= ln2 / 2, a degree-6 polynomial for e^r, and 2^n through the exponent
 // bits. Arguments below -87 give ~1e-38 instead of denormals or 0 (only masked keys get there).
 inline float ExpNonPositive(float x) {
   x = x < -87.0f ? -87.0f : x;
-  const float n = __builtin_floorf(x * 1.44269504088896341f + 0.5f);
+  // Round to nearest by adding and removing 1.5 * 2^23 (vectorises; floorf does not without -ffast-math).
+  constexpr float kRound = 12582912.0f;
+  const float n = (x * 1.44269504088896341f + kRound) - kRound;
   const float r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
   float p = 1.9875691500e-4f;
   p = p * r + 1.3981999507e-3f;
@@ -58,60 +60,88 @@ struct AttentionProblem {
 // vector instructions instead of paying loop and alias-check overhead every 16 iterations.
 template <int64_t kDk, int64_t kDh>
 inline __attribute__((always_inline)) void AttentionRaysImpl(const AttentionProblem& pr, int64_t begin, int64_t end) {
-  const int64_t Dq = pr.Dq, P = pr.P, C = pr.C;
+  // kDk fixes Dq too: the variants call it only when Dq == Dk.
+  const int64_t Dq = kDk > 0 ? kDk : pr.Dq, P = pr.P, C = pr.C;
   const int64_t Dk = kDk > 0 ? kDk : pr.Dk, dh = kDh > 0 ? kDh : C / pr.heads;
-  const int64_t token_stride = P * C;  // between the planes of one ray
-  constexpr int64_t kMaxKeys = 256, kMaxHead = 64;
-  float kt[kMaxKeys * kMaxHead];  // one head's keys, transposed: dh x Dk (limits checked by the caller)
-  float a[kMaxKeys];
+  const int64_t token_stride = P * C;  // between the planes of one ray in the B x D x P x C tensors
+  constexpr int64_t kMaxTokens = kMaxAttentionTokens, kMaxHead = kMaxAttentionHeadChannels;
+  float qt[kMaxHead * kMaxTokens];   // one head's scaled queries, transposed: dh x Dq
+  float st[kMaxTokens * kMaxTokens];  // scores, then weights: Dk x Dq
+  float mx[kMaxTokens], sum[kMaxTokens];
+  float bias[kMaxTokens];  // 0 or -1e9 per key (the mask)
+  // Each ray's tokens are first copied to contiguous local rows. Why: in the B x D x P x C tensors one
+  // ray's D tokens lie P C floats apart, a multiple of 4 KiB, so reading them in place maps them all to
+  // the same L1 cache set and every access misses (measured: 5x slower).
+  std::vector<float> local(static_cast<size_t>((2 * Dq + 2 * Dk) * C));
+  float* ql = local.data();
+  float* kl = ql + Dq * C;
+  float* vl = kl + Dk * C;
+  float* ol = vl + Dk * C;
   for (int64_t ray = begin; ray < end; ++ray) {
     const int64_t b = ray / P, p = ray % P;
-    const float* qn = pr.q + (b * Dq * P + p) * C;  // token i at qn + i * token_stride
+    const float* qn = pr.q + (b * Dq * P + p) * C;
     const float* kn = pr.k + (b * Dk * P + p) * C;
     const float* vn = pr.v + (b * Dk * P + p) * C;
-    const bool* mn = pr.mask ? pr.mask + b * Dk * P + p : nullptr;  // key j at mn[j * P]
     float* on = pr.out + (b * Dq * P + p) * C;
+    for (int64_t i = 0; i < Dq; ++i) std::copy(qn + i * token_stride, qn + i * token_stride + C, ql + i * C);
+    for (int64_t j = 0; j < Dk; ++j) {
+      std::copy(kn + j * token_stride, kn + j * token_stride + C, kl + j * C);
+      std::copy(vn + j * token_stride, vn + j * token_stride + C, vl + j * C);
+    }
+    if (pr.mask) {
+      const bool* mn = pr.mask + b * Dk * P + p;  // key j at mn[j * P]
+      for (int64_t j = 0; j < Dk; ++j) bias[j] = mn[j * P] ? 0.0f : -1e9f;
+    }
+    // Per head, all Dq queries at once with the scores stored key-major (st[j][i]): the max, the sum
+    // and the weighted sum of values then run across the queries in vector lanes instead of as 16-step
+    // dependency chains per query (which made this loop latency-bound, ~5x slower).
     for (int64_t h = 0; h < pr.heads; ++h) {
       const int64_t c0 = h * dh;
+      for (int64_t i = 0; i < Dq; ++i)
+        for (int64_t c = 0; c < dh; ++c) qt[c * Dq + i] = ql[i * C + c0 + c] * pr.scale;
+      for (int64_t j = 0; j < Dk; ++j) {
+        float* sj = st + j * Dq;
+        for (int64_t i = 0; i < Dq; ++i) sj[i] = 0.0f;
+        for (int64_t c = 0; c < dh; ++c) {  // vectorises over the queries i
+          const float kc = kl[j * C + c0 + c];
+          const float* qc = qt + c * Dq;
+          for (int64_t i = 0; i < Dq; ++i) sj[i] += kc * qc[i];
+        }
+        // A masked key's score is -1e9 (as masked_fill in the torch path), not score - 1e9.
+        if (pr.mask && bias[j] != 0.0f)
+          for (int64_t i = 0; i < Dq; ++i) sj[i] = bias[j];
+      }
+      for (int64_t i = 0; i < Dq; ++i) mx[i] = st[i];
+      for (int64_t j = 1; j < Dk; ++j)
+        for (int64_t i = 0; i < Dq; ++i) mx[i] = st[j * Dq + i] > mx[i] ? st[j * Dq + i] : mx[i];
       for (int64_t j = 0; j < Dk; ++j)
-        for (int64_t c = 0; c < dh; ++c) kt[c * Dk + j] = kn[j * token_stride + c0 + c];
-      for (int64_t i = 0; i < Dq; ++i) {
-        const float* qi = qn + i * token_stride + c0;
-        for (int64_t j = 0; j < Dk; ++j) a[j] = 0.0f;
-        for (int64_t c = 0; c < dh; ++c) {  // vectorises over the keys j
-          const float qc = qi[c] * pr.scale;
-          const float* kc = kt + c * Dk;
-          for (int64_t j = 0; j < Dk; ++j) a[j] += qc * kc[j];
+        for (int64_t i = 0; i < Dq; ++i) st[j * Dq + i] = ExpNonPositive(st[j * Dq + i] - mx[i]);
+      for (int64_t i = 0; i < Dq; ++i) sum[i] = 0.0f;
+      for (int64_t j = 0; j < Dk; ++j)
+        for (int64_t i = 0; i < Dq; ++i) sum[i] += st[j * Dq + i];
+      for (int64_t i = 0; i < Dq; ++i) sum[i] = 1.0f / sum[i];
+      for (int64_t i = 0; i < Dq; ++i)
+        for (int64_t c = 0; c < dh; ++c) ol[i * C + c0 + c] = 0.0f;
+      for (int64_t j = 0; j < Dk; ++j) {
+        const float* vj = vl + j * C + c0;
+        for (int64_t i = 0; i < Dq; ++i) {  // independent accumulators per query; vectorises over c
+          const float w = st[j * Dq + i] * sum[i];
+          float* oi = ol + i * C + c0;
+          for (int64_t c = 0; c < dh; ++c) oi[c] += w * vj[c];
         }
-        if (mn)
-          for (int64_t j = 0; j < Dk; ++j) a[j] = mn[j * P] ? a[j] : -1e9f;
-        float max_score = a[0];
-        for (int64_t j = 1; j < Dk; ++j) max_score = a[j] > max_score ? a[j] : max_score;
-        float sum = 0.0f;
-        for (int64_t j = 0; j < Dk; ++j) {
-          a[j] = ExpNonPositive(a[j] - max_score);
-          sum += a[j];
-        }
-        const float inv = 1.0f / sum;
-        float o[kMaxHead];
-        for (int64_t c = 0; c < dh; ++c) o[c] = 0.0f;
-        for (int64_t j = 0; j < Dk; ++j) {  // vectorises over the head's channels c
-          const float w = a[j] * inv;
-          const float* vj = vn + j * token_stride + c0;
-          for (int64_t c = 0; c < dh; ++c) o[c] += w * vj[c];
-        }
-        float* oi = on + i * token_stride + c0;
-        for (int64_t c = 0; c < dh; ++c) oi[c] = o[c];
       }
     }
+    for (int64_t i = 0; i < Dq; ++i) std::copy(ol + i * C, ol + (i + 1) * C, on + i * token_stride);
   }
 }
 
 RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begin, int64_t end) {
   const int64_t dh = pr.C / pr.heads;
-  if (dh == 8 && pr.Dk == 16) return AttentionRaysImpl<16, 8>(pr, begin, end);
-  if (dh == 8 && pr.Dk == 8) return AttentionRaysImpl<8, 8>(pr, begin, end);
-  if (dh == 8 && pr.Dk == 32) return AttentionRaysImpl<32, 8>(pr, begin, end);
+  if (dh == 8 && pr.Dk == pr.Dq) {
+    if (pr.Dk == 16) return AttentionRaysImpl<16, 8>(pr, begin, end);
+    if (pr.Dk == 8) return AttentionRaysImpl<8, 8>(pr, begin, end);
+    if (pr.Dk == 32) return AttentionRaysImpl<32, 8>(pr, begin, end);
+  }
   AttentionRaysImpl<0, 0>(pr, begin, end);
 }
 
@@ -210,8 +240,9 @@ torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q_in, const torch::Tensor
                     "ray attention kernel: key mask must be ", B, " x ", Dk, " x ", P, ", got ", key_mask.sizes());
     mask = key_mask.to(torch::kBool).contiguous();
   }
-  RAYFUSION_CHECK(Dk <= 256 && C / heads <= 64, "ray attention kernel: at most 256 keys and 64 channels per head, got ",
-                  Dk, " and ", C / heads);
+  RAYFUSION_CHECK(Dq <= kMaxAttentionTokens && Dk <= kMaxAttentionTokens && C / heads <= kMaxAttentionHeadChannels,
+                  "ray attention kernel: at most ", kMaxAttentionTokens, " tokens and ", kMaxAttentionHeadChannels,
+                  " channels per head, got ", Dq, ", ", Dk, " and ", C / heads);
   torch::Tensor out = torch::empty({B, Dq, P, C}, q.options());
   const AttentionProblem problem{q.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(),
                                  mask.defined() ? mask.data_ptr<bool>() : nullptr, out.data_ptr<float>(),

@@ -20,6 +20,9 @@ namespace rayfusion {
 // CPU (any strides; made contiguous), C divisible by `heads`. key_mask: B x Dk x P bool (false = masked
 // key, score -1e9 as in the torch path) or undefined. Returns B x Dq x P x C: per head h, channels
 // [h C/heads, (h+1) C/heads).
+// Limits of RayAttentionCoreCpu (its buffers live on the stack): tokens per ray and channels per head.
+inline constexpr int64_t kMaxAttentionTokens = 128;
+inline constexpr int64_t kMaxAttentionHeadChannels = 64;
 torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                   const torch::Tensor& key_mask, int64_t heads, double scale);
 

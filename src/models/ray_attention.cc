@@ -4,6 +4,7 @@
 
 #include "core/error.h"
 #include "models/cpu_kernels.h"
+#include "models/volume_layout.h"
 
 namespace rayfusion {
 
@@ -38,9 +39,10 @@ torch::Tensor RayAttentionImpl::forward(const torch::Tensor& query, const torch:
   const int64_t B = query.size(0), Dq = query.size(1), P = query.size(2), Dk = key.size(1);
   const int64_t dh = channels_ / heads_;
   const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
-  const torch::Tensor q = q_proj->forward(query), k = k_proj->forward(key), v = v_proj->forward(value);
-  if (UseCpuInferenceKernel(query) && !(dropout_ > 0.0 && is_training())) {
-    return out_proj->forward(RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale));
+  const torch::Tensor q = TokenLinear(query, q_proj), k = TokenLinear(key, k_proj), v = TokenLinear(value, v_proj);
+  if (UseCpuInferenceKernel(query) && !(dropout_ > 0.0 && is_training()) && Dq <= kMaxAttentionTokens &&
+      Dk <= kMaxAttentionTokens && dh <= kMaxAttentionHeadChannels) {
+    return TokenLinear(RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale), out_proj);
   }
   // B x L x P x C -> B x P x heads x L x dh: one batch of tiny matrices per ray and head.
   auto split = [&](const torch::Tensor& x, int64_t L) { return x.view({B, L, P, heads_, dh}).permute({0, 2, 3, 1, 4}); };
@@ -53,7 +55,7 @@ torch::Tensor RayAttentionImpl::forward(const torch::Tensor& query, const torch:
   const torch::Tensor out = torch::matmul(attention, split(v, Dk))  // B P heads Dq dh
                                 .permute({0, 3, 1, 2, 4})
                                 .reshape({B, Dq, P, channels_});
-  return out_proj->forward(out);
+  return TokenLinear(out, out_proj);
 }
 
 int64_t RayAttentionImpl::ScoreBytes(int64_t num_rays, int64_t num_tokens) const {

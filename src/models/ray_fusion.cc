@@ -63,7 +63,7 @@ torch::Tensor RayFusionImpl::FuseRays(const torch::Tensor& current_tokens, const
   }
   if (!ffn1.is_empty()) {
     // In-place ELU on the widest tensor of the step (B x D x P x ffn_channels, 96 MiB at 384 x 512).
-    fused = norm_ffn->forward(fused + ffn2->forward(F::elu(ffn1->forward(fused), F::ELUFuncOptions().inplace(true))));
+    fused = norm_ffn->forward(fused + TokenLinear(F::elu(TokenLinear(fused, ffn1), F::ELUFuncOptions().inplace(true)), ffn2));
   }
   return fused;
 }

@@ -99,4 +99,12 @@ torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& 
   return F::linear(last, weight.flatten(1), bias).permute({0, 4, 1, 2, 3});
 }
 
+torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& linear) {
+  RAYFUSION_CHECK(tokens.dim() == 4 && tokens.size(3) == linear->weight.size(1), "token linear: expected B x D x P x ",
+                  linear->weight.size(1), " tokens, got ", tokens.sizes());
+  const torch::Tensor image = tokens.contiguous().permute({0, 3, 1, 2});  // B x C x D x P, NHWC strides
+  const torch::Tensor weight = linear->weight.view({linear->weight.size(0), linear->weight.size(1), 1, 1});
+  return F::conv2d(image, weight, F::Conv2dFuncOptions().bias(linear->bias)).permute({0, 2, 3, 1}).contiguous();
+}
+
 }  // namespace rayfusion

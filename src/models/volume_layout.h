@@ -42,4 +42,10 @@ torch::Tensor CatChannels(const std::vector<torch::Tensor>& parts);
 // ChannelsLast3d out.
 torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& weight, const torch::Tensor& bias);
 
+// linear(tokens) over the last dim of contiguous B x D x P x C tokens, run as a 1x1 channels-last
+// convolution on the B x C x D x P view: oneDNN's 1x1 conv does this (B D P) x C_in x C_out product
+// ~4x faster than the BLAS GEMM behind torch::nn::Linear for these skinny shapes (C = 32..128).
+// Returns contiguous B x D x P x C_out.
+torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& linear);
+
 }  // namespace rayfusion
