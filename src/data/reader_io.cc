@@ -24,6 +24,15 @@ const char* SplitKey(Split split) {
   return "data.train_split";
 }
 
+const char* FramesKey(Split split) {
+  switch (split) {
+    case Split::kTrain: return "data.train_frames";
+    case Split::kVal: return "data.val_frames";
+    case Split::kTest: return "data.test_frames";
+  }
+  return "data.train_frames";
+}
+
 ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
   ReaderOptions o;
   o.root = cfg.GetString("data.root");
@@ -33,9 +42,7 @@ ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
   o.max_frames_per_sequence = cfg.GetInt("data.max_frames_per_sequence");
   o.max_sequences = cfg.GetInt("data.max_sequences");
   o.bad_frame_is_error = cfg.GetString("data.bad_frame_policy") == "error";
-  const char* range_key = split == Split::kTrain ? "data.train_frames"
-                          : split == Split::kVal ? "data.val_frames"
-                                                 : "data.test_frames";
+  const char* range_key = FramesKey(split);
   const std::vector<int64_t> range = cfg.GetIntList(range_key);
   RAYFUSION_CHECK(range.size() == 2 && range[0] >= 0 && (range[1] == 0 || range[1] > range[0]), range_key,
                   ": expected [first, end] with 0 <= first < end (end 0 = to the last frame), got ", range.size(),

@@ -30,7 +30,8 @@ double NowMs() {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-// Threads (and, for the model benchmark, the allocator) exactly as the executables set them.
+}  // namespace
+
 Config BenchmarkConfig(int threads, const std::string& cpu_allocator) {
   Config cfg = Config::Defaults();
   cfg.Set("system.threads", static_cast<int64_t>(threads));
@@ -38,7 +39,13 @@ Config BenchmarkConfig(int threads, const std::string& cpu_allocator) {
   ApplySystemConfig(cfg);
   return cfg;
 }
-}  // namespace
+
+torch::Tensor BenchmarkIntrinsics(int64_t batch, int64_t H, int64_t W) {
+  return torch::tensor({0.9 * W, 0.0, 0.5 * (W - 1), 0.0, 0.9 * W, 0.5 * (H - 1), 0.0, 0.0, 1.0}, torch::kFloat32)
+      .view({1, 3, 3})
+      .expand({batch, 3, 3})
+      .contiguous();
+}
 
 std::string ModelBenchmarkResult::ToJson() const {
   nlohmann::json ops = nlohmann::json::array();
@@ -83,9 +90,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
   torch::manual_seed(0);
   const int64_t H = options.height_px, W = options.width_px;
   const double d_max = cfg.GetDouble("model.depth_max_m");
-  const torch::Tensor K = torch::tensor({0.9 * W, 0.0, 0.5 * (W - 1), 0.0, 0.9 * W, 0.5 * (H - 1), 0.0, 0.0, 1.0},
-                                        torch::kFloat32)
-                              .view({1, 3, 3});
+  const torch::Tensor K = BenchmarkIntrinsics(1, H, W);
   c10::InferenceMode inference;
   FusionState state;
   auto frame_input = [&](int64_t f) {

@@ -3,15 +3,26 @@
 // fused state; the machine's sgemm rate; and the memory of per-ray against whole-volume attention.
 #pragma once
 
+#include <torch/torch.h>
+
 #include <cstdint>
 #include <map>
 #include <string>
 #include <vector>
 
+#include "core/config.h"
+
 namespace rayfusion {
 
 // Median of timings (mean of the middle two for an even count; 0 for none).
 double Median(std::vector<double> values);
+
+// The default config with system.threads and system.cpu_allocator set and applied (ApplySystemConfig),
+// exactly as the executables set them: every benchmark starts from it.
+Config BenchmarkConfig(int threads, const std::string& cpu_allocator);
+
+// B x 3 x 3 intrinsics of the benchmarks' synthetic camera for H x W frames (fx = fy = 0.9 W, centred).
+torch::Tensor BenchmarkIntrinsics(int64_t batch, int64_t height_px, int64_t width_px);
 
 struct ModelBenchmarkOptions {
   std::string variant = "rayfusion";

@@ -24,11 +24,8 @@ std::string TrainStepBenchmarkResult::ToJson() const {
 }
 
 TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& options) {
-  Config cfg = Config::Defaults();
-  cfg.Set("system.threads", static_cast<int64_t>(options.threads));
-  cfg.Set("system.cpu_allocator", options.cpu_allocator);
+  Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
-  ApplySystemConfig(cfg);
   DepthVideoModel model = BuildModel(cfg);
   model->train();
   TrainStepBenchmarkResult result;
@@ -43,11 +40,7 @@ TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& 
   torch::manual_seed(0);
   const int64_t B = options.batch_size, H = options.height_px, W = options.width_px;
   const double d_min = cfg.GetDouble("model.depth_min_m"), d_max = cfg.GetDouble("model.depth_max_m");
-  const torch::Tensor K = torch::tensor({0.9 * W, 0.0, 0.5 * (W - 1), 0.0, 0.9 * W, 0.5 * (H - 1), 0.0, 0.0, 1.0},
-                                        torch::kFloat32)
-                              .view({1, 3, 3})
-                              .expand({B, 3, 3})
-                              .contiguous();
+  const torch::Tensor K = BenchmarkIntrinsics(B, H, W);
   for (int64_t s = 0; s < options.warmup_steps + options.steps; ++s) {
     const auto start = std::chrono::steady_clock::now();
     optimizer.zero_grad();
