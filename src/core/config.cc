@@ -1,5 +1,6 @@
 #include "core/config.h"
 
+#include <spdlog/spdlog.h>
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
@@ -8,6 +9,7 @@
 #include <sstream>
 
 #include "core/file_util.h"
+#include "core/renamed_config_keys.h"
 
 namespace rayfusion {
 
@@ -202,6 +204,11 @@ Config Config::Load(const std::string& config_file, const std::vector<std::strin
 ConfigEntry& Config::MutableEntry(const std::string& key, const std::string& source) {
   auto it = entries_.find(key);
   if (it == entries_.end()) {
+    const auto renamed = RenamedConfigKeys().find(key);
+    if (renamed != RenamedConfigKeys().end() && entries_.count(renamed->second)) {
+      spdlog::warn("config key '{}' (from {}) is now '{}'", key, source, renamed->second);
+      return entries_.at(renamed->second);
+    }
     // Suggest keys sharing the last component or the section, the usual typo cases.
     std::string hint;
     const auto parts = SplitKey(key);

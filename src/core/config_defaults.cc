@@ -2,6 +2,7 @@
 // YAML files under configs/ override these; `key.sub=value` on the command line overrides both.
 // Keep sections in pipeline order: system, data, synthetic, model, train, eval, infer.
 #include "core/config.h"
+#include "core/renamed_config_keys.h"
 
 namespace rayfusion {
 
@@ -218,6 +219,18 @@ void DeclareInfer(Declarer& d) {
 }
 
 }  // namespace
+
+const std::map<std::string, std::string>& RenamedConfigKeys() {
+  // 2026-12-15: the TSDF metrics became eval.reconstruction.*, the Gloo options train.distributed.*.
+  static const std::map<std::string, std::string> renamed = {
+      {"eval.tsdf.enabled", "eval.reconstruction.enabled"},
+      {"eval.tsdf.voxel_size_m", "eval.reconstruction.voxel_size_m"},
+      {"eval.tsdf.truncation_m", "eval.reconstruction.truncation_m"},
+      {"eval.tsdf.fscore_threshold_m", "eval.reconstruction.fscore_threshold_m"},
+      {"train.dist.timeout_s", "train.distributed.timeout_s"},
+  };
+  return renamed;
+}
 
 Config Config::Defaults() {
   Config cfg;

@@ -1,4 +1,5 @@
 #include "core/config.h"
+#include "core/renamed_config_keys.h"
 
 #include <gtest/gtest.h>
 
@@ -47,6 +48,24 @@ TEST(Config, BaseCycleIsAnError) {
   WriteFile(dir / "a.yaml", "_base_: b.yaml\n");
   WriteFile(dir / "b.yaml", "_base_: a.yaml\n");
   EXPECT_THROW(Config::Load((dir / "a.yaml").string()), ConfigError);
+}
+
+TEST(Config, RenamedKeysStillLoadUnderTheirNewNames) {
+  // What a checkpoint written before the rename embeds.
+  Config cfg = Config::Defaults();
+  cfg.MergeYamlText("eval:\n  tsdf:\n    enabled: true\n    voxel_size_m: 0.02\ntrain:\n  dist:\n    timeout_s: 9\n",
+                    "old checkpoint");
+  EXPECT_TRUE(cfg.GetBool("eval.reconstruction.enabled"));
+  EXPECT_DOUBLE_EQ(cfg.GetDouble("eval.reconstruction.voxel_size_m"), 0.02);
+  EXPECT_DOUBLE_EQ(cfg.GetDouble("train.distributed.timeout_s"), 9.0);
+  cfg.MergeOverrides({"eval.tsdf.truncation_m=0.2"});
+  EXPECT_DOUBLE_EQ(cfg.GetDouble("eval.reconstruction.truncation_m"), 0.2);
+  // Every new name is declared, no old name is (else the rename would never apply).
+  const Config defaults = Config::Defaults();
+  for (const auto& [old_key, new_key] : RenamedConfigKeys()) {
+    EXPECT_TRUE(defaults.Has(new_key)) << new_key;
+    EXPECT_FALSE(defaults.Has(old_key)) << old_key;
+  }
 }
 
 TEST(Config, UnknownKeyNamesKeyAndFile) {
