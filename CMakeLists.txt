@@ -30,6 +30,9 @@ find_package(spdlog REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(CLI11 CONFIG QUIET)
 find_package(Threads REQUIRED)
+# Every target compiles with OpenMP: at::parallel_for is header code that runs serially unless the calling
+# translation unit is built with -fopenmp, so without it our own kernels ran on one core.
+find_package(OpenMP REQUIRED COMPONENTS CXX)
 
 if(RAYFUSION_WITH_DISTRIBUTED AND NOT EXISTS "/usr/include/gloo/config.h" AND NOT DEFINED GLOO_INCLUDE_DIR)
   message(STATUS "RayFusion: gloo headers not found, distributed training disabled")

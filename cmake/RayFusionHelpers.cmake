@@ -17,6 +17,7 @@ endmacro()
 
 function(_rayfusion_common_target_setup target)
   target_compile_options(${target} PRIVATE ${RAYFUSION_WARNING_FLAGS})
+  target_link_libraries(${target} PRIVATE OpenMP::OpenMP_CXX)  # same flags as the PCH (see CMakeLists.txt)
   if(TARGET rayfusion_pch AND NOT "${target}" STREQUAL "rayfusion_pch")
     target_precompile_headers(${target} REUSE_FROM rayfusion_pch)
   endif()
@@ -29,6 +30,7 @@ macro(rayfusion_setup_pch)
   # Same usage requirements as rayfusion_core, so every target can reuse this PCH.
   target_link_libraries(rayfusion_pch PUBLIC ${TORCH_LIBRARIES} yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json ${OpenCV_LIBS})
   target_compile_options(rayfusion_pch PRIVATE ${RAYFUSION_WARNING_FLAGS})
+  target_link_libraries(rayfusion_pch PRIVATE OpenMP::OpenMP_CXX)
   target_precompile_headers(rayfusion_pch PRIVATE <torch/torch.h> <opencv2/core.hpp> <spdlog/spdlog.h>
                             <yaml-cpp/yaml.h> <nlohmann/json.hpp>)
   set_target_properties(rayfusion_pch PROPERTIES POSITION_INDEPENDENT_CODE OFF)

@@ -22,10 +22,10 @@ for arg in "$@"; do
     *) BUILD_DIR=$arg ;;
   esac
 done
-BIN="$BUILD_DIR/apps/rayfusion_bench_model"
+BIN="$BUILD_DIR/rayfusion"
 if [[ ! -x "$BIN" ]]; then
   scripts/setup.sh
-  cmake --build "$BUILD_DIR" --target rayfusion_bench_model
+  cmake --build "$BUILD_DIR" --target rayfusion
 fi
 THREADS=${RAYFUSION_BENCH_THREADS:-$(nproc)}
 OUT=out/bench
@@ -36,7 +36,7 @@ run() {  # run KIND ARGS...: one measurement, its JSON line tagged with KIND
   local kind=$1; shift
   echo "[bench] $kind $*" >&2
   local json
-  json=$("$BIN" --threads "$THREADS" --json "$@")
+  json=$("$BIN" bench --threads "$THREADS" --json "$@")
   echo "{\"kind\": \"$kind\", \"result\": $json}" >> "$LINES"
 }
 

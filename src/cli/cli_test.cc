@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "cli/command.h"
@@ -42,9 +43,36 @@ TEST(Cli, AllKeysListsDocs) {
   EXPECT_NE(r.out.find("model.num_planes (an integer)"), std::string::npos);
 }
 
-TEST(Cli, UsageErrorsAreNonZero) {
-  EXPECT_NE(RunRayfusion({}).code, 0);
-  EXPECT_NE(RunRayfusion({"frobnicate"}).code, 0);
+TEST(Cli, UsageErrorsExitWithTwo) {
+  EXPECT_EQ(RunRayfusion({}).code, 2);
+  EXPECT_EQ(RunRayfusion({"frobnicate"}).code, 2);
+  const auto missing = RunRayfusion({"eval", "--baseline", "nearest"});  // --output is required
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_NE(missing.err.find("--output"), std::string::npos) << missing.err;
+  EXPECT_EQ(RunRayfusion({"bench", "--frames", "0"}).code, 2);
+  EXPECT_EQ(RunRayfusion({"eval", "--help"}).code, 0);
+}
+
+TEST(Cli, BenchMeasuresAFrameAndRefusesBadFlags) {
+  const auto r = RunRayfusion({"bench", "--height", "32", "--width", "48", "--frames", "1", "--threads", "1", "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(j["variant"], "rayfusion");
+  EXPECT_EQ(j["height_px"], 32);
+  EXPECT_EQ(j["parameters"], 1146329);  // the paper's 1.15 M
+  EXPECT_GT(j["median_ms"].get<double>(), 0.0);
+  EXPECT_GT(j["peak_rss_mib"].get<double>(), 0.0);
+  EXPECT_TRUE(j["stage_ms"].contains("fusion"));
+
+  const auto allocator = RunRayfusion({"bench", "--allocator", "fancy"});
+  EXPECT_EQ(allocator.code, 1);
+  EXPECT_NE(allocator.err.find("fancy"), std::string::npos) << allocator.err;
+  const auto half_size = RunRayfusion({"bench", "--height", "32"});
+  EXPECT_EQ(half_size.code, 1);
+  EXPECT_NE(half_size.err.find("--width"), std::string::npos) << half_size.err;
+  const auto two = RunRayfusion({"bench", "--sgemm", "--profile"});
+  EXPECT_EQ(two.code, 1);
+  EXPECT_NE(two.err.find("choose one"), std::string::npos) << two.err;
 }
 
 }  // namespace

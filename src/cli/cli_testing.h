@@ -16,6 +16,7 @@
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/testing.h"
+#include "data/pipeline_test_dataset.h"
 #include "data/synthetic_generator.h"
 #include "geometry/intrinsics.h"
 #include "train/trainer.h"
@@ -88,13 +89,7 @@ struct TinyRun {
 };
 
 inline TinyRun TrainTinyRun(const std::filesystem::path& dir, int frames = 3) {
-  SyntheticOptions o;
-  o.num_train_sequences = 1;
-  o.num_val_sequences = 0;
-  o.num_test_sequences = 0;
-  o.frames_per_sequence = frames;
-  o.height_px = 32;
-  o.width_px = 48;
+  SyntheticOptions o = testing::TinySyntheticOptions(1, 0, 0, frames);
   GenerateSyntheticDataset(o, dir / "synthetic");
   const Config cfg = Config::Load("", {"data.root=" + (dir / "synthetic").string(), "data.train_split=scannetv2_train.txt",
                                        "data.val_split=none.txt", "data.sparse.num_points=30", "data.clip.length=2",

@@ -10,11 +10,7 @@
 namespace rayfusion::cli {
 
 namespace {
-constexpr int kExitNotImplemented = 3;
-
-struct NotImplemented : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
+constexpr int kExitUsage = 2;
 }  // namespace
 
 void AddConfigOptions(CLI::App* cmd, ConfigOptions* options, bool config_required) {
@@ -31,16 +27,6 @@ Config ResolveConfig(const ConfigOptions& options) {
   return cfg;
 }
 
-void AddPendingCommand(CLI::App& app, const std::string& name, const std::string& description,
-                       const std::string& issue) {
-  auto* cmd = app.add_subcommand(name, description + " [not implemented yet: " + issue + "]");
-  cmd->allow_extras();
-  cmd->callback([name, issue]() {
-    throw NotImplemented("rayfusion " + name + " is not implemented yet (" + issue +
-                         "); see README, 'Status'");
-  });
-}
-
 int RunCli(int argc, char** argv) {
   CLI::App app{"rayfusion: sparse depth video completion (RayFusion, ECCV 2024) on LibTorch"};
   app.require_subcommand(1);
@@ -53,14 +39,12 @@ int RunCli(int argc, char** argv) {
   AddReportCommand(app);
   AddInferCommand(app);
   AddExportCommand(app);
-  AddPendingCommand(app, "bench", "Benchmark speed and memory", "issue #7, benchmarks");
+  AddBenchCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  } catch (const NotImplemented& e) {
-    std::cerr << e.what() << "\n";
-    return kExitNotImplemented;
+    // Prints the message (or the help / version, which exit 0); CLI11's own codes vary by error kind.
+    return app.exit(e) == 0 ? 0 : kExitUsage;
   } catch (const std::exception& e) {
     std::cerr << "error: " << e.what() << "\n";
     return 1;

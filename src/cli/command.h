@@ -24,10 +24,6 @@ void AddConfigOptions(CLI::App* cmd, ConfigOptions* options, bool config_require
 // Defaults + file + overrides, then ApplySystemConfig.
 Config ResolveConfig(const ConfigOptions& options);
 
-// A command whose issue has not landed: documented in --help, exits 3 with a message saying so.
-void AddPendingCommand(CLI::App& app, const std::string& name, const std::string& description,
-                       const std::string& issue);
-
 // The subcommands, one file each.
 void AddInfoCommand(CLI::App& app);
 void AddDataCommand(CLI::App& app);
@@ -37,6 +33,7 @@ void AddEvalCommand(CLI::App& app);
 void AddReportCommand(CLI::App& app);
 void AddInferCommand(CLI::App& app);
 void AddExportCommand(CLI::App& app);
+void AddBenchCommand(CLI::App& app);
 
 // Shared by eval and infer (eval_command.cc); splits are parsed by ParseSplit (data/sequence_dataset.h).
 // --config + overrides; without --config, the checkpoint's embedded config + overrides.
@@ -50,7 +47,7 @@ void AddTrainCommand(CLI::App& app);
 void AddEvalCommand(CLI::App& app);
 
 // Entry point of the `rayfusion` binary: parses, runs, turns errors into messages and exit codes
-// (0 success, 1 user error, 2 usage error, 3 not implemented yet).
+// (0 success, 1 user error, 2 usage error).
 int RunCli(int argc, char** argv);
 
 }  // namespace rayfusion::cli

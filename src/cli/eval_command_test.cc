@@ -6,6 +6,7 @@
 #include "cli/cli_testing.h"
 #include "core/file_util.h"
 #include "core/testing.h"
+#include "data/pipeline_test_dataset.h"
 #include "data/synthetic_generator.h"
 #include "eval/tsdf_reconstruction.h"
 
@@ -17,13 +18,7 @@ using testing::RunRayfusion;
 
 TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
   testing::TempDir dir;
-  SyntheticOptions o;
-  o.num_train_sequences = 0;
-  o.num_val_sequences = 0;
-  o.num_test_sequences = 2;
-  o.frames_per_sequence = 3;
-  o.height_px = 32;
-  o.width_px = 48;
+  SyntheticOptions o = testing::TinySyntheticOptions(0, 0, 2, 3);
   GenerateSyntheticDataset(o, dir / "data");
   const std::vector<std::string> common = {"--config", (testing::SourceDir() / "configs" / "synthetic.yaml").string(),
                                            "data.root=" + (dir / "data").string(), "data.sparse.num_points=40",
@@ -63,13 +58,7 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
 
 TEST(EvalCommand, ReconstructionWritesMeshesAndAMetricsBlockPerSequence) {
   testing::TempDir dir;
-  SyntheticOptions o;
-  o.num_train_sequences = 0;
-  o.num_val_sequences = 0;
-  o.num_test_sequences = 2;
-  o.frames_per_sequence = 3;
-  o.height_px = 48;
-  o.width_px = 64;
+  SyntheticOptions o = testing::TinySyntheticOptions(0, 0, 2, 3, 64, 48);
   GenerateSyntheticDataset(o, dir / "data");
   std::vector<std::string> args = {"eval", "--baseline", "nearest", "--output", (dir / "eval").string(), "--reconstruction",
                                    "--config", (testing::SourceDir() / "configs" / "synthetic.yaml").string(),
@@ -123,13 +112,7 @@ TEST(EvalCommand, ReconstructionWritesMeshesAndAMetricsBlockPerSequence) {
 // Every frame loop (models and baselines alike) refuses a sequence that changes size, naming the frame.
 TEST(EvalCommand, FramesOfMixedSizesInOneSequenceAreRefusedNamingTheFrame) {
   testing::TempDir dir;
-  SyntheticOptions o;
-  o.num_train_sequences = 0;
-  o.num_val_sequences = 0;
-  o.num_test_sequences = 1;
-  o.frames_per_sequence = 3;
-  o.height_px = 32;
-  o.width_px = 48;
+  SyntheticOptions o = testing::TinySyntheticOptions(0, 0, 1, 3);
   GenerateSyntheticDataset(o, dir / "data");
   testing::WriteFolderRecording(dir / "data" / "scans" / "synth_test_000", dir / "recording", 3);
   const std::vector<std::string> args = {"eval", "--baseline", "nearest", "--output", (dir / "eval").string(),

@@ -16,6 +16,7 @@
 #include "core/file_util.h"
 #include "core/subprocess.h"
 #include "core/testing.h"
+#include "data/pipeline_test_dataset.h"
 #include "data/synthetic_generator.h"
 #include "models/model_registry.h"
 #include "train/checkpoint.h"
@@ -32,13 +33,7 @@ class TrainCommandTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     data_ = new testing::TempDir();
-    SyntheticOptions o;
-    o.num_train_sequences = 2;
-    o.num_val_sequences = 1;
-    o.num_test_sequences = 0;
-    o.frames_per_sequence = 5;
-    o.height_px = 32;
-    o.width_px = 48;
+    SyntheticOptions o = testing::TinySyntheticOptions(2, 1, 0, 5);
     o.num_objects = 3;
     GenerateSyntheticDataset(o, data_->path());
   }

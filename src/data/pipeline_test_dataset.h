@@ -23,15 +23,22 @@ inline std::unique_ptr<SequenceDataset> OpenGenerated(const std::filesystem::pat
   return BuildDataset(cfg, split);
 }
 
-// Small, fast generator options for tests.
-inline SyntheticOptions SmallSyntheticOptions(int64_t train, int64_t frames, int width_px = 64, int height_px = 48) {
+// Small, fast generator options for tests: `train`, `val` and `test` scenes of `frames` frames each.
+inline SyntheticOptions TinySyntheticOptions(int64_t train, int64_t val, int64_t test, int64_t frames, int width_px = 48,
+                                             int height_px = 32) {
   SyntheticOptions o;
   o.num_train_sequences = train;
-  o.num_val_sequences = 0;
-  o.num_test_sequences = 1;
+  o.num_val_sequences = val;
+  o.num_test_sequences = test;
   o.frames_per_sequence = frames;
   o.width_px = width_px;
   o.height_px = height_px;
+  return o;
+}
+
+// As above with one test scene, no validation scene and a shorter camera step.
+inline SyntheticOptions SmallSyntheticOptions(int64_t train, int64_t frames, int width_px = 64, int height_px = 48) {
+  SyntheticOptions o = TinySyntheticOptions(train, 0, 1, frames, width_px, height_px);
   o.step_m = 0.08;
   return o;
 }

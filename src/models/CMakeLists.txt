@@ -15,3 +15,5 @@ rayfusion_add_test(models_test
 # TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
 rayfusion_add_test(models_torchscript_test SRCS torchscript_export_test.cc DEPS rayfusion_models)
 rayfusion_add_test(models_batch_norm_test SRCS batch_norm_test.cc DEPS rayfusion_models)
+# The alignment on generated frames as the dataset readers return them (pose and K conventions end to end).
+rayfusion_add_test(models_alignment_data_test SRCS volume_alignment_data_test.cc DEPS rayfusion_models rayfusion_data)

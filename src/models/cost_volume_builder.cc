@@ -67,16 +67,16 @@ CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, c
 }
 
 torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m) {
-  const torch::Tensor sparse_volume = SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample);
   // The sparse depth enters the 2D encoder scaled to O(1) by d_max, beside the RGB.
   // Channels-last: LibTorch's 2D convs run about twice as fast on this machine in that layout.
-  const torch::Tensor encoder_input =
-      torch::cat({rgb, sparse_depth_m / planes_.depth_max_m()}, 1).contiguous(at::MemoryFormat::ChannelsLast);
-  const torch::Tensor image_features = encoder->forward(encoder_input);  // B x F x h x w
+  const torch::Tensor image_features = encoder->forward(  // B x F x h x w
+      torch::cat({rgb, sparse_depth_m / planes_.depth_max_m()}, 1).contiguous(at::MemoryFormat::ChannelsLast));
   const int64_t D = planes_.size();
   const torch::Tensor image_volume = image_features.unsqueeze(2).expand(
       {image_features.size(0), image_features.size(1), D, image_features.size(2), image_features.size(3)});
-  return unet->forward(CatChannels({sparse_volume, image_volume}));
+  // Moved into the U-Net, which frees it after its first conv (see UNet3dImpl::forward).
+  torch::Tensor volume = CatChannels({SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample), image_volume});
+  return unet->forward(std::move(volume));
 }
 
 }  // namespace rayfusion

@@ -133,14 +133,127 @@ inline __attribute__((always_inline)) void AttentionRaysImpl(const AttentionProb
   }
 }
 
+// Any shape: rays [begin, end) one at a time.
 RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begin, int64_t end) {
-  const int64_t dh = pr.C / pr.heads;
-  if (dh == 8 && pr.Dk == pr.Dq) {
-    if (pr.Dk == 16) return AttentionRaysImpl<16, 8>(pr, begin, end);
-    if (pr.Dk == 8) return AttentionRaysImpl<8, 8>(pr, begin, end);
-    if (pr.Dk == 32) return AttentionRaysImpl<32, 8>(pr, begin, end);
-  }
   AttentionRaysImpl<0, 0>(pr, begin, end);
+}
+
+// The common shapes (Dq = Dk = D of 8, 16 or 32, C / heads = 8) run kRayLanes rays at a time with one ray
+// per vector lane. Why: per ray the work is tiny (a 16 x 16 x 8 product per head) and every reduction
+// (scores over channels, max and sum over keys) runs across lanes for free, with no horizontal sums, and
+// one query's scores and output stay in registers. A block reads each plane's kRayLanes x C floats as one
+// contiguous run instead of D strided tokens per ray. GCC's vector extension compiles VecF to one zmm
+// (AVX-512), two ymm (AVX2) or four xmm registers in the target_clones variants.
+constexpr int64_t kRayLanes = 16;
+typedef float VecF __attribute__((vector_size(kRayLanes * sizeof(float))));
+typedef int32_t VecI __attribute__((vector_size(kRayLanes * sizeof(int32_t))));
+
+// ExpNonPositive on every lane (same constants, same result per lane).
+inline __attribute__((always_inline)) VecF ExpNonPositive(VecF x) {
+  const VecF lowest = VecF{} - 87.0f;
+  x = x < lowest ? lowest : x;
+  constexpr float kRound = 12582912.0f;
+  const VecF n = (x * 1.44269504088896341f + kRound) - kRound;
+  const VecF r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
+  VecF p = VecF{} + 1.9875691500e-4f;
+  p = p * r + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  p = p * r * r + r + 1.0f;
+  const VecI bits = (__builtin_convertvector(n, VecI) + 127) << 23;
+  return p * __builtin_bit_cast(VecF, bits);
+}
+
+inline VecF LoadVec(const float* p) {
+  VecF x;
+  __builtin_memcpy(&x, p, sizeof(x));
+  return x;
+}
+
+// Rays [p0, p0 + n) of batch b, n <= kRayLanes; lanes past n compute on zeros and are not stored.
+template <int64_t kD, int64_t kDh>
+inline __attribute__((always_inline)) void AttentionRayBlock(const AttentionProblem& pr, int64_t b, int64_t p0,
+                                                             int64_t n) {
+  const int64_t P = pr.P, C = pr.C, L = kRayLanes;
+  // One head's tokens with the ray in the lane: [token][channel][ray]. Plain float arrays, written by
+  // scalar stores and read as vectors (inserting lanes into vector variables one at a time compiles to
+  // a store-and-reload per element: 4x slower).
+  alignas(64) float q[kD][kDh][kRayLanes], k[kD][kDh][kRayLanes], v[kD][kDh][kRayLanes];
+  alignas(64) float keep[kD][kRayLanes], bias[kD][kRayLanes];  // score * keep + bias: 1, 0 or 0, -1e9 (masked key)
+  alignas(64) float o[kDh][kRayLanes];
+  for (int64_t j = 0; j < kD; ++j) {
+    const bool* m = pr.mask ? pr.mask + (b * kD + j) * P + p0 : nullptr;
+    for (int64_t r = 0; r < L; ++r) {
+      const bool kept = r >= n || !m || m[r];
+      keep[j][r] = kept ? 1.0f : 0.0f;
+      bias[j][r] = kept ? 0.0f : -1e9f;
+    }
+  }
+  if (n < L) {  // zeros in the unused lanes
+    for (auto* a : {&q, &k, &v}) std::fill(&(*a)[0][0][0], &(*a)[0][0][0] + kD * kDh * L, 0.0f);
+  }
+  for (int64_t h = 0; h < pr.heads; ++h) {
+    const int64_t c0 = h * kDh;
+    auto gather = [&](const float* base, float (&dst)[kD][kDh][kRayLanes], float factor) {
+      for (int64_t i = 0; i < kD; ++i) {
+        const float* src = base + ((b * kD + i) * P + p0) * C + c0;
+        for (int64_t r = 0; r < n; ++r)
+          for (int64_t c = 0; c < kDh; ++c) dst[i][c][r] = src[r * C + c] * factor;
+      }
+    };
+    gather(pr.q, q, pr.scale);
+    gather(pr.k, k, 1.0f);
+    gather(pr.v, v, 1.0f);
+    for (int64_t i = 0; i < kD; ++i) {
+      VecF qi[kDh];
+      for (int64_t c = 0; c < kDh; ++c) qi[c] = LoadVec(q[i][c]);
+      VecF s[kD];
+      for (int64_t j = 0; j < kD; ++j) {
+        VecF acc = qi[0] * LoadVec(k[j][0]);
+        for (int64_t c = 1; c < kDh; ++c) acc += qi[c] * LoadVec(k[j][c]);
+        s[j] = acc * LoadVec(keep[j]) + LoadVec(bias[j]);
+      }
+      VecF mx = s[0];
+      for (int64_t j = 1; j < kD; ++j) mx = s[j] > mx ? s[j] : mx;
+      VecF sum{};
+      VecF acc[kDh] = {};
+      for (int64_t j = 0; j < kD; ++j) {
+        const VecF e = ExpNonPositive(s[j] - mx);
+        sum += e;
+        for (int64_t c = 0; c < kDh; ++c) acc[c] += e * LoadVec(v[j][c]);
+      }
+      const VecF inv = 1.0f / sum;
+      for (int64_t c = 0; c < kDh; ++c) {
+        const VecF oc = acc[c] * inv;
+        __builtin_memcpy(o[c], &oc, sizeof(oc));
+      }
+      float* dst = pr.out + ((b * kD + i) * P + p0) * C + c0;
+      for (int64_t r = 0; r < n; ++r)
+        for (int64_t c = 0; c < kDh; ++c) dst[r * C + c] = o[c][r];
+    }
+  }
+}
+
+// Ray blocks [begin, end) of the B x ceil(P / kRayLanes) blocks.
+template <int64_t kD, int64_t kDh>
+RAYFUSION_CPU_CLONES void AttentionRayBlocks(const AttentionProblem& pr, int64_t begin, int64_t end) {
+  const int64_t blocks = (pr.P + kRayLanes - 1) / kRayLanes;
+  for (int64_t block = begin; block < end; ++block) {
+    const int64_t b = block / blocks, p0 = (block % blocks) * kRayLanes;
+    AttentionRayBlock<kD, kDh>(pr, b, p0, std::min(kRayLanes, pr.P - p0));
+  }
+}
+
+// The blocked kernel for this shape, or null.
+using AttentionBlockFn = void (*)(const AttentionProblem&, int64_t, int64_t);
+AttentionBlockFn BlockedAttentionFor(const AttentionProblem& pr) {
+  if (pr.Dq != pr.Dk || pr.C != 8 * pr.heads) return nullptr;
+  if (pr.Dk == 16) return &AttentionRayBlocks<16, 8>;
+  if (pr.Dk == 8) return &AttentionRayBlocks<8, 8>;
+  if (pr.Dk == 32) return &AttentionRayBlocks<32, 8>;
+  return nullptr;
 }
 
 struct SamplingProblem {
@@ -246,7 +359,12 @@ torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q_in, const torch::Tensor
                                  mask.defined() ? mask.data_ptr<bool>() : nullptr, out.data_ptr<float>(),
                                  Dq, Dk, P, C, heads, static_cast<float>(scale)};
   // Rays are independent: split them over the threads; ~50 rays is enough work per task.
-  at::parallel_for(0, B * P, 48, [&](int64_t begin, int64_t end) { AttentionRays(problem, begin, end); });
+  if (const AttentionBlockFn blocked = BlockedAttentionFor(problem)) {
+    const int64_t blocks = B * ((P + kRayLanes - 1) / kRayLanes);
+    at::parallel_for(0, blocks, 4, [&](int64_t begin, int64_t end) { blocked(problem, begin, end); });
+  } else {
+    at::parallel_for(0, B * P, 48, [&](int64_t begin, int64_t end) { AttentionRays(problem, begin, end); });
+  }
   return out;
 }
 

@@ -44,6 +44,23 @@ TEST(RayAttentionKernel, MatchesTheTorchOpsWithAndWithoutMask) {
   EXPECT_THROW(RayAttentionCoreCpu(q, k, v, mask.narrow(2, 0, 5), heads, 0.35), Error);
 }
 
+TEST(RayAttentionKernel, BlockedShapesMatchTheTorchOps) {
+  // D = 8, 16, 32 with 8 channels per head run 16 rays per pass; P = 37 leaves a partial last block.
+  torch::manual_seed(7);
+  for (const int64_t D : {8, 16, 32}) {
+    const int64_t B = 2, P = 37, C = 32, heads = 4;
+    const torch::Tensor q = torch::randn({B, D, P, C}) * 2.0, k = torch::randn({B, D, P, C}), v = torch::randn({B, D, P, C});
+    torch::Tensor mask = torch::rand({B, D, P}) > 0.5;
+    mask.index_put_({0, Slice(), 3}, false);   // every key of a ray masked: uniform weights
+    mask.index_put_({1, Slice(), 36}, false);  // ... in the partial block
+    mask.index_put_({1, Slice(), 20}, true);
+    for (const torch::Tensor& m : {torch::Tensor(), mask}) {
+      const torch::Tensor got = RayAttentionCoreCpu(q, k, v, m, heads, 0.35);
+      EXPECT_LT((got - ReferenceCore(q, k, v, m, heads, 0.35)).abs().max().item<float>(), 1e-5) << "D = " << D;
+    }
+  }
+}
+
 TEST(RayAttentionKernel, UsedOnlyWithoutGradientsAndModuleAgreesEitherWay) {
   torch::manual_seed(4);
   RayAttention attention(32, 4, 0.0);

@@ -64,6 +64,10 @@ std::string ModelBenchmarkResult::ToJson() const {
                       {"tensor_peak_mib", tensor_peak_mib},
                       {"stage_ms", stage_ms}};
   if (!top_ops.empty()) {
+    nlohmann::json calls = nlohmann::json::array();
+    for (const OpCall& c : slowest_calls)
+      calls.push_back({{"name", c.name}, {"caller", c.caller}, {"input_sizes", c.input_sizes}, {"self_ms", c.self_ms}});
+    j["slowest_calls"] = calls;
     j["counted_gflop"] = counted_gflop;
     j["achieved_gflops"] = achieved_gflops;
     j["profiled_frame_ms"] = profiled_frame_ms;
@@ -134,6 +138,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
     std::sort(result.top_ops.begin(), result.top_ops.end(),
               [](const ProfiledOp& a, const ProfiledOp& b) { return a.self_ms > b.self_ms; });
     if (static_cast<int64_t>(result.top_ops.size()) > options.profile_top_ops) result.top_ops.resize(options.profile_top_ops);
+    result.slowest_calls = profile.SlowestCalls(static_cast<size_t>(options.profile_top_ops));
   }
   return result;
 }

@@ -1,4 +1,4 @@
-// The model benchmark (apps/bench_model.cc, scripts/bench.sh): per-frame forward time, peak memory, stage
+// The model benchmark (`rayfusion bench`, scripts/bench.sh): per-frame forward time, peak memory, stage
 // times, per-op profile and achieved GFLOP/s of a registered variant on synthetic frames carrying the
 // fused state; the machine's sgemm rate; and the memory of per-ray against whole-volume attention.
 #pragma once
@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/config.h"
+#include "models/op_profile.h"
 
 namespace rayfusion {
 
@@ -62,6 +63,7 @@ struct ModelBenchmarkResult {
   double achieved_gflops = 0.0;            // counted_gflop / median frame time
   double profiled_frame_ms = 0.0;          // the profiled frame (profiling adds a little overhead)
   std::vector<ProfiledOp> top_ops;         // by self time
+  std::vector<OpCall> slowest_calls;       // the profile_top_ops single calls with the most self time
   std::string ToJson() const;
 };
 

@@ -2,6 +2,7 @@
 
 #include <ATen/record_function.h>
 
+#include <algorithm>
 #include <chrono>
 
 #include "core/error.h"
@@ -63,10 +64,8 @@ struct OpProfileCallbacks {
     if (t_profile == nullptr) return nullptr;
     auto ctx = std::make_unique<CallContext>();
     ctx->name = fn.name();
-    if (Counted(ctx->name)) {
-      for (const c10::IValue& v : fn.inputs()) {
-        ctx->input_sizes.push_back(v.isTensor() ? v.toTensor().sizes().vec() : std::vector<int64_t>{});
-      }
+    for (const c10::IValue& v : fn.inputs()) {
+      ctx->input_sizes.push_back(v.isTensor() ? v.toTensor().sizes().vec() : std::vector<int64_t>{});
     }
     ctx->parent = t_open;
     t_open = ctx.get();
@@ -84,6 +83,8 @@ struct OpProfileCallbacks {
     OpStats& s = t_profile->ops_[ctx->name];
     ++s.calls;
     s.self_ms += elapsed - ctx->child_ms;
+    t_profile->calls_.push_back({ctx->name, ctx->parent ? ctx->parent->name : std::string(), ctx->input_sizes,
+                                 elapsed - ctx->child_ms});
     if (Counted(ctx->name)) {
       std::vector<int64_t> out;
       const auto& outputs = fn.outputs();
@@ -123,6 +124,15 @@ double OpProfile::TotalSelfMs() const {
   double total = 0.0;
   for (const auto& [name, s] : ops_) total += s.self_ms;
   return total;
+}
+
+std::vector<OpCall> OpProfile::SlowestCalls(size_t n) const {
+  std::vector<OpCall> calls = calls_;
+  const size_t keep = std::min(n, calls.size());
+  std::partial_sort(calls.begin(), calls.begin() + static_cast<std::ptrdiff_t>(keep), calls.end(),
+                    [](const OpCall& a, const OpCall& b) { return a.self_ms > b.self_ms; });
+  calls.resize(keep);
+  return calls;
 }
 
 }  // namespace rayfusion

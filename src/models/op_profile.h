@@ -13,6 +13,14 @@
 
 namespace rayfusion {
 
+// One call of an op: its own time and the sizes of its tensor inputs (non-tensor inputs empty).
+struct OpCall {
+  std::string name;
+  std::string caller;  // the op it ran inside ("" at the top level), e.g. aten::contiguous for aten::copy_
+  std::vector<std::vector<int64_t>> input_sizes;
+  double self_ms = 0.0;
+};
+
 struct OpStats {
   int64_t calls = 0;
   double self_ms = 0.0;  // time in the op itself, without the ops it called
@@ -32,12 +40,15 @@ class OpProfile {
   const std::map<std::string, OpStats>& ops() const { return ops_; }
   double TotalFlops() const;
   double TotalSelfMs() const;
+  // The `n` calls with the largest self time, slowest first: where the time of an op name goes.
+  std::vector<OpCall> SlowestCalls(size_t n) const;
 
  private:
   friend struct OpProfileCallbacks;
   uint64_t handle_ = 0;
   bool running_ = false;
   std::map<std::string, OpStats> ops_;
+  std::vector<OpCall> calls_;
 };
 
 // FLOPs of one call of the op `name` from the sizes of its tensor inputs (in order; non-tensor inputs

@@ -28,6 +28,23 @@ TEST(OpProfile, CountsConvolutionAndMatmulFlopsOfTheOpsRun) {
   EXPECT_GT(profile.TotalSelfMs(), 0.0);
 }
 
+TEST(OpProfile, SlowestCallsNameTheOpItsCallerAndInputSizes) {
+  torch::InferenceMode guard;
+  const torch::Tensor small = torch::randn({4, 4}), large = torch::randn({256, 256, 64});
+  OpProfile profile;
+  (void)small.transpose(0, 1).contiguous();
+  (void)large.transpose(0, 2).contiguous();  // the slowest: a strided copy of 4M floats
+  profile.Stop();
+  const std::vector<OpCall> calls = profile.SlowestCalls(2);
+  ASSERT_EQ(calls.size(), 2u);
+  EXPECT_EQ(calls[0].name, "aten::copy_");
+  EXPECT_GE(calls[0].self_ms, calls[1].self_ms);
+  ASSERT_FALSE(calls[0].input_sizes.empty());
+  EXPECT_EQ(calls[0].input_sizes[0], (std::vector<int64_t>{64, 256, 256}));  // copy_(self, src): self first
+  EXPECT_FALSE(calls[0].caller.empty());  // inside aten::contiguous / aten::clone
+  EXPECT_GE(profile.SlowestCalls(1000).size(), 4u);  // every call is kept: contiguous, its clone, copy_ ... twice
+}
+
 TEST(OpProfile, CountedFlopsFormulas) {
   EXPECT_DOUBLE_EQ(CountedFlops("aten::addmm", {{5}, {4, 3}, {3, 5}}, {4, 5}), 2.0 * 4 * 3 * 5);
   EXPECT_DOUBLE_EQ(CountedFlops("aten::bmm", {{6, 4, 3}, {6, 3, 5}}, {6, 4, 5}), 2.0 * 6 * 4 * 3 * 5);

@@ -39,10 +39,12 @@ torch::Tensor RayAttentionImpl::forward(const torch::Tensor& query, const torch:
   const int64_t B = query.size(0), Dq = query.size(1), P = query.size(2), Dk = key.size(1);
   const int64_t dh = channels_ / heads_;
   const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
-  const torch::Tensor q = TokenLinear(query, q_proj), k = TokenLinear(key, k_proj), v = TokenLinear(value, v_proj);
+  torch::Tensor q = TokenLinear(query, q_proj), k = TokenLinear(key, k_proj), v = TokenLinear(value, v_proj);
   if (UseCpuInferenceKernel(query) && !(dropout_ > 0.0 && is_training()) && Dq <= kMaxAttentionTokens &&
       Dk <= kMaxAttentionTokens && dh <= kMaxAttentionHeadChannels) {
-    return TokenLinear(RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale), out_proj);
+    const torch::Tensor core = RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale);
+    q.reset(), k.reset(), v.reset();  // three volumes fewer alive during the output projection
+    return TokenLinear(core, out_proj);
   }
   // B x L x P x C -> B x P x heads x L x dh: one batch of tiny matrices per ray and head.
   auto split = [&](const torch::Tensor& x, int64_t L) { return x.view({B, L, P, heads_, dh}).permute({0, 2, 3, 1, 4}); };

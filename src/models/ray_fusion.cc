@@ -2,11 +2,16 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "models/cpu_kernels.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
 
 namespace F = torch::nn::functional;
+
+namespace {
+constexpr int64_t kFfnPlanesPerChunk = 4;  // planes per feed-forward pass at inference
+}  // namespace
 
 RayFusionOptions RayFusionOptions::FromConfig(const Config& cfg) {
   RayFusionOptions o;
@@ -42,15 +47,20 @@ RayFusionImpl::RayFusionImpl(const RayFusionOptions& options) : options_(options
   }
 }
 
-torch::Tensor RayFusionImpl::FuseRays(const torch::Tensor& current_tokens, const torch::Tensor& previous_tokens,
+torch::Tensor RayFusionImpl::FuseRays(torch::Tensor current_tokens, torch::Tensor previous_tokens,
                                       const torch::Tensor& key_mask) {
   const int64_t D = current_tokens.size(1), C = current_tokens.size(3);
   const torch::Tensor pe = PlanePositionalEncoding(D, C, current_tokens.options()).view({1, D, 1, C});
-  const torch::Tensor cur = current_tokens + pe;
+  // Each tensor is released once used (.reset()): at inference this keeps about four volumes fewer alive.
+  torch::Tensor cur = current_tokens + pe;
+  current_tokens.reset();
   torch::Tensor fused = norm_self->forward(cur + self_attention->forward(cur, cur, cur));
+  cur.reset();
   if (previous_tokens.defined()) {
-    const torch::Tensor prev = previous_tokens + pe;
-    const torch::Tensor sa_prev = norm_previous->forward(prev + previous_self_attention->forward(prev, prev, prev));
+    torch::Tensor prev = previous_tokens + pe;
+    previous_tokens.reset();
+    torch::Tensor sa_prev = norm_previous->forward(prev + previous_self_attention->forward(prev, prev, prev));
+    prev.reset();
     torch::Tensor ray_has_previous;  // B x 1 x P bool
     torch::Tensor keys = key_mask;
     if (key_mask.defined()) {
@@ -59,31 +69,49 @@ torch::Tensor RayFusionImpl::FuseRays(const torch::Tensor& current_tokens, const
       keys = key_mask | ray_has_previous.logical_not();
     }
     torch::Tensor ca = norm_cross->forward(fused + cross_attention->forward(fused, sa_prev, sa_prev, keys));
+    sa_prev.reset();
     fused = ray_has_previous.defined() ? torch::where(ray_has_previous.unsqueeze(3), ca, fused) : ca;
   }
   if (!ffn1.is_empty()) {
-    // In-place ELU on the widest tensor of the step (B x D x P x ffn_channels, 96 MiB at 384 x 512).
-    fused = norm_ffn->forward(fused + TokenLinear(F::elu(TokenLinear(fused, ffn1), F::ELUFuncOptions().inplace(true)), ffn2));
+    auto ffn = [&](const torch::Tensor& x) {
+      return norm_ffn->forward(x + TokenLinear(F::elu(TokenLinear(x, ffn1), F::ELUFuncOptions().inplace(true)), ffn2));
+    };
+    if (UseCpuInferenceKernel(fused) && D > kFfnPlanesPerChunk) {
+      // Inference: a few planes at a time, written back in place. The hidden B x D x P x ffn_channels tensor
+      // (96 MiB at 384 x 512) was the largest of the step; per 4 planes it is 24 MiB.
+      fused = fused.contiguous();
+      for (int64_t d0 = 0; d0 < D; d0 += kFfnPlanesPerChunk) {
+        torch::Tensor planes = fused.narrow(1, d0, std::min(kFfnPlanesPerChunk, D - d0));
+        planes.copy_(ffn(planes));
+      }
+    } else {
+      fused = ffn(fused);
+    }
   }
   return fused;
 }
 
-torch::Tensor RayFusionImpl::forward(const torch::Tensor& current, const torch::Tensor& aligned_previous,
+torch::Tensor RayFusionImpl::forward(torch::Tensor current, torch::Tensor aligned_previous,
                                      const torch::Tensor& previous_mask) {
   RAYFUSION_CHECK(current.dim() == 5 && current.size(1) == options_.channels, "ray fusion: expected B x ",
                   options_.channels, " x D x h x w, got ", current.sizes());
+  RAYFUSION_CHECK(!aligned_previous.defined() || aligned_previous.sizes() == current.sizes(), "ray fusion: previous volume ",
+                  aligned_previous.defined() ? aligned_previous.sizes() : c10::IntArrayRef{}, " does not match the current ",
+                  current.sizes());
   const int64_t B = current.size(0), D = current.size(2), h = current.size(3), w = current.size(4);
-  const torch::Tensor cur = current_context->is_empty() ? current : current_context->forward(current);
+  torch::Tensor cur = current_context->is_empty() ? current : current_context->forward(current);
+  current.reset();
   torch::Tensor previous_tokens, key_mask;
   if (aligned_previous.defined()) {
-    RAYFUSION_CHECK(aligned_previous.sizes() == current.sizes(), "ray fusion: previous volume ",
-                    aligned_previous.sizes(), " does not match the current ", current.sizes());
-    const torch::Tensor prev =
-        previous_context->is_empty() ? aligned_previous : previous_context->forward(aligned_previous);
+    torch::Tensor prev = previous_context->is_empty() ? aligned_previous : previous_context->forward(aligned_previous);
+    aligned_previous.reset();
     previous_tokens = TokenView(prev);
+    prev.reset();
     if (previous_mask.defined()) key_mask = previous_mask.reshape({B, D, h * w}) > 0.5;  // B x D x P
   }
-  return FromTokenView(FuseRays(TokenView(cur), previous_tokens, key_mask), h, w);
+  torch::Tensor tokens = TokenView(cur);
+  cur.reset();
+  return FromTokenView(FuseRays(std::move(tokens), std::move(previous_tokens), key_mask), h, w);
 }
 
 }  // namespace rayfusion

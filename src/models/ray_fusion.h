@@ -34,13 +34,13 @@ class RayFusionImpl : public torch::nn::Module {
  public:
   explicit RayFusionImpl(const RayFusionOptions& options);
   // current: B x C x D x h x w. aligned_previous / previous_mask (B x 1 x D x h x w, 0/1): undefined for
-  // the single-view path. Returns V'_t, B x C x D x h x w (ChannelsLast3d).
-  torch::Tensor forward(const torch::Tensor& current, const torch::Tensor& aligned_previous = {},
+  // the single-view path. Returns V'_t, B x C x D x h x w (ChannelsLast3d). Volumes are taken by value:
+  // moved in, each is freed as soon as it has been used (at inference fusion holds the step's peak).
+  torch::Tensor forward(torch::Tensor current, torch::Tensor aligned_previous = {},
                         const torch::Tensor& previous_mask = {});
   // Token-level part (steps 2-5) on tokens B x D x P x C (P rays; volume_layout.h TokenView), key_mask
   // B x D x P; exposed for the ray-independence test. Returns B x D x P x C.
-  torch::Tensor FuseRays(const torch::Tensor& current_tokens, const torch::Tensor& previous_tokens,
-                         const torch::Tensor& key_mask);
+  torch::Tensor FuseRays(torch::Tensor current_tokens, torch::Tensor previous_tokens, const torch::Tensor& key_mask);
   const RayFusionOptions& options() const { return options_; }
 
  private:

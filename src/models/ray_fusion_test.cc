@@ -59,6 +59,26 @@ TEST(RayFusion, RaysDoNotLeakIntoEachOther) {
   });
 }
 
+TEST(RayFusion, InferencePathMatchesTheTorchOps) {
+  // Inference runs the attention kernel and the feed-forward a few planes at a time, in place; training
+  // the torch ops on the whole volume. B = 2 makes the plane chunks strided.
+  torch::manual_seed(5);
+  RayFusionOptions o;
+  RayFusion fusion(o);
+  fusion->eval();
+  const int64_t B = 2, N = 23, D = 16, C = o.channels;
+  const torch::Tensor cur = torch::randn({B, D, N, C}), prev = torch::randn({B, D, N, C});
+  const torch::Tensor mask = torch::rand({B, D, N}) > 0.3;
+  std::vector<torch::Tensor> single, fused;
+  ForBothAttentionPaths([&](const char*) {
+    single.push_back(fusion->FuseRays(cur, torch::Tensor(), torch::Tensor()).clone());
+    fused.push_back(fusion->FuseRays(cur, prev, mask).clone());
+  });
+  EXPECT_LT((single[0].detach() - single[1]).abs().max().item<float>(), 1e-5);
+  EXPECT_LT((fused[0].detach() - fused[1]).abs().max().item<float>(), 1e-5);
+  EXPECT_GT((fused[1] - single[1]).abs().max().item<float>(), 1e-3);
+}
+
 TEST(RayFusion, AfterTheContextConvsOnlyRaysInTheReceptiveFieldChange) {
   torch::manual_seed(3);
   RayFusionOptions o;  // 2 pseudo-3D convs with 3x3 spatial kernels: receptive radius 2 pixels

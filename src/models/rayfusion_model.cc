@@ -82,7 +82,7 @@ void RayFusionModelImpl::CheckInput(const StepInput& in) const {
     RAYFUSION_CHECK(t->device() == device, "model inputs live on different devices (", device, " and ", t->device(), ")");
 }
 
-torch::Tensor RayFusionModelImpl::Fuse(const torch::Tensor& volume, const StepInput& input,
+torch::Tensor RayFusionModelImpl::Fuse(torch::Tensor volume, const StepInput& input,
                                        const torch::Tensor& K_quarter, const FusionState& previous) {
   if (options_.fusion == FusionKind::kNone) return volume;
   const bool use_previous = previous.defined() && options_.fusion != FusionKind::kRaySingleView;
@@ -103,7 +103,7 @@ torch::Tensor RayFusionModelImpl::Fuse(const torch::Tensor& volume, const StepIn
     LapStage("alignment");
   }
   if (options_.fusion == FusionKind::kConvGru) return conv_gru->forward(volume, aligned);
-  return fusion->forward(volume, aligned, mask);
+  return fusion->forward(std::move(volume), std::move(aligned), mask);  // freed inside once used
 }
 
 void RayFusionModelImpl::LapStage(const char* stage) {
@@ -131,9 +131,9 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
 
   last_stage_ms_.clear();
   stage_clock_ = std::chrono::steady_clock::now();
-  const torch::Tensor volume = cost_volume->forward(input.rgb, input.sparse_depth_m);
+  torch::Tensor volume = cost_volume->forward(input.rgb, input.sparse_depth_m);
   LapStage("cost_volume");
-  const torch::Tensor fused = Fuse(volume, input, QuarterIntrinsics(input.K), previous);
+  const torch::Tensor fused = Fuse(std::move(volume), input, QuarterIntrinsics(input.K), previous);
   if (options_.fusion != FusionKind::kNone) LapStage("fusion");
   const DepthRegressionImpl::Output regressed = regression->forward(fused);
 

@@ -80,7 +80,7 @@ class RayFusionModelImpl : public DepthVideoModelImpl {
   void CheckInput(const StepInput& input) const;
   // Records the time since the previous lap (or the start of Step) as `stage`.
   void LapStage(const char* stage);
-  torch::Tensor Fuse(const torch::Tensor& volume, const StepInput& input, const torch::Tensor& K_quarter,
+  torch::Tensor Fuse(torch::Tensor volume, const StepInput& input, const torch::Tensor& K_quarter,
                      const FusionState& previous);
 
   RayFusionModelOptions options_;

@@ -21,19 +21,34 @@ UNet3dImpl::UNet3dImpl(int64_t in_channels, const std::vector<int64_t>& feature_
   final_conv = register_module("final_conv", torch::nn::Conv3d(torch::nn::Conv3dOptions(feature_maps[0], out_channels, 1)));
 }
 
-torch::Tensor UNet3dImpl::forward(const torch::Tensor& x) {
+namespace {
+// The convs of a level one after the other, each input released as soon as the next conv has it. At
+// inference nothing else holds these tensors, so the step's peak memory drops by a volume or two.
+torch::Tensor RunLevel(torch::nn::SequentialImpl& level, torch::Tensor x) {
+  for (auto& conv : level) x = conv.forward(x);
+  return x;
+}
+}  // namespace
+
+torch::Tensor UNet3dImpl::forward(torch::Tensor x) {
   // Channels-last throughout (volume_layout.h): the pseudo-3D convs run as 2D convs on views.
   std::vector<torch::Tensor> skips;
   torch::Tensor y = ToChannelsLast3d(x);
+  x.reset();  // y holds the input (or its channels-last copy) alone
   for (size_t l = 0; l < encoders->size(); ++l) {
     if (l > 0) y = MaxPoolVolume2(y);
-    y = encoders[l]->as<torch::nn::Sequential>()->forward(y);
+    y = RunLevel(*encoders[l]->as<torch::nn::Sequential>(), std::move(y));
     skips.push_back(y);
   }
+  skips.pop_back();  // the deepest level's output is y itself
   for (size_t j = 0; j < decoders->size(); ++j) {
-    const torch::Tensor& skip = skips[skips.size() - 2 - j];
-    const torch::Tensor up = UpsampleNearestVolume(y, {skip.size(2), skip.size(3), skip.size(4)});
-    y = decoders[j]->as<torch::nn::Sequential>()->forward(CatChannels({skip, up}));
+    torch::Tensor skip = std::move(skips.back());
+    skips.pop_back();
+    const std::vector<int64_t> size = {skip.size(2), skip.size(3), skip.size(4)};
+    torch::Tensor input = CatChannels({skip, UpsampleNearestVolume(y, size)});
+    skip.reset();
+    y.reset();
+    y = RunLevel(*decoders[j]->as<torch::nn::Sequential>(), std::move(input));
   }
   return PointwiseConv3d(y, final_conv->weight, final_conv->bias);
 }

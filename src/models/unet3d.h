@@ -15,8 +15,10 @@ namespace rayfusion {
 class UNet3dImpl : public torch::nn::Module {
  public:
   UNet3dImpl(int64_t in_channels, const std::vector<int64_t>& feature_maps, int64_t out_channels);
-  // x: B x in_channels x D x h x w -> B x out_channels x D x h x w.
-  torch::Tensor forward(const torch::Tensor& x);
+  // x: B x in_channels x D x h x w -> B x out_channels x D x h x w. Taken by value: a caller that moves
+  // its input in lets it be freed after the first conv (at inference the input and the decoders'
+  // concatenations are the largest tensors of the step).
+  torch::Tensor forward(torch::Tensor x);
 
  private:
   torch::nn::ModuleList encoders{nullptr};  // encoders.l: Sequential(Pseudo3dConv, Pseudo3dConv)

@@ -1,4 +1,4 @@
-// Training-step benchmark (apps/bench_model.cc --train-step, scripts/bench.sh): the wall time and peak
+// Training-step benchmark (`rayfusion bench --train-step`, scripts/bench.sh): the wall time and peak
 // memory of one optimiser step on a clip, as the trainer runs it (forward over T frames carrying the
 // state, the paper's losses, backward through the clip, AdamW), on synthetic frames.
 #pragma once

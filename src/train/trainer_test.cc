@@ -9,6 +9,7 @@
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/testing.h"
+#include "data/pipeline_test_dataset.h"
 #include "data/synthetic_generator.h"
 #include "models/model_registry.h"
 #include "train/checkpoint.h"
@@ -23,13 +24,7 @@ class TrainerTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     data_ = new testing::TempDir();
-    SyntheticOptions o;
-    o.num_train_sequences = 2;
-    o.num_val_sequences = 1;
-    o.num_test_sequences = 0;
-    o.frames_per_sequence = 4;
-    o.height_px = 32;
-    o.width_px = 48;
+    SyntheticOptions o = testing::TinySyntheticOptions(2, 1, 0, 4);
     o.num_objects = 3;
     GenerateSyntheticDataset(o, data_->path());
   }

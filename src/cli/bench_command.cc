@@ -1,0 +1,135 @@
+// `rayfusion bench`: the benchmarks behind scripts/bench.sh, one measurement per call so that the peak
+// resident memory is that of the measurement alone (in the same binary users run infer and eval with):
+//   (default)            per-frame inference time, peak RSS and stage times of a variant
+//   --profile            ... plus per-op self times, the slowest single calls, counted GFLOP and GFLOP/s
+//   --train-step         time and peak RSS of one training step on a clip
+//   --sgemm              the machine's sgemm GFLOP/s
+//   --attention-memory   per-ray against whole-volume attention on an H/4 x W/4 x D volume
+#include <iostream>
+
+#include "cli/command.h"
+#include "core/error.h"
+#include "models/model_benchmark.h"
+#include "train/train_step_benchmark.h"
+
+namespace rayfusion::cli {
+
+namespace {
+
+struct BenchFlags {
+  ModelBenchmarkOptions model;
+  TrainStepBenchmarkOptions train;
+  bool json = false, profile = false, train_step = false, sgemm = false, attention = false;
+  int64_t height_px = 0, width_px = 0;  // 0 = each measurement's default size
+};
+
+void PrintModel(const ModelBenchmarkResult& r, bool profile) {
+  std::cout << r.variant << " " << r.height_px << "x" << r.width_px << " D " << r.num_planes << " threads " << r.threads
+            << " allocator " << r.cpu_allocator << ": median " << r.median_ms << " ms/frame over " << r.frame_ms.size()
+            << " frames, peak RSS " << r.peak_rss_mib << " MiB (tensors " << r.tensor_peak_mib << " MiB), "
+            << r.parameters << " parameters\n";
+  for (const auto& [stage, ms] : r.stage_ms) std::cout << "  " << stage << ": " << ms << " ms\n";
+  if (!profile) return;
+  std::cout << "  counted " << r.counted_gflop << " GFLOP/frame, " << r.achieved_gflops << " GFLOP/s\n";
+  for (const auto& op : r.top_ops)
+    std::cout << "    " << op.name << ": " << op.calls << " calls, " << op.self_ms << " ms self, " << op.gflop << " GFLOP\n";
+  std::cout << "  slowest calls:\n";
+  for (const auto& c : r.slowest_calls) {
+    std::cout << "    " << c.self_ms << " ms " << c.name << (c.caller.empty() ? "" : " in " + c.caller) << " (";
+    const char* sep = "";
+    for (const auto& sizes : c.input_sizes) {
+      if (sizes.empty()) continue;
+      std::cout << sep << c10::IntArrayRef(sizes);
+      sep = " ";
+    }
+    std::cout << ")\n";
+  }
+}
+
+void PrintAttention(const AttentionMemoryResult& r) {
+  std::cout << "attention on a " << r.volume_h << " x " << r.volume_w << " x " << r.planes << " volume, C " << r.channels
+            << ", " << r.heads << " heads\n"
+            << "  per-ray:      scores " << r.per_ray_score_bytes / 1048576.0 << " MiB, RSS delta "
+            << r.per_ray_rss_delta_mib << " MiB, " << r.per_ray_ms << " ms (torch ops), " << r.per_ray_kernel_ms
+            << " ms (inference kernel)\n"
+            << "  whole-volume: scores " << r.whole_volume_score_bytes / 1048576.0 << " MiB, ";
+  if (r.whole_volume_ran)
+    std::cout << "RSS delta " << r.whole_volume_rss_delta_mib << " MiB, " << r.whole_volume_ms << " ms\n";
+  else
+    std::cout << "not run (does not fit the memory limit)\n";
+}
+
+void RunBench(const BenchFlags& f) {
+  RAYFUSION_CHECK(f.sgemm + f.attention + f.train_step + f.profile <= 1,
+                  "rayfusion bench: choose one of --profile, --train-step, --sgemm, --attention-memory");
+  const ModelBenchmarkOptions& m = f.model;
+  RAYFUSION_CHECK(m.cpu_allocator == "caching" || m.cpu_allocator == "default",
+                  "rayfusion bench: --allocator expects caching or default, got '", m.cpu_allocator, "'");
+  const bool size_given = f.height_px > 0 || f.width_px > 0;
+  RAYFUSION_CHECK(!size_given || (f.height_px > 0 && f.width_px > 0),
+                  "rayfusion bench: give both --height and --width, got ", f.height_px, " x ", f.width_px);
+  if (f.sgemm) {
+    // Threads as the model runs them; the default allocator is enough for three big matrices.
+    const SgemmResult r = MeasureSgemm(m.threads);
+    if (f.json) std::cout << r.ToJson() << "\n";
+    else std::cout << "sgemm " << r.n << "^3, " << r.threads << " threads: " << r.gflops << " GFLOP/s\n";
+    return;
+  }
+  if (f.attention) {
+    const int64_t H = size_given ? f.height_px : 64, W = size_given ? f.width_px : 64;
+    const AttentionMemoryResult r = MeasureAttentionMemory(H / 4, W / 4, m.num_planes, 32, 4, m.threads);
+    if (f.json) std::cout << r.ToJson() << "\n";
+    else PrintAttention(r);
+    return;
+  }
+  if (f.train_step) {
+    TrainStepBenchmarkOptions t = f.train;
+    t.variant = m.variant;
+    if (size_given) t.height_px = f.height_px, t.width_px = f.width_px;
+    t.threads = m.threads;
+    t.cpu_allocator = m.cpu_allocator;
+    const TrainStepBenchmarkResult r = RunTrainStepBenchmark(t);
+    if (f.json) std::cout << r.ToJson() << "\n";
+    else
+      std::cout << r.options.variant << " training step, clip " << r.options.clip_length << " x batch "
+                << r.options.batch_size << " at " << r.options.height_px << "x" << r.options.width_px << ": median "
+                << r.median_ms << " ms/step, peak RSS " << r.peak_rss_mib << " MiB\n";
+    return;
+  }
+  ModelBenchmarkOptions options = m;
+  options.profile = f.profile;
+  if (size_given) options.height_px = f.height_px, options.width_px = f.width_px;
+  const ModelBenchmarkResult r = RunModelBenchmark(options);
+  if (f.json) std::cout << r.ToJson() << "\n";
+  else PrintModel(r, f.profile);
+}
+
+}  // namespace
+
+void AddBenchCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "bench", "Benchmark speed and memory on synthetic frames: one measurement per call (scripts/bench.sh runs them all)");
+  auto f = std::make_shared<BenchFlags>();
+  cmd->add_option("--variant", f->model.variant, "registered model variant (rayfusion info --models)");
+  cmd->add_option("--height", f->height_px, "frame height, pixels (default 384; 64 for --attention-memory)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--width", f->width_px, "frame width, pixels (default 512; 64 for --attention-memory)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--planes", f->model.num_planes, "depth planes D")->check(CLI::PositiveNumber);
+  cmd->add_option("--frames", f->model.frames, "frames timed after the warm-up (the median is reported)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--threads", f->model.threads, "intra-op threads")->check(CLI::PositiveNumber);
+  cmd->add_option("--allocator", f->model.cpu_allocator, "CPU allocator: caching | default");
+  cmd->add_flag("--json", f->json, "one JSON object instead of text");
+  cmd->add_flag("--profile", f->profile,
+                "also per-op self times, the slowest single calls, counted GFLOP and achieved GFLOP/s of one frame");
+  cmd->add_flag("--train-step", f->train_step, "time one optimiser step on a clip instead");
+  cmd->add_option("--clip", f->train.clip_length, "--train-step: frames per clip")->check(CLI::PositiveNumber);
+  cmd->add_option("--batch", f->train.batch_size, "--train-step: clips per step")->check(CLI::PositiveNumber);
+  cmd->add_flag("--sgemm", f->sgemm, "the machine's sgemm rate (2048^3 torch::mm) instead");
+  cmd->add_flag("--attention-memory", f->attention,
+                "per-ray against whole-volume attention on an H/4 x W/4 x D volume (C = 32, 4 heads) instead");
+  cmd->callback([f]() { RunBench(*f); });
+}
+
+}  // namespace rayfusion::cli

@@ -1,0 +1,70 @@
+// The alignment against the datasets' conventions end to end: poses as the readers return them
+// (camera-to-world, metres), K at the image size and the quarter-resolution volume grid.
+#include <gtest/gtest.h>
+
+#include "core/testing.h"
+#include "data/pipeline_test_dataset.h"
+#include "geometry/depth_planes.h"
+#include "models/volume_alignment.h"
+
+namespace rayfusion {
+namespace {
+
+// Ground truth at the volume's quarter resolution: the pixel nearest to each voxel column's centre
+// (full-resolution pixel 4 u + 1.5, see QuarterIntrinsics).
+torch::Tensor QuarterDepth(const cv::Mat& depth_m) {
+  const int h = depth_m.rows / 4, w = depth_m.cols / 4;
+  torch::Tensor out = torch::zeros({h, w});
+  auto a = out.accessor<float, 2>();
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) a[v][u] = depth_m.at<float>(4 * v + 2, 4 * u + 2);
+  return out;
+}
+
+// One-hot volume 1 x 1 x D x h x w: 1 on the plane nearest each valid depth.
+torch::Tensor OneHot(const torch::Tensor& depth_m, const DepthPlanes& planes) {
+  const int64_t h = depth_m.size(0), w = depth_m.size(1);
+  torch::Tensor volume = torch::zeros({1, 1, planes.size(), h, w});
+  auto d = depth_m.accessor<float, 2>();
+  auto vol = volume.accessor<float, 5>();
+  for (int64_t v = 0; v < h; ++v)
+    for (int64_t u = 0; u < w; ++u)
+      if (d[v][u] > planes.depth_min_m() && d[v][u] < planes.depth_max_m()) vol[0][0][planes.Nearest(d[v][u])][v][u] = 1.0f;
+  return volume;
+}
+
+// Median |depth of the aligned one-hot mass - GT| over voxels columns with mass and GT, metres.
+double MedianError(const torch::Tensor& aligned, const torch::Tensor& gt_m, const DepthPlanes& planes) {
+  const torch::Tensor depths = torch::arange(planes.size(), torch::kFloat32) * planes.step_m() + planes.depth_min_m();
+  const torch::Tensor mass = aligned[0][0].sum(0);
+  const torch::Tensor depth = (aligned[0][0] * depths.view({-1, 1, 1})).sum(0) / mass.clamp_min(1e-6);
+  const torch::Tensor use = (mass > 0.5) & (gt_m > 0);
+  EXPECT_GT(use.sum().item<int64_t>(), gt_m.numel() / 4);
+  return (depth - gt_m).abs().masked_select(use).median().item<double>();
+}
+
+TEST(VolumeAlignmentOnData, PreviousGroundTruthLandsOnTheCurrentGroundTruth) {
+  testing::TempDir dir;
+  GenerateSyntheticDataset(testing::TinySyntheticOptions(1, 0, 0, 11, 128, 96), dir.path());
+  const auto data = testing::OpenGenerated(dir.path());
+  const Frame previous = data->LoadFrame(0, 0), current = data->LoadFrame(0, 10);
+  ASSERT_GT((previous.cam_to_world.Matrix() - current.cam_to_world.Matrix()).ddot(
+                previous.cam_to_world.Matrix() - current.cam_to_world.Matrix()), 0.01);
+  const DepthPlanes planes(0.2, 8.0, 64);  // 12 cm planes
+  const torch::Tensor gt_previous = QuarterDepth(previous.gt_depth_m), gt_current = QuarterDepth(current.gt_depth_m);
+  const torch::Tensor volume = OneHot(gt_previous, planes);
+  const torch::Tensor K = QuarterIntrinsics(current.K.ToTensor().unsqueeze(0));
+  const torch::Tensor T_previous = previous.cam_to_world.ToTensor().unsqueeze(0);
+  const torch::Tensor T_current = current.cam_to_world.ToTensor().unsqueeze(0);
+
+  const double aligned = MedianError(AlignVolume(volume, T_previous, T_current, K, planes).volume, gt_current, planes);
+  const double unaligned = MedianError(volume, gt_current, planes);
+  const double swapped = MedianError(AlignVolume(volume, T_current, T_previous, K, planes).volume, gt_current, planes);
+  // Within a plane of the truth, and far better than ignoring the motion or inverting the poses.
+  EXPECT_LT(aligned, planes.step_m()) << "unaligned " << unaligned << ", swapped poses " << swapped;
+  EXPECT_LT(aligned, 0.5 * unaligned) << "unaligned " << unaligned;
+  EXPECT_LT(aligned, 0.5 * swapped) << "swapped poses " << swapped;
+}
+
+}  // namespace
+}  // namespace rayfusion
