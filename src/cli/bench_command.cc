@@ -123,6 +123,8 @@ void AddBenchCommand(CLI::App& app) {
   cmd->add_flag("--json", f->json, "one JSON object instead of text");
   cmd->add_flag("--profile", f->profile,
                 "also per-op self times, the slowest single calls, counted GFLOP and achieved GFLOP/s of one frame");
+  cmd->add_option("--top", f->model.profile_top_ops, "--profile: ops and single calls listed (default 12)")
+      ->check(CLI::PositiveNumber);
   cmd->add_flag("--train-step", f->train_step, "time one optimiser step on a clip instead");
   cmd->add_option("--clip", f->train.clip_length, "--train-step: frames per clip")->check(CLI::PositiveNumber);
   cmd->add_option("--batch", f->train.batch_size, "--train-step: clips per step")->check(CLI::PositiveNumber);

@@ -326,6 +326,14 @@ RAYFUSION_CPU_CLONES void PropagateRows(const PropagationProblem& pr, const floa
   }
 }
 
+// ATen's nearest source index (UpSample.h nearest_idx) for output `i` of `out` from `in`.
+int64_t NearestSource(int64_t i, int64_t in, int64_t out) {
+  if (out == in) return i;
+  if (out == 2 * in) return i >> 1;
+  const float scale = static_cast<float>(in) / static_cast<float>(out);
+  return std::min(static_cast<int64_t>(__builtin_floorf(static_cast<float>(i) * scale)), in - 1);
+}
+
 }  // namespace
 
 bool UseCpuInferenceKernel(const torch::Tensor& q) {
@@ -390,6 +398,38 @@ torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume_in, const tor
   const SamplingProblem problem{vp, cp, mp, op, D, h, w, C, per_batch};
   at::parallel_for(0, voxels, 256, [&](int64_t begin, int64_t end) { SampleVoxels(problem, begin, end); });
   return out.permute({0, 4, 1, 2, 3});
+}
+
+torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::Tensor& coarse_in) {
+  RAYFUSION_CHECK(skip_in.dim() == 5 && coarse_in.dim() == 5 && skip_in.size(0) == coarse_in.size(0) &&
+                      skip_in.scalar_type() == torch::kFloat32 && coarse_in.scalar_type() == torch::kFloat32,
+                  "upsample + concatenate kernel: expected float volumes B x C x D x h x w of one batch, got ",
+                  skip_in.sizes(), " and ", coarse_in.sizes());
+  const torch::Tensor skip = skip_in.contiguous(at::MemoryFormat::ChannelsLast3d);
+  const torch::Tensor coarse = coarse_in.contiguous(at::MemoryFormat::ChannelsLast3d);
+  const int64_t B = skip.size(0), Cs = skip.size(1), D = skip.size(2), h = skip.size(3), w = skip.size(4);
+  const int64_t Cc = coarse.size(1), Dc = coarse.size(2), hc = coarse.size(3), wc = coarse.size(4), C = Cs + Cc;
+  torch::Tensor out = torch::empty({B, C, D, h, w}, skip.options().memory_format(at::MemoryFormat::ChannelsLast3d));
+  std::vector<int64_t> source_x(static_cast<size_t>(w));
+  for (int64_t x = 0; x < w; ++x) source_x[static_cast<size_t>(x)] = NearestSource(x, wc, w);
+  const float* sp = skip.data_ptr<float>();
+  const float* cp = coarse.data_ptr<float>();
+  float* op = out.data_ptr<float>();
+  // One task per output row (b, d, y) of w voxels; each voxel is two contiguous channel runs.
+  at::parallel_for(0, B * D * h, 16, [&](int64_t begin, int64_t end) {
+    for (int64_t row = begin; row < end; ++row) {
+      const int64_t b = row / (D * h), d = (row / h) % D, y = row % h;
+      const float* coarse_row = cp + ((b * Dc + NearestSource(d, Dc, D)) * hc + NearestSource(y, hc, h)) * wc * Cc;
+      const float* skip_row = sp + row * w * Cs;
+      float* o = op + row * w * C;
+      for (int64_t x = 0; x < w; ++x, o += C) {
+        std::copy(skip_row + x * Cs, skip_row + (x + 1) * Cs, o);
+        const float* c = coarse_row + source_x[static_cast<size_t>(x)] * Cc;
+        std::copy(c, c + Cc, o + Cs);
+      }
+    }
+  });
+  return out;
 }
 
 torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,

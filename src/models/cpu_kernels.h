@@ -42,6 +42,12 @@ torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tenso
                                 const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                 int64_t iterations);
 
+// cat(skip, nearest-upsampled coarse) along channels, as CatChannels({skip, UpsampleNearestVolume(coarse,
+// skip's D x h x w)}) (volume_layout.h) with ATen's nearest source indices, in one pass that writes the
+// B x (Cs + Cc) x D x h x w ChannelsLast3d result directly: the U-Net decoder's input without the
+// upsampled volume, its channels-last copies and the concatenation copy (~50 ms at 384 x 512).
+torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip, const torch::Tensor& coarse);
+
 // True when the kernels may replace the torch ops for `t`: CPU float32, gradients off and not being
 // traced (so the result needs no graph).
 bool UseCpuInferenceKernel(const torch::Tensor& q);

@@ -1,5 +1,6 @@
 #include "models/pseudo3d_conv.h"
 
+#include "models/conv_batch_norm.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -24,9 +25,9 @@ torch::Tensor Pseudo3dConvImpl::forward(const torch::Tensor& x) {
   // Channels-last weights: LibTorch's channels-last conv2d is fastest with both operands in that layout.
   const torch::Tensor w1 = conv1->weight.squeeze(2).contiguous(at::MemoryFormat::ChannelsLast);  // Co x Ci x 3 x 3
   const torch::Tensor w2 = conv2->weight.squeeze(4).contiguous(at::MemoryFormat::ChannelsLast);  // Co x Co x 3 x 1
-  const torch::Tensor y = F::elu(bn1->forward(F::conv2d(PlaneView(x), w1, F::Conv2dFuncOptions().padding({1, 1}))), elu);
-  const torch::Tensor z = F::elu(
-      bn2->forward(F::conv2d(RayView(FromPlaneView(y, B)), w2, F::Conv2dFuncOptions().padding({1, 0}))), elu);
+  const torch::Tensor y = F::elu(ConvBatchNorm(PlaneView(x), w1, F::Conv2dFuncOptions().padding({1, 1}), *bn1), elu);
+  const torch::Tensor z =
+      F::elu(ConvBatchNorm(RayView(FromPlaneView(y, B)), w2, F::Conv2dFuncOptions().padding({1, 0}), *bn2), elu);
   return FromRayView(z, h, w);
 }
 

@@ -1,6 +1,7 @@
 #include "models/rgbd_encoder.h"
 
 #include "core/error.h"
+#include "models/conv_batch_norm.h"
 
 namespace rayfusion {
 
@@ -26,9 +27,13 @@ BasicBlock2dImpl::BasicBlock2dImpl(int64_t in_channels, int64_t out_channels, in
 }
 
 torch::Tensor BasicBlock2dImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = bn1->forward(conv1->forward(x)).relu_();
-  y = bn2->forward(conv2->forward(y));
-  y += downsample.is_empty() ? x : downsample->forward(x);
+  torch::Tensor y = ConvBatchNorm(x, *conv1, *bn1).relu_();
+  y = ConvBatchNorm(y, *conv2, *bn2);
+  if (downsample.is_empty()) {
+    y += x;
+  } else {
+    y += ConvBatchNorm(x, *downsample[0]->as<torch::nn::Conv2d>(), *downsample[1]->as<SyncBatchNorm2d>());
+  }
   return y.relu_();
 }
 
@@ -48,7 +53,7 @@ RgbdEncoderImpl::RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>
 }
 
 torch::Tensor RgbdEncoderImpl::forward(const torch::Tensor& x) {
-  const torch::Tensor f1 = layer1->forward(bn1->forward(conv1->forward(x)).relu_());
+  const torch::Tensor f1 = layer1->forward(ConvBatchNorm(x, *conv1, *bn1).relu_());
   const torch::Tensor f2 = layer2->forward(f1);
   const torch::Tensor f4 = layer3->forward(f2);
   // Pool before the (linear) 1x1 heads: the same result as pooling after, at 1/16 of the cost.

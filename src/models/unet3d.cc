@@ -44,8 +44,7 @@ torch::Tensor UNet3dImpl::forward(torch::Tensor x) {
   for (size_t j = 0; j < decoders->size(); ++j) {
     torch::Tensor skip = std::move(skips.back());
     skips.pop_back();
-    const std::vector<int64_t> size = {skip.size(2), skip.size(3), skip.size(4)};
-    torch::Tensor input = CatChannels({skip, UpsampleNearestVolume(y, size)});
+    torch::Tensor input = CatSkipAndUpsampled(skip, y);
     skip.reset();
     y.reset();
     y = RunLevel(*decoders[j]->as<torch::nn::Sequential>(), std::move(input));

@@ -1,6 +1,7 @@
 #include "models/volume_layout.h"
 
 #include "core/error.h"
+#include "models/cpu_kernels.h"
 
 namespace rayfusion {
 
@@ -90,13 +91,22 @@ torch::Tensor CatChannels(const std::vector<torch::Tensor>& parts) {
   return torch::cat(last, -1).permute({0, 4, 1, 2, 3});
 }
 
+torch::Tensor CatSkipAndUpsampled(const torch::Tensor& skip, const torch::Tensor& coarse) {
+  CheckVolume(skip, "CatSkipAndUpsampled");
+  CheckVolume(coarse, "CatSkipAndUpsampled");
+  if (UseCpuInferenceKernel(skip)) return CatUpsampledNearestCpu(skip, coarse);
+  return CatChannels({skip, UpsampleNearestVolume(coarse, {skip.size(2), skip.size(3), skip.size(4)})});
+}
+
 torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& weight, const torch::Tensor& bias) {
   CheckVolume(volume, "pointwise conv");
   RAYFUSION_CHECK(weight.dim() == 5 && weight.size(1) == volume.size(1) && weight.size(2) == 1 && weight.size(3) == 1 &&
                       weight.size(4) == 1,
                   "pointwise conv: weight ", weight.sizes(), " is not 1x1x1 over ", volume.size(1), " channels");
-  const torch::Tensor last = ToChannelsLast3d(volume).permute({0, 2, 3, 4, 1});  // contiguous B x D x h x w x C
-  return F::linear(last, weight.flatten(1), bias).permute({0, 4, 1, 2, 3});
+  // A 1x1 conv2d on the channels-last ray view: oneDNN runs it ~4x faster than the equivalent matmul.
+  const torch::Tensor out = F::conv2d(RayView(volume), weight.flatten(2).unsqueeze(3).contiguous(at::MemoryFormat::ChannelsLast),
+                                      F::Conv2dFuncOptions().bias(bias));
+  return FromRayView(out, volume.size(3), volume.size(4));
 }
 
 torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& linear) {

@@ -38,6 +38,9 @@ torch::Tensor MaxPoolVolume2(const torch::Tensor& volume);
 torch::Tensor UpsampleNearestVolume(const torch::Tensor& volume, const std::vector<int64_t>& size_dhw);
 // torch::cat(parts, 1) of volumes, giving a ChannelsLast3d volume (one copy, as cat always makes).
 torch::Tensor CatChannels(const std::vector<torch::Tensor>& parts);
+// CatChannels({skip, UpsampleNearestVolume(coarse, skip's D x h x w)}): the U-Net decoder's input; one
+// pass at inference (CatUpsampledNearestCpu).
+torch::Tensor CatSkipAndUpsampled(const torch::Tensor& skip, const torch::Tensor& coarse);
 // A 1x1x1 Conv3d (weight C_out x C_in x 1 x 1 x 1, optional bias) as a matrix product over channels;
 // ChannelsLast3d out.
 torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& weight, const torch::Tensor& bias);

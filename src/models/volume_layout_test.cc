@@ -52,6 +52,24 @@ TEST(VolumeLayout, PoolUpsampleCatAndPointwiseConvMatchTheNcdhwOps) {
   }
 }
 
+TEST(VolumeLayout, SkipAndUpsampledConcatenationIsTheSameOnBothPaths) {
+  torch::manual_seed(3);
+  // Doubling, equal and uneven ratios per axis (ATen's three cases of nearest source indices).
+  for (const auto& [coarse_dhw, fine_dhw] :
+       {std::pair<std::vector<int64_t>, std::vector<int64_t>>{{4, 3, 5}, {8, 6, 10}}, {{3, 4, 4}, {5, 7, 4}}}) {
+    const torch::Tensor skip = torch::randn({2, 3, fine_dhw[0], fine_dhw[1], fine_dhw[2]});
+    const torch::Tensor coarse = torch::randn({2, 4, coarse_dhw[0], coarse_dhw[1], coarse_dhw[2]});
+    const torch::Tensor expected =
+        torch::cat({skip, F::interpolate(coarse, F::InterpolateFuncOptions().size(fine_dhw).mode(torch::kNearest))}, 1);
+    const torch::Tensor torch_path = CatSkipAndUpsampled(ToChannelsLast3d(skip), ToChannelsLast3d(coarse).requires_grad_());
+    EXPECT_TRUE(torch_path.equal(expected));
+    torch::InferenceMode guard;
+    const torch::Tensor kernel = CatSkipAndUpsampled(skip, ToChannelsLast3d(coarse));
+    EXPECT_TRUE(kernel.equal(expected));
+    EXPECT_TRUE(IsChannelsLast3d(kernel));
+  }
+}
+
 // The Conv3d + BatchNorm3d + ELU block Pseudo3dConv replaces, on the same weights.
 torch::Tensor ReferencePseudo3d(torch::nn::Module& m, const torch::Tensor& x, bool training) {
   auto p = m.named_parameters();
@@ -74,6 +92,10 @@ TEST(Pseudo3dConv, EqualsConv3dWithBatchNorm3dInTrainingAndEvaluation) {
     const torch::Tensor got = conv->forward(x);
     EXPECT_TRUE(IsChannelsLast3d(got));
     EXPECT_LT(MaxDiff(got, expected), 1e-4) << (training ? "training" : "eval");
+  }
+  {
+    torch::InferenceMode guard;  // evaluation without gradients: the batch norms are folded into the convs
+    EXPECT_LT(MaxDiff(conv->forward(x), ReferencePseudo3d(*conv, x, false)), 1e-4);
   }
   // Gradients reach the Conv3d weights through the 2D views.
   conv->train();

@@ -1,0 +1,20 @@
+// A bias-free 2D convolution followed by BatchNorm, with the BatchNorm folded into the convolution at
+// inference: in eval mode bn(conv(x, w)) = conv(x, w * s) + (beta - mean * s), s = gamma / sqrt(var + eps)
+// per output channel, one conv instead of a conv and a pass over its (often full-resolution) output.
+// Folded only when the module is in eval mode and UseCpuInferenceKernel holds (no gradients, not tracing),
+// so training, gradients and TorchScript export see the ordinary two ops.
+#pragma once
+
+#include <torch/torch.h>
+
+#include "models/batch_norm.h"
+
+namespace rayfusion {
+
+// bn(conv2d(x, weight, options)); weight Co x Ci x kh x kw, options without a bias.
+torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight,
+                            torch::nn::functional::Conv2dFuncOptions options, SyncBatchNorm2dImpl& bn);
+// bn(conv(x)) for a bias-free Conv2d module (its weight, stride, padding, dilation and groups).
+torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv, SyncBatchNorm2dImpl& bn);
+
+}  // namespace rayfusion
