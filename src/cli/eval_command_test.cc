@@ -56,6 +56,31 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
   EXPECT_NE(u.err.find("nearest"), std::string::npos) << u.err;
 }
 
+// The report states whether fusion beats single-view and the models beat the best baseline.
+TEST(ReportCommand, SaysWhetherFusionBeatsSingleViewAndTheModelsTheBaselines) {
+  testing::TempDir dir;
+  auto write = [&](const std::string& name, const std::string& method, double mae) {
+    testing::WriteFile(dir / name / "metrics.json",
+                       StrCat("{\"method\": \"", method, "\", \"mae\": ", mae, ", \"rmse\": 0.2, \"frames\": 4, "
+                              "\"units\": {\"mae\": \"m\", \"imae\": \"1/m\"}}"));
+    return (dir / name).string();
+  };
+  const std::string nearest = write("nearest", "nearest", 0.109), ip = write("ip", "ip_basic", 0.188);
+  const std::string single = write("single", "rayfusion (single-view)", 0.0964);
+  const std::string worse = write("fused_worse", "rayfusion", 0.0989), better = write("fused_better", "rayfusion", 0.09);
+  const auto r = RunRayfusion({"report", nearest, ip, single, worse, "--output", (dir / "report").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string md = ReadTextFile(dir / "report" / "table.md");
+  EXPECT_NE(md.find("- fusion does not beat single-view (rayfusion): MAE 0.0989 against 0.0964 m"), std::string::npos) << md;
+  EXPECT_NE(md.find("- rayfusion (single-view) beats the best interpolation baseline (nearest): MAE 0.0964 against 0.1090 m"),
+            std::string::npos) << md;
+  const auto b = RunRayfusion({"report", nearest, single, better});
+  ASSERT_EQ(b.code, 0) << b.err;
+  EXPECT_NE(b.out.find("- fusion beats single-view (rayfusion): MAE 0.0900 against 0.0964 m"), std::string::npos) << b.out;
+  // Baselines alone: no findings.
+  EXPECT_EQ(RunRayfusion({"report", nearest, ip}).out.find("- "), std::string::npos);
+}
+
 TEST(EvalCommand, ReconstructionWritesMeshesAndAMetricsBlockPerSequence) {
   testing::TempDir dir;
   SyntheticOptions o = testing::TinySyntheticOptions(0, 0, 2, 3, 64, 48);

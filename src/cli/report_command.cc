@@ -1,5 +1,6 @@
 // `rayfusion report`: gathers the metrics.json of several `rayfusion eval` runs into one table
 // (markdown and JSON), the form the demo and the README use.
+#include <algorithm>
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
@@ -34,6 +35,56 @@ std::string MetricsTableMarkdown(const std::vector<nlohmann::json>& rows) {
   return md.str();
 }
 
+std::vector<std::string> ReportFindings(const std::vector<nlohmann::json>& rows) {
+  const std::string suffix = " (single-view)";
+  auto mae = [](const nlohmann::json& r) { return r.value("mae", 0.0); };
+  auto method = [](const nlohmann::json& r) { return r.value("method", std::string("?")); };
+  auto ends_with_suffix = [&](const std::string& m) {
+    return m.size() > suffix.size() && m.compare(m.size() - suffix.size(), suffix.size(), suffix) == 0;
+  };
+  auto format = [](double v) {
+    std::ostringstream o;
+    o << std::fixed << std::setprecision(4) << v;
+    return o.str();
+  };
+  const std::string units = rows.empty() || !rows[0].contains("units") ? "" : " " + rows[0]["units"].value("mae", "");
+  // Models come in pairs, "NAME (single-view)" and "NAME"; every other row is an interpolation baseline.
+  std::vector<const nlohmann::json*> singles, fused, baselines;
+  for (const auto& r : rows) {
+    if (ends_with_suffix(method(r))) singles.push_back(&r);
+  }
+  for (const auto& r : rows) {
+    const std::string m = method(r);
+    if (ends_with_suffix(m)) continue;
+    const bool paired = std::any_of(singles.begin(), singles.end(), [&](const nlohmann::json* s) {
+      return method(*s) == m + suffix;
+    });
+    (paired ? fused : baselines).push_back(&r);
+  }
+  std::vector<std::string> findings;
+  for (const nlohmann::json* f : fused) {
+    const auto single = std::find_if(singles.begin(), singles.end(), [&](const nlohmann::json* s) {
+      return method(*s) == method(*f) + suffix;
+    });
+    const bool beats = mae(*f) < mae(**single);
+    findings.push_back(StrCat("fusion ", beats ? "beats" : "does not beat", " single-view (", method(*f), "): MAE ",
+                              format(mae(*f)), " against ", format(mae(**single)), units));
+  }
+  if (!baselines.empty()) {
+    const nlohmann::json* best = *std::min_element(baselines.begin(), baselines.end(), [&](auto* a, auto* b) {
+      return mae(*a) < mae(*b);
+    });
+    for (const auto* group : {&singles, &fused}) {
+      for (const nlohmann::json* r : *group) {
+        findings.push_back(StrCat(method(*r), mae(*r) < mae(*best) ? " beats" : " does not beat",
+                                  " the best interpolation baseline (", method(*best), "): MAE ", format(mae(*r)),
+                                  " against ", format(mae(*best)), units));
+      }
+    }
+  }
+  return findings;
+}
+
 void AddReportCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand("report", "Gather metrics.json of several eval folders into one markdown/JSON table");
   auto runs = std::make_shared<std::vector<std::string>>();
@@ -54,7 +105,12 @@ void AddReportCommand(CLI::App& app) {
         Fail(path.string(), ": not valid JSON: ", e.what());
       }
     }
-    const std::string md = MetricsTableMarkdown(rows);
+    std::string md = MetricsTableMarkdown(rows);
+    const std::vector<std::string> findings = ReportFindings(rows);
+    if (!findings.empty()) {
+      md += "\n";
+      for (const std::string& f : findings) md += "- " + f + "\n";
+    }
     std::cout << md;
     if (!output->empty()) {
       EnsureDirectory(*output);
