@@ -110,7 +110,7 @@ void AddBenchCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand(
       "bench", "Benchmark speed and memory on synthetic frames: one measurement per call (scripts/bench.sh runs them all)");
   auto f = std::make_shared<BenchFlags>();
-  cmd->add_option("--variant", f->model.variant, "registered model variant (rayfusion info --models)");
+  cmd->add_option("--variant", f->model.variant, "registered model variant (the registries in `rayfusion info`)");
   cmd->add_option("--height", f->height_px, "frame height, pixels (default 384; 64 for --attention-memory)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--width", f->width_px, "frame width, pixels (default 512; 64 for --attention-memory)")
