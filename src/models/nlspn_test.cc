@@ -62,7 +62,10 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
     ASSERT_TRUE(reference.requires_grad());
     torch::InferenceMode guard;
     const torch::Tensor fast = spn->forward(depth, conf, rgb, sparse);
-    EXPECT_LT((fast - reference.detach()).abs().max().item<float>(), 1e-3) << reset << " " << iterations;
+    // Relative: with these random weights 18 steps amplify the depth up to ~1000 m (the propagation is not
+    // contractive), and float rounding grows with it (measured: 8e-4 m absolute at 1243 m).
+    const float scale = 1.0f + reference.abs().max().item<float>();
+    EXPECT_LT((fast - reference.detach()).abs().max().item<float>(), 1e-5f * scale) << reset << " " << iterations;
   }
 }
 
