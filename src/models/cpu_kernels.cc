@@ -24,19 +24,26 @@ namespace {
 // exp(x) for x <= 0 to a few ulp, written so that GCC vectorises a loop of it (std::exp does not): Cody-Waite
 // reduction x = n ln2 + r, |r| <= ln2 / 2, a degree-6 polynomial for e^r, and 2^n through the exponent
 // bits. Arguments below -87 give ~1e-38 instead of denormals or 0 (only masked keys get there).
-inline float ExpNonPositive(float x) {
-  x = x < -87.0f ? -87.0f : x;
+// ExpReduced is the reduction and the polynomial, shared by the float and the vector ExpNonPositive:
+// returns e^r and sets n.
+template <typename T>
+inline __attribute__((always_inline)) T ExpReduced(T x, T& n) {
   // Round to nearest by adding and removing 1.5 * 2^23 (vectorises; floorf does not without -ffast-math).
   constexpr float kRound = 12582912.0f;
-  const float n = (x * 1.44269504088896341f + kRound) - kRound;
-  const float r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
-  float p = 1.9875691500e-4f;
+  n = (x * 1.44269504088896341f + kRound) - kRound;
+  const T r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
+  T p = T{} + 1.9875691500e-4f;
   p = p * r + 1.3981999507e-3f;
   p = p * r + 8.3334519073e-3f;
   p = p * r + 4.1665795894e-2f;
   p = p * r + 1.6666665459e-1f;
   p = p * r + 5.0000001201e-1f;
-  p = p * r * r + r + 1.0f;
+  return p * r * r + r + 1.0f;
+}
+
+inline float ExpNonPositive(float x) {
+  float n;
+  const float p = ExpReduced(x < -87.0f ? -87.0f : x, n);
   const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
   float scale;
   __builtin_memcpy(&scale, &bits, sizeof(scale));
@@ -53,14 +60,10 @@ struct AttentionProblem {
   float scale;
 };
 
-// Rays [begin, end) of the flattened B x P rays. kDk / kDh > 0 fix the number of keys / channels per head
-// at compile time (the common D = 8, 16, 32 with C / heads = 8): the short loops then unroll into a few
-// vector instructions instead of paying loop and alias-check overhead every 16 iterations.
-template <int64_t kDk, int64_t kDh>
-inline __attribute__((always_inline)) void AttentionRaysImpl(const AttentionProblem& pr, int64_t begin, int64_t end) {
-  // kDk fixes Dq too: the variants call it only when Dq == Dk.
-  const int64_t Dq = kDk > 0 ? kDk : pr.Dq, P = pr.P, C = pr.C;
-  const int64_t Dk = kDk > 0 ? kDk : pr.Dk, dh = kDh > 0 ? kDh : C / pr.heads;
+// Any shape (the blocked kernel below takes the common ones): rays [begin, end) of the flattened B x P
+// rays, one at a time.
+RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begin, int64_t end) {
+  const int64_t Dq = pr.Dq, Dk = pr.Dk, P = pr.P, C = pr.C, dh = C / pr.heads;
   const int64_t token_stride = P * C;  // between the planes of one ray in the B x D x P x C tensors
   constexpr int64_t kMaxTokens = kMaxAttentionTokens, kMaxHead = kMaxAttentionHeadChannels;
   float qt[kMaxHead * kMaxTokens];   // one head's scaled queries, transposed: dh x Dq
@@ -133,11 +136,6 @@ inline __attribute__((always_inline)) void AttentionRaysImpl(const AttentionProb
   }
 }
 
-// Any shape: rays [begin, end) one at a time.
-RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begin, int64_t end) {
-  AttentionRaysImpl<0, 0>(pr, begin, end);
-}
-
 // The common shapes (Dq = Dk = D of 8, 16 or 32, C / heads = 8) run kRayLanes rays at a time with one ray
 // per vector lane. Why: per ray the work is tiny (a 16 x 16 x 8 product per head) and every reduction
 // (scores over channels, max and sum over keys) runs across lanes for free, with no horizontal sums, and
@@ -151,17 +149,8 @@ typedef int32_t VecI __attribute__((vector_size(kRayLanes * sizeof(int32_t))));
 // ExpNonPositive on every lane (same constants, same result per lane).
 inline __attribute__((always_inline)) VecF ExpNonPositive(VecF x) {
   const VecF lowest = VecF{} - 87.0f;
-  x = x < lowest ? lowest : x;
-  constexpr float kRound = 12582912.0f;
-  const VecF n = (x * 1.44269504088896341f + kRound) - kRound;
-  const VecF r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
-  VecF p = VecF{} + 1.9875691500e-4f;
-  p = p * r + 1.3981999507e-3f;
-  p = p * r + 8.3334519073e-3f;
-  p = p * r + 4.1665795894e-2f;
-  p = p * r + 1.6666665459e-1f;
-  p = p * r + 5.0000001201e-1f;
-  p = p * r * r + r + 1.0f;
+  VecF n;
+  const VecF p = ExpReduced(x < lowest ? lowest : x, n);
   const VecI bits = (__builtin_convertvector(n, VecI) + 127) << 23;
   return p * __builtin_bit_cast(VecF, bits);
 }
