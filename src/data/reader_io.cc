@@ -15,23 +15,9 @@ namespace rayfusion {
 
 namespace fs = std::filesystem;
 
-const char* SplitKey(Split split) {
-  switch (split) {
-    case Split::kTrain: return "data.train_split";
-    case Split::kVal: return "data.val_split";
-    case Split::kTest: return "data.test_split";
-  }
-  return "data.train_split";
-}
+std::string SplitKey(Split split) { return StrCat("data.", SplitName(split), "_split"); }
 
-const char* FramesKey(Split split) {
-  switch (split) {
-    case Split::kTrain: return "data.train_frames";
-    case Split::kVal: return "data.val_frames";
-    case Split::kTest: return "data.test_frames";
-  }
-  return "data.train_frames";
-}
+std::string FramesKey(Split split) { return StrCat("data.", SplitName(split), "_frames"); }
 
 ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
   ReaderOptions o;
@@ -42,7 +28,7 @@ ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
   o.max_frames_per_sequence = cfg.GetInt("data.max_frames_per_sequence");
   o.max_sequences = cfg.GetInt("data.max_sequences");
   o.bad_frame_is_error = cfg.GetString("data.bad_frame_policy") == "error";
-  const char* range_key = FramesKey(split);
+  const std::string range_key = FramesKey(split);
   const std::vector<int64_t> range = cfg.GetIntList(range_key);
   RAYFUSION_CHECK(range.size() == 2 && range[0] >= 0 && (range[1] == 0 || range[1] > range[0]), range_key,
                   ": expected [first, end] with 0 <= first < end (end 0 = to the last frame), got ", range.size(),

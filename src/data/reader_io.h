@@ -35,9 +35,9 @@ struct ReaderOptions {
 };
 
 // The config key naming the split's value: "data.train_split", "data.val_split" or "data.test_split".
-const char* SplitKey(Split split);
+std::string SplitKey(Split split);
 // The config key of the split's frame range: "data.train_frames", "data.val_frames" or "data.test_frames".
-const char* FramesKey(Split split);
+std::string FramesKey(Split split);
 
 // Which candidate frames a sequence returns: every frame_step-th candidate of [first_frame, end_frame)
 // (counted from first_frame), minus those `why_invalid`
