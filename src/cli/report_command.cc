@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <iomanip>
+#include <map>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -39,48 +40,43 @@ std::vector<std::string> ReportFindings(const std::vector<nlohmann::json>& rows)
   const std::string suffix = " (single-view)";
   auto mae = [](const nlohmann::json& r) { return r.value("mae", 0.0); };
   auto method = [](const nlohmann::json& r) { return r.value("method", std::string("?")); };
-  auto ends_with_suffix = [&](const std::string& m) {
-    return m.size() > suffix.size() && m.compare(m.size() - suffix.size(), suffix.size(), suffix) == 0;
-  };
-  auto format = [](double v) {
+  const std::string units = rows.empty() || !rows[0].contains("units") ? "" : " " + rows[0]["units"].value("mae", "");
+  // "SUBJECT beats OBJECT: MAE a against b m", or "does not beat".
+  auto compare = [&](const std::string& subject, const std::string& object, double a, double b) {
     std::ostringstream o;
-    o << std::fixed << std::setprecision(4) << v;
+    o << std::fixed << std::setprecision(4) << subject << (a < b ? " beats " : " does not beat ") << object << ": MAE " << a
+      << " against " << b << units;
     return o.str();
   };
-  const std::string units = rows.empty() || !rows[0].contains("units") ? "" : " " + rows[0]["units"].value("mae", "");
   // Models come in pairs, "NAME (single-view)" and "NAME"; every other row is an interpolation baseline.
+  auto single_view_of = [&](const std::string& m) {  // NAME for "NAME (single-view)", else ""
+    const bool single = m.size() > suffix.size() && m.compare(m.size() - suffix.size(), suffix.size(), suffix) == 0;
+    return single ? m.substr(0, m.size() - suffix.size()) : std::string();
+  };
+  std::map<std::string, const nlohmann::json*> single_by_model;
+  for (const auto& r : rows)
+    if (const std::string model = single_view_of(method(r)); !model.empty()) single_by_model[model] = &r;
   std::vector<const nlohmann::json*> singles, fused, baselines;
-  for (const auto& r : rows) {
-    if (ends_with_suffix(method(r))) singles.push_back(&r);
-  }
+  std::vector<std::string> findings;
   for (const auto& r : rows) {
     const std::string m = method(r);
-    if (ends_with_suffix(m)) continue;
-    const bool paired = std::any_of(singles.begin(), singles.end(), [&](const nlohmann::json* s) {
-      return method(*s) == m + suffix;
-    });
-    (paired ? fused : baselines).push_back(&r);
-  }
-  std::vector<std::string> findings;
-  for (const nlohmann::json* f : fused) {
-    const auto single = std::find_if(singles.begin(), singles.end(), [&](const nlohmann::json* s) {
-      return method(*s) == method(*f) + suffix;
-    });
-    const bool beats = mae(*f) < mae(**single);
-    findings.push_back(StrCat("fusion ", beats ? "beats" : "does not beat", " single-view (", method(*f), "): MAE ",
-                              format(mae(*f)), " against ", format(mae(**single)), units));
+    const auto single = single_by_model.find(m);
+    if (!single_view_of(m).empty()) {
+      singles.push_back(&r);
+    } else if (single == single_by_model.end()) {
+      baselines.push_back(&r);
+    } else {
+      fused.push_back(&r);
+      findings.push_back(compare("fusion", "single-view (" + m + ")", mae(r), mae(*single->second)));
+    }
   }
   if (!baselines.empty()) {
     const nlohmann::json* best = *std::min_element(baselines.begin(), baselines.end(), [&](auto* a, auto* b) {
       return mae(*a) < mae(*b);
     });
-    for (const auto* group : {&singles, &fused}) {
-      for (const nlohmann::json* r : *group) {
-        findings.push_back(StrCat(method(*r), mae(*r) < mae(*best) ? " beats" : " does not beat",
-                                  " the best interpolation baseline (", method(*best), "): MAE ", format(mae(*r)),
-                                  " against ", format(mae(*best)), units));
-      }
-    }
+    const std::string object = "the best interpolation baseline (" + method(*best) + ")";
+    for (const auto* group : {&singles, &fused})
+      for (const nlohmann::json* r : *group) findings.push_back(compare(method(*r), object, mae(*r), mae(*best)));
   }
   return findings;
 }
