@@ -1,6 +1,8 @@
 // `rayfusion data`: what a dataset reader reads, frame by frame (sizes, sparse counts, GT coverage and
 // range, K, camera position, and a pose check: the previous frame's depth reprojected into this one), then
-// the reader's notes (skipped frames, missing ground truth, split fallbacks). Text or JSON.
+// the reader's notes (skipped frames, missing ground truth, split fallbacks, data.resize). Text or JSON.
+// The dataset comes from BuildDataset, as in train / eval / infer, so sizes and K are what the model gets
+// (after data.resize).
 #include <nlohmann/json.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>

@@ -72,6 +72,14 @@ void DeclareData(Declarer& d) {
            "a frame whose pose is invalid (NaN/inf, non-rigid; ScanNet has such frames): skip (logged, counted in the "
            "reader's notes) or error; missing, truncated or corrupt files are always errors naming the file",
            {"skip", "error"});
+  // Applied by BuildDataset to every reader's frames (src/data/frame_resize.h): a factor or a target size.
+  d.Real("data.resize.factor", 1.0,
+         "scale every frame at load by this ratio: round(W*f) x round(H*f) pixels, K scaled with the pixel-centre "
+         "convention (0.5 = half width and height; 1 = off; not with data.resize.height/width)", 1e-3, 4.0);
+  d.Int("data.resize.height", 0, "resize every frame at load to this height in pixels (0 = off; set with data.resize.width)",
+        0, 100000);
+  d.Int("data.resize.width", 0, "resize every frame at load to this width in pixels (0 = off; set with data.resize.height)",
+        0, 100000);
 
   d.Int("data.void.density", 1500, "VOID variant: number of sparse points (150 | 500 | 1500)", 150, 1500);
   d.Str("data.kitti.raw_root", "",

@@ -3,6 +3,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "data/folder_reader.h"
+#include "data/frame_resize.h"
 #include "data/kitti_reader.h"
 #include "data/scannet_reader.h"
 #include "data/void_reader.h"
@@ -57,7 +58,11 @@ const Registry<std::unique_ptr<SequenceDataset>, Split>& DatasetRegistry() {
 }
 
 std::unique_ptr<SequenceDataset> BuildDataset(const Config& cfg, Split split) {
-  return DatasetRegistry().Build(cfg.GetString("data.name"), cfg, split);
+  // data.resize is checked before the reader indexes its files, and applied here for every reader alike.
+  const ResizeOptions resize = ResizeOptions::FromConfig(cfg);
+  std::unique_ptr<SequenceDataset> dataset = DatasetRegistry().Build(cfg.GetString("data.name"), cfg, split);
+  if (!resize.enabled()) return dataset;
+  return std::make_unique<ResizedDataset>(std::move(dataset), resize);
 }
 
 }  // namespace rayfusion

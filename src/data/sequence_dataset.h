@@ -45,7 +45,8 @@ class SequenceDataset {
 // The registry of readers. Built-ins are added explicitly inside this function.
 const Registry<std::unique_ptr<SequenceDataset>, Split>& DatasetRegistry();
 
-// Builds the reader named by data.name for `split` (rooted at data.root).
+// Builds the reader named by data.name for `split` (rooted at data.root), wrapped in a ResizedDataset
+// when data.resize is on (data/frame_resize.h), so every consumer gets frames at the resized size and K.
 std::unique_ptr<SequenceDataset> BuildDataset(const Config& cfg, Split split);
 
 }  // namespace rayfusion
