@@ -142,6 +142,10 @@ void DeclareModel(Declarer& d) {
   d.Int("model.cost_volume.image_feature_channels", 16, "channels each encoder scale contributes to the feature volume", 1, 4096);
   d.Ints("model.cost_volume.unet_channels", {32, 48, 72, 96}, "3D U-Net feature maps per level (CostDCNet f_maps 32, 48, 64, 80; sized to the paper's 1.03 M base)", 1, 4096);
   d.Int("model.cost_volume.out_channels", 32, "C, channels of the cost volume (fusion works on C-channel tokens)", 1, 4096);
+  d.Int("model.cost_volume.encoder_blocks", 1, "residual blocks per 2D encoder stage (CostDCNet-style ResNet: 1 here, 2 in a ResNet-18)", 1, 16);
+  d.Choice("model.cost_volume.encoder_depth_input", "normalized",
+           "units of the sparse depth channel the 2D encoder reads beside RGB: metres, or normalized (divided by model.depth_max_m)",
+           {"metres", "normalized"});
   d.Choice("model.cost_volume.sparse_downsample", "unshuffle",
            "bringing full-resolution occupancy/residual to 1/4: unshuffle (4x4 block -> 16 channels) or pool",
            {"unshuffle", "pool"});
@@ -155,6 +159,10 @@ void DeclareModel(Declarer& d) {
   d.Int("model.spn.channels", 52, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);
   d.Real("model.spn.gamma_init", 0.5, "TGASS normaliser gamma, initial value (learnable)", 1e-3, 100.0);
   d.Bool("model.spn.reset_sparse", true, "re-impose the sparse depth at its pixels after every iteration");
+  d.Choice("model.spn.guidance", "normalized",
+           "what the affinity convs read: normalized (RGB, depth / mean depth, confidence, sparse / mean depth) or plain "
+           "(RGB, depth in metres, confidence, sparse depth in metres)",
+           {"normalized", "plain"});
   d.Choice("model.spn.confidence", "max_prob", "confidence from P_t: max_prob (max_i P_i) or two_plane (mass on planes around D_t)",
            {"max_prob", "two_plane"});
 }
@@ -196,6 +204,10 @@ void DeclareEval(Declarer& d) {
   d.Real("eval.depth_max_m", 10.0, "GT depths above this are not evaluated, metres (paper VOID 5, ScanNet 10, KITTI 1e6)", 1e-6, 1e7);
   d.Int("eval.max_frames", 0, "frames evaluated per sequence (0 = all)", 0, kBig);
   d.Bool("eval.single_view", false, "drop the fused state every frame (the paper's single-view 'S' rows)");
+  d.Choice("eval.output", "refined",
+           "which depth of the model is scored and written: refined (the final output) or coarse (the regression D_t "
+           "before refinement, to see what each stage contributes)",
+           {"refined", "coarse"});
   d.Strs("eval.baselines", {}, "reference baselines evaluated beside the model: nearest | ip_basic");
   d.Real("eval.max_pose_jump_m", 1.0, "a frame whose camera moved more than this from the previous one runs single-view, metres", 0.0, kBig);
   // 3D reconstruction metrics (needs a build with Open3D): TSDF fusion of the completed and of the GT depth.

@@ -85,6 +85,7 @@ EvaluationOptions EvaluationOptions::FromConfig(const Config& cfg) {
   o.metric = MetricOptions::FromConfig(cfg);
   o.max_frames_per_sequence = cfg.GetInt("eval.max_frames");
   o.single_view = cfg.GetBool("eval.single_view");
+  o.coarse_output = cfg.GetString("eval.output") == "coarse";
   o.max_pose_jump_m = cfg.GetDouble("eval.max_pose_jump_m");
   o.seed = static_cast<uint64_t>(cfg.GetInt("system.seed"));
   return o;
@@ -146,9 +147,10 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
     previous_pose = frame.cam_to_world;
     previous_pose_valid = frame.has_pose;
     confidence = out.confidence;
-    return out.depth_m;
+    return options.coarse_output ? out.coarse_depth_m : out.depth_m;
   };
-  const std::string method = options.single_view ? model.Name() + " (single-view)" : model.Name();
+  std::string method = options.coarse_output ? model.Name() + " coarse" : model.Name();
+  if (options.single_view) method += " (single-view)";
   EvaluationResult result = Stream(method, dataset, sampler, options, callback, run);
   if (was_training) model.train();
   return result;

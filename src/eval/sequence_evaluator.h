@@ -24,6 +24,7 @@ struct EvaluationOptions {
   int64_t max_frames_per_sequence = 0;  // 0 = all
   int64_t max_frames_total = 0;         // 0 = all (validation during training caps it)
   bool single_view = false;             // drop the state every frame (the paper's "S" rows)
+  bool coarse_output = false;           // score the regression D_t instead of the refined depth (eval.output)
   double max_pose_jump_m = 1.0;         // a larger camera jump from the previous frame runs single-view
   uint64_t seed = 0;                    // seeds the sparse sampling of evaluation frames
   // eval.* and system.seed.

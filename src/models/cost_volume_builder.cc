@@ -15,6 +15,8 @@ CostVolumeOptions CostVolumeOptions::FromConfig(const Config& cfg) {
   o.unet_channels = cfg.GetIntList("model.cost_volume.unet_channels");
   o.out_channels = cfg.GetInt("model.cost_volume.out_channels");
   o.sparse_downsample = cfg.GetString("model.cost_volume.sparse_downsample");
+  o.encoder_blocks = cfg.GetInt("model.cost_volume.encoder_blocks");
+  o.encoder_depth_input = cfg.GetString("model.cost_volume.encoder_depth_input");
   RAYFUSION_CHECK(o.encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
                   o.encoder_channels.size());
   RAYFUSION_CHECK(!o.unet_channels.empty(), "model.cost_volume.unet_channels: need at least one level");
@@ -61,16 +63,19 @@ torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const Dep
 
 CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, const DepthPlanes& planes)
     : options_(options), planes_(planes) {
-  encoder = register_module("encoder", RgbdEncoder(4, options.encoder_channels, options.image_feature_channels));
+  encoder = register_module("encoder", RgbdEncoder(4, options.encoder_channels, options.image_feature_channels,
+                                                           options.encoder_blocks));
   unet = register_module("unet", UNet3d(options.SparseChannels() + encoder->out_channels(), options.unet_channels,
                                         options.out_channels));
 }
 
 torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m) {
-  // The sparse depth enters the 2D encoder scaled to O(1) by d_max, beside the RGB.
+  // The sparse depth enters the 2D encoder beside the RGB, in metres or divided by d_max (see the README's
+  // real-data ablations for what each does).
   // Channels-last: LibTorch's 2D convs run about twice as fast on this machine in that layout.
+  const double depth_scale = options_.encoder_depth_input == "metres" ? 1.0 : 1.0 / planes_.depth_max_m();
   const torch::Tensor image_features = encoder->forward(  // B x F x h x w
-      torch::cat({rgb, sparse_depth_m / planes_.depth_max_m()}, 1).contiguous(at::MemoryFormat::ChannelsLast));
+      torch::cat({rgb, sparse_depth_m * depth_scale}, 1).contiguous(at::MemoryFormat::ChannelsLast));
   const int64_t D = planes_.size();
   const torch::Tensor image_volume = image_features.unsqueeze(2).expand(
       {image_features.size(0), image_features.size(1), D, image_features.size(2), image_features.size(3)});

@@ -24,6 +24,9 @@ struct CostVolumeOptions {
   std::vector<int64_t> unet_channels = {32, 48, 72, 96};  // 3D U-Net feature maps per level
   int64_t out_channels = 32;                              // C
   std::string sparse_downsample = "unshuffle";            // unshuffle | pool
+  int64_t encoder_blocks = 1;                             // residual blocks per encoder stage
+  // Units of the sparse depth channel of the 2D encoder's input: metres, or normalized (divided by d_max).
+  std::string encoder_depth_input = "normalized";
   static CostVolumeOptions FromConfig(const Config& cfg);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }

@@ -15,6 +15,7 @@ NlspnOptions NlspnOptions::FromConfig(const Config& cfg) {
   o.channels = cfg.GetInt("model.spn.channels");
   o.gamma_init = cfg.GetDouble("model.spn.gamma_init");
   o.reset_sparse = cfg.GetBool("model.spn.reset_sparse");
+  o.guidance = cfg.GetString("model.spn.guidance");
   o.confidence = cfg.GetString("model.spn.confidence");
   return o;
 }
@@ -51,9 +52,16 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   RAYFUSION_CHECK(depth_m.dim() == 4 && depth_m.size(1) == 1, "NLSPN: depth must be B x 1 x H x W, got ", depth_m.sizes());
   const int64_t B = depth_m.size(0), H = depth_m.size(2), W = depth_m.size(3);
   const auto opts = depth_m.options();
-  // The depth enters the convs in units of the sparse depth's scale-free form (relative to its mean).
-  const torch::Tensor scale = depth_m.mean({1, 2, 3}, true).clamp_min(1e-6).detach();
-  const torch::Tensor features = torch::cat({rgb, depth_m / scale, confidence, sparse_depth_m / scale}, 1);
+  // normalized: the depths enter the convs relative to the frame's mean depth (scale-free); plain: metres.
+  torch::Tensor features;
+  if (options_.guidance == "plain") {
+    features = torch::cat({rgb, depth_m, confidence, sparse_depth_m}, 1);
+  } else {
+    RAYFUSION_CHECK(options_.guidance == "normalized", "model.spn.guidance: unknown '", options_.guidance,
+                    "'; known: normalized, plain");
+    const torch::Tensor scale = depth_m.mean({1, 2, 3}, true).clamp_min(1e-6).detach();
+    features = torch::cat({rgb, depth_m / scale, confidence, sparse_depth_m / scale}, 1);
+  }
   // In-place ReLUs: at full resolution each 52-channel map is ~40 MiB at 384 x 512.
   const torch::Tensor out = conv_out->forward(conv2->forward(conv1->forward(features).relu_()).relu_());
   const torch::Tensor offsets = out.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)

@@ -21,6 +21,9 @@ struct NlspnOptions {
   int64_t channels = 40;             // width of the shallow 2D convs
   double gamma_init = 0.5;           // TGASS gamma, initial value
   bool reset_sparse = true;          // re-impose the sparse depth at its pixels after every step
+  // What the affinity convs read beside RGB and confidence: "normalized" = depth and sparse depth divided
+  // by the frame's mean depth (scale-free), "plain" = both in metres.
+  std::string guidance = "normalized";
   std::string confidence = "max_prob";  // max_prob | two_plane
   static NlspnOptions FromConfig(const Config& cfg);
 };

@@ -100,3 +100,36 @@ TEST(PlaneConfidence, MaxProbAndTwoPlane) {
 
 }  // namespace
 }  // namespace rayfusion
+
+namespace rayfusion {
+namespace {
+
+TEST(NLSPN, PlainGuidanceReadsDepthInMetres) {
+  // With plain guidance the affinities depend on the depth's scale; with normalized guidance they do not
+  // (depth and sparse depth are divided by the frame's mean).
+  torch::manual_seed(11);
+  for (const std::string guidance : {"normalized", "plain"}) {
+    NlspnOptions o;
+    o.guidance = guidance;
+    NLSPN spn(o);
+    {
+      torch::NoGradGuard no_grad;
+      for (auto& p : spn->parameters()) p.copy_(torch::randn_like(p) * 0.3);
+    }
+    const torch::Tensor depth = torch::rand({1, 1, 12, 16}) * 3 + 1;
+    const torch::Tensor sparse = torch::where(torch::rand({1, 1, 12, 16}) < 0.1, depth, torch::zeros_like(depth));
+    const torch::Tensor conf = torch::rand({1, 1, 12, 16}), rgb = torch::rand({1, 3, 12, 16});
+    spn->forward(depth, conf, rgb, sparse);
+    const torch::Tensor a1 = spn->last_affinity().clone();
+    spn->forward(depth * 2, conf, rgb, sparse * 2);
+    const double change = (spn->last_affinity() - a1).abs().max().item<double>();
+    if (guidance == "plain") {
+      EXPECT_GT(change, 1e-3);
+    } else {
+      EXPECT_LT(change, 1e-5);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace rayfusion

@@ -144,7 +144,10 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   LapStage("regression");
   out.depth_m = regressed.depth_m;
   if (!spn.is_empty()) {
-    out.depth_m = spn->forward(regressed.depth_m, out.confidence, input.rgb, input.sparse_depth_m);
+    // Propagation with negative affinities extrapolates and, over many iterations, can drive a pixel far
+    // outside the planes (even below 0 m): the refined depth is kept within [d_min, d_max].
+    out.depth_m = spn->forward(regressed.depth_m, out.confidence, input.rgb, input.sparse_depth_m)
+                      .clamp(planes_.depth_min_m(), planes_.depth_max_m());
     LapStage("refinement");
   }
   if (pad_h || pad_w) {

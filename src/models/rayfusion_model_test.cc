@@ -175,3 +175,47 @@ TEST(RayFusionModel, StateCarriesOverThreeFrames) {
 
 }  // namespace
 }  // namespace rayfusion
+
+namespace rayfusion {
+namespace {
+
+TEST(RayFusionModel, RefinedDepthStaysWithinThePlaneRange) {
+  const DepthVideoModel model = Build("rayfusion_single_view", {"model.depth_min_m=0.5", "model.depth_max_m=6"});
+  model->eval();
+  {
+    // Strong negative affinities: the propagation extrapolates (centre weight > 1) and, unclamped, leaves
+    // the planes' range within a few of its 18 iterations.
+    torch::NoGradGuard no_grad;
+    for (auto& item : model->named_parameters())
+      if (item.key().find("refinement.conv_out") != std::string::npos) item.value().normal_(0.0, 3.0);
+  }
+  for (bool grad : {false, true}) {
+    torch::AutoGradMode mode(grad);  // the CPU kernel (no grad) and the torch ops (grad)
+    const StepOutput out = model->Step(MakeInput(1, 32, 48, 0.0, 3), {});
+    EXPECT_GE(out.depth_m.min().item<double>(), 0.5 - 1e-6) << "grad " << grad;
+    EXPECT_LE(out.depth_m.max().item<double>(), 6.0 + 1e-5) << "grad " << grad;
+  }
+}
+
+TEST(RayFusionModel, EncoderDepthUnitsAndBlocksAreOptions) {
+  const DepthVideoModel base = Build("rayfusion_no_fusion");
+  const DepthVideoModel metres = Build("rayfusion_no_fusion", {"model.cost_volume.encoder_depth_input=metres"});
+  const DepthVideoModel deeper = Build("rayfusion_no_fusion", {"model.cost_volume.encoder_blocks=2"});
+  EXPECT_EQ(base->ParameterCounts().at("total"), metres->ParameterCounts().at("total"));
+  // A second basic block per stage: 2 x (3x3 convs + BN) at each of the widths 32, 64, 128.
+  int64_t extra = 0;
+  for (int64_t c : {32, 64, 128}) extra += 2 * (9 * c * c + 2 * c);
+  EXPECT_EQ(deeper->ParameterCounts().at("total") - base->ParameterCounts().at("total"), extra);
+  EXPECT_TRUE(deeper->named_parameters().contains("cost_volume.encoder.layer3.1.conv2.weight"));
+  // The same weights read the sparse depth in other units, so the output differs.
+  CopyWeights(base, metres);
+  base->eval();
+  metres->eval();
+  torch::NoGradGuard no_grad;
+  const StepInput in = MakeInput(1, 32, 48, 0.0, 4);
+  EXPECT_GT((base->Step(in, {}).depth_m - metres->Step(in, {}).depth_m).abs().max().item<double>(), 1e-4);
+  EXPECT_THROW(Build("rayfusion", {"model.cost_volume.encoder_depth_input=feet"}), Error);
+}
+
+}  // namespace
+}  // namespace rayfusion

@@ -38,15 +38,23 @@ torch::Tensor BasicBlock2dImpl::forward(const torch::Tensor& x) {
 }
 
 RgbdEncoderImpl::RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>& channels,
-                                 int64_t feature_channels)
+                                 int64_t feature_channels, int64_t blocks_per_stage)
     : feature_channels_(feature_channels) {
+  RAYFUSION_CHECK(blocks_per_stage >= 1, "model.cost_volume.encoder_blocks must be >= 1, got ", blocks_per_stage);
   RAYFUSION_CHECK(channels.size() == 3, "model.cost_volume.encoder_channels: need 3 stage widths (1/1, 1/2, 1/4), got ",
                   channels.size());
   conv1 = register_module("conv1", Conv(in_channels, channels[0], 3, 1, false));
   bn1 = register_module("bn1", SyncBatchNorm2d(channels[0]));
-  layer1 = register_module("layer1", BasicBlock2d(channels[0], channels[0], 1));
-  layer2 = register_module("layer2", BasicBlock2d(channels[0], channels[1], 2));
-  layer3 = register_module("layer3", BasicBlock2d(channels[1], channels[2], 2));
+  // Module names as torchvision's ResNet: layerN.0, layerN.1, ...
+  auto stage = [&](int64_t in, int64_t out, int64_t stride) {
+    torch::nn::Sequential blocks;
+    blocks->push_back(BasicBlock2d(in, out, stride));
+    for (int64_t b = 1; b < blocks_per_stage; ++b) blocks->push_back(BasicBlock2d(out, out, 1));
+    return blocks;
+  };
+  layer1 = register_module("layer1", stage(channels[0], channels[0], 1));
+  layer2 = register_module("layer2", stage(channels[0], channels[1], 2));
+  layer3 = register_module("layer3", stage(channels[1], channels[2], 2));
   head1 = register_module("head1", Conv(channels[0], feature_channels, 1, 1, true));
   head2 = register_module("head2", Conv(channels[1], feature_channels, 1, 1, true));
   head3 = register_module("head3", Conv(channels[2], feature_channels, 1, 1, true));

@@ -29,8 +29,10 @@ TORCH_MODULE(BasicBlock2d);
 
 class RgbdEncoderImpl : public torch::nn::Module {
  public:
-  // `channels`: the three stage widths (1/1, 1/2, 1/4); `feature_channels`: what each head outputs.
-  RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>& channels, int64_t feature_channels);
+  // `channels`: the three stage widths (1/1, 1/2, 1/4); `feature_channels`: what each head outputs;
+  // `blocks_per_stage`: residual blocks per stage (the first of a stage changes width / stride).
+  RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>& channels, int64_t feature_channels,
+                  int64_t blocks_per_stage = 1);
   // x: B x in_channels x H x W (H, W multiples of 4) -> B x 3*feature_channels x H/4 x W/4.
   torch::Tensor forward(const torch::Tensor& x);
   int64_t out_channels() const { return 3 * feature_channels_; }
@@ -39,9 +41,9 @@ class RgbdEncoderImpl : public torch::nn::Module {
   int64_t feature_channels_;
   torch::nn::Conv2d conv1{nullptr};
   SyncBatchNorm2d bn1{nullptr};
-  BasicBlock2d layer1{nullptr};  // 1/1
-  BasicBlock2d layer2{nullptr};  // 1/2
-  BasicBlock2d layer3{nullptr};  // 1/4
+  torch::nn::Sequential layer1{nullptr};  // 1/1
+  torch::nn::Sequential layer2{nullptr};  // 1/2
+  torch::nn::Sequential layer3{nullptr};  // 1/4
   torch::nn::Conv2d head1{nullptr};
   torch::nn::Conv2d head2{nullptr};
   torch::nn::Conv2d head3{nullptr};

@@ -24,6 +24,7 @@
 #include "train/distributed.h"
 #include "train/losses.h"
 #include "train/lr_schedule.h"
+#include "train/step_diagnostics.h"
 
 namespace rayfusion {
 
@@ -173,7 +174,8 @@ TrainSummary Trainer::Run() {
   const bool has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
   torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(opt.lr).weight_decay(opt.weight_decay));
   const MultiStepLR schedule(opt.lr, opt.lr_milestones, opt.lr_gamma);
-  RayFusionLoss loss(DepthPlanes::FromConfig(cfg_), LossWeights::FromConfig(cfg_));
+  const DepthPlanes planes = DepthPlanes::FromConfig(cfg_);
+  RayFusionLoss loss(planes, LossWeights::FromConfig(cfg_));
 
   TrainingProgress progress;
   JsonlLog log(run / "log.jsonl");
@@ -185,6 +187,11 @@ TrainSummary Trainer::Run() {
     spdlog::info("resumed {} at epoch {}, step {} (batch {} of the epoch)", last_path.string(), progress.epoch,
                  progress.step, progress.batch_in_epoch);
   }
+  // What the readers left out or fell back on (skipped frames and why), kept with the run, not only in the
+  // console; a resumed run logs its own (the data may have changed).
+  if (is_main)
+    log.Write({{"type", "data_notes"}, {"step", progress.step}, {"train", train_data->Notes()},
+               {"val", val_data ? val_data->Notes() : std::vector<std::string>{}}});
   // Same starting weights everywhere (the seed already gives them; this makes it a guarantee).
   dist.BroadcastParameters(*model);
   const bool sync_batchnorm = dist.world_size() > 1 && cfg_.GetBool("train.distributed.sync_batchnorm");
@@ -252,6 +259,8 @@ TrainSummary Trainer::Run() {
       FusionState state;
       torch::Tensor total;
       std::map<std::string, double> terms;
+      const bool log_this_step = is_main && ((progress.step + 1) % opt.log_every_steps == 0 || progress.step + 1 == planned_steps);
+      json per_frame = json::array();  // diagnostics of each frame of the clip, on logged steps
       for (const FrameBatch& frame_batch : *batch) {
         const FrameBatch on_device = ToDevice(frame_batch, device);
         RAYFUSION_CHECK(on_device.gt_depth_m.defined(), "training frame ", frame_batch.frame_ids.at(0),
@@ -260,10 +269,20 @@ TrainSummary Trainer::Run() {
         LossTerms t = loss->forward(out.coarse_depth_m, out.depth_m, out.probabilities, on_device.gt_depth_m, has_refinement);
         total = total.defined() ? total + t.total : t.total;
         for (const auto& [k, v] : t.values) terms[k] += v;
+        if (log_this_step) {
+          const FrameDiagnostics d = DiagnoseFrame(out, on_device.gt_depth_m, planes);
+          json frame = {{"fused", state.defined()}, {"plane_entropy", d.plane_entropy}, {"coarse_mae_m", d.coarse_mae_m},
+                        {"refined_mae_m", d.refined_mae_m}, {"floor_share", d.floor_share},
+                        {"far_from_coarse_share", d.far_from_coarse_share}};
+          for (const auto& [k, v] : t.values) frame[k] = v;
+          per_frame.push_back(frame);
+        }
         state = out.state;
         if (opt.detach_state && state.volume.defined()) state.volume = state.volume.detach();
       }
       total.backward();
+      const std::map<std::string, double> grad_norms =
+          log_this_step ? GradientNormsPerStage(*model) : std::map<std::string, double>{};
       const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
       // The loss terms and this rank's time-limit flag travel with the gradients: every rank logs the
       // global-batch loss, and all stop on the same step (one rank's clock running out stops all).
@@ -293,6 +312,8 @@ TrainSummary Trainer::Run() {
         json record = {{"type", "train"}, {"step", progress.step}, {"epoch", epoch}, {"lr", progress.lr},
                        {"frames_per_s", frames / std::max(elapsed, 1e-9)}, {"eta_s", eta}, {"elapsed_s", elapsed}};
         for (const auto& [k, v] : terms) record[k == "total" ? "loss" : k] = v;
+        record["frames"] = per_frame;
+        record["grad_norm"] = grad_norms;
         log.Write(record);
       }
       const bool out_of_steps = opt.max_steps > 0 && progress.step >= opt.max_steps;
