@@ -1,9 +1,11 @@
-# The real HoloLens 2 walk of ../shared/data (ScanNet export layout, one 200-frame recording, 540x360,
-# dense time-of-flight depth as ground truth, 300 random GT samples per frame as the sparse input):
-# train on frames 0-139, validate on 140-149, evaluate on the held-out frames 150-199 (about 4 m of walk
-# the model never saw). Point data.root at your own ScanNet-layout export to use your data instead.
-#   build/rayfusion train --config configs/hololens.yaml --output out/hololens/run train.max_time_s=600
-#   build/rayfusion eval  --config configs/hololens.yaml --checkpoint out/hololens/run/best.pt --output out/hololens/eval
+# The real-data recipe (README "Real data"), on the HoloLens 2 walk of ../shared/data (ScanNet export layout,
+# one 200-frame recording, 540x360, dense time-of-flight depth as ground truth, 300 random GT samples per
+# frame as the sparse input): frames resized to 270x180 at load, train on frames 0-139, validate on 140-149,
+# evaluate on the held-out frames 150-199 (about 4 m of walk the model never saw). What it sets and why is
+# the outcome of the ablations in the README (issue 12). Point data.root at your own ScanNet-layout export
+# (and data.train_frames / val_frames / test_frames at its frames) to train on your data.
+#   build/rayfusion train --config configs/hololens.yaml --output out/hololens/run train.max_time_s=1800
+#   build/rayfusion eval  --config configs/hololens.yaml --checkpoint out/hololens/run/checkpoints/last.pt --output out/hololens/eval
 _base_: scannet.yaml
 data:
   root: ../shared/data/scannet
@@ -13,23 +15,27 @@ data:
   train_frames: [0, 140]
   val_frames: [140, 150]
   test_frames: [150, 200]
+  resize:
+    factor: 0.5           # 270x180: a CPU step at a quarter of the pixels; K is scaled with the frames
   clip:
-    length: 2
+    length: 3             # the fused state is trained two frames deep (what it meets at test time)
     stride: 1
   augment:
-    # Random 160x224 crops keep a CPU training step short; evaluation runs on whole 540x360 frames.
-    crop_height: 160
-    crop_width: 224
+    # 176x256 random crops of the 270x180 frames; no flip or colour jitter (what the ablations ran).
+    crop_height: 176
+    crop_width: 256
+    hflip: false
+    color_jitter: 0.0
 model:
-  depth_max_m: 8.0        # the walk's depth stays below 8 m
+  depth_max_m: 10.0
 train:
   epochs: 1000            # bounded by train.max_time_s
-  batch_size: 2
-  lr_milestones: []
-  log_every_steps: 10
-  val_every_steps: 50
+  batch_size: 1
+  lr_milestones: [3]       # lr halved after 3 epochs (about 20 of the 30 minutes on 2 cores)
+  log_every_steps: 20
+  val_every_steps: 100
   val_max_frames: 10
-  checkpoint_every_steps: 25
+  checkpoint_every_steps: 50
 eval:
   units: m
-  depth_max_m: 8.0
+  depth_max_m: 10.0

@@ -3,23 +3,11 @@
 # batch 1, 2-frame clips with the state detached between frames, no flip, no colour jitter, planes over
 # [0.001, 10] m, AdamW 1e-3; train on frames 0-139, evaluate on the held-out frames 150-199.
 #   scripts/ablate.sh --config configs/hololens_half.yaml --steps 600 --jobs 2 baseline= ...
+# It differs from the recipe (hololens.yaml) only in its 2-frame clips with the state detached.
 _base_: hololens.yaml
 data:
-  resize:
-    factor: 0.5
   clip:
     length: 2
     stride: 1
-  augment:
-    crop_height: 176
-    crop_width: 256
-    hflip: false
-    color_jitter: 0.0
-model:
-  depth_max_m: 10.0
 train:
-  batch_size: 1
   detach_state: true
-  log_every_steps: 20
-eval:
-  depth_max_m: 10.0

@@ -10,7 +10,9 @@ data:
     policy: random_points
     num_points: 100       # about 0.8 % of a 96x128 frame, like 300 points of a 240x320 ScanNet frame (0.4 %)
   clip:
-    length: 2
+    # 4-frame clips train the fused state three frames deep, closer to the 40-frame videos it is evaluated
+    # on (on 2-frame clips fusion lost to single-view in the 10-minute demo; README "Measured").
+    length: 4
     stride: 2
   augment:
     crop_height: 0
@@ -27,7 +29,7 @@ synthetic:
   width: 128
 train:
   epochs: 1000            # bounded by train.max_time_s in scripts/demo.sh
-  batch_size: 2
+  batch_size: 1           # 1 clip x 4 frames: the frames per step of the former 2 clips x 2 frames
   lr_milestones: []
   log_every_steps: 10
   val_every_steps: 50

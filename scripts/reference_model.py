@@ -114,7 +114,7 @@ class CostVolumeBuilder(nn.Module):
         self.unet = UNet3d(32 + 3 * 16, (32, 48, 72, 96), 32)
 
     def forward(self, rgb, sparse):
-        feats = self.encoder(torch.cat([rgb, sparse / D_MAX], 1))
+        feats = self.encoder(torch.cat([rgb, sparse], 1))  # sparse depth in metres (model.cost_volume.encoder_depth_input)
         image_volume = feats.unsqueeze(2).expand(-1, -1, PLANES, -1, -1)
         return self.unet(torch.cat([sparse_volume_quarter(sparse), image_volume], 1))
 

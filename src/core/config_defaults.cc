@@ -143,8 +143,9 @@ void DeclareModel(Declarer& d) {
   d.Ints("model.cost_volume.unet_channels", {32, 48, 72, 96}, "3D U-Net feature maps per level (CostDCNet f_maps 32, 48, 64, 80; sized to the paper's 1.03 M base)", 1, 4096);
   d.Int("model.cost_volume.out_channels", 32, "C, channels of the cost volume (fusion works on C-channel tokens)", 1, 4096);
   d.Int("model.cost_volume.encoder_blocks", 1, "residual blocks per 2D encoder stage (CostDCNet-style ResNet: 1 here, 2 in a ResNet-18)", 1, 16);
-  d.Choice("model.cost_volume.encoder_depth_input", "normalized",
-           "units of the sparse depth channel the 2D encoder reads beside RGB: metres, or normalized (divided by model.depth_max_m)",
+  d.Choice("model.cost_volume.encoder_depth_input", "metres",
+           "units of the sparse depth channel the 2D encoder reads beside RGB: metres, or normalized (divided by "
+           "model.depth_max_m; learns real data far slower, README \"Real data\")",
            {"metres", "normalized"});
   d.Choice("model.cost_volume.sparse_downsample", "unshuffle",
            "bringing full-resolution occupancy/residual to 1/4: unshuffle (4x4 block -> 16 channels) or pool",

@@ -26,7 +26,9 @@ struct CostVolumeOptions {
   std::string sparse_downsample = "unshuffle";            // unshuffle | pool
   int64_t encoder_blocks = 1;                             // residual blocks per encoder stage
   // Units of the sparse depth channel of the 2D encoder's input: metres, or normalized (divided by d_max).
-  std::string encoder_depth_input = "normalized";
+  // Metres: under Adam a weight moves by about the learning rate whatever its gradient, so an input 10x
+  // smaller is learnt from 10x slower; divided by d_max the sparse depth barely reached the output on real data.
+  std::string encoder_depth_input = "metres";
   static CostVolumeOptions FromConfig(const Config& cfg);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }

@@ -199,21 +199,21 @@ TEST(RayFusionModel, RefinedDepthStaysWithinThePlaneRange) {
 
 TEST(RayFusionModel, EncoderDepthUnitsAndBlocksAreOptions) {
   const DepthVideoModel base = Build("rayfusion_no_fusion");
-  const DepthVideoModel metres = Build("rayfusion_no_fusion", {"model.cost_volume.encoder_depth_input=metres"});
+  const DepthVideoModel normalized = Build("rayfusion_no_fusion", {"model.cost_volume.encoder_depth_input=normalized"});
   const DepthVideoModel deeper = Build("rayfusion_no_fusion", {"model.cost_volume.encoder_blocks=2"});
-  EXPECT_EQ(base->ParameterCounts().at("total"), metres->ParameterCounts().at("total"));
+  EXPECT_EQ(base->ParameterCounts().at("total"), normalized->ParameterCounts().at("total"));
   // A second basic block per stage: 2 x (3x3 convs + BN) at each of the widths 32, 64, 128.
   int64_t extra = 0;
   for (int64_t c : {32, 64, 128}) extra += 2 * (9 * c * c + 2 * c);
   EXPECT_EQ(deeper->ParameterCounts().at("total") - base->ParameterCounts().at("total"), extra);
   EXPECT_TRUE(deeper->named_parameters().contains("cost_volume.encoder.layer3.1.conv2.weight"));
-  // The same weights read the sparse depth in other units, so the output differs.
-  CopyWeights(base, metres);
+  // The same weights read the sparse depth in other units (metres by default), so the output differs.
+  CopyWeights(base, normalized);
   base->eval();
-  metres->eval();
+  normalized->eval();
   torch::NoGradGuard no_grad;
   const StepInput in = MakeInput(1, 32, 48, 0.0, 4);
-  EXPECT_GT((base->Step(in, {}).depth_m - metres->Step(in, {}).depth_m).abs().max().item<double>(), 1e-4);
+  EXPECT_GT((base->Step(in, {}).depth_m - normalized->Step(in, {}).depth_m).abs().max().item<double>(), 1e-4);
   EXPECT_THROW(Build("rayfusion", {"model.cost_volume.encoder_depth_input=feet"}), Error);
 }
 
