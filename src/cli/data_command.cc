@@ -2,7 +2,8 @@
 // range, K, camera position, and a pose check: the previous frame's depth reprojected into this one), then
 // the reader's notes (skipped frames, missing ground truth, split fallbacks, data.resize). Text or JSON.
 // The dataset comes from BuildDataset, as in train / eval / infer, so sizes and K are what the model gets
-// (after data.resize).
+// (after data.resize); the sparse count is that of the split's sparse policy (data.sparse.* for train,
+// data.eval_sparse.* for val / test, as training and evaluation apply them), next to the reader's own.
 #include <nlohmann/json.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
@@ -14,7 +15,9 @@
 
 #include "cli/command.h"
 #include "core/error.h"
+#include "core/config.h"
 #include "data/sequence_dataset.h"
+#include "data/sparse_sampler.h"
 #include "geometry/projection.h"
 
 namespace rayfusion::cli {
@@ -25,7 +28,8 @@ struct FrameSummary {
   std::string sequence_id, frame_id;
   int64_t index = 0;
   int width = 0, height = 0;
-  int64_t sparse_points = 0;
+  int64_t dataset_sparse_points = 0;       // the reader's own sparse map (ScanNet: none, 0)
+  std::optional<int64_t> sparse_points;     // what the configured policy gives the model; unset: it failed
   bool has_gt = false;
   double gt_valid_fraction = 0, gt_min_m = 0, gt_max_m = 0;
   Intrinsics K;
@@ -43,7 +47,7 @@ FrameSummary Summarise(const Frame& f, const Frame* previous) {
   s.index = f.index;
   s.width = f.width();
   s.height = f.height();
-  s.sparse_points = f.sparse_depth_m.empty() ? 0 : cv::countNonZero(f.sparse_depth_m > 0);
+  s.dataset_sparse_points = f.sparse_depth_m.empty() ? 0 : cv::countNonZero(f.sparse_depth_m > 0);
   s.has_gt = !f.gt_depth_m.empty();
   if (s.has_gt) {
     const cv::Mat valid = f.gt_depth_m > 0;
@@ -71,7 +75,8 @@ nlohmann::json ToJson(const FrameSummary& s) {
                       {"index", s.index},
                       {"width", s.width},
                       {"height", s.height},
-                      {"sparse_points", s.sparse_points},
+                      {"sparse_points", s.sparse_points ? nlohmann::json(*s.sparse_points) : nlohmann::json()},
+                      {"dataset_sparse_points", s.dataset_sparse_points},
                       {"has_gt", s.has_gt},
                       {"K", {{"fx_px", s.K.fx_px}, {"fy_px", s.K.fy_px}, {"cx_px", s.K.cx_px}, {"cy_px", s.K.cy_px}}},
                       {"has_pose", s.has_pose},
@@ -86,7 +91,7 @@ nlohmann::json ToJson(const FrameSummary& s) {
   return j;
 }
 
-std::string ToText(const FrameSummary& s) {
+std::string ToText(const FrameSummary& s, SparsePolicy policy) {
   char buf[512];
   std::string gt = "gt: none";
   if (s.has_gt) {
@@ -104,8 +109,12 @@ std::string ToText(const FrameSummary& s) {
     std::snprintf(buf, sizeof(buf), "cam=(%.3f, %.3f, %.3f) m", s.position_m[0], s.position_m[1], s.position_m[2]);
     pose = buf;
   }
-  std::snprintf(buf, sizeof(buf), "%dx%d sparse=%lld %s K=[fx %.2f fy %.2f cx %.2f cy %.2f]", s.width, s.height,
-                static_cast<long long>(s.sparse_points), gt.c_str(), s.K.fx_px, s.K.fy_px, s.K.cx_px, s.K.cy_px);
+  // "sparse=300 (policy random_points; dataset 0)": what the model gets, then what the reader holds.
+  std::string sparse = s.sparse_points ? std::to_string(*s.sparse_points) : std::string("-");
+  sparse += StrCat(" (policy ", SparsePolicyName(policy), s.sparse_points ? "" : " failed, see notes");
+  sparse += policy == SparsePolicy::kDataset ? ")" : StrCat("; dataset ", s.dataset_sparse_points, ")");
+  std::snprintf(buf, sizeof(buf), "%dx%d sparse=%s %s K=[fx %.2f fy %.2f cx %.2f cy %.2f]", s.width, s.height,
+                sparse.c_str(), gt.c_str(), s.K.fx_px, s.K.fy_px, s.K.cx_px, s.K.cy_px);
   return StrCat(s.sequence_id, " ", s.frame_id, " [", s.index, "] ", buf, " ", pose, " ", reproj);
 }
 
@@ -146,6 +155,12 @@ void AddDataCommand(CLI::App& app) {
     const Config cfg = ResolveConfig(*options);
     const Split which = ParseSplit(*split);
     const std::unique_ptr<SequenceDataset> dataset = BuildDataset(cfg, which);
+    // The sparse input as the model gets it: training's policy for train, evaluation's for val / test, seeded
+    // by system.seed as evaluation is (training draws other points each epoch, as many of them).
+    const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, which != Split::kTrain));
+    const uint64_t seed = static_cast<uint64_t>(cfg.GetInt("system.seed"));
+    const std::string policy_key = which == Split::kTrain ? "data.sparse.*" : "data.eval_sparse.*";
+    std::string policy_error;  // the first frame the policy cannot be applied to
 
     nlohmann::json sequences = nlohmann::json::array();
     for (int64_t s = 0; s < dataset->NumSequences(); ++s)
@@ -155,6 +170,7 @@ void AddDataCommand(CLI::App& app) {
                 << "): " << dataset->NumSequences() << " sequences, " << dataset->TotalFrames() << " frames\n";
       for (const auto& s : sequences)
         std::cout << "  sequence " << s["id"].get<std::string>() << ": " << s["num_frames"].get<int64_t>() << " frames\n";
+      std::cout << "sparse input (" << policy_key << "): " << sampler.options().ToString() << "\n";
     }
 
     nlohmann::json frames = nlohmann::json::array();
@@ -163,21 +179,34 @@ void AddDataCommand(CLI::App& app) {
       std::optional<Frame> previous;
       for (int64_t i = 0; i < dataset->Sequence(s).num_frames && (*limit == 0 || printed < *limit); ++i, ++printed) {
         Frame f = dataset->LoadFrame(s, i);
-        const FrameSummary summary = Summarise(f, previous ? &*previous : nullptr);
+        FrameSummary summary = Summarise(f, previous ? &*previous : nullptr);
+        Frame sampled = f;  // Apply replaces sparse_depth_m; the reader's map stays for the pose check
+        try {
+          sampler.Apply(sampled, seed);
+          summary.sparse_points = cv::countNonZero(sampled.sparse_depth_m > 0);
+        } catch (const Error& e) {
+          // Training and evaluation would stop here; this command shows the frames and says why.
+          if (policy_error.empty()) policy_error = e.what();
+        }
         if (*json) {
           frames.push_back(ToJson(summary));
         } else {
-          std::cout << ToText(summary) << "\n";
+          std::cout << ToText(summary, sampler.options().policy) << "\n";
         }
         previous = std::move(f);
       }
     }
 
-    const std::vector<std::string> notes = dataset->Notes();
+    std::vector<std::string> notes = dataset->Notes();
+    if (!policy_error.empty())
+      notes.push_back(StrCat("sparse policy (", policy_key, ") ", sampler.options().ToString(), " cannot be applied: ",
+                             policy_error));
     if (*json) {
       const nlohmann::json out = {{"dataset", dataset->Name()},   {"root", cfg.GetString("data.root")},
                                   {"split", *split},              {"num_sequences", dataset->NumSequences()},
                                   {"total_frames", dataset->TotalFrames()}, {"sequences", sequences},
+                                  {"sparse_policy", SparsePolicyName(sampler.options().policy)},
+                                  {"sparse_policy_description", sampler.options().ToString()},
                                   {"frames", frames},             {"notes", notes}};
       std::cout << out.dump(2) << "\n";
       return;

@@ -46,7 +46,10 @@ TEST(DataCommand, PrintsFramesAsText) {
                                "--limit", "2"});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.out.find("dataset folder"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("8x6 sparse=2 gt_valid=97.9% gt=[2.000, 3.000] m"), std::string::npos) << r.out;
+  // The default policy (random_points, 300) takes all 47 valid GT pixels; the reader's own map has 2.
+  EXPECT_NE(r.out.find("8x6 sparse=47 (policy random_points; dataset 2) gt_valid=97.9% gt=[2.000, 3.000] m"),
+            std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("sparse input (data.sparse.*): random_points (300 valid GT pixels)"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("K=[fx 8.00 fy 8.00 cx 3.50 cy 2.50]"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("cam=(0.000, 0.000, 0.010) m"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("read 2 of 3 frames"), std::string::npos) << r.out;
@@ -56,7 +59,7 @@ TEST(DataCommand, JsonIsOneDocument) {
   testing::TempDir dir;
   WriteRecording(dir.path());
   const auto r = RunRayfusion({"data", "data.name=folder", "data.root=" + dir.path().string(), "data.folder.gt_scale=1000",
-                               "data.folder.sparse_scale=1000", "--json", "--split", "test"});
+                               "data.folder.sparse_scale=1000", "data.eval_sparse.policy=dataset", "--json", "--split", "test"});
   ASSERT_EQ(r.code, 0) << r.err;
   const nlohmann::json j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["dataset"], "folder");
@@ -64,12 +67,74 @@ TEST(DataCommand, JsonIsOneDocument) {
   EXPECT_EQ(j["total_frames"], 3);
   ASSERT_EQ(j["frames"].size(), 3u);
   const auto& f1 = j["frames"][1];
+  EXPECT_EQ(j["sparse_policy"], "dataset");  // the test split takes data.eval_sparse.*
   EXPECT_EQ(f1["sparse_points"], 2);
+  EXPECT_EQ(f1["dataset_sparse_points"], 2);
   EXPECT_NEAR(f1["gt_min_m"].get<double>(), 2.0, 1e-6);
   EXPECT_NEAR(f1["gt_max_m"].get<double>(), 3.0, 1e-6);
   EXPECT_NEAR(f1["camera_position_m"][2].get<double>(), 0.01, 1e-9);
   EXPECT_TRUE(j["frames"][0]["reprojection_median_rel_error"].is_null());
   EXPECT_TRUE(f1["reprojection_median_rel_error"].is_number());
+}
+
+// ScanNet has no sparse input: the command shows what the configured policy gives the model (as training
+// and evaluation sample it), next to the reader's own count (0), and the note of a frame left out.
+TEST(DataCommand, ScanNetLayoutShowsThePolicysSparsePoints) {
+  testing::TempDir dir;
+  SyntheticOptions o;
+  o.num_train_sequences = 1;
+  o.num_val_sequences = 1;
+  o.num_test_sequences = 1;
+  o.frames_per_sequence = 4;
+  o.width_px = 40;
+  o.height_px = 30;
+  o.num_objects = 1;
+  GenerateSyntheticDataset(o, dir.path());
+  const std::string scene = SyntheticSceneId(Split::kTrain, 0);
+  ASSERT_TRUE(fs::remove(dir / "scans" / scene / "depth" / "2.png"));
+  const std::vector<std::string> common = {"data", "data.name=scannet", "data.root=" + dir.path().string(),
+                                           "data.train_split=scannetv2_train.txt", "data.test_split=scannetv2_test.txt"};
+  std::vector<std::string> text_args = common;
+  text_args.push_back("data.sparse.num_points=123");
+  auto r = RunRayfusion(text_args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("3 frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("sparse=123 (policy random_points; dataset 0)"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("sparse=0"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("skipped 1 frame: "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("depth/2.png"), std::string::npos) << r.out;
+
+  std::vector<std::string> json_args = common;
+  for (const char* a : {"data.sparse.num_points=77", "--json"}) json_args.push_back(a);
+  r = RunRayfusion(json_args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["sparse_policy"], "random_points");
+  ASSERT_EQ(j["frames"].size(), 3u);
+  for (const auto& f : j["frames"]) {
+    EXPECT_EQ(f["sparse_points"], 77) << f.dump();
+    EXPECT_EQ(f["dataset_sparse_points"], 0) << f.dump();
+  }
+  bool noted = false;
+  for (const auto& n : j["notes"]) noted |= n.get<std::string>().find("depth/2.png") != std::string::npos;
+  EXPECT_TRUE(noted) << j["notes"].dump();
+
+  // The test split takes data.eval_sparse.* (its own num_points once it names a policy).
+  json_args = common;
+  for (const char* a : {"data.eval_sparse.policy=random_points", "data.eval_sparse.num_points=55", "--split", "test", "--json"})
+    json_args.push_back(a);
+  r = RunRayfusion(json_args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  ASSERT_FALSE(j["frames"].empty());
+  EXPECT_EQ(j["frames"][0]["sparse_points"], 55);
+
+  // data.bad_frame_policy=error: the missing depth is an error naming it.
+  std::vector<std::string> strict_args = common;
+  strict_args.push_back("data.bad_frame_policy=error");
+  r = RunRayfusion(strict_args);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("depth/2.png"), std::string::npos) << r.err;
 }
 
 TEST(DataCommand, ErrorsNameTheProblem) {

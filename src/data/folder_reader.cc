@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <cstdlib>
+#include <map>
 #include <sstream>
 
 #include "core/config.h"
@@ -99,11 +100,22 @@ void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) 
   for (size_t i = 1; i < rgb.size(); ++i)
     RAYFUSION_CHECK(rgb[i].stem() != rgb[i - 1].stem(), rgb[i].string(), " and ", rgb[i - 1].string(),
                     " have the same stem: frames are paired by stem, keep one");
+  std::map<std::string, fs::path> rgb_of;  // stem -> rgb file
+  for (const fs::path& p : rgb) rgb_of.emplace(p.stem().string(), p);
+  // The frames are every stem of rgb/, sparse/ and gt/ (each frame needs all of them), so that a frame
+  // missing one is skipped with a note naming the file instead of never existing. poses/ is not part of
+  // it: a trajectory may hold more poses than the frames exported.
+  const std::vector<std::string> stems =
+      UnionOfStems({rgb, ListFiles(dir / "sparse", {".png"}),
+                    seq.has_gt ? ListFiles(dir / "gt", {".png"}) : std::vector<fs::path>{}});
 
   // Poses: poses.txt, else poses/<stem>.txt, else none.
   const fs::path poses_txt = dir / "poses.txt";
   const fs::path poses_dir = dir / "poses";
   std::vector<PoseEntry> entries;
+  // pose_line[i]: the poses.txt entry of candidate frame i (-1: none). One pose per frame in frame order;
+  // when a frame's rgb is missing, "the frames" may mean the rgb files or every candidate: either count fits.
+  std::vector<int64_t> pose_line(stems.size(), -1);
   std::string format = pose_format_;
   if (fs::is_regular_file(poses_txt)) {
     seq.has_poses = true;
@@ -112,8 +124,17 @@ void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) 
       const std::string source = StrCat(poses_txt.string(), " entry ", k + 1);
       entries.push_back(PoseEntry{ParseNumbers(lines[k], source), source});
     }
-    RAYFUSION_CHECK(entries.size() == rgb.size(), poses_txt.string(), " holds ", entries.size(), " poses but ",
-                    (dir / "rgb").string(), " holds ", rgb.size(), " frames: one pose per frame, in frame order");
+    if (entries.size() == stems.size()) {
+      for (size_t i = 0; i < stems.size(); ++i) pose_line[i] = static_cast<int64_t>(i);
+    } else if (entries.size() == rgb.size()) {
+      int64_t k = 0;
+      for (size_t i = 0; i < stems.size(); ++i)
+        if (rgb_of.count(stems[i])) pose_line[i] = k++;
+    } else {
+      Fail(poses_txt.string(), " holds ", entries.size(), " poses but ", (dir / "rgb").string(), " holds ", rgb.size(),
+           " frames", stems.size() != rgb.size() ? StrCat(" (", stems.size(), " with those of sparse/ and gt/)") : "",
+           ": one pose per frame, in frame order");
+    }
     if (format == "auto") {
       const size_t n = entries.front().values.size();
       RAYFUSION_CHECK(n == 16 || n == 12 || n == 8, entries.front().source, ": ", n,
@@ -137,28 +158,32 @@ void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) 
     notes_.push_back(StrCat("recording ", seq.info.id, ": no poses.txt or poses/ folder: has_pose = false, frames run single-view"));
   }
 
-  std::vector<Pose> poses(rgb.size());
-  const FrameSelection sel = SelectFrames(static_cast<int64_t>(rgb.size()), opt, [&](int64_t i) {
-    const std::string stem = rgb[i].stem().string();
-    CheckFileExists(dir / "sparse" / (stem + ".png"), StrCat("sparse depth of ", rgb[i].string()));
-    if (seq.has_gt) CheckFileExists(dir / "gt" / (stem + ".png"), StrCat("ground truth of ", rgb[i].string()));
-    if (!seq.has_poses) return std::string();
+  std::vector<Pose> poses(stems.size());
+  const FrameSelection sel = SelectFrames(static_cast<int64_t>(stems.size()), opt, [&](int64_t i) {
+    const std::string& stem = stems[static_cast<size_t>(i)];
+    if (!rgb_of.count(stem)) return StrCat((dir / "rgb" / (stem + ".png")).string(), ": colour image does not exist (nor a .jpg)");
+    const std::string& rgb_name = rgb_of.at(stem).string();
+    std::string why = WhyMissing(dir / "sparse" / (stem + ".png"), StrCat("sparse depth of ", rgb_name));
+    if (why.empty() && seq.has_gt) why = WhyMissing(dir / "gt" / (stem + ".png"), StrCat("ground truth of ", rgb_name));
+    if (!why.empty() || !seq.has_poses) return why;
+    Pose& pose = poses[static_cast<size_t>(i)];
     if (entries.empty()) {
       const fs::path p = poses_dir / (stem + ".txt");
-      CheckFileExists(p, StrCat("pose of ", rgb[i].string()));
-      return PoseFromEntry(PoseEntry{ReadNumbers(p), p.string()}, format, &poses[i]);
+      std::vector<double> values;
+      why = ReadFrameNumbers(p, StrCat("pose of ", rgb_name), &values);
+      return why.empty() ? PoseFromEntry(PoseEntry{values, p.string()}, format, &pose) : why;
     }
-    return PoseFromEntry(entries[static_cast<size_t>(i)], format, &poses[i]);
+    return PoseFromEntry(entries[static_cast<size_t>(pose_line[static_cast<size_t>(i)])], format, &pose);
   });
-  for (int64_t i : sel.kept) seq.frames.push_back(FrameEntry{rgb[i].stem().string(), rgb[i], poses[i]});
-  if (sel.num_skipped > 0) {
-    const std::string msg = StrCat("recording ", seq.info.id, ": skipped ", sel.num_skipped,
-                                   " frames with invalid poses (first: ", sel.first_skip_reason, ")");
+  for (int64_t i : sel.kept) {
+    const std::string& stem = stems[static_cast<size_t>(i)];
+    seq.frames.push_back(FrameEntry{stem, rgb_of.at(stem), poses[static_cast<size_t>(i)]});
+  }
+  ReportSkippedFrames("folder", StrCat("recording ", seq.info.id), sel, &notes_);
+  if (seq.frames.empty()) {
+    const std::string msg = StrCat("recording ", seq.info.id, ": no usable frame, dropped");
     spdlog::warn("folder: {}", msg);
     notes_.push_back(msg);
-  }
-  if (seq.frames.empty()) {
-    notes_.push_back(StrCat("recording ", seq.info.id, ": no usable frame, dropped"));
     return;
   }
   seq.info.num_frames = static_cast<int64_t>(seq.frames.size());

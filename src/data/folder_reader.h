@@ -10,11 +10,13 @@
 //                                timestamp is not used); data.folder.pose_format = auto | matrix | tum
 //   <root>/poses/<stem>.txt      or per-frame 4x4 (or 3x4) camera-to-world files instead of poses.txt
 //
-// Frames are the rgb files, sorted naturally by stem and paired with sparse/gt/poses by stem. One sequence
-// (the folder); when <root> has no K.txt but sub-folders that do, each sub-folder is one sequence. The
-// split is not used (a recording is what it is). Without poses every frame has has_pose = false (and the
-// identity pose): frames then run single-view. A poses count different from the frame count is an error
-// naming the file; an invalid pose skips the frame (counted) unless data.bad_frame_policy=error.
+// Frames are the stems of rgb/, sparse/ and gt/, sorted naturally, paired with sparse/gt/poses by stem.
+// One sequence (the folder); when <root> has no K.txt but sub-folders that do, each sub-folder is one
+// sequence. The split is not used (a recording is what it is). Without poses every frame has has_pose =
+// false (and the identity pose): frames then run single-view. A poses.txt count different from the frame
+// count (the rgb files, or every stem) is an error naming the file. A frame missing its rgb, sparse, gt
+// (when gt/ exists) or poses/ file, or whose pose is unreadable or invalid, is skipped, warned about and
+// listed in Notes() unless data.bad_frame_policy=error, which makes it an error naming the file.
 #pragma once
 
 #include <filesystem>

@@ -84,7 +84,15 @@ TEST(FolderReader, TumPosesPerFramePosesAndNone) {
     EXPECT_NE(reader.Notes()[0].find("has_pose = false"), std::string::npos);
   }
   testing::WritePoseFile(dir / "poses" / "frame0.txt", Pose(cv::Matx33d::eye(), cv::Vec3d(0, 0, 4)));
-  ExpectErrorContaining([&] { FolderReader r(TestConfig(dir.path()), Split::kTrain); }, {"poses/frame1.txt", "does not exist"});
+  {
+    FolderReader reader(TestConfig(dir.path()), Split::kTrain);
+    EXPECT_EQ(reader.Sequence(0).num_frames, 1);
+    EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {"skipped 1 frame", "poses/frame1.txt", "does not exist"}))
+        << testing::Join(reader.Notes());
+  }
+  Config strict = TestConfig(dir.path());
+  strict.Set("data.bad_frame_policy", std::string("error"));
+  ExpectErrorContaining([&] { FolderReader r(strict, Split::kTrain); }, {"poses/frame1.txt", "does not exist"});
   testing::WritePoseFile(dir / "poses" / "frame1.txt", Pose(cv::Matx33d::eye(), cv::Vec3d(0, 0, 5)), true);
   FolderReader reader(TestConfig(dir.path()), Split::kTrain);
   EXPECT_DOUBLE_EQ(reader.LoadFrame(0, 1).cam_to_world.t()[2], 5.0);
@@ -130,10 +138,51 @@ TEST(FolderReader, BadInputNamesTheFile) {
   FolderReader reader(TestConfig(dir.path()), Split::kTrain);
   ExpectErrorContaining([&] { reader.LoadFrame(0, 0); }, {"sparse/frame0.png", "18x12"});
   ExpectErrorContaining([&] { reader.LoadFrame(0, 2); }, {"gt/frame2.png", "8-bit"});
-  fs::remove(dir / "sparse/frame1.png");
-  ExpectErrorContaining([&] { FolderReader r(TestConfig(dir.path()), Split::kTrain); }, {"sparse/frame1.png", "does not exist"});
   testing::WriteFile(dir / "K.txt", "14 0 7.5 0 15 5.5\n");
   ExpectErrorContaining([&] { FolderReader r(TestConfig(dir.path()), Split::kTrain); }, {"K.txt", "expected 9"});
+}
+
+// A frame whose rgb, sparse, gt or per-frame pose file is missing is skipped with a note naming the file
+// (rgb/, sparse/ and gt/ all enumerate the frames, so a missing rgb is noticed too), or an error with
+// data.bad_frame_policy=error.
+TEST(FolderReader, FrameMissingAFileIsSkippedWithANoteNamingIt) {
+  for (const std::string missing : {"rgb/frame2.png", "sparse/frame2.png", "gt/frame2.png", "poses/frame2.txt"}) {
+    SCOPED_TRACE(missing);
+    TempDir dir;
+    WriteRecording(dir.path(), {0, 1, 2, 3, 4}, true);
+    for (int i = 0; i < 5; ++i)
+      testing::WritePoseFile(dir / "poses" / StrCat("frame", i, ".txt"), Pose(cv::Matx33d::eye(), cv::Vec3d(0, 0, i)));
+    ASSERT_TRUE(fs::remove(dir / missing));
+    Config cfg = TestConfig(dir.path());
+    FolderReader reader(cfg, Split::kTrain);
+    ASSERT_EQ(reader.Sequence(0).num_frames, 4);
+    EXPECT_EQ(reader.LoadFrame(0, 2).frame_id, "frame3");
+    EXPECT_DOUBLE_EQ(reader.LoadFrame(0, 2).cam_to_world.t()[2], 3.0);
+    EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {": skipped 1 frame: ", missing, "does not exist"}))
+        << testing::Join(reader.Notes());
+    cfg.Set("data.bad_frame_policy", std::string("error"));
+    ExpectErrorContaining([&] { FolderReader r(cfg, Split::kTrain); }, {missing, "does not exist", "bad_frame_policy"});
+  }
+}
+
+// With a frame's rgb missing, poses.txt may hold a line for every stem or for the rgb files only: both pair
+// the right poses with the frames that remain.
+TEST(FolderReader, PosesTxtWithAMissingRgbFile) {
+  TempDir dir;
+  WriteRecording(dir.path(), {0, 1, 2, 3}, false);
+  ASSERT_TRUE(fs::remove(dir / "rgb/frame2.png"));
+  for (const std::vector<int> lines : {std::vector<int>{0, 1, 2, 3}, std::vector<int>{0, 1, 3}}) {
+    std::string poses;
+    for (int k : lines) poses += StrCat("1 0 0 0 0 1 0 0 0 0 1 ", k, " 0 0 0 1\n");
+    testing::WriteFile(dir / "poses.txt", poses);
+    FolderReader reader(TestConfig(dir.path()), Split::kTrain);
+    ASSERT_EQ(reader.Sequence(0).num_frames, 3);
+    EXPECT_EQ(reader.LoadFrame(0, 2).frame_id, "frame3");
+    EXPECT_DOUBLE_EQ(reader.LoadFrame(0, 2).cam_to_world.t()[2], 3.0);
+    EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {"rgb/frame2.png", "does not exist"})) << testing::Join(reader.Notes());
+  }
+  testing::WriteFile(dir / "poses.txt", "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n");
+  ExpectErrorContaining([&] { FolderReader r(TestConfig(dir.path()), Split::kTrain); }, {"poses.txt", "holds 1 poses", "3 frames", "4 with"});
 }
 
 }  // namespace

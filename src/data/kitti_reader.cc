@@ -187,6 +187,11 @@ KittiReader::KittiReader(const Config& cfg, Split split) {
       seq.K = calib.K(cam);
       const std::vector<fs::path> velodyne = ListFiles(seq.velodyne_dir, {".png"});
       RAYFUSION_CHECK(!velodyne.empty(), seq.velodyne_dir.string(), ": no LiDAR pngs");
+      // The frames are the depth-completion frames: every stem of velodyne_raw/ and groundtruth/ (the two
+      // hold the same frames), so a frame missing one of them is skipped with a note instead of never
+      // existing. The raw colour and OXTS folders hold more frames by design (DC drops 5 at each end).
+      const std::vector<std::string> stems =
+          UnionOfStems({velodyne, seq.groundtruth_dir.empty() ? std::vector<fs::path>{} : ListFiles(seq.groundtruth_dir, {".png"})});
 
       // Pose source (see the header).
       fs::path pose_dir;
@@ -202,25 +207,28 @@ KittiReader::KittiReader(const Config& cfg, Split split) {
         seq.pose_source = "oxts";
       }
 
-      std::vector<std::vector<double>> values(velodyne.size());
-      const FrameSelection sel = SelectFrames(static_cast<int64_t>(velodyne.size()), opt, [&](int64_t i) {
-        const std::string stem = velodyne[i].stem().string();
-        CheckFileExists(seq.color_dir / (stem + ".png"), "KITTI raw colour image");
-        if (!seq.groundtruth_dir.empty()) CheckFileExists(seq.groundtruth_dir / (stem + ".png"), "KITTI ground truth");
+      std::vector<std::vector<double>> values(stems.size());
+      const FrameSelection sel = SelectFrames(static_cast<int64_t>(stems.size()), opt, [&](int64_t i) {
+        const std::string& stem = stems[static_cast<size_t>(i)];
+        std::string why = WhyMissing(seq.velodyne_dir / (stem + ".png"), "KITTI LiDAR depth (velodyne_raw)");
+        if (why.empty() && !seq.groundtruth_dir.empty())
+          why = WhyMissing(seq.groundtruth_dir / (stem + ".png"), "KITTI ground truth");
+        if (why.empty()) why = WhyMissing(seq.color_dir / (stem + ".png"), "KITTI raw colour image");
+        if (!why.empty()) return why;
+        std::vector<double>& v = values[static_cast<size_t>(i)];
         if (!pose_dir.empty()) {
           const fs::path p = pose_dir / (stem + ".txt");
-          values[i] = ReadNumbers(p);
-          std::string why;
-          if (!Pose::IsValidMatrix(values[i], 1e-3, &why)) return StrCat(p.string(), ": invalid pose: ", why);
-          return std::string();
+          why = ReadFrameNumbers(p, "pose file", &v);
+          if (why.empty() && !Pose::IsValidMatrix(v, 1e-3, &why)) why = StrCat(p.string(), ": invalid pose: ", why);
+          return why;
         }
         const fs::path p = raw_drive / "oxts" / "data" / (stem + ".txt");
-        values[i] = ReadNumbers(p);
-        RAYFUSION_CHECK(values[i].size() == kOxtsValues, p.string(), ": an OXTS packet holds ", kOxtsValues,
-                        " values, found ", values[i].size());
+        why = ReadFrameNumbers(p, "OXTS packet", &v);
+        if (!why.empty()) return why;
+        if (v.size() != kOxtsValues) return StrCat(p.string(), ": an OXTS packet holds ", kOxtsValues, " values, found ", v.size());
         for (int k = 0; k < 6; ++k)
-          if (!std::isfinite(values[i][k])) return StrCat(p.string(), ": OXTS position/orientation holds NaN or infinity");
-        if (std::abs(values[i][0]) >= 90.0) return StrCat(p.string(), ": OXTS latitude ", values[i][0], " is not in (-90, 90)");
+          if (!std::isfinite(v[k])) return StrCat(p.string(), ": OXTS position/orientation holds NaN or infinity");
+        if (std::abs(v[0]) >= 90.0) return StrCat(p.string(), ": OXTS latitude ", v[0], " is not in (-90, 90)");
         return std::string();
       });
 
@@ -236,24 +244,20 @@ KittiReader::KittiReader(const Config& cfg, Split split) {
           const Pose imu = OxtsImuToWorld(values[i], scale);
           const Pose world_from_cam = Pose(imu.R(), imu.t() - origin) * imu_from_cam;
           if (n == 0) world_from_first = world_from_cam.Inverse();
-          seq.frames.push_back(FrameEntry{velodyne[i].stem().string(), world_from_first * world_from_cam});
+          seq.frames.push_back(FrameEntry{stems[static_cast<size_t>(i)], world_from_first * world_from_cam});
         }
       } else {
         const Pose cam2_from_cam = from_cam2_poses && cam == "image_03"
                                        ? Translation(calib.Baseline("image_02") - calib.Baseline("image_03"), 0, 0)
                                        : Pose::Identity();
         for (int64_t i : sel.kept) {
-          const fs::path p = pose_dir / (velodyne[i].stem().string() + ".txt");
-          seq.frames.push_back(FrameEntry{velodyne[i].stem().string(), Pose::FromNumbers(values[i], p.string()) * cam2_from_cam});
+          const std::string& stem = stems[static_cast<size_t>(i)];
+          const fs::path p = pose_dir / (stem + ".txt");
+          seq.frames.push_back(FrameEntry{stem, Pose::FromNumbers(values[i], p.string()) * cam2_from_cam});
         }
       }
 
-      if (sel.num_skipped > 0) {
-        const std::string msg = StrCat("sequence ", seq.info.id, ": skipped ", sel.num_skipped,
-                                       " frames with invalid poses (first: ", sel.first_skip_reason, ")");
-        spdlog::warn("kitti: {}", msg);
-        notes_.push_back(msg);
-      }
+      ReportSkippedFrames("kitti", StrCat("sequence ", seq.info.id), sel, &notes_);
       if (seq.frames.empty()) {
         const std::string msg = StrCat("sequence ", seq.info.id, ": no usable frame, sequence dropped");
         spdlog::warn("kitti: {}", msg);

@@ -22,8 +22,10 @@
 //      R = Rz(yaw) Ry(pitch) Rx(roll), T_cam_imu = T_k R_rect_00 T_velo_to_cam T_imu_to_velo with T_k the
 //      translation by P_rect_0k[0,3] / P_rect_0k[0,0] along x, T_w_cam = T_w_imu T_cam_imu^-1), re-anchored
 //      so that the sequence's first frame is the identity.
-// Frames with NaN OXTS packets or invalid pose files are skipped and counted (data.bad_frame_policy=error
-// makes them errors). Without a groundtruth folder gt_depth_m is empty and Notes() says so.
+// The frames are the stems of velodyne_raw/<cam> and groundtruth/<cam>. A frame missing its LiDAR, ground
+// truth (when the folder exists), raw colour or pose / OXTS file, or whose pose or OXTS packet is unreadable,
+// NaN or invalid, is skipped, warned about and listed in Notes() (data.bad_frame_policy=error makes it an
+// error naming the file). Without a groundtruth folder gt_depth_m is empty and Notes() says so.
 #pragma once
 
 #include <filesystem>

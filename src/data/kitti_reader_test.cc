@@ -189,13 +189,43 @@ TEST(KittiReader, BadInputNamesTheFile) {
   strict.Set("data.bad_frame_policy", std::string("error"));
   ExpectErrorContaining([&] { KittiReader r(strict, Split::kTrain); }, {"oxts/data/" + Stem(1) + ".txt", "NaN"});
 
+  // A short OXTS packet or a missing one skips the frame with a note (an error with bad_frame_policy=error).
   testing::WriteFile(raw_drive / "oxts/data" / (Stem(1) + ".txt"), "49.0 8.4 110\n");
-  ExpectErrorContaining([&] { KittiReader r(cfg, Split::kTrain); }, {Stem(1) + ".txt", "30 values"});
+  EXPECT_TRUE(testing::HasNoteContaining(KittiReader(cfg, Split::kTrain).Notes(), {"skipped 1 frame", Stem(1) + ".txt", "30 values"}));
+  ExpectErrorContaining([&] { KittiReader r(strict, Split::kTrain); }, {Stem(1) + ".txt", "30 values"});
   fs::remove(raw_drive / "oxts/data" / (Stem(1) + ".txt"));
-  ExpectErrorContaining([&] { KittiReader r(cfg, Split::kTrain); }, {Stem(1) + ".txt", "does not exist"});
+  EXPECT_TRUE(testing::HasNoteContaining(KittiReader(cfg, Split::kTrain).Notes(), {"skipped 1 frame", Stem(1) + ".txt", "does not exist"}));
+  ExpectErrorContaining([&] { KittiReader r(strict, Split::kTrain); }, {Stem(1) + ".txt", "does not exist"});
   fs::remove(raw_drive / "image_03/data" / (Stem(0) + ".png"));
   testing::WriteFile(dir / "raw" / kDate / "calib_cam_to_cam.txt", "R_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_02: 1 2 3\n");
   ExpectErrorContaining([&] { KittiReader r(cfg, Split::kTrain); }, {"calib_cam_to_cam.txt", "P_rect_02", "12 numbers"});
+}
+
+// A frame whose LiDAR, ground truth, raw colour, OXTS or pose file is missing is skipped with a note naming
+// the file; LiDAR and ground truth both enumerate the frames, so either one missing is noticed.
+TEST(KittiReader, FrameMissingAFileIsSkippedWithANoteNamingIt) {
+  const std::string drive_dc = "train/" + kDrive + "/";
+  const std::string drive_raw = "raw/" + kDate + "/" + kDrive + "/";
+  for (const std::string missing :
+       {drive_dc + "proj_depth/velodyne_raw/image_02/" + Stem(7) + ".png", drive_dc + "proj_depth/groundtruth/image_02/" + Stem(7) + ".png",
+        drive_raw + "image_02/data/" + Stem(7) + ".png", drive_raw + "oxts/data/" + Stem(7) + ".txt",
+        drive_dc + "poses/" + Stem(7) + ".txt"}) {
+    SCOPED_TRACE(missing);
+    TempDir dir;
+    WriteKitti(dir.path(), dir / "raw", 5, 4, /*with_gt=*/true);
+    if (missing.find("poses/") != std::string::npos)
+      for (int i = 5; i < 9; ++i)
+        testing::WritePoseFile(dir / drive_dc / "poses" / (Stem(i) + ".txt"), Pose(cv::Matx33d::eye(), cv::Vec3d(0, 0, i)));
+    ASSERT_TRUE(fs::remove(dir / missing));
+    Config cfg = TestConfig(dir.path());
+    KittiReader reader(cfg, Split::kTrain);
+    ASSERT_EQ(reader.Sequence(0).num_frames, 3);
+    EXPECT_EQ(reader.LoadFrame(0, 2).frame_id, Stem(8));
+    EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {kDrive + "/image_02: skipped 1 frame: ", missing, "does not exist"}))
+        << testing::Join(reader.Notes());
+    cfg.Set("data.bad_frame_policy", std::string("error"));
+    ExpectErrorContaining([&] { KittiReader r(cfg, Split::kTrain); }, {missing, "does not exist", "bad_frame_policy"});
+  }
 }
 
 TEST(KittiReader, RealSampleLidarReprojectsWithOxtsPoses) {

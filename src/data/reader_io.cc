@@ -2,14 +2,17 @@
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <fstream>
+#include <set>
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/file_util.h"
 
 namespace rayfusion {
 
@@ -54,9 +57,67 @@ FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options
       continue;
     }
     RAYFUSION_CHECK(!options.bad_frame_is_error, why, " (data.bad_frame_policy=error; use skip to drop such frames)");
-    if (selection.num_skipped++ == 0) selection.first_skip_reason = why;
+    if (selection.num_skipped < FrameSelection::kMaxWarnedSkips) spdlog::warn("skipping frame: {}", why);
+    if (selection.skip_reasons.size() < FrameSelection::kMaxListedSkips) selection.skip_reasons.push_back(why);
+    ++selection.num_skipped;
   }
   return selection;
+}
+
+std::string SkippedFramesNote(const std::string& where, const FrameSelection& selection) {
+  if (selection.num_skipped == 0) return std::string();
+  std::string note = StrCat(where, ": skipped ", selection.num_skipped, selection.num_skipped == 1 ? " frame: " : " frames: ");
+  for (size_t k = 0; k < selection.skip_reasons.size(); ++k) note += (k > 0 ? "; " : "") + selection.skip_reasons[k];
+  const int64_t unlisted = selection.num_skipped - static_cast<int64_t>(selection.skip_reasons.size());
+  if (unlisted > 0) note += StrCat("; and ", unlisted, " more");
+  return note;
+}
+
+void ReportSkippedFrames(const std::string& reader, const std::string& where, const FrameSelection& selection,
+                         std::vector<std::string>* notes) {
+  if (selection.num_skipped == 0) return;
+  const std::string note = SkippedFramesNote(where, selection);
+  // Frames past the per-frame warnings would otherwise only be counted in the notes.
+  if (selection.num_skipped > FrameSelection::kMaxWarnedSkips) spdlog::warn("{}: {}", reader, note);
+  notes->push_back(note);
+}
+
+std::string WhyMissing(const fs::path& path, const std::string& what) {
+  std::error_code ec;
+  const fs::file_status status = fs::status(path, ec);
+  if (fs::is_regular_file(status)) return std::string();
+  if (fs::exists(status)) return StrCat(path.string(), ": ", what, " is not a file");
+  return StrCat(path.string(), ": ", what, " does not exist");
+}
+
+std::string ReadFrameNumbers(const fs::path& path, const std::string& what, std::vector<double>* values) {
+  const std::string missing = WhyMissing(path, what);
+  if (!missing.empty()) return missing;
+  try {
+    *values = ReadNumbers(path);
+  } catch (const Error& e) {
+    return e.what();  // names the file: unreadable, or a token that is not a number
+  }
+  return std::string();
+}
+
+std::string ReadFramePose(const fs::path& path, Pose* pose) {
+  std::vector<double> values;
+  const std::string unreadable = ReadFrameNumbers(path, "pose file", &values);
+  if (!unreadable.empty()) return unreadable;
+  std::string why;
+  if (!Pose::IsValidMatrix(values, 1e-3, &why)) return StrCat(path.string(), ": invalid pose: ", why);
+  *pose = Pose::FromNumbers(values, path.string());
+  return std::string();
+}
+
+std::vector<std::string> UnionOfStems(const std::vector<std::vector<fs::path>>& listings) {
+  std::set<std::string> stems;
+  for (const auto& listing : listings)
+    for (const fs::path& p : listing) stems.insert(p.stem().string());
+  std::vector<std::string> sorted(stems.begin(), stems.end());
+  std::sort(sorted.begin(), sorted.end(), NaturalLess);
+  return sorted;
 }
 
 bool NaturalLess(const std::string& a, const std::string& b) {

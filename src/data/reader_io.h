@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "data/sequence_dataset.h"
+#include "geometry/pose.h"
 
 namespace rayfusion {
 
@@ -41,15 +42,43 @@ std::string FramesKey(Split split);
 
 // Which candidate frames a sequence returns: every frame_step-th candidate of [first_frame, end_frame)
 // (counted from first_frame), minus those `why_invalid`
-// rejects (a non-empty reason), up to max_frames_per_sequence. Candidates past the cap are never checked,
-// so indexing costs no more than the frames used. With bad_frame_is_error, a rejected frame throws.
+// rejects (a non-empty reason naming the file, e.g. "<scene>/depth/3.png: depth image does not exist"), up
+// to max_frames_per_sequence. Candidates past the cap are never checked, so indexing costs no more than the
+// frames used. Each rejected frame is logged (spdlog warn, the first kMaxWarnedSkips of a call; the rest are
+// counted in the note of ReportSkippedFrames); with bad_frame_is_error, a rejected frame throws its reason.
 struct FrameSelection {
-  std::vector<int64_t> kept;               // candidate indices, in order
-  int64_t num_skipped = 0;                 // rejected candidates
-  std::string first_skip_reason;           // e.g. "pose/17.txt: invalid pose: pose contains NaN or infinity"
+  static constexpr int64_t kMaxWarnedSkips = 5;   // per-frame warnings per sequence
+  static constexpr size_t kMaxListedSkips = 3;    // reasons kept for the note
+  std::vector<int64_t> kept;                // candidate indices, in order
+  int64_t num_skipped = 0;                  // rejected candidates
+  std::vector<std::string> skip_reasons;    // the first kMaxListedSkips reasons, in order
 };
 FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options,
                             const std::function<std::string(int64_t)>& why_invalid);
+
+// The note for a sequence's skipped frames, or "" when none was: "<where>: skipped 1 frame: <reason>",
+// "<where>: skipped 7 frames: <r1>; <r2>; <r3>; and 4 more". Readers push it to Notes() so that the run's
+// notes (rayfusion data, training's log.jsonl, eval's metrics.json) say what was left out.
+std::string SkippedFramesNote(const std::string& where, const FrameSelection& selection);
+// Appends SkippedFramesNote to `notes` (when frames were skipped) and, when more frames were skipped than
+// SelectFrames warned about one by one, warns it too ("<reader>: <note>").
+void ReportSkippedFrames(const std::string& reader, const std::string& where, const FrameSelection& selection,
+                         std::vector<std::string>* notes);
+
+// Why the frame's file `path` cannot be used, or "" when it is a regular file: "<path>: <what> does not
+// exist" (or "is not a file"). For SelectFrames' reasons: a frame's missing file skips that frame.
+std::string WhyMissing(const std::filesystem::path& path, const std::string& what);
+// Reads the numbers of a per-frame text file (a pose, an OXTS packet) into *values; returns why it cannot
+// (missing, unreadable, not numbers: the message names the file) or "".
+std::string ReadFrameNumbers(const std::filesystem::path& path, const std::string& what, std::vector<double>* values);
+// Reads and validates a per-frame 4x4 (or 3x4) camera-to-world pose file into *pose; returns why it is
+// unusable (missing, unreadable, non-finite, not rigid; naming the file) or "".
+std::string ReadFramePose(const std::filesystem::path& path, Pose* pose);
+
+// The union of the file stems of several per-frame folders' listings (e.g. a recording's depth/, color/ and
+// pose/), sorted naturally: the candidate frames, so that a frame missing from one folder is a counted,
+// noted skip rather than a frame that silently never existed.
+std::vector<std::string> UnionOfStems(const std::vector<std::vector<std::filesystem::path>>& listings);
 
 // True when a sorts before b in natural order ("2" < "10", "frame9" < "frame10").
 bool NaturalLess(const std::string& a, const std::string& b);

@@ -10,6 +10,7 @@
 namespace rayfusion {
 namespace {
 
+namespace fs = std::filesystem;
 using testing::ExpectErrorContaining;
 using testing::TempDir;
 
@@ -124,13 +125,45 @@ TEST(SelectFrames, StepSkipAndCap) {
   });
   EXPECT_EQ(sel.kept, (std::vector<int64_t>{0, 4, 6}));
   EXPECT_EQ(sel.num_skipped, 1);
-  EXPECT_EQ(sel.first_skip_reason, "frame 2 is bad");
+  EXPECT_EQ(sel.skip_reasons, (std::vector<std::string>{"frame 2 is bad"}));
+  EXPECT_EQ(SkippedFramesNote("scene s", sel), "scene s: skipped 1 frame: frame 2 is bad");
   EXPECT_EQ(checked, (std::vector<int64_t>{0, 2, 4, 6})) << "frames past the cap must not be read";
 
   cfg.Set("data.bad_frame_policy", std::string("error"));
   opt = ReaderOptions::FromConfig(cfg, Split::kTrain);
   ExpectErrorContaining([&] { SelectFrames(20, opt, [](int64_t i) { return i == 2 ? std::string("frame 2 is bad") : std::string(); }); },
                         {"frame 2 is bad", "bad_frame_policy"});
+}
+
+TEST(SelectFrames, NoteListsAFewReasonsAndCountsTheRest) {
+  const ReaderOptions opt = ReaderOptions::FromConfig(Config::Defaults(), Split::kTrain);
+  const FrameSelection sel = SelectFrames(10, opt, [](int64_t i) { return i < 6 ? StrCat("f", i, " missing") : std::string(); });
+  EXPECT_EQ(sel.kept.size(), 4u);
+  EXPECT_EQ(sel.num_skipped, 6);
+  EXPECT_EQ(SkippedFramesNote("scene s", sel), "scene s: skipped 6 frames: f0 missing; f1 missing; f2 missing; and 3 more");
+  std::vector<std::string> notes;
+  ReportSkippedFrames("test", "scene s", sel, &notes);
+  EXPECT_EQ(notes, (std::vector<std::string>{SkippedFramesNote("scene s", sel)}));
+  ReportSkippedFrames("test", "scene t", SelectFrames(3, opt, [](int64_t) { return std::string(); }), &notes);
+  EXPECT_EQ(notes.size(), 1u) << "no note when nothing was skipped";
+}
+
+TEST(ReaderIo, UnionOfStemsAndPerFrameFileReasons) {
+  TempDir dir;
+  EXPECT_EQ(UnionOfStems({{"d/10.png", "d/2.png"}, {"c/2.jpg", "c/3.jpg"}, {}}),
+            (std::vector<std::string>{"2", "3", "10"}));
+  EXPECT_EQ(WhyMissing(dir / "absent.png", "depth image"), (dir / "absent.png").string() + ": depth image does not exist");
+  fs::create_directories(dir / "folder.png");
+  EXPECT_NE(WhyMissing(dir / "folder.png", "depth image").find("is not a file"), std::string::npos);
+  testing::WriteFile(dir / "pose.txt", "1 0 0 0\n0 1 0 0\n0 0 1 2\n0 0 0 1\n");
+  Pose pose;
+  EXPECT_EQ(ReadFramePose(dir / "pose.txt", &pose), "");
+  EXPECT_DOUBLE_EQ(pose.t()[2], 2.0);
+  testing::WriteFile(dir / "pose.txt", "1 0 zero 0\n");
+  EXPECT_NE(ReadFramePose(dir / "pose.txt", &pose).find("'zero' is not a number"), std::string::npos);
+  testing::WriteFile(dir / "pose.txt", "nan 0 0 0 0 1 0 0 0 0 1 0\n");
+  EXPECT_NE(ReadFramePose(dir / "pose.txt", &pose).find("invalid pose"), std::string::npos);
+  EXPECT_NE(ReadFramePose(dir / "none.txt", &pose).find("pose file does not exist"), std::string::npos);
 }
 
 TEST(SelectFrames, PerSplitFrameRangeHoldsOutTheRestOfARecording) {

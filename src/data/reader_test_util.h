@@ -135,6 +135,21 @@ void ExpectErrorContaining(Fn&& fn, const std::vector<std::string>& parts) {
   }
 }
 
+// The notes one per line, for failure messages.
+inline std::string Join(const std::vector<std::string>& notes) {
+  std::string out;
+  for (const std::string& n : notes) out += "\n  " + n;
+  return out.empty() ? "(no notes)" : out;
+}
+
+// True when one of `notes` contains every one of `parts`.
+inline bool HasNoteContaining(const std::vector<std::string>& notes, const std::vector<std::string>& parts) {
+  for (const std::string& n : notes)
+    if (std::all_of(parts.begin(), parts.end(), [&](const std::string& p) { return n.find(p) != std::string::npos; }))
+      return true;
+  return false;
+}
+
 // Pixels > 0 of a CV_32F map (0 for an empty map).
 inline double CountNonZero32F(const cv::Mat& m) { return m.empty() ? 0 : cv::countNonZero(m > 0); }
 

@@ -56,34 +56,30 @@ ScanNetReader::ScanNetReader(const Config& cfg, Split split) {
     scene.dir = scans / id;
     const std::vector<fs::path> depths = ListFiles(scene.dir / "depth", {".png"});
     RAYFUSION_CHECK(!depths.empty(), (scene.dir / "depth").string(), ": no depth pngs");
+    const std::vector<fs::path> colors = ListFiles(scene.dir / "color", {".jpg", ".jpeg", ".png"});
+    const std::vector<fs::path> pose_files = ListFiles(scene.dir / "pose", {".txt"});
     std::map<std::string, std::string> color_ext;  // stem -> extension as written
-    for (const fs::path& c : ListFiles(scene.dir / "color", {".jpg", ".jpeg", ".png"}))
-      color_ext.emplace(c.stem().string(), c.extension().string());
+    for (const fs::path& c : colors) color_ext.emplace(c.stem().string(), c.extension().string());
     scene.K_depth = Intrinsics::FromFile((scene.dir / "intrinsic" / "intrinsic_depth.txt").string());
 
-    std::vector<Pose> poses(depths.size());
-    const FrameSelection sel = SelectFrames(static_cast<int64_t>(depths.size()), opt, [&](int64_t i) {
-      const std::string stem = depths[i].stem().string();
-      // Missing files are never skipped silently: the export is incomplete and the user must know.
-      RAYFUSION_CHECK(color_ext.count(stem), (scene.dir / "color" / (stem + ".jpg")).string(),
-                      ": colour image does not exist (depth ", depths[i].string(), " has no colour .jpg or .png)");
-      const fs::path pose_path = scene.dir / "pose" / (stem + ".txt");
-      const std::vector<double> values = ReadNumbers(pose_path);
-      std::string why;
-      if (!Pose::IsValidMatrix(values, 1e-3, &why)) return StrCat(pose_path.string(), ": invalid pose: ", why);
-      poses[i] = Pose::FromNumbers(values, pose_path.string());
-      return std::string();
+    // The frames are every stem of depth/, color/ and pose/ (SensReader writes all three per frame), so
+    // that a frame missing one of them is skipped with a note naming the file instead of never existing.
+    const std::vector<std::string> stems = UnionOfStems({depths, colors, pose_files});
+    std::vector<Pose> poses(stems.size());
+    const FrameSelection sel = SelectFrames(static_cast<int64_t>(stems.size()), opt, [&](int64_t i) {
+      const std::string& stem = stems[static_cast<size_t>(i)];
+      const std::string no_depth = WhyMissing(scene.dir / "depth" / (stem + ".png"), "depth image");
+      if (!no_depth.empty()) return no_depth;
+      if (!color_ext.count(stem))
+        return StrCat((scene.dir / "color" / (stem + ".jpg")).string(), ": colour image does not exist (nor ", stem,
+                      ".jpeg or ", stem, ".png)");
+      return ReadFramePose(scene.dir / "pose" / (stem + ".txt"), &poses[static_cast<size_t>(i)]);
     });
     for (int64_t i : sel.kept) {
-      const std::string stem = depths[i].stem().string();
-      scene.frames.push_back(FrameEntry{stem, color_ext.at(stem), poses[i]});
+      const std::string& stem = stems[static_cast<size_t>(i)];
+      scene.frames.push_back(FrameEntry{stem, color_ext.at(stem), poses[static_cast<size_t>(i)]});
     }
-    if (sel.num_skipped > 0) {
-      const std::string msg = StrCat("scene ", id, ": skipped ", sel.num_skipped, " frames with invalid poses (first: ",
-                                     sel.first_skip_reason, ")");
-      spdlog::warn("scannet: {}", msg);
-      notes_.push_back(msg);
-    }
+    ReportSkippedFrames("scannet", StrCat("scene ", id), sel, &notes_);
     if (scene.frames.empty()) {
       const std::string msg = StrCat("scene ", id, ": no usable frame, scene dropped");
       spdlog::warn("scannet: {}", msg);

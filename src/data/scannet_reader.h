@@ -8,9 +8,11 @@
 //
 // Scenes come from the split file; when it is absent every scene under <root>/scans is used (a warning
 // says so; the real sample and user exports have no split files). Frames are sorted numerically. Colour is
-// resized to the depth resolution (INTER_AREA) and paired with intrinsic_depth. Frames whose pose is
-// non-finite or not rigid are skipped and counted in Notes() (data.bad_frame_policy=error makes them an
-// error). ScanNet has no sparse input: sparse_depth_m is all zeros, and the sparse policies sample from GT.
+// resized to the depth resolution (INTER_AREA) and paired with intrinsic_depth. The frames are the stems
+// found in any of depth/, color/ and pose/; a frame missing one of its three files, or whose pose is
+// unreadable, non-finite or not rigid, is skipped, warned about and listed in Notes()
+// (data.bad_frame_policy=error makes it an error naming the file). ScanNet has no sparse input:
+// sparse_depth_m is all zeros, and the sparse policies sample from GT.
 // Poses are read when indexing (they decide which frames exist); images only in LoadFrame.
 #pragma once
 

@@ -119,12 +119,40 @@ TEST(ScanNetReader, InvalidPosesAreSkippedAndCounted) {
   ScanNetReader reader(cfg, Split::kTrain);
   ASSERT_EQ(reader.Sequence(0).num_frames, 3);
   EXPECT_EQ(reader.LoadFrame(0, 2).frame_id, "3");
-  bool counted = false;
-  for (const auto& note : reader.Notes()) counted |= note.find("skipped 3 frames with invalid poses") != std::string::npos;
-  EXPECT_TRUE(counted);
+  EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {"scene s: skipped 3 frames: ", "pose/2.txt", "pose/5.txt",
+                                                          "NaN or infinity", "not orthonormal"}))
+      << testing::Join(reader.Notes());
 
   cfg.Set("data.bad_frame_policy", std::string("error"));
   ExpectErrorContaining([&] { ScanNetReader r(cfg, Split::kTrain); }, {"pose/2.txt", "NaN or infinity"});
+}
+
+// A frame whose depth, colour or pose file is missing is skipped with a note naming the file (it used to
+// vanish without a word when its depth png was the one missing), or an error with bad_frame_policy=error.
+TEST(ScanNetReader, FrameMissingAFileIsSkippedWithANoteNamingIt) {
+  for (const std::string missing : {"depth/3.png", "color/3.png", "pose/3.txt"}) {
+    SCOPED_TRACE(missing);
+    TempDir dir;
+    WriteScene(dir.path(), "s", 10);
+    fs::remove(dir / "scans/s" / missing);
+    Config cfg = TestConfig(dir.path());
+    ScanNetReader reader(cfg, Split::kTrain);
+    ASSERT_EQ(reader.Sequence(0).num_frames, 9);
+    EXPECT_EQ(reader.LoadFrame(0, 3).frame_id, "4");
+    const std::string named = missing.substr(0, missing.find('.') + 1);  // colour names 3.jpg, nor 3.png
+    EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {"scene s: skipped 1 frame: ", named, "does not exist"}))
+        << testing::Join(reader.Notes());
+    cfg.Set("data.bad_frame_policy", std::string("error"));
+    ExpectErrorContaining([&] { ScanNetReader r(cfg, Split::kTrain); }, {named, "does not exist", "bad_frame_policy"});
+  }
+  // Many skips: a few named, the rest counted.
+  TempDir dir;
+  WriteScene(dir.path(), "s", 12);
+  for (int i = 2; i < 9; ++i) fs::remove(dir / "scans/s/depth" / StrCat(i, ".png"));
+  ScanNetReader reader(TestConfig(dir.path()), Split::kTrain);
+  EXPECT_EQ(reader.Sequence(0).num_frames, 5);
+  EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {"skipped 7 frames: ", "depth/2.png", "depth/4.png", "and 4 more"}))
+      << testing::Join(reader.Notes());
 }
 
 TEST(ScanNetReader, SplitFilesStepAndCaps) {
@@ -185,9 +213,6 @@ TEST(ScanNetReader, BadFilesAreErrorsNamingThem) {
   // A pose with too few numbers is invalid: skipped (counted) by default.
   EXPECT_EQ(reader.Sequence(0).num_frames, 7);
 
-  fs::remove(dir / "scans/s/color/7.png");
-  ExpectErrorContaining([&] { ScanNetReader r(cfg, Split::kTrain); }, {"color/7.jpg", "does not exist"});
-  testing::WriteImage(dir / "scans/s/color/7.png", cv::Mat(kColorH, kColorW, CV_8UC3, cv::Scalar(1, 1, 1)));
   fs::remove(dir / "scans/s/intrinsic/intrinsic_depth.txt");
   ExpectErrorContaining([&] { ScanNetReader r(cfg, Split::kTrain); }, {"intrinsic_depth.txt", "does not exist"});
 }

@@ -70,19 +70,15 @@ VoidReader::VoidReader(const Config& cfg, Split split) {
     VoidSequence seq;
     seq.info.id = StrCat(variant, "/", fs::path(seq_key).filename().string());
     std::vector<Pose> poses(lines.size());
+    // A listed file that is missing skips its frame (warned, noted, or an error with
+    // data.bad_frame_policy=error), as in the other readers; a frame is never dropped without a note.
     const FrameSelection sel = SelectFrames(static_cast<int64_t>(lines.size()), opt, [&](int64_t j) {
       const size_t line = lines[static_cast<size_t>(j)];
       for (int c = 0; c < kNumColumns; ++c) {
-        const fs::path p = opt.root / lists[c][line];
-        RAYFUSION_CHECK(fs::is_regular_file(p), p.string(), ": file does not exist (listed in ",
-                        list_paths[c].string(), ":", line + 1, ")");
+        const std::string missing = WhyMissing(opt.root / lists[c][line], StrCat(kColumnNames[c], " file"));
+        if (!missing.empty()) return StrCat(missing, " (listed in ", list_paths[c].string(), ":", line + 1, ")");
       }
-      const fs::path pose_path = opt.root / lists[kPose][line];
-      const std::vector<double> values = ReadNumbers(pose_path);
-      std::string why;
-      if (!Pose::IsValidMatrix(values, 1e-3, &why)) return StrCat(pose_path.string(), ": invalid pose: ", why);
-      poses[static_cast<size_t>(j)] = Pose::FromNumbers(values, pose_path.string());
-      return std::string();
+      return ReadFramePose(opt.root / lists[kPose][line], &poses[static_cast<size_t>(j)]);
     });
     for (int64_t j : sel.kept) {
       const size_t line = lines[static_cast<size_t>(j)];
@@ -99,12 +95,7 @@ VoidReader::VoidReader(const Config& cfg, Split split) {
       e.cam_to_world = poses[static_cast<size_t>(j)];
       seq.frames.push_back(std::move(e));
     }
-    if (sel.num_skipped > 0) {
-      const std::string msg = StrCat("sequence ", seq.info.id, ": skipped ", sel.num_skipped,
-                                     " frames with invalid poses (first: ", sel.first_skip_reason, ")");
-      spdlog::warn("void: {}", msg);
-      notes_.push_back(msg);
-    }
+    ReportSkippedFrames("void", StrCat("sequence ", seq.info.id), sel, &notes_);
     if (seq.frames.empty()) {
       const std::string msg = StrCat("sequence ", seq.info.id, ": no usable frame, sequence dropped");
       spdlog::warn("void: {}", msg);

@@ -9,8 +9,9 @@
 // every list is the same frame. Lines are grouped into sequences by their data/<seq>/ folder, in order of
 // first appearance, frames in list order. Depth pngs are metres x 256 (16-bit; 32-bit single-channel
 // accepted); the sparse depth is masked by validity_map > 0. Poses (3x4 or 4x4 camera-to-world) are read
-// when indexing; a non-finite or non-rigid pose skips the frame (counted in Notes()) unless
-// data.bad_frame_policy=error. A listed file that does not exist is an error naming it and the list.
+// when indexing. A frame whose listed file does not exist, or whose pose is unreadable, non-finite or not
+// rigid, is skipped, warned about and listed in Notes() (naming the file and the list line) unless
+// data.bad_frame_policy=error, which makes it an error.
 #pragma once
 
 #include <filesystem>

@@ -107,13 +107,22 @@ TEST(VoidReader, BadListsAndFilesNameTheFile) {
   const Config cfg = TestConfig(dir.path());
   // A missing list file.
   ExpectErrorContaining([&] { VoidReader r(TestConfig(dir.path()), Split::kTest); }, {"test_image.txt", "does not exist"});
-  // A line pointing nowhere names the file and the list line.
+  // A line pointing nowhere skips its frame, with a note naming the file and the list line (an error with
+  // data.bad_frame_policy=error).
   const fs::path list = dir / "void_150/train_ground_truth.txt";
   const std::string original = testing::ReadAllBytes(list);
   std::string edited = original;
   edited.replace(edited.find("ground_truth/2.png"), 18, "ground_truth/9.png");
   testing::WriteFile(list, edited);
-  ExpectErrorContaining([&] { VoidReader r(cfg, Split::kTrain); }, {"ground_truth/9.png", "train_ground_truth.txt:3"});
+  {
+    VoidReader reader(cfg, Split::kTrain);
+    EXPECT_EQ(reader.Sequence(0).num_frames, 3);
+    EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {"skipped 1 frame", "ground_truth/9.png", "train_ground_truth.txt:3"}))
+        << testing::Join(reader.Notes());
+  }
+  Config strict = cfg;
+  strict.Set("data.bad_frame_policy", std::string("error"));
+  ExpectErrorContaining([&] { VoidReader r(strict, Split::kTrain); }, {"ground_truth/9.png", "train_ground_truth.txt:3"});
   // Lists of different lengths.
   testing::WriteFile(list, original.substr(0, original.rfind('\n', original.size() - 2) + 1));
   ExpectErrorContaining([&] { VoidReader r(cfg, Split::kTrain); }, {"train_ground_truth.txt", "3 lines"});
@@ -132,6 +141,23 @@ TEST(VoidReader, BadListsAndFilesNameTheFile) {
   testing::WriteFile(dir / "void_150/data/a/image/0.png", "garbage bytes, not a png");
   ExpectErrorContaining([&] { reader.LoadFrame(0, 0); }, {"image/0.png", "cannot decode"});
   ExpectErrorContaining([&] { VoidReader r(TestConfig(dir / "absent"), Split::kTrain); }, {"absent", "does not exist"});
+}
+
+TEST(VoidReader, FrameMissingAFileIsSkippedWithANoteNamingIt) {
+  for (const std::string missing : {"ground_truth/2.png", "image/2.png", "absolute_pose/2.txt", "sparse_depth/2.png"}) {
+    SCOPED_TRACE(missing);
+    TempDir dir;
+    WriteVoid(dir.path(), 150, "train", {{"a", "0"}, {"a", "1"}, {"a", "2"}, {"a", "3"}, {"a", "4"}});
+    fs::remove(dir / "void_150/data/a" / missing);
+    Config cfg = TestConfig(dir.path());
+    VoidReader reader(cfg, Split::kTrain);
+    ASSERT_EQ(reader.Sequence(0).num_frames, 4);
+    EXPECT_EQ(reader.LoadFrame(0, 2).frame_id, "3");
+    EXPECT_TRUE(testing::HasNoteContaining(reader.Notes(), {"void_150/a: skipped 1 frame: ", missing, "does not exist"}))
+        << testing::Join(reader.Notes());
+    cfg.Set("data.bad_frame_policy", std::string("error"));
+    ExpectErrorContaining([&] { VoidReader r(cfg, Split::kTrain); }, {missing, "does not exist", "bad_frame_policy"});
+  }
 }
 
 TEST(VoidReader, RealSamples) {
