@@ -1,6 +1,7 @@
 // `rayfusion eval`: streams every sequence of a split in order (fused state carried frame to frame) and
-// writes metrics.json, per_frame.csv and, on request, colourised depth / error maps of the first frames and
-// 3D reconstruction metrics (TSDF meshes fused from the completed and the GT depth, needs Open3D).
+// writes metrics.json, per_frame.csv and, on request, depth / error maps of the first frames (colour pngs and
+// float32 .npy in metres, eval/eval_images.h) and 3D reconstruction metrics (TSDF meshes fused from the
+// completed and the GT depth, needs Open3D).
 #include <spdlog/spdlog.h>
 
 #include <cmath>
@@ -15,6 +16,7 @@
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
 #include "eval/depth_visualization.h"
+#include "eval/eval_images.h"
 #include "eval/interpolation_baselines.h"
 #include "eval/sequence_evaluator.h"
 #include "eval/tsdf_reconstruction.h"
@@ -163,7 +165,7 @@ void AddEvalCommand(CLI::App& app) {
   cmd->add_option("-o,--output", *output, "folder for metrics.json, per_frame.csv and images")->required();
   cmd->add_option("--split", *split, "split to evaluate: train | val | test (default test)");
   cmd->add_flag("--single-view", *single_view, "drop the fused state every frame (the paper's single-view rows)");
-  cmd->add_option("--save-images", *save_images, "write colourised depth / error pngs for the first N frames");
+  cmd->add_option("--save-images", *save_images, "for the first N frames write depth / GT / error pngs and float32 .npy maps (metres) into OUTPUT/images");
   cmd->add_flag("--reconstruction", *reconstruction,
                 "also fuse TSDF meshes of the completed and the GT depth and report 3D metrics "
                 "(= eval.reconstruction.enabled=true; needs a build with Open3D)");
@@ -190,7 +192,8 @@ void AddEvalCommand(CLI::App& app) {
     int written = 0;
     const int64_t total = dataset->TotalFrames();
     int64_t seen = 0;
-    FrameCallback callback = [&](const Frame& frame, const torch::Tensor& depth, const torch::Tensor&, const FrameResult& fr) {
+    FrameCallback callback = [&](const Frame& frame, const torch::Tensor& depth, const torch::Tensor& confidence,
+                                 const FrameResult&) {
       ++seen;
       if (seen % 20 == 0 || seen == total) spdlog::info("eval: {}/{} frames", seen, total);
       if (!reconstructions && written >= *save_images) return;
@@ -198,18 +201,12 @@ void AddEvalCommand(CLI::App& app) {
       if (reconstructions) reconstructions->AddFrame(frame, pred);
       if (written >= *save_images) return;
       ++written;
-      const fs::path dir = fs::path(*output) / "images";
-      const std::string stem = StrCat(frame.sequence_id, "_", frame.frame_id);
-      std::string safe = stem;
-      std::replace(safe.begin(), safe.end(), '/', '_');
-      const ColorRange range = vis.RangeFor(frame.gt_depth_m.empty() ? pred : frame.gt_depth_m);
-      WriteImageAtomic((dir / (safe + "_depth.png")).string(), ColorizeDepth(pred, range));
-      if (!frame.gt_depth_m.empty()) {
-        WriteImageAtomic((dir / (safe + "_gt.png")).string(), ColorizeDepth(frame.gt_depth_m, range));
-        WriteImageAtomic((dir / (safe + "_error.png")).string(),
-                         ColorizeError(pred, frame.gt_depth_m, 0.1 * (range.max_m - range.min_m) + 1e-3));
-      }
-      (void)fr;
+      // A baseline's confidence is a constant 1 (it has none): not worth a map.
+      const bool has_confidence = checkpoint->empty() ? false : confidence.defined();
+      WriteEvalImages(fs::path(*output) / "images",
+                      {EvalImageStem(frame.sequence_id, frame.frame_id), frame.rgb, pred, frame.gt_depth_m,
+                       frame.sparse_depth_m, has_confidence ? DepthTensorToMat(confidence) : cv::Mat()},
+                      vis);
     };
     EvaluationResult result;
     if (!checkpoint->empty()) {

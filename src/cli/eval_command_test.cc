@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
+#include <iostream>
 #include <nlohmann/json.hpp>
 
 #include "cli/cli_testing.h"
@@ -8,6 +10,7 @@
 #include "core/testing.h"
 #include "data/pipeline_test_dataset.h"
 #include "data/synthetic_generator.h"
+#include "eval/report.h"
 #include "eval/tsdf_reconstruction.h"
 
 namespace rayfusion {
@@ -36,14 +39,47 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
     EXPECT_GT(metrics["mae"].get<double>(), 0.0);
     EXPECT_LT(metrics["mae"].get<double>(), 1.0) << "a dense fill of 40 exact samples should be within a metre";
     EXPECT_EQ(ReadLines(dir / baseline / "per_frame.csv").size(), 7u);  // header + 6 frames
-    EXPECT_TRUE(fs::exists(dir / baseline / "images" / "synth_test_000_0_depth.png"));
+    // Colour pngs for people, the metric maps themselves (float32 metres) for the report's figures.
+    for (const char* suffix : {"_depth.png", "_gt.png", "_error.png", "_rgb.png", "_depth.npy", "_gt.npy", "_sparse.npy"})
+      EXPECT_TRUE(fs::exists(dir / baseline / "images" / (std::string("synth_test_000_0") + suffix))) << suffix;
+    EXPECT_FALSE(fs::exists(dir / baseline / "images" / "synth_test_000_0_confidence.npy")) << "baselines have none";
   }
-  const auto report = RunRayfusion({"report", (dir / "nearest").string(), (dir / "ip_basic").string(), "--output",
-                                    (dir / "report").string()});
+  // Without Python (an interpreter that does not exist) the report says so in one line and still writes
+  // its tables and the figures' data; --python and RAYFUSION_PYTHON both pick the interpreter.
+  const std::vector<std::string> report_args = {"report", (dir / "nearest").string(), (dir / "ip_basic").string(),
+                                                "--output", (dir / "report").string()};
+  std::vector<std::string> no_python = report_args;
+  no_python.insert(no_python.end(), {"--python", "/nonexistent/python3"});
+  const auto report = RunRayfusion(no_python);
   ASSERT_EQ(report.code, 0) << report.err;
   EXPECT_NE(report.out.find("| nearest |"), std::string::npos) << report.out;
   EXPECT_NE(report.out.find("| ip_basic |"), std::string::npos);
-  EXPECT_TRUE(fs::exists(dir / "report" / "table.json"));
+  EXPECT_NE(report.out.find("report: figures not drawn: no Python interpreter at '/nonexistent/python3'"), std::string::npos)
+      << report.out;
+  for (const char* file : {"table.md", "table.json", "per_frame_mae.csv", "report_data.json"})
+    EXPECT_TRUE(fs::exists(dir / "report" / file)) << file;
+  EXPECT_FALSE(fs::exists(dir / "report" / "metrics.png"));
+  EXPECT_EQ(ReadLines(dir / "report" / "per_frame_mae.csv").size(), 13u) << "header + 6 frames of each baseline";
+  ::setenv("RAYFUSION_PYTHON", "/nonexistent/env/python3", 1);
+  const auto by_env = RunRayfusion(report_args);
+  ::unsetenv("RAYFUSION_PYTHON");
+  ASSERT_EQ(by_env.code, 0) << by_env.err;
+  EXPECT_NE(by_env.out.find("no Python interpreter at '/nonexistent/env/python3'"), std::string::npos) << by_env.out;
+
+  // With Debian's python3-matplotlib: the figures, maps of the saved frame included (found in images/).
+  if (const std::string reason = PlottingUnavailableReason(DefaultPythonInterpreter()); !reason.empty()) {
+    std::cout << "[ SKIPPED  ] the matplotlib figures: " << reason << "\n";
+  } else {
+    const auto drawn = RunRayfusion(report_args);
+    ASSERT_EQ(drawn.code, 0) << drawn.err;
+    for (const char* figure : {"metrics.png", "per_frame_mae.png", "maps_synth_test_000_0.png"}) {
+      const fs::path png = dir / "report" / figure;
+      EXPECT_NE(drawn.out.find("wrote " + png.string()), std::string::npos) << drawn.out;
+      ASSERT_TRUE(fs::exists(png)) << png;
+      EXPECT_GT(fs::file_size(png), 1000u) << png;
+      EXPECT_EQ(ReadTextFile(png).compare(0, 8, "\x89PNG\r\n\x1a\n", 8), 0) << png;
+    }
+  }
 
   // Exactly one of --checkpoint and --baseline; an unknown baseline lists the known ones.
   std::vector<std::string> none = {"eval", "--output", (dir / "x").string()};

@@ -1,8 +1,10 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 
 #include <filesystem>
+#include <nlohmann/json.hpp>
 
 #include "cli/cli_testing.h"
 #include "core/testing.h"
@@ -18,10 +20,36 @@ TEST(InferCommand, CompletesAFolderRecordingAndWritesScaledPngs) {
   const auto run = testing::TrainTinyRun(dir.path());
   const std::string ckpt = run.checkpoint.string();
 
-  const auto r = RunRayfusion({"infer", "--checkpoint", ckpt, "--input",
-                               run.recording.string(), "--output", (dir / "out").string(), "infer.write_ply=true",
-                               "system.log_level=warn"});
+  const fs::path video = dir / "out" / "video" / "depth.mp4";
+  const auto r = RunRayfusion({"infer", "--checkpoint", ckpt, "--input", run.recording.string(), "--output",
+                               (dir / "out").string(), "infer.write_ply=true", "--video", video.string(),
+                               "system.log_level=info"});
   ASSERT_EQ(r.code, 0) << r.err;
+  // The progress line: frames done of the total, then done (3 fast frames: the first and the last line).
+  const std::string log = r.out + r.err;  // wherever the logger's sink is
+  EXPECT_NE(log.find("infer: 1/3 frames (33 %)"), std::string::npos) << log;
+  EXPECT_NE(log.find("ETA"), std::string::npos) << log;
+  EXPECT_NE(log.find("infer: 3/3 frames (100 %)"), std::string::npos) << log;
+  // The video: one frame per input frame, RGB | sparse | completed depth side by side above a colour bar.
+  {
+    cv::VideoCapture capture(video.string());
+    ASSERT_TRUE(capture.isOpened()) << video;
+    int frames = 0;
+    for (cv::Mat image; capture.read(image); ++frames) {
+      EXPECT_EQ(image.cols, 3 * 48) << frames;
+      EXPECT_GT(image.rows, 32) << frames;
+    }
+    EXPECT_EQ(frames, 3);
+    const auto summary = nlohmann::json::parse(ReadTextFile(dir / "out" / "summary.json"));
+    EXPECT_EQ(summary["video"]["frames"].get<int>(), 3);
+    EXPECT_EQ(summary["video"]["color_range_m"].size(), 2u);
+  }
+  // A video path OpenCV cannot open (a folder) is an error naming it, before any frame runs.
+  const auto bad_video = RunRayfusion({"infer", "--checkpoint", ckpt, "--input", run.recording.string(), "--output",
+                                       (dir / "out3").string(), "--video", (dir / "out").string(), "system.log_level=warn"});
+  EXPECT_EQ(bad_video.code, 1);
+  EXPECT_NE(bad_video.err.find((dir / "out").string() + ": cannot open a video writer"), std::string::npos) << bad_video.err;
+  EXPECT_FALSE(fs::exists(dir / "out3" / "depth")) << "no frame was completed";
   for (int i = 0; i < 3; ++i) {
     const std::string n = std::to_string(i);
     const cv::Mat depth = cv::imread((dir / "out" / "depth" / (n + ".png")).string(), cv::IMREAD_UNCHANGED);

@@ -1,11 +1,21 @@
 # Evaluation: metrics, reference baselines, the sequence evaluator (and inference, export, visualisation).
 rayfusion_add_library(rayfusion_eval
-  SRCS depth_metrics.cc interpolation_baselines.cc sequence_evaluator.cc depth_visualization.cc report_figures.cc
+  SRCS depth_metrics.cc interpolation_baselines.cc sequence_evaluator.cc depth_visualization.cc npy_file.cc
+       eval_images.cc report.cc depth_video.cc
   DEPS rayfusion_data rayfusion_models)
+# The report finds scripts/plot_report.py in the source tree it was configured from (eval/source_dir.h), a
+# generated header rather than a -D so that the shared precompiled header stays valid for this target.
+configure_file(source_dir.h.in ${CMAKE_CURRENT_BINARY_DIR}/generated/eval/source_dir.h @ONLY)
+target_include_directories(rayfusion_eval PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
+# cv::VideoWriter for `rayfusion infer --video` (the top level finds core, imgproc and imgcodecs only; the
+# imported target of every installed OpenCV module is defined by that same find_package).
+target_link_libraries(rayfusion_eval PUBLIC opencv_videoio)
 
 rayfusion_add_test(eval_depth_metrics_test SRCS depth_metrics_test.cc DEPS rayfusion_eval)
 rayfusion_add_test(eval_interpolation_baselines_test SRCS interpolation_baselines_test.cc DEPS rayfusion_eval)
 rayfusion_add_test(eval_depth_visualization_test SRCS depth_visualization_test.cc DEPS rayfusion_eval)
+rayfusion_add_test(eval_report_test SRCS report_test.cc DEPS rayfusion_eval)
+rayfusion_add_test(eval_depth_video_test SRCS depth_video_test.cc DEPS rayfusion_eval)
 
 # TSDF reconstruction metrics: a small target of its own, compiled without the torch precompiled header so
 # that Open3D's Eigen / fmt headers never meet <torch/torch.h>; Open3D stays a private dependency (its
