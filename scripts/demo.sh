@@ -7,13 +7,14 @@
 #   scripts/demo.sh            about 10 minutes of training
 #   scripts/demo.sh --quick    about 2 minutes of training
 #   scripts/demo.sh --retrain  discard a previous demo run and train again
-#   scripts/demo.sh --real     the same on the real HoloLens 2 walk in ../shared/data (configs/hololens.yaml):
-#                              trains on frames 0-139, evaluates on the held-out frames 150-199
+#   scripts/demo.sh --real     the same on the real HoloLens 2 walk in ../shared/data (configs/hololens.yaml, the
+#                              real-data recipe): trains 30 minutes on frames 0-139 at 270x180, evaluates on the
+#                              held-out frames 150-199
 # Output: out/demo/ (out/real/ with --real): run folder, eval folders, report/table.md + table.json + images.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-TRAIN_SECONDS=600
+TRAIN_SECONDS=""
 RETRAIN=0
 REAL=0
 for arg in "$@"; do
@@ -25,6 +26,8 @@ for arg in "$@"; do
   esac
 done
 
+# Real data needs the recipe's 30 minutes (README "Real data"); the synthetic rooms 10.
+[ -n "$TRAIN_SECONDS" ] || { if [ "$REAL" = 1 ]; then TRAIN_SECONDS=1800; else TRAIN_SECONDS=600; fi; }
 scripts/setup.sh
 RF=build/rayfusion
 CONFIG=configs/synthetic.yaml

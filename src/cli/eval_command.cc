@@ -216,6 +216,7 @@ void AddEvalCommand(CLI::App& app) {
       result = EvaluateBaseline(*baseline, *dataset, sampler, eval_options, cfg.GetDouble("model.depth_max_m"), callback);
     }
     nlohmann::json metrics = MetricsToJson(result, eval_options.metric);
+    metrics["data_notes"] = dataset->Notes();  // frames the reader left out, and why
     if (reconstructions) {
       const auto& sequences = reconstructions->Finish();
       for (const auto& seq : sequences)

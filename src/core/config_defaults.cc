@@ -69,8 +69,9 @@ void DeclareData(Declarer& d) {
   d.Int("data.max_frames_per_sequence", 0, "cap on frames read per sequence (0 = all)", 0, kBig);
   d.Int("data.max_sequences", 0, "cap on sequences read per split (0 = all)", 0, kBig);
   d.Choice("data.bad_frame_policy", "skip",
-           "a frame whose pose is invalid (NaN/inf, non-rigid; ScanNet has such frames): skip (logged, counted in the "
-           "reader's notes) or error; missing, truncated or corrupt files are always errors naming the file",
+           "a frame that cannot be used (a missing per-frame file, an unreadable, NaN/inf or non-rigid pose; ScanNet "
+           "has such frames): skip (warned, listed in the reader's notes) or error naming the file; truncated or "
+           "corrupt images, missing folders or intrinsics are always errors",
            {"skip", "error"});
   // Applied by BuildDataset to every reader's frames (src/data/frame_resize.h): a factor or a target size.
   d.Real("data.resize.factor", 1.0,

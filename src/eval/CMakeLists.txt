@@ -16,6 +16,7 @@ rayfusion_add_test(eval_interpolation_baselines_test SRCS interpolation_baseline
 rayfusion_add_test(eval_depth_visualization_test SRCS depth_visualization_test.cc DEPS rayfusion_eval)
 rayfusion_add_test(eval_report_test SRCS report_test.cc DEPS rayfusion_eval)
 rayfusion_add_test(eval_depth_video_test SRCS depth_video_test.cc DEPS rayfusion_eval)
+rayfusion_add_test(eval_sequence_evaluator_test SRCS sequence_evaluator_test.cc DEPS rayfusion_eval rayfusion_models rayfusion_data)
 
 # TSDF reconstruction metrics: a small target of its own, compiled without the torch precompiled header so
 # that Open3D's Eigen / fmt headers never meet <torch/torch.h>; Open3D stays a private dependency (its
