@@ -214,7 +214,7 @@ TEST(RayFusionModel, EncoderDepthUnitsAndBlocksAreOptions) {
   torch::NoGradGuard no_grad;
   const StepInput in = MakeInput(1, 32, 48, 0.0, 4);
   EXPECT_GT((base->Step(in, {}).depth_m - normalized->Step(in, {}).depth_m).abs().max().item<double>(), 1e-4);
-  EXPECT_THROW(Build("rayfusion", {"model.cost_volume.encoder_depth_input=feet"}), Error);
+  EXPECT_THROW(Build("rayfusion", {"model.cost_volume.encoder_depth_input=feet"}), ConfigError);
 }
 
 }  // namespace
