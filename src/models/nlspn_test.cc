@@ -98,11 +98,6 @@ TEST(PlaneConfidence, MaxProbAndTwoPlane) {
   EXPECT_NEAR(PlaneConfidence(p, depth, planes, "two_plane").item<float>(), 0.9f, 1e-6);
 }
 
-}  // namespace
-}  // namespace rayfusion
-
-namespace rayfusion {
-namespace {
 
 TEST(NLSPN, PlainGuidanceReadsDepthInMetres) {
   // With plain guidance the affinities depend on the depth's scale; with normalized guidance they do not

@@ -173,11 +173,6 @@ TEST(RayFusionModel, StateCarriesOverThreeFrames) {
   EXPECT_LT((model->Step(in, invalid).depth_m - model->Step(in, {}).depth_m).abs().max().item<float>(), 1e-5);
 }
 
-}  // namespace
-}  // namespace rayfusion
-
-namespace rayfusion {
-namespace {
 
 TEST(RayFusionModel, RefinedDepthStaysWithinThePlaneRange) {
   const DepthVideoModel model = Build("rayfusion_single_view", {"model.depth_min_m=0.5", "model.depth_max_m=6"});

@@ -259,6 +259,7 @@ TrainSummary Trainer::Run() {
       FusionState state;
       torch::Tensor total;
       std::map<std::string, double> terms;
+      // Decided before the step (the diagnostics are gathered while it runs) for the step number it will end on.
       const bool log_this_step = is_main && ((progress.step + 1) % opt.log_every_steps == 0 || progress.step + 1 == planned_steps);
       json per_frame = json::array();  // diagnostics of each frame of the clip, on logged steps
       for (const FrameBatch& frame_batch : *batch) {
@@ -300,7 +301,7 @@ TrainSummary Trainer::Run() {
       ++progress.batch_in_epoch;
 
       const int64_t done_here = progress.step - start_step;
-      if (is_main && (progress.step % opt.log_every_steps == 0 || progress.step == planned_steps)) {
+      if (log_this_step) {
         const int64_t frames = done_here * global_batch * static_cast<int64_t>(batch->size());
         const double steps_per_s = done_here / std::max(elapsed, 1e-9);
         double eta = (planned_steps - progress.step) / std::max(steps_per_s, 1e-9);
