@@ -4,31 +4,12 @@
 #include <fstream>
 #include <sstream>
 #include <system_error>
-#include <unistd.h>
 
 #include "core/error.h"
 
 namespace rayfusion {
 
 namespace fs = std::filesystem;
-
-void AtomicWriteFile(const fs::path& path, const std::string& content) {
-  if (path.has_parent_path()) EnsureDirectory(path.parent_path());
-  const fs::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    RAYFUSION_CHECK(out.good(), "cannot open ", tmp, " for writing");
-    out.write(content.data(), static_cast<std::streamsize>(content.size()));
-    out.flush();
-    RAYFUSION_CHECK(out.good(), "write to ", tmp, " failed (disk full?)");
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp);
-    Fail("cannot rename ", tmp, " to ", path, ": ", ec.message());
-  }
-}
 
 std::string ReadTextFile(const fs::path& path) {
   RAYFUSION_CHECK(fs::exists(path), path.string(), ": file does not exist");

@@ -1,15 +1,14 @@
-// Small filesystem helpers shared by every layer: atomic writes (never leave a half-written file where a
-// finished one was), reading whole text files with errors that name the file.
+// Small filesystem helpers shared by every layer: reading whole text files with errors that name the file,
+// and (core/atomic_file.h) the atomic writes every writer goes through.
 #pragma once
 
 #include <filesystem>
 #include <string>
 #include <vector>
 
-namespace rayfusion {
+#include "core/atomic_file.h"
 
-// Writes `content` to `path` via a temporary file in the same folder and a rename.
-void AtomicWriteFile(const std::filesystem::path& path, const std::string& content);
+namespace rayfusion {
 
 // Reads a whole text file; throws rayfusion::Error naming the file when it is missing or unreadable.
 std::string ReadTextFile(const std::filesystem::path& path);

@@ -10,17 +10,6 @@
 namespace rayfusion {
 namespace {
 
-TEST(FileUtil, AtomicWriteReplacesWholeFileAndLeavesNoTemp) {
-  testing::TempDir dir;
-  const auto path = dir / "sub" / "f.txt";
-  AtomicWriteFile(path, "first");
-  AtomicWriteFile(path, "second");
-  EXPECT_EQ(ReadTextFile(path), "second");
-  int files = 0;
-  for (const auto& entry : std::filesystem::directory_iterator(path.parent_path())) files += entry.is_regular_file();
-  EXPECT_EQ(files, 1);
-}
-
 TEST(FileUtil, ReadNumbersChecksCountAndTokensNamingTheFile) {
   testing::TempDir dir;
   testing::WriteFile(dir / "k.txt", "1 0 2\n0 3 4\n0 0 1\n");

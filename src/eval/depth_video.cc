@@ -5,6 +5,10 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <exception>
+#include <filesystem>
+
+#include <spdlog/spdlog.h>
 
 #include "core/error.h"
 
@@ -79,7 +83,12 @@ DepthVideoWriter::DepthVideoWriter(const std::string& path, cv::Size frame_size,
   RAYFUSION_CHECK(frame_size.width > 0 && frame_size.height > 0, path, ": video of empty frames");
   const cv::Mat blank = cv::Mat::zeros(frame_size, CV_32F);
   video_size_ = ComposeDepthVideoFrame(cv::Mat::zeros(frame_size, CV_8UC3), blank, blank, {0.0, 1.0}).size();
-  writer_.open(path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps, video_size_, true);
+  RAYFUSION_CHECK(!std::filesystem::is_directory(path), path, ": cannot open a video writer: the path is a folder, not a .mp4 file");
+  // OpenCV writes a temporary file beside the target (same extension, so the same container), renamed over
+  // `path` when the video is finished: a run that dies on the way leaves no truncated video under that name.
+  file_ = std::make_unique<PendingFile>(path);
+  uncaught_at_open_ = std::uncaught_exceptions();
+  writer_.open(file_->temp_path().string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps, video_size_, true);
   RAYFUSION_CHECK(writer_.isOpened(), path, ": cannot open a video writer (OpenCV VideoWriter, fourcc mp4v, ", video_size_.width,
                   "x", video_size_.height, "): is the folder writable, the name a .mp4 file, and OpenCV built with FFmpeg?");
   if (vis.color_range == "fixed") {
@@ -89,7 +98,18 @@ DepthVideoWriter::DepthVideoWriter(const std::string& path, cv::Size frame_size,
   }
 }
 
-DepthVideoWriter::~DepthVideoWriter() { Close(); }
+DepthVideoWriter::~DepthVideoWriter() {
+  if (std::uncaught_exceptions() > uncaught_at_open_) {
+    // Unwinding from an error: the partial video is dropped (file_ removes its temporary file).
+    writer_.release();
+    return;
+  }
+  try {
+    Close();
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+  }
+}
 
 void DepthVideoWriter::Add(const cv::Mat& rgb, const cv::Mat& sparse_m, const cv::Mat& depth_m) {
   RAYFUSION_CHECK(writer_.isOpened(), path_, ": frame added after the video was closed");
@@ -109,7 +129,9 @@ void DepthVideoWriter::Add(const cv::Mat& rgb, const cv::Mat& sparse_m, const cv
 }
 
 void DepthVideoWriter::Close() {
-  if (writer_.isOpened()) writer_.release();
+  if (!writer_.isOpened()) return;
+  writer_.release();
+  file_->Commit();
 }
 
 FrameProgress::FrameProgress(int64_t total, double min_interval_s)

@@ -9,8 +9,10 @@
 #include <opencv2/videoio.hpp>
 
 #include <chrono>
+#include <memory>
 #include <string>
 
+#include "core/atomic_file.h"
 #include "eval/depth_visualization.h"
 
 namespace rayfusion {
@@ -33,7 +35,8 @@ class DepthVideoWriter {
 
   // Appends one frame; inputs of another size than `frame_size` (a later sequence) are resized to it.
   void Add(const cv::Mat& rgb, const cv::Mat& sparse_m, const cv::Mat& depth_m);
-  // Finishes the file (also done by the destructor).
+  // Finishes the video and renames it over the path (until then it is a hidden temporary file beside it).
+  // Also done by the destructor, except while an exception unwinds: then the partial video is removed.
   void Close();
 
   int64_t frames() const { return frames_; }
@@ -48,6 +51,8 @@ class DepthVideoWriter {
   ColorRange range_;
   std::string range_source_;
   bool range_set_ = false;
+  std::unique_ptr<PendingFile> file_;
+  int uncaught_at_open_ = 0;
   cv::VideoWriter writer_;
   int64_t frames_ = 0;
 };

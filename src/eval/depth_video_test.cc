@@ -5,6 +5,7 @@
 #include <opencv2/videoio.hpp>
 
 #include <filesystem>
+#include <stdexcept>
 
 #include "core/error.h"
 #include "core/testing.h"
@@ -89,6 +90,27 @@ TEST(DepthVideo, AWriterThatCannotBeOpenedIsAnErrorNamingThePath) {
   const std::string path = dir.path().string();  // a folder, not a file
   const std::string err = testing::ErrorMessageOf([&] { DepthVideoWriter(path, {48, 32}, 10.0, VisualizationOptions{}); });
   EXPECT_NE(err.find(path + ": cannot open a video writer"), std::string::npos) << err;
+}
+
+TEST(DepthVideo, TheVideoAppearsOnlyWhenFinishedAndAnErrorOnTheWayLeavesNoFile) {
+  testing::TempDir dir;
+  const fs::path path = dir / "video.mp4";
+  const TestFrame f = MakeFrame({48, 32}, 1.0f);
+  try {
+    DepthVideoWriter video(path.string(), {48, 32}, 5.0, VisualizationOptions{});
+    video.Add(f.rgb, f.sparse_m, f.depth_m);
+    throw std::runtime_error("the run failed");
+  } catch (const std::runtime_error&) {
+  }
+  EXPECT_TRUE(fs::is_empty(dir.path())) << "a partial video or its temporary file was left";
+  DepthVideoWriter video(path.string(), {48, 32}, 5.0, VisualizationOptions{});
+  video.Add(f.rgb, f.sparse_m, f.depth_m);
+  EXPECT_FALSE(fs::exists(path)) << "the unfinished video is already under its name";
+  video.Close();
+  EXPECT_TRUE(fs::is_regular_file(path));
+  int files = 0;
+  for (const auto& entry : fs::directory_iterator(dir.path())) files += entry.is_regular_file() ? 1 : 0;
+  EXPECT_EQ(files, 1);
 }
 
 TEST(FrameProgress, ReportsTheFirstFrameThenAtMostOncePerIntervalAndAlwaysTheLastWithAnEta) {

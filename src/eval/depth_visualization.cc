@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
-#include <unistd.h>
 #include <vector>
 
 #include "core/config.h"
@@ -77,14 +76,18 @@ cv::Mat ColorizeError(const cv::Mat& pred_m, const cv::Mat& gt_m, double max_err
 }
 
 void WriteImageAtomic(const std::string& path, const cv::Mat& image) {
-  const fs::path target(path);
-  if (target.has_parent_path()) EnsureDirectory(target.parent_path());
-  // Keep the extension so that OpenCV picks the encoder.
-  const std::string tmp = (target.parent_path() / (".tmp." + std::to_string(::getpid()) + "." + target.filename().string())).string();
-  RAYFUSION_CHECK(cv::imwrite(tmp, image), "cannot write image ", tmp);
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  RAYFUSION_CHECK(!ec, "cannot rename ", tmp, " to ", path, ": ", ec.message());
+  // Encoded in memory (the extension picks the encoder), then written through the one atomic writer.
+  const std::string ext = fs::path(path).extension().string();
+  RAYFUSION_CHECK(!ext.empty(), path, ": cannot write an image without an extension (.png, .jpg)");
+  std::vector<uchar> encoded;
+  bool ok = false;
+  try {
+    ok = cv::imencode(ext, image, encoded);
+  } catch (const cv::Exception& e) {
+    Fail(path, ": cannot encode the ", image.cols, "x", image.rows, " image as ", ext, ": ", e.what());
+  }
+  RAYFUSION_CHECK(ok, path, ": cannot encode the ", image.cols, "x", image.rows, " image as ", ext);
+  AtomicWriteFile(path, std::string(encoded.begin(), encoded.end()));
 }
 
 void WriteDepthPng16(const std::string& path, const cv::Mat& depth_m, double scale) {

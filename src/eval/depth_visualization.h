@@ -38,7 +38,8 @@ cv::Mat ColorizeError(const cv::Mat& pred_m, const cv::Mat& gt_m, double max_err
 // Writes uint16 png of round(depth * scale); values above 65535 / scale are clipped (an error is thrown
 // if more than 1 % of valid pixels would clip: choose a smaller scale).
 void WriteDepthPng16(const std::string& path, const cv::Mat& depth_m, double scale);
-// Writes any image with cv::imwrite through a temporary file.
+// Encodes any image with cv::imencode (the extension picks the format) and writes it atomically
+// (core/atomic_file.h); errors name the path.
 void WriteImageAtomic(const std::string& path, const cv::Mat& image);
 // Binary little-endian .ply with x y z (metres, camera frame) and red green blue, every `stride`-th pixel.
 void WritePointCloudPly(const std::string& path, const cv::Mat& depth_m, const cv::Mat& rgb, const Intrinsics& K,

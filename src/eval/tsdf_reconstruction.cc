@@ -170,24 +170,15 @@ TriangleMeshData TsdfFusion::ExtractMesh() const {
 void WriteMeshPly(const fs::path& path, const TriangleMeshData& mesh) {
   QuietOpen3D();
   RAYFUSION_CHECK(path.extension() == ".ply", "WriteMeshPly: '", path.string(), "' must end in .ply");
-  if (path.has_parent_path()) EnsureDirectory(path.parent_path());
-  // Open3D picks the format from the extension, so the temporary name ends in .ply too.
-  const fs::path tmp = path.parent_path() / ("." + path.stem().string() + ".tmp" + std::to_string(::getpid()) + ".ply");
+  // Open3D writes to a file name of its own: a PendingFile's temporary name (ending in .ply too, since Open3D
+  // picks the format from the extension), renamed over `path` once complete.
+  PendingFile file(path);
   const auto o3d_mesh = ToOpen3D(mesh);
-  const bool ok = o3d::io::WriteTriangleMesh(tmp.string(), *o3d_mesh, /*write_ascii=*/false, /*compressed=*/false,
+  const bool ok = o3d::io::WriteTriangleMesh(file.temp_path().string(), *o3d_mesh, /*write_ascii=*/false, /*compressed=*/false,
                                              /*write_vertex_normals=*/false, /*write_vertex_colors=*/!mesh.colors.empty(),
                                              /*write_triangle_uvs=*/false);
-  if (!ok) {
-    std::error_code ec;
-    fs::remove(tmp, ec);
-    Fail("could not write mesh '", path.string(), "' (Open3D failed to write ", tmp.string(), ")");
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    Fail("could not move '", tmp.string(), "' to '", path.string(), "': ", ec.message());
-  }
+  if (!ok) file.FailWith("Open3D failed to write the mesh");
+  file.Commit();
 }
 
 ReconstructionMetrics CompareMeshes(const TriangleMeshData& pred, const TriangleMeshData& gt, const TsdfOptions& options) {

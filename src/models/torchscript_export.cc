@@ -258,9 +258,7 @@ TorchScriptMetadata ExportTorchScript(RayFusionModelImpl& model, const TorchScri
 
   torch::jit::ExtraFilesMap extra = {{kTorchScriptMetadataFile, metadata.ToJson()},
                                      {kTorchScriptConfigFile, config_yaml}};
-  std::ostringstream bytes;
-  module.save(bytes, extra);
-  AtomicWriteFile(path, bytes.str());
+  AtomicWriteFile(path, [&](std::ostream& out) { module.save(out, extra); });
   return metadata;
 }
 

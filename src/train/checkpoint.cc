@@ -5,7 +5,6 @@
 #include <filesystem>
 #include <mutex>
 #include <set>
-#include <unistd.h>
 
 #include "core/error.h"
 #include "core/file_util.h"
@@ -132,18 +131,9 @@ void SaveCheckpoint(const std::string& path, const torch::nn::Module& model, con
     std::lock_guard<std::mutex> lock(gen.mutex());
     archive.write("rng_state", gen.get_state());
   }
-  const fs::path target(path);
-  if (target.has_parent_path()) EnsureDirectory(target.parent_path());
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  try {
-    archive.save_to(tmp);
-  } catch (const c10::Error& e) {
-    fs::remove(tmp);
-    Fail("cannot write checkpoint ", tmp, ": ", e.what_without_backtrace());
-  }
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  RAYFUSION_CHECK(!ec, "cannot rename ", tmp, " to ", path, ": ", ec.message());
+  // Through the one atomic writer: a failed write (disk full, read-only folder) is an error naming `path`
+  // and the errno text, and the previous file at `path` stays as it was.
+  AtomicWriteFile(path, [&](std::ostream& out) { archive.save_to(out); });
 }
 
 CheckpointInfo LoadCheckpoint(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer* optimizer,

@@ -214,7 +214,7 @@ TrainSummary Trainer::Run() {
   auto save_periodic = [&] {
     save(last_path);
     const fs::path snap = ckpt_dir / StrCat("step_", progress.step, ".pt");
-    fs::copy_file(last_path, snap, fs::copy_options::overwrite_existing);
+    AtomicCopyFile(last_path, snap);  // never a partial snapshot under its final name
     snapshots.push_back(snap);
     while (snapshots.size() > 2) {
       fs::remove(snapshots.front());

@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <limits>
 
@@ -111,6 +113,29 @@ TEST_F(TrainerTest, RefusesToOverwriteARunAndReportsEmptyDataAndOversizedBatches
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("train.batch_size"), std::string::npos) << e.what();
   }
+}
+
+TEST_F(TrainerTest, AFailedCheckpointWriteKeepsThePreviousLastPtAndNamesIt) {
+  testing::TempDir runs;
+  const fs::path run = runs / "a";
+  Trainer(MakeConfig({"train.max_steps=2"}), run.string(), false).Run();
+  const fs::path last = run / "checkpoints" / "last.pt";
+  const std::string before = ReadTextFile(last);
+  const Config resumed = LoadRunConfig(run.string(), {"train.max_steps=4"});
+  std::string msg;
+  {
+    // The disk fills up 1 MB into every file: config.yaml and the log still fit, the step-4 checkpoint does not.
+    ScopedWriteFault disk_full(1 << 20);
+    msg = testing::ErrorMessageOf([&] { Trainer(resumed, run.string(), true).Run(); });
+  }
+  EXPECT_NE(msg.find(last.string()), std::string::npos) << msg;
+  EXPECT_NE(msg.find(std::strerror(ENOSPC)), std::string::npos) << msg;
+  EXPECT_EQ(ReadTextFile(last), before) << "the previous last.pt was changed by the failed write";
+  EXPECT_EQ(ReadCheckpointInfo(last.string()).progress.step, 2);
+  for (const auto& entry : fs::directory_iterator(run / "checkpoints"))
+    EXPECT_NE(entry.path().filename().string()[0], '.') << "temporary file left: " << entry.path();
+  // With room on the disk again the run continues from that checkpoint.
+  EXPECT_EQ(Trainer(resumed, run.string(), true).Run().steps, 4);
 }
 
 TEST(CheckFiniteLoss, NamesTheStepAndTheLastGoodCheckpoint) {
