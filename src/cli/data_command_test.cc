@@ -9,6 +9,7 @@
 #include "cli/command.h"
 #include "cli/cli_testing.h"
 #include "core/testing.h"
+#include "data/rgbd_benchmark_test_util.h"
 
 namespace rayfusion {
 namespace {
@@ -135,6 +136,71 @@ TEST(DataCommand, ScanNetLayoutShowsThePolicysSparsePoints) {
   r = RunRayfusion(strict_args);
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("depth/2.png"), std::string::npos) << r.err;
+}
+
+// The TUM RGB-D layout as the benchmark ships it (640x480, a freiburg1 folder: its intrinsics), read with
+// nothing but data.name and data.root; poses interpolated to the depth timestamps.
+TEST(DataCommand, PrintsATumRecording) {
+  testing::TempDir dir;
+  const fs::path seq = dir / "rgbd_dataset_freiburg1_desk";
+  const testing::TumTestRecording rec = testing::SimpleTumRecording(4, cv::Size(640, 480));
+  rec.Write(seq);
+  const std::vector<std::string> common = {"data", "data.name=tum", "data.root=" + seq.string()};
+  auto r = RunRayfusion(common);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("dataset tum (data.root="), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("sequence rgbd_dataset_freiburg1_desk: 4 frames"), std::string::npos) << r.out;
+  const std::string first = "rgbd_dataset_freiburg1_desk " + testing::TumStamp(rec.depth_times[0]) +
+                            " [0] 640x480 sparse=300 (policy random_points; dataset 0) gt_valid=100.0% gt=[1.001, ";  // (0, 1): 5007
+  EXPECT_NE(r.out.find(first), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("K=[fx 517.30 fy 516.50 cx 318.60 cy 255.30]"), std::string::npos) << r.out;
+  const cv::Vec3d c = testing::TumTestPose(testing::TumRounded(rec.depth_times[2])).t();
+  char cam[128];
+  std::snprintf(cam, sizeof(cam), "cam=(%.3f, %.3f, %.3f) m", c[0], c[1], c[2]);
+  EXPECT_NE(r.out.find(cam), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("read 4 of 4 frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("intrinsics of fr1 (data.tum.camera=auto"), std::string::npos) << r.out;
+
+  std::vector<std::string> json_args = common;
+  json_args.push_back("--json");
+  r = RunRayfusion(json_args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["dataset"], "tum");
+  EXPECT_EQ(j["total_frames"], 4);
+  ASSERT_EQ(j["frames"].size(), 4u);
+  for (int i = 0; i < 4; ++i) {
+    const auto& f = j["frames"][i];
+    EXPECT_EQ(f["frame"], testing::TumStamp(rec.depth_times[i]));
+    const cv::Vec3d t = testing::TumTestPose(testing::TumRounded(rec.depth_times[i])).t();
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(f["camera_position_m"][k].get<double>(), t[k], 1e-6) << i;
+    EXPECT_NEAR(f["gt_max_m"].get<double>(), testing::TumTestDepthValue(i, 639, 479) / 5000.0, 1e-6);
+  }
+
+  // A depth frame whose colour frame is too far away is left out with a note naming it.
+  testing::TumTestRecording late = rec;
+  late.rgb_times[1] += 0.03;
+  late.Write(seq);
+  r = RunRayfusion(common);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("3 frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("depth/" + testing::TumStamp(rec.depth_times[1]) + ".png"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("no colour frame"), std::string::npos) << r.out;
+}
+
+TEST(DataCommand, PrintsASevenScenesScene) {
+  testing::TempDir dir;
+  testing::WriteSevenScenesSequence(dir / "office", 1, 2);
+  testing::WriteFile(dir / "office" / "TrainSplit.txt", "sequence1\n");
+  const auto r = RunRayfusion({"data", "data.name=sevenscenes", "data.root=" + dir.path().string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("dataset sevenscenes"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("sequence office/seq-01: 2 frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("office/seq-01 frame-000001 [1] 640x480 sparse=300 (policy random_points; dataset 0)"),
+            std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("K=[fx 585.00 fy 585.00 cx 320.00 cy 240.00]"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("cam=(0.100, 0.010, -0.020) m"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("not registered"), std::string::npos) << r.out;
 }
 
 TEST(DataCommand, ErrorsNameTheProblem) {

@@ -53,11 +53,13 @@ void DeclareSystem(Declarer& d) {
 }
 
 void DeclareData(Declarer& d) {
-  d.Str("data.name", "scannet", "dataset reader from the dataset registry: scannet | void | kitti | folder");
+  d.Str("data.name", "scannet", "dataset reader from the dataset registry: scannet | void | kitti | folder | tum | sevenscenes");
   d.Str("data.root", "data/synthetic", "dataset root folder (relative paths are relative to the working directory)");
   d.Str("data.train_split", "train",
         "training split: scannet: split file under data.root (e.g. scannetv2_train.txt; absent = every scene, with "
-        "a warning); void: train | test; kitti: a folder under data.root (train | val); folder: not used");
+        "a warning); void: train | test; kitti: a folder under data.root (train | val); tum: a file under a root of "
+        "sequences listing sequence folders (as scannet; a single sequence folder: not used); sevenscenes: train | "
+        "test (each scene's TrainSplit.txt / TestSplit.txt; empty = every seq-XX); folder: not used");
   d.Str("data.val_split", "val", "validation split (same conventions as train_split)");
   d.Str("data.test_split", "test", "evaluation split (same conventions as train_split)");
   d.Ints("data.train_frames", {0, 0},
@@ -91,6 +93,21 @@ void DeclareData(Declarer& d) {
   d.Real("data.folder.gt_scale", 1000.0, "folder reader: ground-truth png value per metre", 1e-6, kBig);
   d.Choice("data.folder.pose_format", "auto", "folder reader poses.txt format: auto | matrix (16 numbers a line) | tum (t x y z qx qy qz qw)",
            {"auto", "matrix", "tum"});
+  d.Choice("data.tum.camera", "auto",
+           "TUM RGB-D intrinsics at 640x480 (the benchmark's published pinhole values, depth registered to colour): "
+           "fr1 (517.3, 516.5, 318.6, 255.3) | fr2 (520.9, 521.0, 325.1, 249.7) | fr3 (535.4, 539.2, 320.1, 247.6) | "
+           "ros (525, 525, 319.5, 239.5) | auto (from 'freiburg1/2/3' in the sequence folder's name); fx fy cx cy in pixels",
+           {"auto", "fr1", "fr2", "fr3", "ros"});
+  d.Str("data.tum.k_file", "",
+        "TUM: a K.txt (3x3, pixels, at the images' resolution; relative to the working directory) used instead of "
+        "data.tum.camera (leave that at auto)");
+  d.Real("data.tum.max_time_diff_s", 0.02,
+         "TUM: a depth frame is paired with the colour frame of nearest timestamp within this many seconds "
+         "(one-to-one, as the benchmark's associate.py; its default 0.02 s)", 1e-6, 10.0);
+  d.Real("data.tum.max_pose_gap_s", 0.1,
+         "TUM: the two groundtruth.txt poses around a depth timestamp may be at most this many seconds apart for the "
+         "pose to be interpolated (else the frame is skipped)", 1e-6, 1e6);
+  d.Real("data.tum.depth_scale", 5000.0, "TUM: depth png value per metre (the benchmark: 5000)", 1e-6, kBig);
 
   d.Choice("data.sparse.policy", "random_points",
            "sparse input policy: dataset (the dataset's own sparse maps) | random_points (N valid GT pixels) | "

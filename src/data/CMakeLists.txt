@@ -1,4 +1,4 @@
-# The data layer: one library. Readers (scannet, void, kitti, folder, the registry) are listed in
+# The data layer: one library. Readers (scannet, void, kitti, folder, tum, sevenscenes, the registry) are listed in
 # readers.cmake; the pipeline (sparse policies, clips and augmentation, synthetic generator, prefetch
 # loader, batching) in pipeline.cmake. Each file sets its sources and adds its tests.
 set(RAYFUSION_DATA_READER_SRCS "")

@@ -2,9 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
-#include <cstdlib>
 #include <map>
-#include <sstream>
 
 #include "core/config.h"
 #include "core/error.h"
@@ -23,19 +21,6 @@ struct PoseEntry {
   std::string source;  // "poses.txt entry k"
 };
 
-std::vector<double> ParseNumbers(const std::string& line, const std::string& source) {
-  std::istringstream in(line);
-  std::vector<double> out;
-  std::string token;
-  while (in >> token) {
-    char* end = nullptr;
-    const double v = std::strtod(token.c_str(), &end);
-    RAYFUSION_CHECK(end == token.c_str() + token.size(), source, ": '", token, "' is not a number");
-    out.push_back(v);
-  }
-  return out;
-}
-
 // Why `entry` is not a valid pose in `format` ("matrix" or "tum"), or empty; sets *pose when valid.
 std::string PoseFromEntry(const PoseEntry& entry, const std::string& format, Pose* pose) {
   const std::vector<double>& v = entry.values;
@@ -51,14 +36,6 @@ std::string PoseFromEntry(const PoseEntry& entry, const std::string& format, Pos
   if (!Pose::IsValidMatrix(v, 1e-3, &why)) return StrCat(entry.source, ": invalid pose: ", why);
   *pose = Pose::FromNumbers(v, entry.source);
   return std::string();
-}
-
-std::string FolderName(const fs::path& dir) {
-  const fs::path normal = dir.lexically_normal();
-  std::string name = normal.filename().string();
-  if (name.empty() || name == ".") name = normal.parent_path().filename().string();
-  if (name.empty() || name == ".") name = fs::absolute(dir).lexically_normal().filename().string();
-  return name.empty() ? "recording" : name;
 }
 
 }  // namespace
@@ -90,8 +67,7 @@ void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) 
   FolderSequence seq;
   seq.dir = dir;
   seq.info.id = FolderName(dir);
-  const fs::path K_path = dir / "K.txt";
-  seq.K = Intrinsics::FromNumbers(ReadNumbers(K_path, 9), K_path.string());
+  seq.K = ReadKTxt(dir / "K.txt");
   const std::vector<fs::path> rgb = ListFiles(dir / "rgb", {".png", ".jpg", ".jpeg"});
   RAYFUSION_CHECK(!rgb.empty(), (dir / "rgb").string(), ": no png or jpg images");
   RAYFUSION_CHECK(fs::is_directory(dir / "sparse"), (dir / "sparse").string(),
@@ -122,7 +98,7 @@ void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) 
     const std::vector<std::string> lines = ReadLines(poses_txt);
     for (size_t k = 0; k < lines.size(); ++k) {
       const std::string source = StrCat(poses_txt.string(), " entry ", k + 1);
-      entries.push_back(PoseEntry{ParseNumbers(lines[k], source), source});
+      entries.push_back(PoseEntry{ParseLineNumbers(lines[k], source), source});
     }
     if (entries.size() == stems.size()) {
       for (size_t i = 0; i < stems.size(); ++i) pose_line[i] = static_cast<int64_t>(i);
@@ -179,29 +155,18 @@ void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) 
     const std::string& stem = stems[static_cast<size_t>(i)];
     seq.frames.push_back(FrameEntry{stem, rgb_of.at(stem), poses[static_cast<size_t>(i)]});
   }
-  ReportSkippedFrames("folder", StrCat("recording ", seq.info.id), sel, &notes_);
-  if (seq.frames.empty()) {
-    const std::string msg = StrCat("recording ", seq.info.id, ": no usable frame, dropped");
-    spdlog::warn("folder: {}", msg);
-    notes_.push_back(msg);
-    return;
-  }
+  if (!ReportSequenceSelection("folder", StrCat("recording ", seq.info.id), sel, &notes_)) return;
   seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
   sequences_.push_back(std::move(seq));
 }
 
 const SequenceInfo& FolderReader::Sequence(int64_t sequence) const {
-  RAYFUSION_CHECK(sequence >= 0 && sequence < NumSequences(), "folder: sequence ", sequence, " out of range [0, ",
-                  NumSequences(), ")");
-  return sequences_[static_cast<size_t>(sequence)].info;
+  return CheckedAt(sequences_, sequence, "folder", "sequence").info;
 }
 
 Frame FolderReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  Sequence(sequence);  // bounds check
-  const FolderSequence& seq = sequences_[static_cast<size_t>(sequence)];
-  RAYFUSION_CHECK(frame >= 0 && frame < seq.info.num_frames, "folder: frame ", frame, " out of range [0, ",
-                  seq.info.num_frames, ") in recording ", seq.info.id);
-  const FrameEntry& e = seq.frames[static_cast<size_t>(frame)];
+  const FolderSequence& seq = CheckedAt(sequences_, sequence, "folder", "sequence");
+  const FrameEntry& e = CheckedAt(seq.frames, frame, "folder", "frame", " in recording " + seq.info.id);
   Frame f;
   f.sequence_id = seq.info.id;
   f.frame_id = e.stem;

@@ -257,13 +257,7 @@ KittiReader::KittiReader(const Config& cfg, Split split) {
         }
       }
 
-      ReportSkippedFrames("kitti", StrCat("sequence ", seq.info.id), sel, &notes_);
-      if (seq.frames.empty()) {
-        const std::string msg = StrCat("sequence ", seq.info.id, ": no usable frame, sequence dropped");
-        spdlog::warn("kitti: {}", msg);
-        notes_.push_back(msg);
-        continue;
-      }
+      if (!ReportSequenceSelection("kitti", StrCat("sequence ", seq.info.id), sel, &notes_)) continue;
       if (seq.groundtruth_dir.empty())
         notes_.push_back(StrCat("sequence ", seq.info.id, ": no ground truth (", gt_dir.string(),
                                 " does not exist): gt_depth_m is empty"));
@@ -276,17 +270,12 @@ KittiReader::KittiReader(const Config& cfg, Split split) {
 }
 
 const SequenceInfo& KittiReader::Sequence(int64_t sequence) const {
-  RAYFUSION_CHECK(sequence >= 0 && sequence < NumSequences(), "kitti: sequence ", sequence, " out of range [0, ",
-                  NumSequences(), ")");
-  return sequences_[static_cast<size_t>(sequence)].info;
+  return CheckedAt(sequences_, sequence, "kitti", "sequence").info;
 }
 
 Frame KittiReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  Sequence(sequence);  // bounds check
-  const KittiSequence& seq = sequences_[static_cast<size_t>(sequence)];
-  RAYFUSION_CHECK(frame >= 0 && frame < seq.info.num_frames, "kitti: frame ", frame, " out of range [0, ",
-                  seq.info.num_frames, ") in sequence ", seq.info.id);
-  const FrameEntry& e = seq.frames[static_cast<size_t>(frame)];
+  const KittiSequence& seq = CheckedAt(sequences_, sequence, "kitti", "sequence");
+  const FrameEntry& e = CheckedAt(seq.frames, frame, "kitti", "frame", " in sequence " + seq.info.id);
   const fs::path color_path = seq.color_dir / (e.stem + ".png");
   const fs::path velodyne_path = seq.velodyne_dir / (e.stem + ".png");
   Frame f;

@@ -7,8 +7,10 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <set>
+#include <sstream>
 
 #include "core/config.h"
 #include "core/error.h"
@@ -40,6 +42,33 @@ ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
   o.end_frame = range[1];
   RAYFUSION_CHECK(!o.root.empty(), "data.root is empty: set it to the dataset folder");
   return o;
+}
+
+std::vector<std::string> SequencesOfSplit(const ReaderOptions& opt, const std::vector<std::string>& available,
+                                          const std::string& reader, const std::string& what, const fs::path& where,
+                                          const std::function<std::string(const std::string&)>& why_unusable,
+                                          std::vector<std::string>* notes) {
+  const fs::path split_file = opt.root / opt.split_name;
+  std::vector<std::string> names;
+  if (!opt.split_name.empty() && fs::is_regular_file(split_file)) {
+    for (const TextLine& line : ReadTextLines(split_file)) {
+      const std::string why = why_unusable(line.text);
+      RAYFUSION_CHECK(why.empty(), split_file.string(), ":", line.number, " names ", what, " '", line.text, "' but ", why);
+      names.push_back(line.text);
+    }
+    RAYFUSION_CHECK(!names.empty(), split_file.string(), ": split file lists no ", what, "s");
+    return names;
+  }
+  RAYFUSION_CHECK(!available.empty(), where.string(), ": no ", what, " folders");
+  if (opt.split_name.empty()) {  // asked for: every one (e.g. one recording split by data.<split>_frames)
+    notes->push_back(StrCat(opt.split_key, " is empty: using all ", available.size(), " ", what, "s under ", where.string()));
+  } else {
+    const std::string msg = StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
+                                   ") does not exist: using all ", available.size(), " ", what, "s under ", where.string());
+    spdlog::warn("{}: {}", reader, msg);
+    notes->push_back(msg);
+  }
+  return available;
 }
 
 FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options,
@@ -82,6 +111,16 @@ void ReportSkippedFrames(const std::string& reader, const std::string& where, co
   notes->push_back(note);
 }
 
+bool ReportSequenceSelection(const std::string& reader, const std::string& where, const FrameSelection& selection,
+                             std::vector<std::string>* notes) {
+  ReportSkippedFrames(reader, where, selection, notes);
+  if (!selection.kept.empty()) return true;
+  const std::string msg = StrCat(where, ": no usable frame, dropped");
+  spdlog::warn("{}: {}", reader, msg);
+  notes->push_back(msg);
+  return false;
+}
+
 std::string WhyMissing(const fs::path& path, const std::string& what) {
   std::error_code ec;
   const fs::file_status status = fs::status(path, ec);
@@ -109,6 +148,50 @@ std::string ReadFramePose(const fs::path& path, Pose* pose) {
   if (!Pose::IsValidMatrix(values, 1e-3, &why)) return StrCat(path.string(), ": invalid pose: ", why);
   *pose = Pose::FromNumbers(values, path.string());
   return std::string();
+}
+
+std::vector<TextLine> ReadTextLines(const fs::path& path) {
+  CheckFileExists(path, "text file");
+  std::istringstream in(ReadTextFile(path));
+  std::vector<TextLine> lines;
+  std::string line;
+  for (int64_t number = 1; std::getline(in, line); ++number) {
+    const size_t first = line.find_first_not_of(" \t\r\n");
+    if (first == std::string::npos || line[first] == '#') continue;
+    lines.push_back(TextLine{number, line.substr(first, line.find_last_not_of(" \t\r\n") + 1 - first)});
+  }
+  return lines;
+}
+
+std::vector<std::string> SplitWhitespace(const std::string& text) {
+  std::istringstream in(text);
+  std::vector<std::string> tokens;
+  for (std::string token; in >> token;) tokens.push_back(token);
+  return tokens;
+}
+
+std::vector<double> ParseLineNumbers(const std::string& line, const std::string& source) {
+  std::vector<double> out;
+  for (const std::string& token : SplitWhitespace(line)) {
+    char* end = nullptr;
+    const double v = std::strtod(token.c_str(), &end);
+    RAYFUSION_CHECK(end == token.c_str() + token.size(), source, ": '", token, "' is not a number");
+    out.push_back(v);
+  }
+  return out;
+}
+
+std::string FolderName(const fs::path& dir) {
+  const fs::path normal = dir.lexically_normal();
+  std::string name = normal.filename().string();
+  if (name.empty() || name == ".") name = normal.parent_path().filename().string();
+  if (name.empty() || name == ".") name = fs::absolute(dir).lexically_normal().filename().string();
+  return name.empty() ? "recording" : name;
+}
+
+Intrinsics ReadKTxt(const fs::path& path) {
+  CheckFileExists(path, "intrinsics file (3x3 K in pixels)");
+  return Intrinsics::FromNumbers(ReadNumbers(path, 9), path.string());
 }
 
 std::vector<std::string> UnionOfStems(const std::vector<std::vector<fs::path>>& listings) {

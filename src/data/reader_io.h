@@ -1,6 +1,7 @@
-// What the four dataset readers share: the reader options from the config (root, frame step, caps, bad-frame
-// policy), frame selection with counted skips, natural file ordering, and image decoding that turns every
-// missing, truncated, corrupt or mistyped file into a rayfusion::Error naming the file.
+// What the dataset readers share: the reader options from the config (root, frame step, caps, bad-frame
+// policy), split files, frame selection with counted skips, natural file ordering, numbered text lines, and
+// image decoding that turns every missing, truncated, corrupt or mistyped file into a rayfusion::Error naming
+// the file.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -11,7 +12,9 @@
 #include <string>
 #include <vector>
 
+#include "core/error.h"
 #include "data/sequence_dataset.h"
+#include "geometry/intrinsics.h"
 #include "geometry/pose.h"
 
 namespace rayfusion {
@@ -40,6 +43,18 @@ std::string SplitKey(Split split);
 // The config key of the split's frame range: "data.train_frames", "data.val_frames" or "data.test_frames".
 std::string FramesKey(Split split);
 
+// The sequences of a split, for readers whose root holds several (ScanNet scenes, TUM sequences): the names
+// listed one a line in the split file <root>/<data.<split>_split> (each must pass `why_unusable`, which gives
+// a reason naming the folder or ""; an unusable one is an error naming the split file and its line), or, when
+// the value is empty or names no file, every one of `available` with a note saying so (warned as "<reader>:
+// ..." when a file was named but is absent). `what` is the singular noun ("scene"), `where` the folder that
+// holds them (for the messages).
+std::vector<std::string> SequencesOfSplit(const ReaderOptions& options, const std::vector<std::string>& available,
+                                          const std::string& reader, const std::string& what,
+                                          const std::filesystem::path& where,
+                                          const std::function<std::string(const std::string&)>& why_unusable,
+                                          std::vector<std::string>* notes);
+
 // Which candidate frames a sequence returns: every frame_step-th candidate of [first_frame, end_frame)
 // (counted from first_frame), minus those `why_invalid`
 // rejects (a non-empty reason naming the file, e.g. "<scene>/depth/3.png: depth image does not exist"), up
@@ -65,6 +80,21 @@ std::string SkippedFramesNote(const std::string& where, const FrameSelection& se
 void ReportSkippedFrames(const std::string& reader, const std::string& where, const FrameSelection& selection,
                          std::vector<std::string>* notes);
 
+// After a sequence's frames are selected: ReportSkippedFrames, and, when no frame is left, a warning and the
+// note "<where>: no usable frame, dropped". Returns whether the sequence keeps any frame.
+bool ReportSequenceSelection(const std::string& reader, const std::string& where, const FrameSelection& selection,
+                             std::vector<std::string>* notes);
+
+// items[index] of a reader's sequences (or of a sequence's frames); an index out of range is an error
+// "<reader>: <what> <index> out of range [0, <n>)<where>".
+template <typename T>
+const T& CheckedAt(const std::vector<T>& items, int64_t index, const std::string& reader, const std::string& what,
+                   const std::string& where = std::string()) {
+  RAYFUSION_CHECK(index >= 0 && index < static_cast<int64_t>(items.size()), reader, ": ", what, " ", index,
+                  " out of range [0, ", items.size(), ")", where);
+  return items[static_cast<size_t>(index)];
+}
+
 // Why the frame's file `path` cannot be used, or "" when it is a regular file: "<path>: <what> does not
 // exist" (or "is not a file"). For SelectFrames' reasons: a frame's missing file skips that frame.
 std::string WhyMissing(const std::filesystem::path& path, const std::string& what);
@@ -74,6 +104,28 @@ std::string ReadFrameNumbers(const std::filesystem::path& path, const std::strin
 // Reads and validates a per-frame 4x4 (or 3x4) camera-to-world pose file into *pose; returns why it is
 // unusable (missing, unreadable, non-finite, not rigid; naming the file) or "".
 std::string ReadFramePose(const std::filesystem::path& path, Pose* pose);
+
+// A line of a text file that holds something, trimmed, with its 1-based number in the file, so that a bad
+// line can be named "<file>:<line>".
+struct TextLine {
+  int64_t number = 0;
+  std::string text;
+};
+// The lines of a text file that hold something; blank lines and '#' comment lines are passed over (TUM's
+// rgb.txt / depth.txt / groundtruth.txt, 7-Scenes' split files). A missing file is an error naming it.
+std::vector<TextLine> ReadTextLines(const std::filesystem::path& path);
+// The whitespace-separated tokens of `text`.
+std::vector<std::string> SplitWhitespace(const std::string& text);
+// Every token of `line` as a number; one that is not is an error naming `source` (e.g. "poses.txt entry 3").
+// "nan" and "inf" are numbers here: the caller rejects them with its own reason.
+std::vector<double> ParseLineNumbers(const std::string& line, const std::string& source);
+
+// A recording folder's name, for sequence ids: its last component ("." and a trailing slash resolved).
+std::string FolderName(const std::filesystem::path& dir);
+
+// A K.txt file: the 3x3 intrinsics in pixels (9 numbers, row-major), as the folder reader and data.tum.k_file
+// take it. Missing, unreadable, not 9 numbers, skewed or non-positive focal lengths: errors naming the file.
+Intrinsics ReadKTxt(const std::filesystem::path& path);
 
 // The union of the file stems of several per-frame folders' listings (e.g. a recording's depth/, color/ and
 // pose/), sorted naturally: the candidate frames, so that a frame missing from one folder is a counted,

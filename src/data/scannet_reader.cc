@@ -26,27 +26,12 @@ ScanNetReader::ScanNetReader(const Config& cfg, Split split) {
                   ": folder does not exist; a ScanNet root holds scans/<scene>/{color,depth,pose,intrinsic} (data.root=",
                   opt.root.string(), ")");
 
-  std::vector<std::string> scene_ids;
-  const fs::path split_file = opt.root / opt.split_name;
-  if (!opt.split_name.empty() && fs::is_regular_file(split_file)) {
-    for (const std::string& id : ReadLines(split_file)) {
-      RAYFUSION_CHECK(fs::is_directory(scans / id), split_file.string(), " names scene '", id, "' but ",
-                      (scans / id).string(), " does not exist");
-      scene_ids.push_back(id);
-    }
-    RAYFUSION_CHECK(!scene_ids.empty(), split_file.string(), ": split file lists no scenes");
-  } else {
-    for (const fs::path& dir : ListDirectories(scans)) scene_ids.push_back(dir.filename().string());
-    RAYFUSION_CHECK(!scene_ids.empty(), scans.string(), ": no scene folders");
-    if (opt.split_name.empty()) {  // asked for: every scene (e.g. one recording split by data.<split>_frames)
-      notes_.push_back(StrCat(opt.split_key, " is empty: using all ", scene_ids.size(), " scenes under ", scans.string()));
-    } else {
-      const std::string msg = StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
-                                     ") does not exist: using all ", scene_ids.size(), " scenes under ", scans.string());
-      spdlog::warn("scannet: {}", msg);
-      notes_.push_back(msg);
-    }
-  }
+  std::vector<std::string> available;
+  for (const fs::path& dir : ListDirectories(scans)) available.push_back(dir.filename().string());
+  std::vector<std::string> scene_ids =
+      SequencesOfSplit(opt, available, "scannet", "scene", scans, [&](const std::string& id) {
+        return fs::is_directory(scans / id) ? std::string() : StrCat((scans / id).string(), " does not exist");
+      }, &notes_);
   if (opt.max_sequences > 0 && static_cast<int64_t>(scene_ids.size()) > opt.max_sequences)
     scene_ids.resize(static_cast<size_t>(opt.max_sequences));
 
@@ -79,13 +64,7 @@ ScanNetReader::ScanNetReader(const Config& cfg, Split split) {
       const std::string& stem = stems[static_cast<size_t>(i)];
       scene.frames.push_back(FrameEntry{stem, color_ext.at(stem), poses[static_cast<size_t>(i)]});
     }
-    ReportSkippedFrames("scannet", StrCat("scene ", id), sel, &notes_);
-    if (scene.frames.empty()) {
-      const std::string msg = StrCat("scene ", id, ": no usable frame, scene dropped");
-      spdlog::warn("scannet: {}", msg);
-      notes_.push_back(msg);
-      continue;
-    }
+    if (!ReportSequenceSelection("scannet", StrCat("scene ", id), sel, &notes_)) continue;
     scene.depth_size = ReadPngSize(scene.dir / "depth" / (scene.frames.front().id + ".png"));
     scene.info.num_frames = static_cast<int64_t>(scene.frames.size());
     scenes_.push_back(std::move(scene));
@@ -95,17 +74,12 @@ ScanNetReader::ScanNetReader(const Config& cfg, Split split) {
 }
 
 const SequenceInfo& ScanNetReader::Sequence(int64_t sequence) const {
-  RAYFUSION_CHECK(sequence >= 0 && sequence < NumSequences(), "scannet: sequence ", sequence, " out of range [0, ",
-                  NumSequences(), ")");
-  return scenes_[static_cast<size_t>(sequence)].info;
+  return CheckedAt(scenes_, sequence, "scannet", "sequence").info;
 }
 
 Frame ScanNetReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  Sequence(sequence);  // bounds check
-  const Scene& scene = scenes_[static_cast<size_t>(sequence)];
-  RAYFUSION_CHECK(frame >= 0 && frame < scene.info.num_frames, "scannet: frame ", frame, " out of range [0, ",
-                  scene.info.num_frames, ") in scene ", scene.info.id);
-  const FrameEntry& entry = scene.frames[static_cast<size_t>(frame)];
+  const Scene& scene = CheckedAt(scenes_, sequence, "scannet", "sequence");
+  const FrameEntry& entry = CheckedAt(scene.frames, frame, "scannet", "frame", " in scene " + scene.info.id);
   const fs::path depth_path = scene.dir / "depth" / (entry.id + ".png");
   const fs::path color_path = scene.dir / "color" / (entry.id + entry.color_ext);
 

@@ -6,6 +6,8 @@
 #include "data/frame_resize.h"
 #include "data/kitti_reader.h"
 #include "data/scannet_reader.h"
+#include "data/sevenscenes_reader.h"
+#include "data/tum_reader.h"
 #include "data/void_reader.h"
 
 namespace rayfusion {
@@ -51,6 +53,14 @@ const Registry<std::unique_ptr<SequenceDataset>, Split>& DatasetRegistry() {
     r->Add("folder", "a user's recording: K.txt, rgb/, sparse/, optional gt/ and poses",
            [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
              return std::make_unique<FolderReader>(cfg, split);
+           });
+    r->Add("tum", "TUM RGB-D benchmark sequence(s): rgb.txt, depth.txt, groundtruth.txt (data.tum.*)",
+           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
+             return std::make_unique<TumReader>(cfg, split);
+           });
+    r->Add("sevenscenes", "Microsoft 7-Scenes scene(s): seq-XX/frame-XXXXXX.{color,depth}.png, .pose.txt, Train/TestSplit.txt",
+           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
+             return std::make_unique<SevenScenesReader>(cfg, split);
            });
     return r;
   }();

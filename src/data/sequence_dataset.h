@@ -1,6 +1,6 @@
 // A dataset is a list of sequences (ordered frames of one recording), read lazily frame by frame so
-// that memory stays bounded whatever the dataset's size. Readers (scannet, void, kitti, folder) are
-// registered by name in DatasetRegistry() and built from the config (data.name, data.root, splits).
+// that memory stays bounded whatever the dataset's size. Readers (scannet, void, kitti, folder, tum,
+// sevenscenes) are registered by name in DatasetRegistry() and built from the config (data.name, data.root, splits).
 #pragma once
 
 #include <memory>

@@ -95,13 +95,7 @@ VoidReader::VoidReader(const Config& cfg, Split split) {
       e.cam_to_world = poses[static_cast<size_t>(j)];
       seq.frames.push_back(std::move(e));
     }
-    ReportSkippedFrames("void", StrCat("sequence ", seq.info.id), sel, &notes_);
-    if (seq.frames.empty()) {
-      const std::string msg = StrCat("sequence ", seq.info.id, ": no usable frame, sequence dropped");
-      spdlog::warn("void: {}", msg);
-      notes_.push_back(msg);
-      continue;
-    }
+    if (!ReportSequenceSelection("void", StrCat("sequence ", seq.info.id), sel, &notes_)) continue;
     seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
     sequences_.push_back(std::move(seq));
   }
@@ -109,17 +103,12 @@ VoidReader::VoidReader(const Config& cfg, Split split) {
 }
 
 const SequenceInfo& VoidReader::Sequence(int64_t sequence) const {
-  RAYFUSION_CHECK(sequence >= 0 && sequence < NumSequences(), "void: sequence ", sequence, " out of range [0, ",
-                  NumSequences(), ")");
-  return sequences_[static_cast<size_t>(sequence)].info;
+  return CheckedAt(sequences_, sequence, "void", "sequence").info;
 }
 
 Frame VoidReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  Sequence(sequence);  // bounds check
-  const VoidSequence& seq = sequences_[static_cast<size_t>(sequence)];
-  RAYFUSION_CHECK(frame >= 0 && frame < seq.info.num_frames, "void: frame ", frame, " out of range [0, ",
-                  seq.info.num_frames, ") in sequence ", seq.info.id);
-  const FrameEntry& e = seq.frames[static_cast<size_t>(frame)];
+  const VoidSequence& seq = CheckedAt(sequences_, sequence, "void", "sequence");
+  const FrameEntry& e = CheckedAt(seq.frames, frame, "void", "frame", " in sequence " + seq.info.id);
   Frame f;
   f.sequence_id = seq.info.id;
   f.frame_id = e.stem;

@@ -1,0 +1,67 @@
+// The Microsoft 7-Scenes layout (Shotton et al. 2013; ../shared/docs/datasets.md):
+//
+//   <scene>/seq-XX/frame-XXXXXX.color.png   colour, 640x480, 8-bit
+//   <scene>/seq-XX/frame-XXXXXX.depth.png   uint16 millimetres, 65535 = invalid (read as 0), 640x480
+//   <scene>/seq-XX/frame-XXXXXX.pose.txt    4x4 camera-to-world, row-major, 4 lines
+//   <scene>/TrainSplit.txt, TestSplit.txt   the split's sequences, lines "sequence1" (= seq-01), ...
+//
+// data.root is one scene folder (it holds seq-XX folders or the split files) or a folder of scenes. The split
+// value picks the file: train -> TrainSplit.txt, test -> TestSplit.txt, empty -> every seq-XX of each scene
+// (noted); 7-Scenes has no validation split (configs validate on test), so any other value is an error. A
+// scene without the split file gives every seq-XX, with a warning and a note (as ScanNet without its split
+// file). A split line that is not "sequence<N>" (or "seq-XX"), or names a folder that does not exist, is an
+// error naming the file and line. The sequence id is "<scene>/seq-XX".
+//
+// K is the dataset's fixed one, fx = fy = 585, cx = 320, cy = 240 (the depth camera at 640x480); images of
+// another size are errors naming the file. 7-Scenes depth is not registered to colour (two cameras; the
+// offset is small and commonly ignored): the colour is used as recorded and Notes() says so. The frames are
+// the frame names found in any of the .color.png, .depth.png and .pose.txt files; a frame missing one, or
+// whose pose is unreadable, non-finite or not rigid, is skipped, warned about and listed in Notes()
+// (data.bad_frame_policy=error makes it an error naming the file). 7-Scenes has no sparse input:
+// sparse_depth_m is all zeros and the sparse policies sample from GT, as for ScanNet.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "data/sequence_dataset.h"
+
+namespace rayfusion {
+
+struct ReaderOptions;
+
+class SevenScenesReader : public SequenceDataset {
+ public:
+  SevenScenesReader(const Config& cfg, Split split);
+
+  std::string Name() const override { return "sevenscenes"; }
+  int64_t NumSequences() const override { return static_cast<int64_t>(sequences_.size()); }
+  const SequenceInfo& Sequence(int64_t sequence) const override;
+  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
+  std::vector<std::string> Notes() const override { return notes_; }
+
+  // The fixed intrinsics and image size of 7-Scenes.
+  static Intrinsics DatasetIntrinsics();
+  static cv::Size DatasetImageSize() { return cv::Size(640, 480); }
+
+ private:
+  struct FrameEntry {
+    std::string id;  // "frame-000000"
+    Pose cam_to_world;
+  };
+  struct SceneSequence {
+    SequenceInfo info;
+    std::filesystem::path dir;
+    std::vector<FrameEntry> frames;
+  };
+
+  // The seq-XX folders of `scene` in the split.
+  std::vector<std::filesystem::path> SplitSequences(const std::filesystem::path& scene, const ReaderOptions& options);
+  void IndexSequence(const std::string& scene_name, const std::filesystem::path& dir, const ReaderOptions& options);
+
+  std::vector<SceneSequence> sequences_;
+  std::vector<std::string> notes_;
+};
+
+}  // namespace rayfusion
