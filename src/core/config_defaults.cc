@@ -128,6 +128,10 @@ void DeclareData(Declarer& d) {
   d.Int("data.augment.crop_width", 0, "random crop width in pixels (0 = no crop; paper: 512 ScanNet/VOID, 1216 KITTI)", 0, 100000);
   d.Bool("data.augment.hflip", true, "random horizontal flip of a whole clip (pose conjugated by the mirror)");
   d.Real("data.augment.color_jitter", 0.2, "max relative brightness/contrast/saturation change (0 = off)", 0.0, 1.0);
+  d.Real("data.augment.fused_sparse_drop", 0.0,
+         "probability that a fused frame (a clip's frames after the first) keeps only fused_sparse_keep of its "
+         "sparse samples, so that training rewards depth taken from the fused state (0 = off)", 0.0, 1.0);
+  d.Real("data.augment.fused_sparse_keep", 0.2, "share of its sparse samples a thinned fused frame keeps", 1e-6, 1.0);
   d.Int("data.loader.num_workers", 2, "background threads that read and prepare clips", 0, 64);
   d.Int("data.loader.prefetch", 4, "prepared batches kept ready ahead of the training step", 1, 1024);
 }
@@ -165,6 +169,9 @@ void DeclareModel(Declarer& d) {
            "units of the sparse depth channel the 2D encoder reads beside RGB: metres, or normalized (divided by "
            "model.depth_max_m; learns real data far slower, README \"Real data\")",
            {"metres", "normalized"});
+  d.Bool("model.cost_volume.plane_depth_channel", false,
+         "add each plane's depth (encoder depth units) as one more channel of the U-Net's input volume, so "
+         "broadcast image features can be compared with the plane they sit on");
   d.Choice("model.cost_volume.sparse_downsample", "unshuffle",
            "bringing full-resolution occupancy/residual to 1/4: unshuffle (4x4 block -> 16 channels) or pool",
            {"unshuffle", "pool"});
@@ -173,6 +180,8 @@ void DeclareModel(Declarer& d) {
   d.Int("model.fusion.ffn_channels", 128, "hidden channels of the feed-forward after attention (0 = none)", 0, 4096);
   d.Int("model.fusion.conv_layers", 2, "3D conv layers applied to both volumes before attention", 0, 16);
   d.Real("model.fusion.dropout", 0.0, "attention dropout probability (training only)", 0.0, 1.0);
+  d.Bool("model.fusion.previous_residual", false,
+         "add a same-plane linear path from the aligned previous ray (W SA_{t-1}) to the cross-attention's residual");
 
   d.Int("model.spn.iterations", 18, "NLSPN propagation iterations (paper/NLSPN: 18)", 0, 1000);
   d.Int("model.spn.channels", 52, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);
@@ -195,6 +204,14 @@ void DeclareTrain(Declarer& d) {
   d.Real("train.weight_decay", 1e-4, "AdamW weight decay (paper: 1e-4)", 0.0, 10.0);
   d.Ints("train.lr_milestones", {10, 15, 20, 25}, "epochs at which the learning rate is multiplied by lr_gamma", 0, 1000000);
   d.Real("train.lr_gamma", 0.5, "learning-rate factor at each milestone (paper: 0.5)", 0.0, 1.0);
+  d.Choice("train.lr_schedule", "multistep",
+           "multistep (paper: x lr_gamma at each of lr_milestones) | cosine (half a cosine from lr to lr * "
+           "lr_min_factor over the run's budget: max_steps, epochs or max_time_s, whichever ends it first)",
+           {"multistep", "cosine"});
+  d.Real("train.lr_min_factor", 0.01, "cosine schedule: the final rate as a fraction of train.lr", 0.0, 1.0);
+  d.Real("train.lr_decay_start", 0.0,
+         "cosine schedule: share of the run's budget trained at train.lr before the cosine decay begins", 0.0, 0.999);
+  d.Int("train.lr_warmup_steps", 0, "linear ramp of the rate from lr / N to lr over the first N steps (0 = none)", 0, kBig);
   d.Real("train.grad_clip_norm", 0.0, "clip the global gradient norm to this value (0 = off)", 0.0, kBig);
   d.Bool("train.detach_state", false, "detach the fused state between the frames of a clip (truncate backprop through time)");
   d.Real("train.loss.l1_weight", 1.0, "weight of L1 on the regressed depth D_t", 0.0, kBig);
@@ -223,6 +240,10 @@ void DeclareEval(Declarer& d) {
   d.Real("eval.depth_max_m", 10.0, "GT depths above this are not evaluated, metres (paper VOID 5, ScanNet 10, KITTI 1e6)", 1e-6, 1e7);
   d.Int("eval.max_frames", 0, "frames evaluated per sequence (0 = all)", 0, kBig);
   d.Bool("eval.single_view", false, "drop the fused state every frame (the paper's single-view 'S' rows)");
+  d.Int("eval.state_reset_every", 0,
+        "restart the fused state every N frames of a sequence (0 = never: the recurrent state of the paper); "
+        "shows whether a state fused over many frames drifts from what training clips showed the model",
+        0, kBig);
   d.Choice("eval.output", "refined",
            "which depth of the model is scored and written: refined (the final output) or coarse (the regression D_t "
            "before refinement, to see what each stage contributes)",

@@ -18,6 +18,8 @@ ClipOptions ClipOptions::FromConfig(const Config& cfg) {
   o.crop_width_px = static_cast<int>(cfg.GetInt("data.augment.crop_width"));
   o.hflip = cfg.GetBool("data.augment.hflip");
   o.color_jitter = cfg.GetDouble("data.augment.color_jitter");
+  o.fused_sparse_drop = cfg.GetDouble("data.augment.fused_sparse_drop");
+  o.fused_sparse_keep = cfg.GetDouble("data.augment.fused_sparse_keep");
   return o;
 }
 
@@ -50,6 +52,27 @@ void ColorJitter(cv::Mat& rgb, double brightness, double contrast, double satura
 
 }  // namespace
 
+int64_t ThinSparseDepth(cv::Mat& sparse_depth_m, double keep, SplitMix64& rng) {
+  RAYFUSION_CHECK(sparse_depth_m.type() == CV_32FC1, "ThinSparseDepth: expected a CV_32F depth map");
+  int64_t kept = 0;
+  cv::Point first(-1, -1);
+  float first_value = 0.0f;
+  for (int y = 0; y < sparse_depth_m.rows; ++y) {
+    float* row = sparse_depth_m.ptr<float>(y);
+    for (int x = 0; x < sparse_depth_m.cols; ++x) {
+      if (row[x] <= 0.0f) continue;
+      if (first.x < 0) first = cv::Point(x, y), first_value = row[x];
+      if (rng.Uniform() < keep) ++kept;
+      else row[x] = 0.0f;
+    }
+  }
+  if (kept == 0 && first.x >= 0) {  // a frame without any sample is invalid input: keep one
+    sparse_depth_m.at<float>(first) = first_value;
+    kept = 1;
+  }
+  return kept;
+}
+
 void ClipAugmentation::Apply(Frame& frame) const {
   if (crop_width_px > 0) {
     RAYFUSION_CHECK(crop_x0_px >= 0 && crop_y0_px >= 0 && crop_x0_px + crop_width_px <= frame.width() &&
@@ -72,6 +95,8 @@ void ClipAugmentation::Apply(Frame& frame) const {
 ClipDataset::ClipDataset(const SequenceDataset& dataset, SparseSampler sampler, ClipOptions options)
     : dataset_(dataset), sampler_(std::move(sampler)), options_(options) {
   RAYFUSION_CHECK(options_.length >= 1, "data.clip.length must be >= 1, got ", options_.length);
+  RAYFUSION_CHECK(options_.fused_sparse_keep > 0.0 && options_.fused_sparse_keep <= 1.0,
+                  "data.augment.fused_sparse_keep must be in (0, 1], got ", options_.fused_sparse_keep);
   RAYFUSION_CHECK(options_.stride >= 1, "data.clip.stride must be >= 1, got ", options_.stride);
   RAYFUSION_CHECK((options_.crop_width_px > 0) == (options_.crop_height_px > 0),
                   "data.augment.crop_height and crop_width must both be 0 (no crop) or both positive, got ",
@@ -124,9 +149,13 @@ std::vector<Frame> ClipDataset::LoadClip(int64_t clip, uint64_t seed) const {
   const ClipRef& ref = Clip(clip);
   std::vector<Frame> frames;
   frames.reserve(options_.length);
+  SplitMix64 thinning(MixSeed(MixSeed(MixSeed(seed, 0x7A1EULL), HashString(dataset_.Sequence(ref.sequence).id)),
+                               static_cast<uint64_t>(ref.first_frame)));
   for (int64_t t = 0; t < options_.length; ++t) {
     frames.push_back(dataset_.LoadFrame(ref.sequence, ref.first_frame + t));
     sampler_.Apply(frames.back(), seed);
+    if (t > 0 && options_.fused_sparse_drop > 0.0 && thinning.Uniform() < options_.fused_sparse_drop)
+      ThinSparseDepth(frames.back().sparse_depth_m, options_.fused_sparse_keep, thinning);
   }
   const Frame& first = frames.front();
   for (const Frame& f : frames)

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "data/frame.h"
+#include "data/seeded_random.h"
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
 
@@ -22,10 +23,20 @@ struct ClipOptions {
   int crop_width_px = 0;
   bool hflip = true;          // flip a whole clip left-right with probability 1/2
   double color_jitter = 0.2;  // max relative brightness / contrast / saturation change; 0 = off
+  // Sparse thinning of the fused frames (every frame of a clip after its first): with this probability a
+  // frame keeps only `fused_sparse_keep` of its sparse samples. A network ignores an input the others make
+  // redundant; with the current frame's samples sometimes scarce, the loss rewards taking depth from the
+  // fused state (README "Real data"). 0 = off.
+  double fused_sparse_drop = 0.0;
+  double fused_sparse_keep = 0.2;  // share of the samples a thinned frame keeps, (0, 1]
 
   // data.clip.* and data.augment.*
   static ClipOptions FromConfig(const Config& cfg);
 };
+
+// Keeps each nonzero sample of `sparse_depth_m` (CV_32F) with probability `keep`, at least one; returns
+// the number kept.
+int64_t ThinSparseDepth(cv::Mat& sparse_depth_m, double keep, SplitMix64& rng);
 
 // The augmentation drawn once for a clip.
 struct ClipAugmentation {

@@ -156,13 +156,58 @@ TEST_F(ClipDatasetTest, EvalFramesAreUnaugmentedWithEvalSparsity) {
   EXPECT_EQ(f.K.cx_px, raw.K.cx_px);
 }
 
+TEST_F(ClipDatasetTest, FusedSparseThinningLeavesTheFirstFrameAndThinsTheOthers) {
+  ClipOptions o;
+  o.length = 3;
+  o.hflip = false;
+  o.color_jitter = 0;
+  o.fused_sparse_drop = 1.0;  // every fused frame thinned
+  o.fused_sparse_keep = 0.25;
+  ClipDataset clips(*dataset_, Points(), o);
+  const std::vector<Frame> frames = clips.LoadClip(1, 4);
+  EXPECT_EQ(cv::countNonZero(frames[0].sparse_depth_m), 200) << "the first frame runs single-view: untouched";
+  for (int t = 1; t < 3; ++t) {
+    const int kept = cv::countNonZero(frames[t].sparse_depth_m);
+    EXPECT_GT(kept, 20) << "frame " << t;
+    EXPECT_LT(kept, 90) << "frame " << t << ": about a quarter of 200";
+  }
+  // The kept samples are the sampler's own (a subset, values unchanged), and the draw is reproducible.
+  o.fused_sparse_drop = 0.0;
+  const std::vector<Frame> full = ClipDataset(*dataset_, Points(), o).LoadClip(1, 4);
+  const cv::Mat kept = frames[1].sparse_depth_m > 0;
+  EXPECT_EQ(cv::countNonZero(kept & (full[1].sparse_depth_m <= 0)), 0);
+  EXPECT_EQ(cv::norm(frames[1].sparse_depth_m, full[1].sparse_depth_m, cv::NORM_INF, kept), 0.0);
+  const std::vector<Frame> again = clips.LoadClip(1, 4);
+  EXPECT_EQ(cv::countNonZero(again[2].sparse_depth_m != frames[2].sparse_depth_m), 0);
+}
+
+TEST(ThinSparseDepth, KeepsTheShareAndNeverEmptiesAFrame) {
+  cv::Mat sparse(100, 100, CV_32F, cv::Scalar(2.5f));
+  SplitMix64 rng(7);
+  const int64_t kept = ThinSparseDepth(sparse, 0.2, rng);
+  EXPECT_EQ(kept, cv::countNonZero(sparse));
+  EXPECT_NEAR(static_cast<double>(kept), 2000.0, 200.0);
+  cv::Mat one(10, 10, CV_32F, cv::Scalar(0.0f));
+  one.at<float>(3, 4) = 1.5f;
+  for (int i = 0; i < 20; ++i) {
+    SplitMix64 r(static_cast<uint64_t>(i));
+    ASSERT_EQ(ThinSparseDepth(one, 1e-6, r), 1);
+    ASSERT_EQ(one.at<float>(3, 4), 1.5f);
+  }
+  cv::Mat wrong(4, 4, CV_16U);
+  EXPECT_THROW(ThinSparseDepth(wrong, 0.5, rng), Error);
+}
+
 TEST(ClipOptions, FromConfig) {
   Config cfg = Config::Defaults();
   cfg.Set("data.clip.length", int64_t{5});
   cfg.Set("data.augment.crop_height", int64_t{32});
   cfg.Set("data.augment.crop_width", int64_t{40});
   cfg.Set("data.augment.hflip", false);
+  cfg.Set("data.augment.fused_sparse_drop", 0.5);
   const ClipOptions o = ClipOptions::FromConfig(cfg);
+  EXPECT_DOUBLE_EQ(o.fused_sparse_drop, 0.5);
+  EXPECT_DOUBLE_EQ(o.fused_sparse_keep, 0.2);
   EXPECT_EQ(o.length, 5);
   EXPECT_EQ(o.crop_height_px, 32);
   EXPECT_EQ(o.crop_width_px, 40);

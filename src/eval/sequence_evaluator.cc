@@ -85,6 +85,7 @@ EvaluationOptions EvaluationOptions::FromConfig(const Config& cfg) {
   o.metric = MetricOptions::FromConfig(cfg);
   o.max_frames_per_sequence = cfg.GetInt("eval.max_frames");
   o.single_view = cfg.GetBool("eval.single_view");
+  o.state_reset_every = cfg.GetInt("eval.state_reset_every");
   o.coarse_output = cfg.GetString("eval.output") == "coarse";
   o.max_pose_jump_m = cfg.GetDouble("eval.max_pose_jump_m");
   o.seed = static_cast<uint64_t>(cfg.GetInt("system.seed"));
@@ -117,12 +118,15 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
   Pose previous_pose;
   bool previous_pose_valid = false;
   int64_t fallbacks = 0;
+  int64_t frames_since_reset = 0;
   auto run = [&](const Frame& frame, bool first, FrameResult& fr, torch::Tensor& confidence,
                  std::vector<std::string>& notes) {
-    if (first) {
+    if (first || (options.state_reset_every > 0 && frames_since_reset == options.state_reset_every)) {
       state = FusionState();
       previous_pose_valid = false;
+      frames_since_reset = 0;
     }
+    ++frames_since_reset;
     FrameBatch batch = ToDevice(MakeFrameBatch({frame}), device);
     FusionState previous = options.single_view ? FusionState() : state;
     if (previous.defined()) {
@@ -151,6 +155,7 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
   };
   std::string method = options.coarse_output ? model.Name() + " coarse" : model.Name();
   if (options.single_view) method += " (single-view)";
+  else if (options.state_reset_every > 0) method += StrCat(" (state reset every ", options.state_reset_every, ")");
   EvaluationResult result = Stream(method, dataset, sampler, options, callback, run);
   if (was_training) model.train();
   return result;

@@ -24,6 +24,7 @@ struct EvaluationOptions {
   int64_t max_frames_per_sequence = 0;  // 0 = all
   int64_t max_frames_total = 0;         // 0 = all (validation during training caps it)
   bool single_view = false;             // drop the state every frame (the paper's "S" rows)
+  int64_t state_reset_every = 0;        // restart the fused state every N frames of a sequence (0 = never)
   bool coarse_output = false;           // score the regression D_t instead of the refined depth (eval.output)
   double max_pose_jump_m = 1.0;         // a larger camera jump from the previous frame runs single-view
   uint64_t seed = 0;                    // seeds the sparse sampling of evaluation frames

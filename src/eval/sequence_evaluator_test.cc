@@ -32,5 +32,34 @@ TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
   EXPECT_TRUE(EvaluationOptions::FromConfig(cfg).coarse_output);
 }
 
+TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
+  testing::TempDir dir;
+  GenerateSyntheticDataset(testing::TinySyntheticOptions(0, 0, 1, 7), dir / "data");
+  const auto dataset = testing::OpenGenerated(dir / "data", Split::kTest);
+  Config cfg = Config::Defaults();
+  torch::manual_seed(0);
+  const DepthVideoModel model = BuildModel(cfg);
+  const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, true));
+  EvaluationOptions options = EvaluationOptions::FromConfig(cfg);
+  const EvaluationResult recurrent = EvaluateModel(*model, *dataset, sampler, options);
+  options.single_view = true;
+  const EvaluationResult single = EvaluateModel(*model, *dataset, sampler, options);
+  options.single_view = false;
+  options.state_reset_every = 3;
+  const EvaluationResult reset = EvaluateModel(*model, *dataset, sampler, options);
+  EXPECT_EQ(reset.method, "rayfusion (state reset every 3)");
+  ASSERT_EQ(reset.per_frame.size(), 7u);
+  for (size_t i = 0; i < 7; ++i) {
+    const bool restarts = i % 3 == 0;
+    EXPECT_EQ(reset.per_frame[i].fused, !restarts) << "frame " << i;
+    // A restarted frame is exactly the single-view one; frame 1 has the same one-frame state either way.
+    if (restarts) EXPECT_DOUBLE_EQ(reset.per_frame[i].metrics.mae, single.per_frame[i].metrics.mae) << i;
+    if (i == 1) EXPECT_DOUBLE_EQ(reset.per_frame[i].metrics.mae, recurrent.per_frame[i].metrics.mae);
+  }
+  EXPECT_NE(reset.per_frame[3].metrics.mae, recurrent.per_frame[3].metrics.mae) << "frame 3 lost its state";
+  cfg.Set("eval.state_reset_every", int64_t{5});
+  EXPECT_EQ(EvaluationOptions::FromConfig(cfg).state_reset_every, 5);
+}
+
 }  // namespace
 }  // namespace rayfusion

@@ -17,6 +17,7 @@ CostVolumeOptions CostVolumeOptions::FromConfig(const Config& cfg) {
   o.sparse_downsample = cfg.GetString("model.cost_volume.sparse_downsample");
   o.encoder_blocks = cfg.GetInt("model.cost_volume.encoder_blocks");
   o.encoder_depth_input = cfg.GetString("model.cost_volume.encoder_depth_input");
+  o.plane_depth_channel = cfg.GetBool("model.cost_volume.plane_depth_channel");
   RAYFUSION_CHECK(o.encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
                   o.encoder_channels.size());
   RAYFUSION_CHECK(!o.unet_channels.empty(), "model.cost_volume.unet_channels: need at least one level");
@@ -65,8 +66,9 @@ CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, c
     : options_(options), planes_(planes) {
   encoder = register_module("encoder", RgbdEncoder(4, options.encoder_channels, options.image_feature_channels,
                                                            options.encoder_blocks));
-  unet = register_module("unet", UNet3d(options.SparseChannels() + encoder->out_channels(), options.unet_channels,
-                                        options.out_channels));
+  unet = register_module("unet", UNet3d(options.SparseChannels() + encoder->out_channels() +
+                                            (options.plane_depth_channel ? 1 : 0),
+                                        options.unet_channels, options.out_channels));
 }
 
 torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m) {
@@ -79,8 +81,15 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
   const int64_t D = planes_.size();
   const torch::Tensor image_volume = image_features.unsqueeze(2).expand(
       {image_features.size(0), image_features.size(1), D, image_features.size(2), image_features.size(3)});
+  std::vector<torch::Tensor> parts = {SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample),
+                                      image_volume};
+  if (options_.plane_depth_channel) {
+    const torch::Tensor depths = planes_.DepthsTensor(image_features.options()) * depth_scale;  // D
+    parts.push_back(depths.view({1, 1, D, 1, 1}).expand(
+        {image_features.size(0), 1, D, image_features.size(2), image_features.size(3)}));
+  }
   // Moved into the U-Net, which frees it after its first conv (see UNet3dImpl::forward).
-  torch::Tensor volume = CatChannels({SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample), image_volume});
+  torch::Tensor volume = CatChannels(parts);
   return unet->forward(std::move(volume));
 }
 

@@ -29,6 +29,11 @@ struct CostVolumeOptions {
   // Metres: under Adam a weight moves by about the learning rate whatever its gradient, so an input 10x
   // smaller is learnt from 10x slower; divided by d_max the sparse depth barely reached the output on real data.
   std::string encoder_depth_input = "metres";
+  // One more volume channel holding each plane's depth d_i (in the encoder's depth units). Image features
+  // are broadcast along the planes, and 3D convs are translation-equivariant along D: without it a feature
+  // that carries the (2D-densified) sparse depth cannot say which plane it favours, except through what
+  // the network learns from the zero padding at the ends of the ray (README "Real data").
+  bool plane_depth_channel = false;
   static CostVolumeOptions FromConfig(const Config& cfg);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }

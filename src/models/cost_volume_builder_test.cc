@@ -51,5 +51,42 @@ TEST(CostVolumeBuilder, ShapesForBothSparseModes) {
   }
 }
 
+TEST(CostVolumeBuilder, PlaneDepthChannelTellsTheUNetWhichPlaneAVoxelIsOn) {
+  const Config cfg = Config::Defaults();
+  const DepthPlanes planes = DepthPlanes::FromConfig(cfg);
+  CostVolumeOptions options = CostVolumeOptions::FromConfig(cfg);
+  auto first_conv_inputs = [](CostVolumeBuilder& b) {
+    for (const auto& p : b->named_parameters())
+      if (p.key().rfind("unet.", 0) == 0 && p.value().dim() == 5) return p.value().size(1);
+    return int64_t{-1};
+  };
+  CostVolumeBuilder plain(options, planes);
+  options.plane_depth_channel = true;
+  torch::manual_seed(1);
+  CostVolumeBuilder with_planes(options, planes);
+  EXPECT_EQ(first_conv_inputs(with_planes), first_conv_inputs(plain) + 1);
+  // Without sparse samples, the planes' depths reach the output only through the plane channel: the same
+  // weights on planes over another range give another volume with it, the same volume without it.
+  const DepthPlanes farther(planes.depth_min_m(), 2.0 * planes.depth_max_m(), planes.size());
+  const torch::Tensor rgb = torch::rand({1, 3, 32, 48}), none = torch::zeros({1, 1, 32, 48});
+  for (const bool with_channel : {false, true}) {
+    options.plane_depth_channel = with_channel;
+    torch::manual_seed(1);
+    CostVolumeBuilder near_planes(options, planes);
+    torch::manual_seed(1);
+    CostVolumeBuilder far_planes(options, farther);
+    near_planes->eval();
+    far_planes->eval();
+    const torch::Tensor a = near_planes->forward(rgb, none), b = far_planes->forward(rgb, none);
+    EXPECT_EQ(a.sizes(), (std::vector<int64_t>{1, options.out_channels, 16, 8, 12}));
+    const float difference = (a - b).abs().max().item<float>();
+    if (with_channel) EXPECT_GT(difference, 1e-4);
+    else EXPECT_EQ(difference, 0.0f);
+  }
+  Config c = Config::Defaults();
+  c.Set("model.cost_volume.plane_depth_channel", true);
+  EXPECT_TRUE(CostVolumeOptions::FromConfig(c).plane_depth_channel);
+}
+
 }  // namespace
 }  // namespace rayfusion

@@ -27,6 +27,11 @@ struct RayFusionOptions {
   int64_t ffn_channels = 128;  // feed-forward hidden width (0 = no feed-forward)
   int64_t conv_layers = 2;     // pseudo-3D context convs per volume
   double dropout = 0.0;        // attention dropout (training only)
+  // A same-plane path from the aligned previous ray into the cross-attention's residual: CA_t + W SA_{t-1}
+  // (plane i to plane i; alignment puts one 3D point on one plane index in both volumes). Attention that
+  // starts near uniform over the 16 planes passes only a ray summary until it has learnt to look at the
+  // same plane; this path carries plane-specific depth from the first step (README "Real data").
+  bool previous_residual = false;
   static RayFusionOptions FromConfig(const Config& cfg);
 };
 
@@ -53,6 +58,7 @@ class RayFusionImpl : public torch::nn::Module {
   torch::nn::LayerNorm norm_self{nullptr};
   torch::nn::LayerNorm norm_previous{nullptr};
   torch::nn::LayerNorm norm_cross{nullptr};
+  torch::nn::Linear previous_skip{nullptr};  // model.fusion.previous_residual
   torch::nn::Linear ffn1{nullptr};
   torch::nn::Linear ffn2{nullptr};
   torch::nn::LayerNorm norm_ffn{nullptr};

@@ -119,5 +119,44 @@ TEST(RayFusion, RaysWithoutValidPreviousVoxelsTakeTheSingleViewPath) {
   EXPECT_GT((fused - single).abs().max().item<float>(), 1e-3);
 }
 
+TEST(RayFusion, PreviousResidualCarriesTheSamePlaneOfValidVoxelsOnly) {
+  ForBothAttentionPaths([](const char* path) {
+    torch::manual_seed(6);
+    RayFusionOptions o;
+    o.previous_residual = true;
+    RayFusion fusion(o);
+    fusion->eval();
+    {
+      // Without the attention outputs, what the previous ray brings goes through the same-plane path alone.
+      torch::NoGradGuard no_grad;
+      int zeroed = 0;
+      for (auto& p : fusion->named_parameters()) {
+        const std::string& name = p.key();
+        if (name.rfind("cross_attention.out_proj.", 0) == 0 || name.rfind("previous_self_attention.out_proj.", 0) == 0) {
+          p.value().zero_();
+          ++zeroed;
+        }
+      }
+      ASSERT_EQ(zeroed, 4);
+    }
+    const int64_t N = 6, D = 16, C = o.channels;
+    const torch::Tensor cur = torch::randn({1, D, N, C});
+    torch::Tensor prev = torch::randn({1, D, N, C});
+    torch::Tensor mask = torch::ones({1, D, N}, torch::kBool);
+    mask.index_put_({0, 9, 2}, false);
+    const torch::Tensor base = fusion->FuseRays(cur, prev, mask);
+    prev.index_put_({0, 5, 2}, torch::randn({C}));  // a valid voxel: plane 5 of ray 2 changes, nothing else
+    prev.index_put_({0, 9, 2}, torch::randn({C}));  // an invalid voxel: nothing changes
+    torch::Tensor diff = (fusion->FuseRays(cur, prev, mask) - base).abs().amax(3)[0];  // D x N
+    EXPECT_GT(diff[5][2].item<float>(), 1e-3) << path;
+    diff.index_put_({5, 2}, 0.0);
+    EXPECT_EQ(diff.max().item<float>(), 0.0f) << path;
+  });
+  RayFusionOptions o;
+  const int64_t without = RayFusion(o)->parameters().size();
+  o.previous_residual = true;
+  EXPECT_EQ(static_cast<int64_t>(RayFusion(o)->parameters().size()), without + 2) << "one C x C linear more";
+}
+
 }  // namespace
 }  // namespace rayfusion

@@ -2,7 +2,12 @@
 // (camera-to-world, metres), K at the image size and the quarter-resolution volume grid.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstdio>
+
+#include "core/config.h"
 #include "core/testing.h"
+#include "data/sequence_dataset.h"
 #include "data/pipeline_test_dataset.h"
 #include "geometry/depth_planes.h"
 #include "models/volume_alignment.h"
@@ -34,12 +39,14 @@ torch::Tensor OneHot(const torch::Tensor& depth_m, const DepthPlanes& planes) {
 }
 
 // Median |depth of the aligned one-hot mass - GT| over voxels columns with mass and GT, metres.
-double MedianError(const torch::Tensor& aligned, const torch::Tensor& gt_m, const DepthPlanes& planes) {
+// min_share: the share of voxel columns that must be scored (real GT has holes; warping leaves the frustum).
+double MedianError(const torch::Tensor& aligned, const torch::Tensor& gt_m, const DepthPlanes& planes,
+                   double min_share = 0.25) {
   const torch::Tensor depths = torch::arange(planes.size(), torch::kFloat32) * planes.step_m() + planes.depth_min_m();
   const torch::Tensor mass = aligned[0][0].sum(0);
   const torch::Tensor depth = (aligned[0][0] * depths.view({-1, 1, 1})).sum(0) / mass.clamp_min(1e-6);
   const torch::Tensor use = (mass > 0.5) & (gt_m > 0);
-  EXPECT_GT(use.sum().item<int64_t>(), gt_m.numel() / 4);
+  EXPECT_GT(use.sum().item<int64_t>(), min_share * gt_m.numel());
   return (depth - gt_m).abs().masked_select(use).median().item<double>();
 }
 
@@ -64,6 +71,35 @@ TEST(VolumeAlignmentOnData, PreviousGroundTruthLandsOnTheCurrentGroundTruth) {
   EXPECT_LT(aligned, planes.step_m()) << "unaligned " << unaligned << ", swapped poses " << swapped;
   EXPECT_LT(aligned, 0.5 * unaligned) << "unaligned " << unaligned;
   EXPECT_LT(aligned, 0.5 * swapped) << "swapped poses " << swapped;
+}
+
+// The same on the real HoloLens walk (ScanNet layout, half size as the recipe reads it): if the reader's pose
+// convention or K were off, the previous volume would land beside the truth and fusion could not pay.
+TEST(VolumeAlignmentOnData, RealWalkPreviousGroundTruthLandsOnTheCurrentGroundTruth) {
+  RAYFUSION_REQUIRE_SHARED_DATA();
+  Config cfg = Config::Defaults();
+  cfg.Set("data.name", std::string("scannet"));
+  cfg.Set("data.root", (testing::SharedDataDir() / "scannet").string());
+  cfg.Set("data.resize.factor", 0.5);
+  const auto data = BuildDataset(cfg, Split::kTrain);
+  for (const int64_t gap : {1, 4, 10}) {
+    const Frame previous = data->LoadFrame(0, 150), current = data->LoadFrame(0, 150 + gap);
+    const DepthPlanes planes(0.2, 6.0, 64);  // 9 cm planes
+    const torch::Tensor gt_previous = QuarterDepth(previous.gt_depth_m), gt_current = QuarterDepth(current.gt_depth_m);
+    const torch::Tensor volume = OneHot(gt_previous, planes);
+    const torch::Tensor K = QuarterIntrinsics(current.K.ToTensor().unsqueeze(0));
+    const torch::Tensor T_previous = previous.cam_to_world.ToTensor().unsqueeze(0);
+    const torch::Tensor T_current = current.cam_to_world.ToTensor().unsqueeze(0);
+    const double aligned =
+        MedianError(AlignVolume(volume, T_previous, T_current, K, planes).volume, gt_current, planes, 0.15);
+    const double unaligned = MedianError(volume, gt_current, planes, 0.15);
+    const double swapped =
+        MedianError(AlignVolume(volume, T_current, T_previous, K, planes).volume, gt_current, planes, 0.15);
+    std::printf("gap %ld frames: median |aligned - GT| %.4f m, unaligned %.4f, swapped poses %.4f\n",
+                static_cast<long>(gap), aligned, unaligned, swapped);
+    EXPECT_LT(aligned, planes.step_m()) << "gap " << gap << ": unaligned " << unaligned << ", swapped " << swapped;
+    if (gap >= 4) EXPECT_LT(aligned, 0.5 * std::min(unaligned, swapped)) << "swapped poses " << swapped;
+  }
 }
 
 }  // namespace

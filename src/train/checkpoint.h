@@ -16,6 +16,7 @@ struct TrainingProgress {
   int64_t batch_in_epoch = 0;   // batches of `epoch` already consumed
   double best_val_mae = -1.0;   // best validation MAE so far (metres); < 0 = none yet
   double lr = 0.0;              // for information; the schedule recomputes it on resume
+  double elapsed_s = 0.0;       // training wall time so far, seconds (across resumes; train.max_time_s counts it)
 };
 
 struct CheckpointInfo {

@@ -39,6 +39,7 @@ TEST(Checkpoint, RoundTripRestoresWeightsOptimizerProgressAndRng) {
   progress.step = 17;
   progress.batch_in_epoch = 3;
   progress.best_val_mae = 0.25;
+  progress.elapsed_s = 123.5;
   SaveCheckpoint(path, *a, "tiny", &opt_a, progress, "model:\n  name: tiny\n");
   const auto expected_next = torch::randn({4});
 
@@ -51,6 +52,7 @@ TEST(Checkpoint, RoundTripRestoresWeightsOptimizerProgressAndRng) {
   EXPECT_EQ(info.progress.step, 17);
   EXPECT_EQ(info.progress.batch_in_epoch, 3);
   EXPECT_DOUBLE_EQ(info.progress.best_val_mae, 0.25);
+  EXPECT_DOUBLE_EQ(info.progress.elapsed_s, 123.5) << "a resumed run's time budget counts its earlier training";
   EXPECT_NE(info.config_yaml.find("tiny"), std::string::npos);
   EXPECT_TRUE(torch::equal(a->fc->weight, b->fc->weight));
   EXPECT_TRUE(torch::equal(a->bn->running_mean, b->bn->running_mean));
@@ -113,16 +115,69 @@ TEST(Checkpoint, NeverWritesNonFiniteWeightsOverAGoodFile) {
   EXPECT_TRUE(AllParametersFinite(*b));
 }
 
-TEST(MultiStepLR, HalvesAtMilestonesAndSetsTheOptimizer) {
-  MultiStepLR s(1e-3, {10, 15}, 0.5);
-  EXPECT_DOUBLE_EQ(s.LearningRateAt(0), 1e-3);
-  EXPECT_DOUBLE_EQ(s.LearningRateAt(9), 1e-3);
-  EXPECT_DOUBLE_EQ(s.LearningRateAt(10), 5e-4);
-  EXPECT_DOUBLE_EQ(s.LearningRateAt(20), 2.5e-4);
+TEST(LrSchedule, MultiStepHalvesAtMilestonesAndSetsTheOptimizer) {
+  LrScheduleOptions o;
+  o.base_lr = 1e-3;
+  o.milestones_epochs = {15, 10};
+  o.gamma = 0.5;
+  const LrSchedule s(o);
+  EXPECT_DOUBLE_EQ(s.RateAt({0, 0, 0.0}), 1e-3);
+  EXPECT_DOUBLE_EQ(s.RateAt({9, 500, 0.9}), 1e-3);
+  EXPECT_DOUBLE_EQ(s.RateAt({10, 0, 0.0}), 5e-4);
+  EXPECT_DOUBLE_EQ(s.RateAt({20, 0, 0.0}), 2.5e-4);
   Tiny t;
   torch::optim::AdamW opt(t->parameters(), torch::optim::AdamWOptions(1.0));
-  s.Apply(opt, 12);
+  s.Apply(opt, {12, 0, 0.0});
   EXPECT_DOUBLE_EQ(static_cast<torch::optim::AdamWOptions&>(opt.param_groups()[0].options()).lr(), 5e-4);
+}
+
+TEST(LrSchedule, CosineFallsFromTheRateToItsFloorOverTheBudget) {
+  LrScheduleOptions o;
+  o.kind = "cosine";
+  o.base_lr = 1e-3;
+  o.min_factor = 0.1;
+  o.milestones_epochs = {1};  // ignored by the cosine
+  const LrSchedule s(o);
+  EXPECT_DOUBLE_EQ(s.RateAt({0, 0, 0.0}), 1e-3);
+  EXPECT_NEAR(s.RateAt({5, 0, 0.5}), 1e-3 * (0.1 + 0.9 * 0.5), 1e-15);
+  EXPECT_NEAR(s.RateAt({9, 0, 1.0}), 1e-4, 1e-15);
+  EXPECT_NEAR(s.RateAt({9, 0, 3.0}), 1e-4, 1e-15) << "past the budget the rate stays at its floor";
+  double previous = 1.0;
+  for (double p = 0.0; p <= 1.0; p += 0.05) {
+    EXPECT_LT(s.RateAt({0, 0, p}), previous);
+    previous = s.RateAt({0, 0, p});
+  }
+}
+
+TEST(LrSchedule, CosineWithADecayStartHoldsTheRateFirst) {
+  LrScheduleOptions o;
+  o.kind = "cosine";
+  o.base_lr = 1e-3;
+  o.min_factor = 0.0;
+  o.decay_start = 0.6;
+  const LrSchedule s(o);
+  EXPECT_DOUBLE_EQ(s.RateAt({0, 0, 0.3}), 1e-3);
+  EXPECT_DOUBLE_EQ(s.RateAt({0, 0, 0.6}), 1e-3);
+  EXPECT_NEAR(s.RateAt({0, 0, 0.8}), 0.5e-3, 1e-15) << "half-way through the decay";
+  EXPECT_NEAR(s.RateAt({0, 0, 1.0}), 0.0, 1e-15);
+  o.decay_start = 1.0;
+  EXPECT_THROW(LrSchedule{o}, Error);
+}
+
+TEST(LrSchedule, WarmupRampsLinearlyThenFollowsTheSchedule) {
+  LrScheduleOptions o;
+  o.base_lr = 1e-3;
+  o.warmup_steps = 4;
+  const LrSchedule s(o);
+  EXPECT_DOUBLE_EQ(s.RateAt({0, 0, 0.0}), 0.25e-3);
+  EXPECT_DOUBLE_EQ(s.RateAt({0, 2, 0.0}), 0.75e-3);
+  EXPECT_DOUBLE_EQ(s.RateAt({0, 4, 0.0}), 1e-3);
+}
+
+TEST(LrSchedule, UnknownKindIsAnError) {
+  LrScheduleOptions o;
+  o.kind = "linear";
+  EXPECT_THROW(LrSchedule{o}, Error);
 }
 
 }  // namespace

@@ -1,25 +1,54 @@
-// MultiStepLR as in PyTorch: lr = base_lr * gamma^(number of milestones <= epoch). Stateless on purpose:
-// the rate is recomputed from the epoch, so a resumed run gets exactly the rate of an uninterrupted
-// one (torch::load of an optimiser does not restore its lr; see engineering notes).
+// The learning-rate schedule. Stateless on purpose: the rate is recomputed from where training stands, so a
+// resumed run gets exactly the rate of an uninterrupted one (torch::load of an optimiser does not restore its
+// lr; see engineering notes).
+//   multistep (paper): lr = base_lr * gamma^(number of milestones <= epoch), as PyTorch's MultiStepLR.
+//   cosine: lr stays at base_lr until `decay_start` of the run's budget is done, then falls to
+//     base_lr * min_factor along half a cosine (the budget: the fraction of train.max_steps / epochs /
+//     train.max_time_s done, whichever ends the run first). A run bounded by CPU minutes (the real-data
+//     recipe) ends on a small rate instead of wherever a milestone left it: with batch-1 noise the last steps
+//     then average instead of jump. On real data the early rate decides when D_t starts to use the sparse
+//     depth (README "Real data"): hence the flat start.
+// Both ramp linearly from base_lr / warmup_steps to base_lr over the first warmup_steps steps.
 #pragma once
 
 #include <torch/torch.h>
 
+#include <string>
 #include <vector>
 
 namespace rayfusion {
 
-class MultiStepLR {
+class Config;
+
+struct LrScheduleOptions {
+  std::string kind = "multistep";          // multistep | cosine
+  double base_lr = 1e-3;
+  std::vector<int64_t> milestones_epochs;  // multistep
+  double gamma = 0.5;                      // multistep: factor at each milestone
+  double min_factor = 0.01;                // cosine: the final rate is base_lr * min_factor
+  double decay_start = 0.0;                // cosine: share of the budget run at base_lr before the decay
+  int64_t warmup_steps = 0;
+  // train.lr, train.lr_schedule, train.lr_milestones, train.lr_gamma, train.lr_min_factor, train.lr_decay_start,
+  // train.lr_warmup_steps.
+  static LrScheduleOptions FromConfig(const Config& cfg);
+};
+
+// Where training stands.
+struct SchedulePoint {
+  int64_t epoch = 0;          // epoch in progress (0-based)
+  int64_t step = 0;           // optimiser steps done before the one the rate is for
+  double fraction_done = 0;   // of the run's budget, in [0, 1]
+};
+
+class LrSchedule {
  public:
-  MultiStepLR(double base_lr, std::vector<int64_t> milestones_epochs, double gamma);
-  double LearningRateAt(int64_t epoch) const;
-  // Sets the rate of every parameter group of an Adam/AdamW/SGD optimiser for `epoch`; returns it.
-  double Apply(torch::optim::Optimizer& optimizer, int64_t epoch) const;
+  explicit LrSchedule(LrScheduleOptions options);
+  double RateAt(const SchedulePoint& at) const;
+  // Sets the rate of every parameter group of an Adam/AdamW/SGD optimiser; returns it.
+  double Apply(torch::optim::Optimizer& optimizer, const SchedulePoint& at) const;
 
  private:
-  double base_lr_;
-  std::vector<int64_t> milestones_;
-  double gamma_;
+  LrScheduleOptions options_;
 };
 
 }  // namespace rayfusion

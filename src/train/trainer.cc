@@ -39,8 +39,7 @@ TrainerOptions TrainerOptions::FromConfig(const Config& cfg) {
   o.max_time_s = cfg.GetDouble("train.max_time_s");
   o.lr = cfg.GetDouble("train.lr");
   o.weight_decay = cfg.GetDouble("train.weight_decay");
-  o.lr_milestones = cfg.GetIntList("train.lr_milestones");
-  o.lr_gamma = cfg.GetDouble("train.lr_gamma");
+  o.schedule = LrScheduleOptions::FromConfig(cfg);
   o.grad_clip_norm = cfg.GetDouble("train.grad_clip_norm");
   o.detach_state = cfg.GetBool("train.detach_state");
   o.log_every_steps = cfg.GetInt("train.log_every_steps");
@@ -173,7 +172,7 @@ TrainSummary Trainer::Run() {
   const auto counts = model->ParameterCounts();
   const bool has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
   torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(opt.lr).weight_decay(opt.weight_decay));
-  const MultiStepLR schedule(opt.lr, opt.lr_milestones, opt.lr_gamma);
+  const LrSchedule schedule(opt.schedule);
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg_);
   RayFusionLoss loss(planes, LossWeights::FromConfig(cfg_));
 
@@ -210,7 +209,13 @@ TrainSummary Trainer::Run() {
                                                   : opt.epochs * batches_per_epoch;
   std::vector<fs::path> snapshots;
 
-  auto save = [&](const fs::path& path) { SaveCheckpoint(path.string(), *model, model->Name(), &optimizer, progress, config_yaml); };
+  const auto start = Clock::now();
+  const double elapsed_before_s = progress.elapsed_s;  // a resumed run's earlier training time
+  auto elapsed_s = [&] { return elapsed_before_s + std::chrono::duration<double>(Clock::now() - start).count(); };
+  auto save = [&](const fs::path& path) {
+    progress.elapsed_s = elapsed_s();
+    SaveCheckpoint(path.string(), *model, model->Name(), &optimizer, progress, config_yaml);
+  };
   auto save_periodic = [&] {
     save(last_path);
     const fs::path snap = ckpt_dir / StrCat("step_", progress.step, ".pt");
@@ -245,12 +250,10 @@ TrainSummary Trainer::Run() {
 
   if (!resume_ && opt.val_every_steps > 0) dist.MainOnly(validate, "validation");  // the starting point of the curve
 
-  const auto start = Clock::now();
   const int64_t start_step = progress.step;
   bool stop = false;
   for (int64_t epoch = progress.epoch; epoch < opt.epochs && !stop; ++epoch) {
     progress.epoch = epoch;
-    progress.lr = schedule.Apply(optimizer, epoch);
     loader.StartEpoch(epoch);
     for (int64_t skip = 0; skip < progress.batch_in_epoch; ++skip) loader.Next();  // resume mid-epoch
     while (auto batch = loader.Next()) {
@@ -284,7 +287,7 @@ TrainSummary Trainer::Run() {
       total.backward();
       const std::map<std::string, double> grad_norms =
           log_this_step ? GradientNormsPerStage(*model) : std::map<std::string, double>{};
-      const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+      const double elapsed = elapsed_s();
       // The loss terms and this rank's time-limit flag travel with the gradients: every rank logs the
       // global-batch loss, and all stop on the same step (one rank's clock running out stops all).
       std::vector<double> scalars;
@@ -296,6 +299,12 @@ TrainSummary Trainer::Run() {
       const bool out_of_time = scalars.back() > 0;
       CheckFiniteLoss(terms["total"], progress.step + 1, epoch, last_path.string());
       if (opt.grad_clip_norm > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), opt.grad_clip_norm);
+      // The share of the budget done decides a cosine rate; every rank computes it from the same step (the
+      // time share may differ by a rank's clock: harmless, the rates then differ by far less than a step's).
+      const double fraction_done =
+          std::max(static_cast<double>(progress.step) / std::max<int64_t>(planned_steps, 1),
+                   opt.max_time_s > 0 ? elapsed / opt.max_time_s : 0.0);
+      progress.lr = schedule.Apply(optimizer, {epoch, progress.step, fraction_done});
       optimizer.step();
       ++progress.step;
       ++progress.batch_in_epoch;

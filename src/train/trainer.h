@@ -1,5 +1,5 @@
 // Training from scratch: clips of T frames with the fused state carried through the clip and the loss
-// summed over its frames; AdamW with a MultiStepLR; periodic, `last` and best-on-validation
+// summed over its frames; AdamW with the rate of train.lr_schedule (lr_schedule.h); periodic, `last` and best-on-validation
 // checkpoints written atomically; exact resume from `last`; a progress line and a JSONL log.
 //
 // Run folder layout:
@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/config.h"
+#include "train/lr_schedule.h"
 
 namespace rayfusion {
 
@@ -23,11 +24,10 @@ class DistributedContext;
 struct TrainerOptions {
   int64_t epochs = 30;
   int64_t max_steps = 0;           // 0 = all epochs
-  double max_time_s = 0;           // 0 = no limit
+  double max_time_s = 0;           // 0 = no limit; training seconds in all, a resumed run's earlier ones included
   double lr = 1e-3;
   double weight_decay = 1e-4;
-  std::vector<int64_t> lr_milestones;
-  double lr_gamma = 0.5;
+  LrScheduleOptions schedule;      // train.lr_schedule and its keys
   double grad_clip_norm = 0;       // 0 = off
   bool detach_state = false;       // truncate backprop through the state between frames
   int64_t log_every_steps = 10;
