@@ -11,14 +11,27 @@
 namespace rayfusion {
 namespace {
 
-TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
+// An untrained default model (NLSPN starts as identity plus the sparse reset) on a generated test sequence.
+struct EvaluationSetup {
+  explicit EvaluationSetup(int64_t frames) {
+    GenerateSyntheticDataset(testing::TinySyntheticOptions(0, 0, 1, frames), dir / "data");
+    dataset = testing::OpenGenerated(dir / "data", Split::kTest);
+    torch::manual_seed(0);
+    model = BuildModel(cfg);
+  }
   testing::TempDir dir;
-  GenerateSyntheticDataset(testing::TinySyntheticOptions(0, 0, 1, 3), dir / "data");
-  const auto dataset = testing::OpenGenerated(dir / "data", Split::kTest);
   Config cfg = Config::Defaults();
-  torch::manual_seed(0);
-  const DepthVideoModel model = BuildModel(cfg);  // untrained: NLSPN starts as identity plus the sparse reset
-  const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, true));
+  std::unique_ptr<SequenceDataset> dataset;
+  DepthVideoModel model{nullptr};
+  SparseSampler sampler{SparseSamplerOptions::FromConfig(cfg, true)};
+};
+
+TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
+  EvaluationSetup s(3);
+  Config& cfg = s.cfg;
+  const auto& dataset = s.dataset;
+  const DepthVideoModel& model = s.model;
+  const SparseSampler& sampler = s.sampler;
   EvaluationOptions options = EvaluationOptions::FromConfig(cfg);
   const EvaluationResult refined = EvaluateModel(*model, *dataset, sampler, options);
   options.coarse_output = true;
@@ -33,13 +46,11 @@ TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
 }
 
 TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
-  testing::TempDir dir;
-  GenerateSyntheticDataset(testing::TinySyntheticOptions(0, 0, 1, 7), dir / "data");
-  const auto dataset = testing::OpenGenerated(dir / "data", Split::kTest);
-  Config cfg = Config::Defaults();
-  torch::manual_seed(0);
-  const DepthVideoModel model = BuildModel(cfg);
-  const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, true));
+  EvaluationSetup s(7);
+  Config& cfg = s.cfg;
+  const auto& dataset = s.dataset;
+  const DepthVideoModel& model = s.model;
+  const SparseSampler& sampler = s.sampler;
   EvaluationOptions options = EvaluationOptions::FromConfig(cfg);
   const EvaluationResult recurrent = EvaluateModel(*model, *dataset, sampler, options);
   options.single_view = true;

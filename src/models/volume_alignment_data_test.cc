@@ -50,6 +50,26 @@ double MedianError(const torch::Tensor& aligned, const torch::Tensor& gt_m, cons
   return (depth - gt_m).abs().masked_select(use).median().item<double>();
 }
 
+// Median errors (m) of the previous frame's GT volume against the current GT: aligned with the poses,
+// not aligned, and aligned with the poses swapped.
+struct AlignmentErrors {
+  double aligned = 0, unaligned = 0, swapped = 0;
+};
+
+AlignmentErrors MeasureAlignment(const Frame& previous, const Frame& current, const DepthPlanes& planes,
+                                 double min_share) {
+  const torch::Tensor gt_previous = QuarterDepth(previous.gt_depth_m), gt_current = QuarterDepth(current.gt_depth_m);
+  const torch::Tensor volume = OneHot(gt_previous, planes);
+  const torch::Tensor K = QuarterIntrinsics(current.K.ToTensor().unsqueeze(0));
+  const torch::Tensor T_previous = previous.cam_to_world.ToTensor().unsqueeze(0);
+  const torch::Tensor T_current = current.cam_to_world.ToTensor().unsqueeze(0);
+  AlignmentErrors e;
+  e.aligned = MedianError(AlignVolume(volume, T_previous, T_current, K, planes).volume, gt_current, planes, min_share);
+  e.unaligned = MedianError(volume, gt_current, planes, min_share);
+  e.swapped = MedianError(AlignVolume(volume, T_current, T_previous, K, planes).volume, gt_current, planes, min_share);
+  return e;
+}
+
 TEST(VolumeAlignmentOnData, PreviousGroundTruthLandsOnTheCurrentGroundTruth) {
   testing::TempDir dir;
   GenerateSyntheticDataset(testing::TinySyntheticOptions(1, 0, 0, 11, 128, 96), dir.path());
@@ -58,19 +78,11 @@ TEST(VolumeAlignmentOnData, PreviousGroundTruthLandsOnTheCurrentGroundTruth) {
   ASSERT_GT((previous.cam_to_world.Matrix() - current.cam_to_world.Matrix()).ddot(
                 previous.cam_to_world.Matrix() - current.cam_to_world.Matrix()), 0.01);
   const DepthPlanes planes(0.2, 8.0, 64);  // 12 cm planes
-  const torch::Tensor gt_previous = QuarterDepth(previous.gt_depth_m), gt_current = QuarterDepth(current.gt_depth_m);
-  const torch::Tensor volume = OneHot(gt_previous, planes);
-  const torch::Tensor K = QuarterIntrinsics(current.K.ToTensor().unsqueeze(0));
-  const torch::Tensor T_previous = previous.cam_to_world.ToTensor().unsqueeze(0);
-  const torch::Tensor T_current = current.cam_to_world.ToTensor().unsqueeze(0);
-
-  const double aligned = MedianError(AlignVolume(volume, T_previous, T_current, K, planes).volume, gt_current, planes);
-  const double unaligned = MedianError(volume, gt_current, planes);
-  const double swapped = MedianError(AlignVolume(volume, T_current, T_previous, K, planes).volume, gt_current, planes);
+  const AlignmentErrors e = MeasureAlignment(previous, current, planes, 0.25);
   // Within a plane of the truth, and far better than ignoring the motion or inverting the poses.
-  EXPECT_LT(aligned, planes.step_m()) << "unaligned " << unaligned << ", swapped poses " << swapped;
-  EXPECT_LT(aligned, 0.5 * unaligned) << "unaligned " << unaligned;
-  EXPECT_LT(aligned, 0.5 * swapped) << "swapped poses " << swapped;
+  EXPECT_LT(e.aligned, planes.step_m()) << "unaligned " << e.unaligned << ", swapped poses " << e.swapped;
+  EXPECT_LT(e.aligned, 0.5 * e.unaligned) << "unaligned " << e.unaligned;
+  EXPECT_LT(e.aligned, 0.5 * e.swapped) << "swapped poses " << e.swapped;
 }
 
 // The same on the real HoloLens walk (ScanNet layout, half size as the recipe reads it): if the reader's pose
@@ -82,23 +94,14 @@ TEST(VolumeAlignmentOnData, RealWalkPreviousGroundTruthLandsOnTheCurrentGroundTr
   cfg.Set("data.root", (testing::SharedDataDir() / "scannet").string());
   cfg.Set("data.resize.factor", 0.5);
   const auto data = BuildDataset(cfg, Split::kTrain);
+  const DepthPlanes planes(0.2, 6.0, 64);  // 9 cm planes
   for (const int64_t gap : {1, 4, 10}) {
-    const Frame previous = data->LoadFrame(0, 150), current = data->LoadFrame(0, 150 + gap);
-    const DepthPlanes planes(0.2, 6.0, 64);  // 9 cm planes
-    const torch::Tensor gt_previous = QuarterDepth(previous.gt_depth_m), gt_current = QuarterDepth(current.gt_depth_m);
-    const torch::Tensor volume = OneHot(gt_previous, planes);
-    const torch::Tensor K = QuarterIntrinsics(current.K.ToTensor().unsqueeze(0));
-    const torch::Tensor T_previous = previous.cam_to_world.ToTensor().unsqueeze(0);
-    const torch::Tensor T_current = current.cam_to_world.ToTensor().unsqueeze(0);
-    const double aligned =
-        MedianError(AlignVolume(volume, T_previous, T_current, K, planes).volume, gt_current, planes, 0.15);
-    const double unaligned = MedianError(volume, gt_current, planes, 0.15);
-    const double swapped =
-        MedianError(AlignVolume(volume, T_current, T_previous, K, planes).volume, gt_current, planes, 0.15);
+    // Real GT has holes and the view moves: fewer voxel columns are scored than on synthetic rooms.
+    const AlignmentErrors e = MeasureAlignment(data->LoadFrame(0, 150), data->LoadFrame(0, 150 + gap), planes, 0.15);
     std::printf("gap %ld frames: median |aligned - GT| %.4f m, unaligned %.4f, swapped poses %.4f\n",
-                static_cast<long>(gap), aligned, unaligned, swapped);
-    EXPECT_LT(aligned, planes.step_m()) << "gap " << gap << ": unaligned " << unaligned << ", swapped " << swapped;
-    if (gap >= 4) EXPECT_LT(aligned, 0.5 * std::min(unaligned, swapped)) << "swapped poses " << swapped;
+                static_cast<long>(gap), e.aligned, e.unaligned, e.swapped);
+    EXPECT_LT(e.aligned, planes.step_m()) << "gap " << gap << ": unaligned " << e.unaligned << ", swapped " << e.swapped;
+    if (gap >= 4) EXPECT_LT(e.aligned, 0.5 * std::min(e.unaligned, e.swapped)) << "gap " << gap;
   }
 }
 
