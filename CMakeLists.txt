@@ -65,3 +65,4 @@ rayfusion_setup_pch()
 
 add_subdirectory(src)
 add_subdirectory(apps)
+add_subdirectory(tests)

@@ -248,7 +248,10 @@ void Config::SetFromYaml(const std::string& key, const void* node_ptr, const std
 void Config::MergeNode(const void* node_ptr, const std::string& prefix, const std::string& source) {
   const YAML::Node& node = *static_cast<const YAML::Node*>(node_ptr);
   for (const auto& item : node) {
-    const std::string name = item.first.as<std::string>();
+    if (!item.first.IsScalar())
+      throw ConfigError(source + ": a key under '" + (prefix.empty() ? std::string("the top level") : prefix) +
+                        "' is a list or a mapping; keys are names");
+    const std::string name = item.first.Scalar();
     if (prefix.empty() && name == "_base_") continue;
     const std::string key = prefix.empty() ? name : prefix + "." + name;
     const YAML::Node& child = item.second;
@@ -277,7 +280,8 @@ void Config::MergeFileRecursive(const std::string& path, std::vector<std::string
   if (std::find(chain.begin(), chain.end(), canonical) != chain.end())
     throw ConfigError(path + ": `_base_` inheritance forms a cycle");
   chain.push_back(canonical);
-  if (!fs::exists(path)) throw ConfigError("config file '" + path + "' does not exist");
+  if (!fs::is_regular_file(path))
+    throw ConfigError("config file '" + path + "' " + (fs::exists(path) ? "is not a file" : "does not exist"));
   const std::string text = ReadTextFile(path);
   YAML::Node root;
   try {
@@ -288,15 +292,29 @@ void Config::MergeFileRecursive(const std::string& path, std::vector<std::string
   if (!root.IsNull() && !root.IsMap()) throw ConfigError(path + ": top level must be a mapping of keys");
   if (root.IsMap() && root["_base_"]) {
     const YAML::Node base = root["_base_"];
+    // A file name, or a list of them; each must name a config file (relative to this one).
+    auto name_of = [&](const YAML::Node& b) {
+      if (!b.IsScalar() || b.Scalar().empty())
+        throw ConfigError(path + ": `_base_` must be a config file name or a list of them");
+      return b.Scalar();
+    };
     std::vector<std::string> bases;
     if (base.IsSequence()) {
-      for (const auto& b : base) bases.push_back(b.as<std::string>());
+      for (const auto& b : base) bases.push_back(name_of(b));
     } else {
-      bases.push_back(base.as<std::string>());
+      bases.push_back(name_of(base));
     }
     for (const auto& b : bases) {
       const fs::path base_path = fs::path(b).is_absolute() ? fs::path(b) : fs::path(path).parent_path() / b;
-      MergeFileRecursive(base_path.string(), chain);
+      if (!fs::is_regular_file(base_path))
+        throw ConfigError(path + ": `_base_` names '" + b + "' (" + base_path.string() + "), which " +
+                          (fs::exists(base_path) ? "is not a file" : "does not exist"));
+      try {
+        MergeFileRecursive(base_path.string(), chain);
+      } catch (const ConfigError& e) {
+        // A problem in a base file: say which file asked for it, so that the chain is visible.
+        throw ConfigError(std::string(e.what()) + " (in the `_base_` of " + path + ")");
+      }
     }
   }
   if (root.IsMap()) MergeNode(&root, "", path);

@@ -13,6 +13,8 @@
 #include <variant>
 #include <vector>
 
+#include "core/error.h"
+
 namespace rayfusion {
 
 using ConfigValue = std::variant<bool, int64_t, double, std::string, std::vector<int64_t>,
@@ -93,10 +95,11 @@ class Config {
   std::vector<std::string> files_;
 };
 
-// Error type for every configuration problem (message names key and source).
-class ConfigError : public std::runtime_error {
+// Error type for every configuration problem (message names key and source); a rayfusion::Error, so that
+// `catch (const Error&)` sees configuration problems too.
+class ConfigError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 }  // namespace rayfusion

@@ -9,6 +9,7 @@
 namespace rayfusion {
 namespace {
 
+namespace fs = std::filesystem;
 using testing::TempDir;
 using testing::WriteFile;
 
@@ -98,6 +99,27 @@ TEST(Config, InvalidYamlNamesTheFile) {
   WriteFile(dir / "bad.yaml", "model: [unclosed\n");
   EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "bad.yaml").string()); }).find("bad.yaml"), std::string::npos);
   EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "missing.yaml").string()); }).find("does not exist"), std::string::npos);
+}
+
+TEST(Config, BadBaseEntriesAndKeysAreConfigErrorsNamingTheFile) {
+  TempDir dir;
+  fs::create_directories(dir / "folder");
+  WriteFile(dir / "base.yaml", "model:\n  num_planes: 8\n");
+  for (const char* base : {"folder", "''", "~", "{file: base.yaml}", "[[base.yaml]]", "missing.yaml", "[base.yaml, gone.yaml]"}) {
+    SCOPED_TRACE(base);
+    WriteFile(dir / "run.yaml", std::string("_base_: ") + base + "\n");
+    try {
+      Config::Load((dir / "run.yaml").string());
+      ADD_FAILURE() << "accepted";
+    } catch (const Error& e) {  // a ConfigError is a rayfusion::Error
+      EXPECT_NE(std::string(e.what()).find((dir / "run.yaml").string()), std::string::npos) << e.what();
+    }
+  }
+  WriteFile(dir / "run.yaml", "? [a, b]\n: 1\n");
+  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "run.yaml").string()); }).find("run.yaml"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "folder").string()); }).find("is not a file"), std::string::npos);
+  WriteFile(dir / "run.yaml", "_base_: base.yaml\n");
+  EXPECT_EQ(Config::Load((dir / "run.yaml").string()).GetInt("model.num_planes"), 8);
 }
 
 TEST(Config, SavedYamlReloadsToTheSameValues) {

@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -55,6 +56,10 @@ Subprocess::Subprocess(const SubprocessOptions& options) {
     if (options.die_with_parent) {
       ::prctl(PR_SET_PDEATHSIG, SIGKILL);
       if (::getppid() != parent) ::_exit(127);  // the parent died before prctl took effect
+    }
+    if (options.address_space_limit_bytes > 0) {
+      const rlimit limit{options.address_space_limit_bytes, options.address_space_limit_bytes};
+      if (::setrlimit(RLIMIT_AS, &limit) != 0) ::_exit(127);
     }
     if (out_fd >= 0) {
       ::dup2(out_fd, STDOUT_FILENO);

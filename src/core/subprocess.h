@@ -5,6 +5,7 @@
 
 #include <sys/types.h>
 
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <utility>
@@ -17,6 +18,7 @@ struct SubprocessOptions {
   std::vector<std::pair<std::string, std::string>> env;  // set in the child, on top of this process's environment
   std::string output_path;        // stdout and stderr appended to this file; empty = inherit ours
   bool die_with_parent = true;    // the child gets SIGKILL when this process dies (even by kill -9)
+  uint64_t address_space_limit_bytes = 0;  // RLIMIT_AS of the child (its memory bound); 0 = inherited
 };
 
 struct ExitStatus {

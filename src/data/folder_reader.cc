@@ -60,7 +60,8 @@ FolderReader::FolderReader(const Config& cfg, Split split) {
   if (opt.max_sequences > 0 && static_cast<int64_t>(dirs.size()) > opt.max_sequences)
     dirs.resize(static_cast<size_t>(opt.max_sequences));
   for (const fs::path& d : dirs) IndexSequence(d, opt);
-  RAYFUSION_CHECK(!sequences_.empty(), opt.root.string(), ": no recording with usable frames");
+  RAYFUSION_CHECK(!sequences_.empty(), opt.root.string(), ": no recording with usable frames",
+                  WhatWasLeftOut(notes_));
 }
 
 void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) {
@@ -137,7 +138,13 @@ void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) 
   std::vector<Pose> poses(stems.size());
   const FrameSelection sel = SelectFrames(static_cast<int64_t>(stems.size()), opt, [&](int64_t i) {
     const std::string& stem = stems[static_cast<size_t>(i)];
-    if (!rgb_of.count(stem)) return StrCat((dir / "rgb" / (stem + ".png")).string(), ": colour image does not exist (nor a .jpg)");
+    if (!rgb_of.count(stem)) {
+      for (const char* ext : {".png", ".jpg", ".jpeg"}) {  // something else under the name (a folder)
+        const fs::path other = dir / "rgb" / (stem + ext);
+        if (fs::exists(other)) return StrCat(other.string(), ": colour image is not a file");
+      }
+      return StrCat((dir / "rgb" / (stem + ".png")).string(), ": colour image does not exist (nor a .jpg)");
+    }
     const std::string& rgb_name = rgb_of.at(stem).string();
     std::string why = WhyMissing(dir / "sparse" / (stem + ".png"), StrCat("sparse depth of ", rgb_name));
     if (why.empty() && seq.has_gt) why = WhyMissing(dir / "gt" / (stem + ".png"), StrCat("ground truth of ", rgb_name));

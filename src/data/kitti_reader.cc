@@ -54,6 +54,8 @@ const std::vector<double>& CalibValue(const std::map<std::string, std::vector<do
   RAYFUSION_CHECK(it != calib.end(), path.string(), ": calibration key '", key, "' is missing");
   RAYFUSION_CHECK(it->second.size() == count, path.string(), ": calibration key '", key, "' needs ", count,
                   " numbers, found ", it->second.size());
+  for (double v : it->second)
+    RAYFUSION_CHECK(std::isfinite(v), path.string(), ": calibration key '", key, "' holds NaN or infinity");
   return it->second;
 }
 
@@ -266,7 +268,8 @@ KittiReader::KittiReader(const Config& cfg, Split split) {
       sequences_.push_back(std::move(seq));
     }
   }
-  RAYFUSION_CHECK(!sequences_.empty(), split_dir.string(), ": no KITTI sequence with usable frames");
+  RAYFUSION_CHECK(!sequences_.empty(), split_dir.string(), ": no KITTI sequence with usable frames",
+                  WhatWasLeftOut(notes_));
 }
 
 const SequenceInfo& KittiReader::Sequence(int64_t sequence) const {

@@ -121,6 +121,14 @@ bool ReportSequenceSelection(const std::string& reader, const std::string& where
   return false;
 }
 
+std::string WhatWasLeftOut(const std::vector<std::string>& notes) {
+  if (notes.empty()) return std::string();
+  std::string out = " (";
+  for (size_t i = 0; i < notes.size() && i < 3; ++i) out += (i ? "; " : "") + notes[i];
+  if (notes.size() > 3) out += StrCat("; and ", notes.size() - 3, " more notes");
+  return out + ")";
+}
+
 std::string WhyMissing(const fs::path& path, const std::string& what) {
   std::error_code ec;
   const fs::file_status status = fs::status(path, ec);
@@ -283,6 +291,50 @@ constexpr uchar kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'}
 bool IsPng(const std::vector<uchar>& b) { return b.size() >= 8 && std::equal(kPngSignature, kPngSignature + 8, b.begin()); }
 bool IsJpeg(const std::vector<uchar>& b) { return b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF; }
 
+// The largest image the readers decode. A header claiming more (a corrupt or hostile file) is refused before
+// the decoder allocates its pixels: OpenCV's own limit (2^30 pixels) would still let a 30000 x 30000 header
+// allocate gigabytes.
+constexpr int64_t kMaxImageSide = int64_t{1} << 15;     // 32768 pixels
+constexpr int64_t kMaxImagePixels = int64_t{1} << 27;   // 134 M pixels, e.g. 16384 x 8192
+
+int64_t Be16(const uchar* p) { return (int64_t{p[0]} << 8) | p[1]; }
+int64_t Be32(const uchar* p) { return (int64_t{p[0]} << 24) | (int64_t{p[1]} << 16) | (int64_t{p[2]} << 8) | p[3]; }
+
+// Width and height that a png's IHDR or a jpeg's SOF segment claims; (-1, -1) when the header does not say
+// (the decoder then refuses the file itself).
+std::pair<int64_t, int64_t> ClaimedSize(const std::vector<uchar>& b) {
+  if (IsPng(b)) {
+    if (b.size() < 24 || !std::equal(b.begin() + 12, b.begin() + 16, reinterpret_cast<const uchar*>("IHDR"))) return {-1, -1};
+    return {Be32(&b[16]), Be32(&b[20])};
+  }
+  if (IsJpeg(b)) {
+    size_t i = 2;
+    while (i + 4 <= b.size() && b[i] == 0xFF) {
+      const uchar marker = b[i + 1];
+      if (marker == 0xFF) {  // fill byte
+        ++i;
+        continue;
+      }
+      if (marker == 0x01 || (marker >= 0xD0 && marker <= 0xD8)) {  // markers without a length
+        i += 2;
+        continue;
+      }
+      // SOF0..SOF15 (not DHT C4, JPG C8, DAC CC): length, precision, height, width.
+      if (marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC)
+        return i + 9 <= b.size() ? std::pair<int64_t, int64_t>{Be16(&b[i + 7]), Be16(&b[i + 5])} : std::pair<int64_t, int64_t>{-1, -1};
+      if (marker == 0xDA) break;  // scan data before any frame header
+      i += 2 + static_cast<size_t>(Be16(&b[i + 2]));
+    }
+  }
+  return {-1, -1};
+}
+
+void CheckClaimedSize(int64_t w, int64_t h, const fs::path& path, const std::string& what) {
+  RAYFUSION_CHECK(w > 0 && h > 0 && w <= kMaxImageSide && h <= kMaxImageSide && w * h <= kMaxImagePixels, path.string(),
+                  ": ", what, " header claims ", w, " x ", h, " pixels; refused before decoding (corrupt header? the limit is ",
+                  kMaxImageSide, " pixels a side and ", kMaxImagePixels, " pixels)");
+}
+
 // Decoders fill the missing rows of a truncated jpeg with grey (a warning only) and some libpng paths do
 // the same, which would be a silent wrong answer; so check that the file ends as its format requires.
 void CheckComplete(const std::vector<uchar>& b, const fs::path& path, const std::string& what) {
@@ -300,6 +352,8 @@ void CheckComplete(const std::vector<uchar>& b, const fs::path& path, const std:
 
 cv::Mat Decode(const std::vector<uchar>& bytes, int flags, const fs::path& path, const std::string& what) {
   CheckComplete(bytes, path, what);
+  const auto [claimed_w, claimed_h] = ClaimedSize(bytes);
+  if (claimed_w >= 0) CheckClaimedSize(claimed_w, claimed_h, path, what);
   cv::Mat image;
   try {
     image = cv::imdecode(bytes, flags);
@@ -377,12 +431,8 @@ cv::Size ReadPngSize(const fs::path& path) {
   const bool ok = in.gcount() == 24 && std::equal(kPngSignature, kPngSignature + 8, header) &&
                   std::equal(header + 12, header + 16, reinterpret_cast<const uchar*>("IHDR"));
   RAYFUSION_CHECK(ok, path.string(), ": not a png file (bad signature or header)");
-  auto be32 = [&](int at) {
-    return (static_cast<uint32_t>(header[at]) << 24) | (static_cast<uint32_t>(header[at + 1]) << 16) |
-           (static_cast<uint32_t>(header[at + 2]) << 8) | static_cast<uint32_t>(header[at + 3]);
-  };
-  const uint32_t w = be32(16), h = be32(20);
-  RAYFUSION_CHECK(w > 0 && h > 0 && w < (1u << 20) && h < (1u << 20), path.string(), ": png header gives an invalid size ", w, "x", h);
+  const int64_t w = Be32(header + 16), h = Be32(header + 20);
+  CheckClaimedSize(w, h, path, "png");
   return cv::Size(static_cast<int>(w), static_cast<int>(h));
 }
 

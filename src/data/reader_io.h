@@ -84,6 +84,9 @@ void ReportSkippedFrames(const std::string& reader, const std::string& where, co
 // note "<where>: no usable frame, dropped". Returns whether the sequence keeps any frame.
 bool ReportSequenceSelection(const std::string& reader, const std::string& where, const FrameSelection& selection,
                              std::vector<std::string>* notes);
+// The end of a reader's "no sequence with usable frames" error: what its notes say was left out and why
+// (" (sequence x: skipped 2 frames: <reason>; ...)"), so that the error itself names the files; "" without notes.
+std::string WhatWasLeftOut(const std::vector<std::string>& notes);
 
 // items[index] of a reader's sequences (or of a sequence's frames); an index out of range is an error
 // "<reader>: <what> <index> out of range [0, <n>)<where>".

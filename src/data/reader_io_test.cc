@@ -95,6 +95,37 @@ TEST(ReadImages, MissingGarbageAndTruncatedFilesNameTheFile) {
   ExpectErrorContaining([&] { ReadRgbImage(dir / "flipped.png"); }, {"flipped.png"});
 }
 
+TEST(ReadImages, AbsurdSizesInTheHeaderAreRefusedBeforeDecoding) {
+  TempDir dir;
+  testing::WriteImage(dir / "ok.png", cv::Mat(4, 6, CV_16UC1, cv::Scalar(700)));
+  const std::string png = testing::ReadAllBytes(dir / "ok.png");
+  // 100000 x 100000 is beyond OpenCV's own limit too; 20000 x 20000 is not (OpenCV would allocate 800 MB).
+  for (uint32_t side : {100000u, 20000u}) {
+    const fs::path path = dir / StrCat("claims_", side, ".png");
+    testing::WriteFile(path, testing::WithPngSize(png, side, side));
+    const std::string size = StrCat(side, " x ", side);
+    ExpectErrorContaining([&] { ReadDepthImage(path); }, {path.string(), size, "refused before decoding"});
+    ExpectErrorContaining([&] { ReadRgbImage(path); }, {path.string(), size, "refused before decoding"});
+    ExpectErrorContaining([&] { ReadPngSize(path); }, {path.string(), size});
+  }
+  testing::WriteFile(dir / "zero.png", testing::WithPngSize(png, 0, 4));
+  ExpectErrorContaining([&] { ReadDepthImage(dir / "zero.png"); }, {"zero.png", "0 x 4"});
+  // A jpeg's frame header (SOF0) claiming 60000 x 50000.
+  testing::WriteImage(dir / "ok.jpg", cv::Mat(8, 8, CV_8UC3, cv::Scalar(1, 2, 3)));
+  std::string jpg = testing::ReadAllBytes(dir / "ok.jpg");
+  const size_t sof = jpg.find("\xFF\xC0");
+  ASSERT_NE(sof, std::string::npos);
+  jpg[sof + 5] = static_cast<char>(50000 >> 8);
+  jpg[sof + 6] = static_cast<char>(50000 & 0xFF);
+  jpg[sof + 7] = static_cast<char>(60000 >> 8);
+  jpg[sof + 8] = static_cast<char>(60000 & 0xFF);
+  testing::WriteFile(dir / "claims.jpg", jpg);
+  ExpectErrorContaining([&] { ReadRgbImage(dir / "claims.jpg"); }, {"claims.jpg", "60000 x 50000", "refused before decoding"});
+  // Sizes within the limit still read.
+  EXPECT_EQ(ReadDepthImage(dir / "ok.png").size(), cv::Size(6, 4));
+  EXPECT_EQ(ReadRgbImage(dir / "ok.jpg").size(), cv::Size(8, 8));
+}
+
 TEST(ReadRgbImage, ReturnsRgbOrder) {
   TempDir dir;
   testing::WriteImage(dir / "red.png", cv::Mat(3, 3, CV_8UC3, cv::Scalar(0, 0, 255)));  // BGR on disk

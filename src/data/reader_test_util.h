@@ -123,6 +123,20 @@ inline void WritePilStylePng16(const fs::path& path, const cv::Mat& values) {
   WriteFile(path, png);
 }
 
+// The bytes of a png whose IHDR claims `width` x `height` instead (the chunk's CRC recomputed, so only the size
+// is wrong): a header a decoder would believe.
+inline std::string WithPngSize(std::string png, uint32_t width, uint32_t height) {
+  if (png.size() < 33 || png.compare(12, 4, "IHDR") != 0) return png;
+  std::string size;
+  PutBe32(size, width);
+  PutBe32(size, height);
+  png.replace(16, 8, size);
+  std::string crc;
+  PutBe32(crc, Crc32(png.substr(12, 17)));
+  png.replace(29, 4, crc);
+  return png;
+}
+
 // Expects `fn` to throw rayfusion::Error whose message contains every one of `parts`.
 template <typename Fn>
 void ExpectErrorContaining(Fn&& fn, const std::vector<std::string>& parts) {

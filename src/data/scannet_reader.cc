@@ -70,7 +70,7 @@ ScanNetReader::ScanNetReader(const Config& cfg, Split split) {
     scenes_.push_back(std::move(scene));
   }
   RAYFUSION_CHECK(!scenes_.empty(), opt.root.string(), ": no ScanNet scene with usable frames for split ",
-                  SplitName(split), " (", opt.split_key, "=", opt.split_name, ")");
+                  SplitName(split), " (", opt.split_key, "=", opt.split_name, ")", WhatWasLeftOut(notes_));
 }
 
 const SequenceInfo& ScanNetReader::Sequence(int64_t sequence) const {
@@ -85,9 +85,11 @@ Frame ScanNetReader::LoadFrame(int64_t sequence, int64_t frame) const {
 
   const cv::Mat raw_depth = ReadDepthImage(depth_path);
   RAYFUSION_CHECK(raw_depth.type() == CV_16UC1, depth_path.string(), ": ScanNet depth must be uint16 millimetres");
+  // The scene's size is its first frame's: name that file too, since either may be the odd one.
   RAYFUSION_CHECK(raw_depth.size() == scene.depth_size, depth_path.string(), " is ", raw_depth.cols, "x", raw_depth.rows,
                   " but the scene's depth (and intrinsic_depth.txt) is ", scene.depth_size.width, "x",
-                  scene.depth_size.height);
+                  scene.depth_size.height, " (the size of ", (scene.dir / "depth" / (scene.frames.front().id + ".png")).string(),
+                  ")");
   Frame f;
   f.sequence_id = scene.info.id;
   f.frame_id = entry.id;

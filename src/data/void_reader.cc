@@ -99,7 +99,8 @@ VoidReader::VoidReader(const Config& cfg, Split split) {
     seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
     sequences_.push_back(std::move(seq));
   }
-  RAYFUSION_CHECK(!sequences_.empty(), base.string(), ": no VOID sequence with usable frames in split ", opt.split_name);
+  RAYFUSION_CHECK(!sequences_.empty(), base.string(), ": no VOID sequence with usable frames in split ", opt.split_name,
+                  WhatWasLeftOut(notes_));
 }
 
 const SequenceInfo& VoidReader::Sequence(int64_t sequence) const {

@@ -13,6 +13,9 @@ Intrinsics Intrinsics::FromNumbers(const std::vector<double>& v, const std::stri
   Intrinsics K;
   if (v.size() == 9 || v.size() == 16 || v.size() == 12) {
     const size_t row = v.size() == 9 ? 3 : 4;  // 3x4 and 4x4 both have rows of 4
+    // Every number, used or not (the last row, a 3x4's fourth column): NaN or infinity anywhere means a
+    // corrupt file, not one to read around.
+    for (double x : v) RAYFUSION_CHECK(std::isfinite(x), source, ": intrinsics contain NaN or infinity");
     K.fx_px = v[0];
     K.cx_px = v[2];
     K.fy_px = v[row + 1];

@@ -25,6 +25,11 @@ TEST(Intrinsics, FromNumbers3x3And4x4And3x4) {
   EXPECT_THROW(Intrinsics::FromNumbers({1, 2, 3}, "t"), Error);
   EXPECT_THROW(Intrinsics::FromNumbers({-5, 0, 1, 0, 5, 1, 0, 0, 1}, "t"), Error);
   EXPECT_THROW(Intrinsics::FromNumbers({NAN, 0, 1, 0, 5, 1, 0, 0, 1}, "t"), Error);
+  // NaN or infinity in the numbers no field takes (the last row) is a corrupt file too, named.
+  EXPECT_NE(testing::ErrorMessageOf([] { Intrinsics::FromNumbers({5, 0, 1, 0, 5, 1, 0, 0, INFINITY}, "K.txt"); })
+                .find("K.txt: intrinsics contain NaN or infinity"),
+            std::string::npos);
+  EXPECT_THROW(Intrinsics::FromNumbers({5, 0, 1, 0, 0, 5, 1, 0, 0, 0, 1, 0, 0, 0, NAN, 1}, "t"), Error);
 }
 
 TEST(Intrinsics, ScalingIsPixelCentreAware) {
