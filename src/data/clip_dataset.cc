@@ -52,27 +52,6 @@ void ColorJitter(cv::Mat& rgb, double brightness, double contrast, double satura
 
 }  // namespace
 
-int64_t ThinSparseDepth(cv::Mat& sparse_depth_m, double keep, SplitMix64& rng) {
-  RAYFUSION_CHECK(sparse_depth_m.type() == CV_32FC1, "ThinSparseDepth: expected a CV_32F depth map");
-  int64_t kept = 0;
-  cv::Point first(-1, -1);
-  float first_value = 0.0f;
-  for (int y = 0; y < sparse_depth_m.rows; ++y) {
-    float* row = sparse_depth_m.ptr<float>(y);
-    for (int x = 0; x < sparse_depth_m.cols; ++x) {
-      if (row[x] <= 0.0f) continue;
-      if (first.x < 0) first = cv::Point(x, y), first_value = row[x];
-      if (rng.Uniform() < keep) ++kept;
-      else row[x] = 0.0f;
-    }
-  }
-  if (kept == 0 && first.x >= 0) {  // a frame without any sample is invalid input: keep one
-    sparse_depth_m.at<float>(first) = first_value;
-    kept = 1;
-  }
-  return kept;
-}
-
 void ClipAugmentation::Apply(Frame& frame) const {
   if (crop_width_px > 0) {
     RAYFUSION_CHECK(crop_x0_px >= 0 && crop_y0_px >= 0 && crop_x0_px + crop_width_px <= frame.width() &&
@@ -155,7 +134,8 @@ std::vector<Frame> ClipDataset::LoadClip(int64_t clip, uint64_t seed) const {
     frames.push_back(dataset_.LoadFrame(ref.sequence, ref.first_frame + t));
     sampler_.Apply(frames.back(), seed);
     if (t > 0 && options_.fused_sparse_drop > 0.0 && thinning.Uniform() < options_.fused_sparse_drop)
-      ThinSparseDepth(frames.back().sparse_depth_m, options_.fused_sparse_keep, thinning);
+      frames.back().sparse_depth_m =
+          KeepShareOfValidPixels(frames.back().sparse_depth_m, options_.fused_sparse_keep, thinning);
   }
   const Frame& first = frames.front();
   for (const Frame& f : frames)

@@ -8,7 +8,6 @@
 #include <vector>
 
 #include "data/frame.h"
-#include "data/seeded_random.h"
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
 
@@ -33,10 +32,6 @@ struct ClipOptions {
   // data.clip.* and data.augment.*
   static ClipOptions FromConfig(const Config& cfg);
 };
-
-// Keeps each nonzero sample of `sparse_depth_m` (CV_32F) with probability `keep`, at least one; returns
-// the number kept.
-int64_t ThinSparseDepth(cv::Mat& sparse_depth_m, double keep, SplitMix64& rng);
 
 // The augmentation drawn once for a clip.
 struct ClipAugmentation {

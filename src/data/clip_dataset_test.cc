@@ -181,21 +181,22 @@ TEST_F(ClipDatasetTest, FusedSparseThinningLeavesTheFirstFrameAndThinsTheOthers)
   EXPECT_EQ(cv::countNonZero(again[2].sparse_depth_m != frames[2].sparse_depth_m), 0);
 }
 
-TEST(ThinSparseDepth, KeepsTheShareAndNeverEmptiesAFrame) {
-  cv::Mat sparse(100, 100, CV_32F, cv::Scalar(2.5f));
+TEST(KeepShareOfValidPixels, KeepsTheShareAndNeverEmptiesAFrame) {
+  const cv::Mat sparse(100, 100, CV_32F, cv::Scalar(2.5f));
   SplitMix64 rng(7);
-  const int64_t kept = ThinSparseDepth(sparse, 0.2, rng);
-  EXPECT_EQ(kept, cv::countNonZero(sparse));
-  EXPECT_NEAR(static_cast<double>(kept), 2000.0, 200.0);
+  const cv::Mat kept = KeepShareOfValidPixels(sparse, 0.2, rng);
+  EXPECT_NEAR(static_cast<double>(cv::countNonZero(kept)), 2000.0, 200.0);
+  EXPECT_EQ(cv::norm(kept, sparse, cv::NORM_INF, kept > 0), 0.0) << "kept samples keep their values";
   cv::Mat one(10, 10, CV_32F, cv::Scalar(0.0f));
   one.at<float>(3, 4) = 1.5f;
   for (int i = 0; i < 20; ++i) {
     SplitMix64 r(static_cast<uint64_t>(i));
-    ASSERT_EQ(ThinSparseDepth(one, 1e-6, r), 1);
-    ASSERT_EQ(one.at<float>(3, 4), 1.5f);
+    const cv::Mat k = KeepShareOfValidPixels(one, 1e-6, r);
+    ASSERT_EQ(cv::countNonZero(k), 1);
+    ASSERT_EQ(k.at<float>(3, 4), 1.5f);
   }
-  cv::Mat wrong(4, 4, CV_16U);
-  EXPECT_THROW(ThinSparseDepth(wrong, 0.5, rng), Error);
+  const cv::Mat wrong(4, 4, CV_16U);
+  EXPECT_THROW(KeepShareOfValidPixels(wrong, 0.5, rng), Error);
 }
 
 TEST(ClipOptions, FromConfig) {

@@ -93,6 +93,17 @@ std::atomic<bool> g_logged_few_valid{false};
 
 }  // namespace
 
+cv::Mat KeepShareOfValidPixels(const cv::Mat& depth_m, double share, SplitMix64& rng) {
+  RAYFUSION_CHECK(depth_m.type() == CV_32F && depth_m.isContinuous(),
+                  "KeepShareOfValidPixels: expected a continuous CV_32F depth map");
+  std::vector<int> valid = ValidPixels(depth_m, 0, depth_m.rows);
+  const size_t k = std::max<size_t>(1, static_cast<size_t>(std::llround(valid.size() * share)));
+  ChooseFront(valid, k, rng);
+  cv::Mat kept = cv::Mat::zeros(depth_m.size(), CV_32F);
+  CopySamples(depth_m, valid, std::min(k, valid.size()), kept);
+  return kept;
+}
+
 SparseSampler::SparseSampler(SparseSamplerOptions options) : options_(options) {
   RAYFUSION_CHECK(options_.num_points >= 1, "sparse sampler: num_points must be >= 1, got ", options_.num_points);
   RAYFUSION_CHECK(options_.density_percent > 0 && options_.density_percent <= 100,
@@ -121,23 +132,22 @@ void SparseSampler::Apply(Frame& frame, uint64_t seed) const {
   cv::Mat sparse = cv::Mat::zeros(gt.size(), CV_32F);
 
   switch (options_.policy) {
-    case SparsePolicy::kRandomPoints:
-    case SparsePolicy::kDensity: {
+    case SparsePolicy::kRandomPoints: {
       std::vector<int> valid = ValidPixels(gt, 0, gt.rows);
       RAYFUSION_CHECK(!valid.empty(), DescribeFrame(frame), ": no valid ground-truth pixel to sample sparse depth from");
-      size_t k;
-      if (options_.policy == SparsePolicy::kRandomPoints) {
-        k = static_cast<size_t>(options_.num_points);
-        if (valid.size() < k && !g_logged_few_valid.exchange(true))
-          spdlog::warn("{}: only {} valid ground-truth pixels for {} random points: taking all (logged once)",
-                       DescribeFrame(frame), valid.size(), k);
-      } else {
-        k = std::max<size_t>(1, static_cast<size_t>(std::llround(valid.size() * options_.density_percent / 100.0)));
-      }
+      const size_t k = static_cast<size_t>(options_.num_points);
+      if (valid.size() < k && !g_logged_few_valid.exchange(true))
+        spdlog::warn("{}: only {} valid ground-truth pixels for {} random points: taking all (logged once)",
+                     DescribeFrame(frame), valid.size(), k);
       ChooseFront(valid, k, rng);
       CopySamples(gt, valid, std::min(k, valid.size()), sparse);
       break;
     }
+    case SparsePolicy::kDensity:
+      sparse = KeepShareOfValidPixels(gt, options_.density_percent / 100.0, rng);
+      RAYFUSION_CHECK(cv::countNonZero(sparse) > 0, DescribeFrame(frame),
+                      ": no valid ground-truth pixel to sample sparse depth from");
+      break;
     case SparsePolicy::kScanlines: {
       const int lines = static_cast<int>(std::min<int64_t>(options_.num_lines, gt.rows));
       const double spacing = static_cast<double>(gt.rows) / lines;

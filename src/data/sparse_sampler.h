@@ -48,6 +48,11 @@ class SparseSampler {
   SparseSamplerOptions options_;
 };
 
+// A map holding round(share * n) of the n valid (positive, finite) pixels of `depth_m` (CV_32F, continuous),
+// at least one when there is any, chosen uniformly with `rng`; 0 elsewhere. The `density` policy applies it
+// to the ground truth, the clip augmentation to a sparse map (data.augment.fused_sparse_drop).
+cv::Mat KeepShareOfValidPixels(const cv::Mat& depth_m, double share, SplitMix64& rng);
+
 // "sequence 'scene0000_00' frame 12 (id 12)" for error messages.
 std::string DescribeFrame(const Frame& frame);
 
