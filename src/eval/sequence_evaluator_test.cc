@@ -19,6 +19,9 @@ struct EvaluationSetup {
     torch::manual_seed(0);
     model = BuildModel(cfg);
   }
+  EvaluationResult Run(const EvaluationOptions& options) const {
+    return EvaluateModel(*model, *dataset, sampler, options);
+  }
   testing::TempDir dir;
   Config cfg = Config::Defaults();
   std::unique_ptr<SequenceDataset> dataset;
@@ -28,36 +31,28 @@ struct EvaluationSetup {
 
 TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
   EvaluationSetup s(3);
-  Config& cfg = s.cfg;
-  const auto& dataset = s.dataset;
-  const DepthVideoModel& model = s.model;
-  const SparseSampler& sampler = s.sampler;
-  EvaluationOptions options = EvaluationOptions::FromConfig(cfg);
-  const EvaluationResult refined = EvaluateModel(*model, *dataset, sampler, options);
+  EvaluationOptions options = EvaluationOptions::FromConfig(s.cfg);
+  const EvaluationResult refined = s.Run(options);
   options.coarse_output = true;
-  const EvaluationResult coarse = EvaluateModel(*model, *dataset, sampler, options);
+  const EvaluationResult coarse = s.Run(options);
   EXPECT_EQ(refined.method, "rayfusion");
   EXPECT_EQ(coarse.method, "rayfusion coarse");
   ASSERT_EQ(coarse.frames, 3);
   // The refinement re-imposes the exact sparse samples: on the same frames it can only be closer to the GT.
   EXPECT_LT(refined.mean.mae, coarse.mean.mae);
-  cfg.Set("eval.output", std::string("coarse"));
-  EXPECT_TRUE(EvaluationOptions::FromConfig(cfg).coarse_output);
+  s.cfg.Set("eval.output", std::string("coarse"));
+  EXPECT_TRUE(EvaluationOptions::FromConfig(s.cfg).coarse_output);
 }
 
 TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
   EvaluationSetup s(7);
-  Config& cfg = s.cfg;
-  const auto& dataset = s.dataset;
-  const DepthVideoModel& model = s.model;
-  const SparseSampler& sampler = s.sampler;
-  EvaluationOptions options = EvaluationOptions::FromConfig(cfg);
-  const EvaluationResult recurrent = EvaluateModel(*model, *dataset, sampler, options);
+  EvaluationOptions options = EvaluationOptions::FromConfig(s.cfg);
+  const EvaluationResult recurrent = s.Run(options);
   options.single_view = true;
-  const EvaluationResult single = EvaluateModel(*model, *dataset, sampler, options);
+  const EvaluationResult single = s.Run(options);
   options.single_view = false;
   options.state_reset_every = 3;
-  const EvaluationResult reset = EvaluateModel(*model, *dataset, sampler, options);
+  const EvaluationResult reset = s.Run(options);
   EXPECT_EQ(reset.method, "rayfusion (state reset every 3)");
   ASSERT_EQ(reset.per_frame.size(), 7u);
   for (size_t i = 0; i < 7; ++i) {
@@ -68,8 +63,8 @@ TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
     if (i == 1) EXPECT_DOUBLE_EQ(reset.per_frame[i].metrics.mae, recurrent.per_frame[i].metrics.mae);
   }
   EXPECT_NE(reset.per_frame[3].metrics.mae, recurrent.per_frame[3].metrics.mae) << "frame 3 lost its state";
-  cfg.Set("eval.state_reset_every", int64_t{5});
-  EXPECT_EQ(EvaluationOptions::FromConfig(cfg).state_reset_every, 5);
+  s.cfg.Set("eval.state_reset_every", int64_t{5});
+  EXPECT_EQ(EvaluationOptions::FromConfig(s.cfg).state_reset_every, 5);
 }
 
 }  // namespace
