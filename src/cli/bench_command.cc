@@ -2,7 +2,7 @@
 // resident memory is that of the measurement alone (in the same binary users run infer and eval with):
 //   (default)            per-frame inference time, peak RSS and stage times of a variant
 //   --profile            ... plus per-op self times, the slowest single calls, counted GFLOP and GFLOP/s
-//   --train-step         time and peak RSS of one training step on a clip
+//   --train-step         time, phases and peak RSS of one training step on a clip (--profile: its ops)
 //   --sgemm              the machine's sgemm GFLOP/s
 //   --attention-memory   per-ray against whole-volume attention on an H/4 x W/4 x D volume
 #include <iostream>
@@ -23,18 +23,11 @@ struct BenchFlags {
   int64_t height_px = 0, width_px = 0;  // 0 = each measurement's default size
 };
 
-void PrintModel(const ModelBenchmarkResult& r, bool profile) {
-  std::cout << r.variant << " " << r.height_px << "x" << r.width_px << " D " << r.num_planes << " threads " << r.threads
-            << " allocator " << r.cpu_allocator << ": median " << r.median_ms << " ms/frame over " << r.frame_ms.size()
-            << " frames, peak RSS " << r.peak_rss_mib << " MiB (tensors " << r.tensor_peak_mib << " MiB), "
-            << r.parameters << " parameters\n";
-  for (const auto& [stage, ms] : r.stage_ms) std::cout << "  " << stage << ": " << ms << " ms\n";
-  if (!profile) return;
-  std::cout << "  counted " << r.counted_gflop << " GFLOP/frame, " << r.achieved_gflops << " GFLOP/s\n";
-  for (const auto& op : r.top_ops)
+void PrintProfile(const std::vector<ProfiledOp>& top_ops, const std::vector<OpCall>& slowest_calls) {
+  for (const auto& op : top_ops)
     std::cout << "    " << op.name << ": " << op.calls << " calls, " << op.self_ms << " ms self, " << op.gflop << " GFLOP\n";
   std::cout << "  slowest calls:\n";
-  for (const auto& c : r.slowest_calls) {
+  for (const auto& c : slowest_calls) {
     std::cout << "    " << c.self_ms << " ms " << c.name << (c.caller.empty() ? "" : " in " + c.caller) << " (";
     const char* sep = "";
     for (const auto& sizes : c.input_sizes) {
@@ -44,6 +37,17 @@ void PrintModel(const ModelBenchmarkResult& r, bool profile) {
     }
     std::cout << ")\n";
   }
+}
+
+void PrintModel(const ModelBenchmarkResult& r, bool profile) {
+  std::cout << r.variant << " " << r.height_px << "x" << r.width_px << " D " << r.num_planes << " threads " << r.threads
+            << " allocator " << r.cpu_allocator << ": median " << r.median_ms << " ms/frame over " << r.frame_ms.size()
+            << " frames, peak RSS " << r.peak_rss_mib << " MiB (tensors " << r.tensor_peak_mib << " MiB), "
+            << r.parameters << " parameters\n";
+  for (const auto& [stage, ms] : r.stage_ms) std::cout << "  " << stage << ": " << ms << " ms\n";
+  if (!profile) return;
+  std::cout << "  counted " << r.counted_gflop << " GFLOP/frame, " << r.achieved_gflops << " GFLOP/s\n";
+  PrintProfile(r.top_ops, r.slowest_calls);
 }
 
 void PrintAttention(const AttentionMemoryResult& r) {
@@ -60,8 +64,9 @@ void PrintAttention(const AttentionMemoryResult& r) {
 }
 
 void RunBench(const BenchFlags& f) {
-  RAYFUSION_CHECK(f.sgemm + f.attention + f.train_step + f.profile <= 1,
-                  "rayfusion bench: choose one of --profile, --train-step, --sgemm, --attention-memory");
+  RAYFUSION_CHECK(f.sgemm + f.attention + f.train_step <= 1 && !(f.profile && (f.sgemm || f.attention)),
+                  "rayfusion bench: choose one of --train-step, --sgemm, --attention-memory (--profile goes with "
+                  "the default measurement or --train-step)");
   const ModelBenchmarkOptions& m = f.model;
   RAYFUSION_CHECK(m.cpu_allocator == "caching" || m.cpu_allocator == "default",
                   "rayfusion bench: --allocator expects caching or default, got '", m.cpu_allocator, "'");
@@ -88,12 +93,22 @@ void RunBench(const BenchFlags& f) {
     if (size_given) t.height_px = f.height_px, t.width_px = f.width_px;
     t.threads = m.threads;
     t.cpu_allocator = m.cpu_allocator;
+    t.steps = m.frames;
+    t.profile = f.profile;
+    t.profile_top_ops = m.profile_top_ops;
     const TrainStepBenchmarkResult r = RunTrainStepBenchmark(t);
-    if (f.json) std::cout << r.ToJson() << "\n";
-    else
-      std::cout << r.options.variant << " training step, clip " << r.options.clip_length << " x batch "
-                << r.options.batch_size << " at " << r.options.height_px << "x" << r.options.width_px << ": median "
-                << r.median_ms << " ms/step, peak RSS " << r.peak_rss_mib << " MiB\n";
+    if (f.json) {
+      std::cout << r.ToJson() << "\n";
+      return;
+    }
+    std::cout << r.options.variant << " training step, clip " << r.options.clip_length << " x batch "
+              << r.options.batch_size << " at " << r.options.height_px << "x" << r.options.width_px << ": median "
+              << r.median_ms << " ms/step, peak RSS " << r.peak_rss_mib << " MiB"
+              << (r.options.cpu_training_kernels ? "" : " (LibTorch ops only)") << "\n";
+    for (const auto& [phase, ms] : r.phase_ms) std::cout << "  " << phase << ": " << ms << " ms\n";
+    if (!f.profile) return;
+    std::cout << "  profiled step " << r.profiled_step_ms << " ms; ops by self time:\n";
+    PrintProfile(r.top_ops, r.slowest_calls);
     return;
   }
   ModelBenchmarkOptions options = m;
@@ -116,18 +131,21 @@ void AddBenchCommand(CLI::App& app) {
   cmd->add_option("--width", f->width_px, "frame width, pixels (default 512; 64 for --attention-memory)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--planes", f->model.num_planes, "depth planes D")->check(CLI::PositiveNumber);
-  cmd->add_option("--frames", f->model.frames, "frames timed after the warm-up (the median is reported)")
+  cmd->add_option("--frames", f->model.frames, "frames (--train-step: steps) timed after the warm-up (the median is reported)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--threads", f->model.threads, "intra-op threads")->check(CLI::PositiveNumber);
   cmd->add_option("--allocator", f->model.cpu_allocator, "CPU allocator: caching | default");
   cmd->add_flag("--json", f->json, "one JSON object instead of text");
   cmd->add_flag("--profile", f->profile,
-                "also per-op self times, the slowest single calls, counted GFLOP and achieved GFLOP/s of one frame");
+                "also per-op self times, the slowest single calls, counted GFLOP and achieved GFLOP/s of one frame "
+                "(with --train-step: of one more step, forward and backward)");
   cmd->add_option("--top", f->model.profile_top_ops, "--profile: ops and single calls listed (default 12)")
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--train-step", f->train_step, "time one optimiser step on a clip instead");
   cmd->add_option("--clip", f->train.clip_length, "--train-step: frames per clip")->check(CLI::PositiveNumber);
   cmd->add_option("--batch", f->train.batch_size, "--train-step: clips per step")->check(CLI::PositiveNumber);
+  cmd->add_flag("--torch-ops{false}", f->train.cpu_training_kernels,
+                "--train-step: LibTorch's ops throughout, without our CPU kernels (system.cpu_training_kernels=false)");
   cmd->add_flag("--sgemm", f->sgemm, "the machine's sgemm rate (2048^3 torch::mm) instead");
   cmd->add_flag("--attention-memory", f->attention,
                 "per-ray against whole-volume attention on an H/4 x W/4 x D volume (C = 32, 4 heads) instead");

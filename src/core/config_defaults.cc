@@ -49,6 +49,9 @@ void DeclareSystem(Declarer& d) {
            {"caching", "default"});
   d.Int("system.cpu_allocator_slack_mib", 32,
         "caching allocator: free blocks kept beyond the peak of live blocks, MiB", 0, 1048576);
+  d.Bool("system.cpu_training_kernels", true,
+         "train through the hand-written CPU kernels with hand-written gradients (src/models/kernel_autograd.h) "
+         "where they apply; false = LibTorch's ops, as eager PyTorch runs them");
   d.Choice("system.log_level", "info", "spdlog level", {"trace", "debug", "info", "warn", "error"});
 }
 

@@ -5,6 +5,7 @@
 #include <torch/csrc/jit/frontend/tracer.h>
 
 #include <algorithm>
+#include <array>
 #include <vector>
 
 #include "core/error.h"
@@ -133,6 +134,115 @@ RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begi
       }
     }
     for (int64_t i = 0; i < Dq; ++i) std::copy(ol + i * C, ol + (i + 1) * C, on + i * token_stride);
+  }
+}
+
+// Gradients of AttentionRays' output for rays [begin, end): with S = scale q k^T (masked keys -1e9),
+// A = softmax_j(S) and O = A v, given dO: dv = A^T dO, dA = dO v^T, dS = A (dA - rowsum(A dA)), dq =
+// scale dS k, dk = scale dS^T q; masked keys get no score gradient (their score is a constant, as
+// masked_fill's). Recomputes S and A per ray instead of keeping B x P x heads x Dq x Dk weights.
+struct AttentionGradProblem {
+  AttentionProblem fwd;  // fwd.out = dO (read)
+  float* dq;
+  float* dk;
+  float* dv;
+};
+
+RAYFUSION_CPU_CLONES void AttentionRaysBackward(const AttentionGradProblem& g, int64_t begin, int64_t end) {
+  const AttentionProblem& pr = g.fwd;
+  const int64_t Dq = pr.Dq, Dk = pr.Dk, P = pr.P, C = pr.C, dh = C / pr.heads;
+  const int64_t token_stride = P * C;
+  constexpr int64_t kMaxTokens = kMaxAttentionTokens, kMaxHead = kMaxAttentionHeadChannels;
+  float qt[kMaxHead * kMaxTokens];    // one head's scaled queries, transposed: dh x Dq
+  float gt[kMaxHead * kMaxTokens];    // one head's output gradients, transposed: dh x Dq
+  float at[kMaxTokens * kMaxTokens];  // weights A, key-major: Dk x Dq
+  float dst[kMaxTokens * kMaxTokens];  // dA, then dS (times scale), key-major
+  float mx[kMaxTokens], sum[kMaxTokens], delta[kMaxTokens];
+  bool masked[kMaxTokens];
+  // Contiguous local rows, as in AttentionRays (the tokens of a ray lie 4 KiB-multiples apart).
+  std::vector<float> local(static_cast<size_t>((4 * Dq + 5 * Dk) * C));
+  float* ql = local.data();
+  float* kl = ql + Dq * C;
+  float* vl = kl + Dk * C;
+  float* gl = vl + Dk * C;
+  float* dql = gl + Dq * C;
+  float* dkl = dql + Dq * C;
+  float* dvl = dkl + Dk * C;
+  for (int64_t ray = begin; ray < end; ++ray) {
+    const int64_t b = ray / P, p = ray % P;
+    const int64_t q_off = (b * Dq * P + p) * C, k_off = (b * Dk * P + p) * C;
+    for (int64_t i = 0; i < Dq; ++i) {
+      std::copy(pr.q + q_off + i * token_stride, pr.q + q_off + i * token_stride + C, ql + i * C);
+      std::copy(pr.out + q_off + i * token_stride, pr.out + q_off + i * token_stride + C, gl + i * C);
+    }
+    for (int64_t j = 0; j < Dk; ++j) {
+      std::copy(pr.k + k_off + j * token_stride, pr.k + k_off + j * token_stride + C, kl + j * C);
+      std::copy(pr.v + k_off + j * token_stride, pr.v + k_off + j * token_stride + C, vl + j * C);
+      masked[j] = pr.mask && !pr.mask[b * Dk * P + j * P + p];
+    }
+    std::fill(dql, dql + (Dq + 2 * Dk) * C, 0.0f);
+    for (int64_t h = 0; h < pr.heads; ++h) {
+      const int64_t c0 = h * dh;
+      for (int64_t i = 0; i < Dq; ++i)
+        for (int64_t c = 0; c < dh; ++c) {
+          qt[c * Dq + i] = ql[i * C + c0 + c] * pr.scale;
+          gt[c * Dq + i] = gl[i * C + c0 + c];
+        }
+      // Scores and dA = dO v^T, key-major, vectorised over the queries.
+      for (int64_t j = 0; j < Dk; ++j) {
+        float* aj = at + j * Dq;
+        float* dj = dst + j * Dq;
+        for (int64_t i = 0; i < Dq; ++i) aj[i] = 0.0f, dj[i] = 0.0f;
+        for (int64_t c = 0; c < dh; ++c) {
+          const float kc = kl[j * C + c0 + c], vc = vl[j * C + c0 + c];
+          const float* qc = qt + c * Dq;
+          const float* gc = gt + c * Dq;
+          for (int64_t i = 0; i < Dq; ++i) aj[i] += kc * qc[i], dj[i] += vc * gc[i];
+        }
+        if (masked[j])
+          for (int64_t i = 0; i < Dq; ++i) aj[i] = -1e9f;
+      }
+      for (int64_t i = 0; i < Dq; ++i) mx[i] = at[i];
+      for (int64_t j = 1; j < Dk; ++j)
+        for (int64_t i = 0; i < Dq; ++i) mx[i] = at[j * Dq + i] > mx[i] ? at[j * Dq + i] : mx[i];
+      for (int64_t j = 0; j < Dk; ++j)
+        for (int64_t i = 0; i < Dq; ++i) at[j * Dq + i] = ExpNonPositive(at[j * Dq + i] - mx[i]);
+      for (int64_t i = 0; i < Dq; ++i) sum[i] = 0.0f;
+      for (int64_t j = 0; j < Dk; ++j)
+        for (int64_t i = 0; i < Dq; ++i) sum[i] += at[j * Dq + i];
+      for (int64_t i = 0; i < Dq; ++i) sum[i] = 1.0f / sum[i], delta[i] = 0.0f;
+      for (int64_t j = 0; j < Dk; ++j)
+        for (int64_t i = 0; i < Dq; ++i) {
+          at[j * Dq + i] *= sum[i];
+          delta[i] += at[j * Dq + i] * dst[j * Dq + i];
+        }
+      for (int64_t j = 0; j < Dk; ++j) {
+        const float keep = masked[j] ? 0.0f : pr.scale;
+        for (int64_t i = 0; i < Dq; ++i) dst[j * Dq + i] = at[j * Dq + i] * (dst[j * Dq + i] - delta[i]) * keep;
+      }
+      // dv_j = sum_i A_ij dO_i, dk_j = sum_i dS_ij q_i, dq_i = sum_j dS_ij k_j (vectorised over channels).
+      for (int64_t j = 0; j < Dk; ++j) {
+        float* dvj = dvl + j * C + c0;
+        float* dkj = dkl + j * C + c0;
+        const float* kj = kl + j * C + c0;
+        for (int64_t i = 0; i < Dq; ++i) {
+          const float a = at[j * Dq + i], ds = dst[j * Dq + i];
+          const float* gi = gl + i * C + c0;
+          const float* qi = ql + i * C + c0;
+          float* dqi = dql + i * C + c0;
+          for (int64_t c = 0; c < dh; ++c) {
+            dvj[c] += a * gi[c];
+            dkj[c] += ds * qi[c];
+            dqi[c] += ds * kj[c];
+          }
+        }
+      }
+    }
+    for (int64_t i = 0; i < Dq; ++i) std::copy(dql + i * C, dql + (i + 1) * C, g.dq + q_off + i * token_stride);
+    for (int64_t j = 0; j < Dk; ++j) {
+      std::copy(dkl + j * C, dkl + (j + 1) * C, g.dk + k_off + j * token_stride);
+      std::copy(dvl + j * C, dvl + (j + 1) * C, g.dv + k_off + j * token_stride);
+    }
   }
 }
 
@@ -315,6 +425,61 @@ RAYFUSION_CPU_CLONES void PropagateRows(const PropagationProblem& pr, const floa
   }
 }
 
+// Backward of one propagation step (PropagateRows) for rows [begin, end): with g_u = the gradient of the
+// step's output before the sparse reset (0 at reset pixels), accumulates the gradients of centre,
+// affinity and the neighbour positions, writes centre * g_u (the own-pixel part of the input's gradient)
+// to grad_src and adds the bilinear taps' parts, which land on arbitrary pixels, to `scatter` (one
+// buffer per thread, summed afterwards). Border padding: a clamped coordinate passes no gradient (as
+// grid_sample's), and at the last row / column the missing tap gives a one-sided 0 slope.
+struct PropagationGradProblem {
+  PropagationProblem fwd;
+  const float* grad_out;  // gradient of the step's output (after the reset)
+  float* grad_affinity;   // B x 8 x H x W, accumulated
+  float* grad_centre;     // B x 1 x H x W, accumulated
+  float* grad_pos_x;      // B x 8 x H x W, accumulated
+  float* grad_pos_y;
+};
+
+RAYFUSION_CPU_CLONES void PropagateRowsBackward(const PropagationGradProblem& g, const float* src, float* grad_src,
+                                                float* scatter, int64_t begin, int64_t end) {
+  const PropagationProblem& pr = g.fwd;
+  const int64_t H = pr.H, W = pr.W;
+  const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
+  for (int64_t row = begin; row < end; ++row) {
+    const int64_t b = row / H, y = row % H;
+    const float* image = src + b * H * W;
+    float* image_grad = scatter + b * H * W;
+    for (int64_t x = 0; x < W; ++x) {
+      const int64_t idx = row * W + x;
+      const float gu = (pr.sparse && pr.sparse[idx] > 0.0f) ? 0.0f : g.grad_out[idx];
+      g.grad_centre[idx] += gu * src[idx];
+      grad_src[idx] = pr.centre[idx] * gu;
+      if (gu == 0.0f) continue;
+      for (int64_t k = 0; k < 8; ++k) {
+        const int64_t kidx = ((b * 8 + k) * H + y) * W + x;
+        const float sx = pr.pos_x[kidx], sy = pr.pos_y[kidx];
+        const bool inside_x = sx >= 0.0f && sx <= x_max, inside_y = sy >= 0.0f && sy <= y_max;
+        const float px = sx <= x_max ? (sx >= 0.0f ? sx : 0.0f) : x_max;
+        const float py = sy <= y_max ? (sy >= 0.0f ? sy : 0.0f) : y_max;
+        const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
+        const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
+        const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
+        const float i00 = image[y0 * W + x0], i01 = image[y0 * W + x1], i10 = image[y1 * W + x0],
+                    i11 = image[y1 * W + x1];
+        const float top = (1.0f - tx) * i00 + tx * i01, bottom = (1.0f - tx) * i10 + tx * i11;
+        const float a = pr.affinity[kidx], ga = gu * a;
+        g.grad_affinity[kidx] += gu * ((1.0f - ty) * top + ty * bottom);
+        if (inside_x) g.grad_pos_x[kidx] += ga * ((1.0f - ty) * (i01 - i00) + ty * (i11 - i10));
+        if (inside_y) g.grad_pos_y[kidx] += ga * (bottom - top);
+        image_grad[y0 * W + x0] += ga * (1.0f - tx) * (1.0f - ty);
+        image_grad[y0 * W + x1] += ga * tx * (1.0f - ty);
+        image_grad[y1 * W + x0] += ga * (1.0f - tx) * ty;
+        image_grad[y1 * W + x1] += ga * tx * ty;
+      }
+    }
+  }
+}
+
 // ATen's nearest source index (UpSample.h nearest_idx) for output `i` of `out` from `in`.
 int64_t NearestSource(int64_t i, int64_t in, int64_t out) {
   if (out == in) return i;
@@ -363,6 +528,40 @@ torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q_in, const torch::Tensor
     at::parallel_for(0, B * P, 48, [&](int64_t begin, int64_t end) { AttentionRays(problem, begin, end); });
   }
   return out;
+}
+
+std::array<torch::Tensor, 3> RayAttentionCoreBackwardCpu(const torch::Tensor& q_in, const torch::Tensor& k_in,
+                                                         const torch::Tensor& v_in, const torch::Tensor& key_mask,
+                                                         const torch::Tensor& grad_out_in, int64_t heads, double scale) {
+  RAYFUSION_CHECK(q_in.dim() == 4 && k_in.dim() == 4 && v_in.sizes() == k_in.sizes() && q_in.size(0) == k_in.size(0) &&
+                      q_in.size(2) == k_in.size(2) && q_in.size(3) == k_in.size(3) &&
+                      grad_out_in.sizes() == q_in.sizes(),
+                  "ray attention backward kernel: expected q and the output gradient B x Dq x P x C and k, v B x Dk x "
+                  "P x C, got ", q_in.sizes(), ", ", grad_out_in.sizes(), ", ", k_in.sizes(), ", ", v_in.sizes());
+  const std::vector<c10::IValue> profiled_inputs = {q_in, k_in};
+  RECORD_FUNCTION("rayfusion::ray_attention_core_backward", profiled_inputs);
+  const int64_t B = q_in.size(0), Dq = q_in.size(1), P = q_in.size(2), C = q_in.size(3), Dk = k_in.size(1);
+  RAYFUSION_CHECK(heads > 0 && C % heads == 0, "ray attention backward kernel: ", heads, " heads do not divide ", C,
+                  " channels");
+  RAYFUSION_CHECK(Dq <= kMaxAttentionTokens && Dk <= kMaxAttentionTokens && C / heads <= kMaxAttentionHeadChannels,
+                  "ray attention backward kernel: at most ", kMaxAttentionTokens, " tokens and ",
+                  kMaxAttentionHeadChannels, " channels per head, got ", Dq, ", ", Dk, " and ", C / heads);
+  const torch::Tensor q = q_in.contiguous(), k = k_in.contiguous(), v = v_in.contiguous();
+  const torch::Tensor grad_out = grad_out_in.to(torch::kFloat32).contiguous();
+  torch::Tensor mask;
+  if (key_mask.defined()) {
+    RAYFUSION_CHECK(key_mask.dim() == 3 && key_mask.size(0) == B && key_mask.size(1) == Dk && key_mask.size(2) == P,
+                    "ray attention backward kernel: key mask must be ", B, " x ", Dk, " x ", P, ", got ",
+                    key_mask.sizes());
+    mask = key_mask.to(torch::kBool).contiguous();
+  }
+  std::array<torch::Tensor, 3> grads = {torch::empty_like(q), torch::empty_like(k), torch::empty_like(v)};
+  const AttentionGradProblem problem{
+      {q.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(), mask.defined() ? mask.data_ptr<bool>() : nullptr,
+       const_cast<float*>(grad_out.data_ptr<float>()), Dq, Dk, P, C, heads, static_cast<float>(scale)},
+      grads[0].data_ptr<float>(), grads[1].data_ptr<float>(), grads[2].data_ptr<float>()};
+  at::parallel_for(0, B * P, 32, [&](int64_t begin, int64_t end) { AttentionRaysBackward(problem, begin, end); });
+  return grads;
 }
 
 torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume_in, const torch::Tensor& coords_in,
@@ -421,29 +620,85 @@ torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::
   return out;
 }
 
-torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
-                                const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
-                                int64_t iterations) {
+namespace {
+
+void CheckPropagationShapes(const char* what, const torch::Tensor& depth_m, const torch::Tensor& affinity,
+                            const torch::Tensor& centre, const torch::Tensor& pos_x, const torch::Tensor& pos_y,
+                            const torch::Tensor& sparse_depth_m) {
   RAYFUSION_CHECK(depth_m.dim() == 4 && depth_m.size(1) == 1 && affinity.dim() == 4 && affinity.size(1) == 8 &&
                       centre.sizes() == depth_m.sizes() && pos_x.sizes() == affinity.sizes() &&
                       pos_y.sizes() == affinity.sizes() && affinity.size(0) == depth_m.size(0) &&
                       affinity.size(2) == depth_m.size(2) && affinity.size(3) == depth_m.size(3) &&
                       (!sparse_depth_m.defined() || sparse_depth_m.sizes() == depth_m.sizes()),
-                  "NLSPN kernel: expected depth, centre (and sparse) B x 1 x H x W and affinity, positions B x 8 x H x W, "
+                  what, ": expected depth, centre (and sparse) B x 1 x H x W and affinity, positions B x 8 x H x W, "
                   "got ", depth_m.sizes(), ", ", affinity.sizes(), ", ", centre.sizes(), ", ", pos_x.sizes());
+}
+
+}  // namespace
+
+torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
+                                const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
+                                int64_t iterations, torch::Tensor* iterates) {
+  CheckPropagationShapes("NLSPN kernel", depth_m, affinity, centre, pos_x, pos_y, sparse_depth_m);
   const int64_t B = depth_m.size(0), H = depth_m.size(2), W = depth_m.size(3);
   const torch::Tensor a = affinity.contiguous(), c = centre.contiguous(), px = pos_x.contiguous(), py = pos_y.contiguous();
   const torch::Tensor sparse = sparse_depth_m.defined() ? sparse_depth_m.contiguous() : torch::Tensor();
-  torch::Tensor current = depth_m.contiguous().clone(), next = torch::empty_like(current);
   const PropagationProblem problem{a.data_ptr<float>(), c.data_ptr<float>(), px.data_ptr<float>(), py.data_ptr<float>(),
                                    sparse.defined() ? sparse.data_ptr<float>() : nullptr, H, W};
+  // With `iterates`, every step's input is kept (iterations x B x 1 x H x W) for the backward pass.
+  torch::Tensor current = depth_m.contiguous().clone(), next = torch::empty_like(current);
+  if (iterates) *iterates = torch::empty({iterations, B, 1, H, W}, current.options());
   for (int64_t it = 0; it < iterations; ++it) {
+    if (iterates) iterates->select(0, it).copy_(current);
     const float* src = current.data_ptr<float>();
     float* dst = next.data_ptr<float>();
     at::parallel_for(0, B * H, 8, [&](int64_t begin, int64_t end) { PropagateRows(problem, src, dst, begin, end); });
     std::swap(current, next);
   }
   return current;
+}
+
+NlspnPropagationGrads NlspnPropagateBackwardCpu(const torch::Tensor& iterates, const torch::Tensor& affinity,
+                                                const torch::Tensor& centre, const torch::Tensor& pos_x,
+                                                const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
+                                                const torch::Tensor& grad_out) {
+  RAYFUSION_CHECK(iterates.dim() == 5 && iterates.size(0) >= 1, "NLSPN backward kernel: expected the iterations x B x "
+                  "1 x H x W steps' inputs, got ", iterates.sizes());
+  CheckPropagationShapes("NLSPN backward kernel", iterates.select(0, 0), affinity, centre, pos_x, pos_y,
+                         sparse_depth_m);
+  RAYFUSION_CHECK(grad_out.sizes() == centre.sizes(), "NLSPN backward kernel: output gradient must be ",
+                  centre.sizes(), ", got ", grad_out.sizes());
+  const std::vector<c10::IValue> profiled_inputs = {affinity};
+  RECORD_FUNCTION("rayfusion::nlspn_propagate_backward", profiled_inputs);
+  const int64_t T = iterates.size(0), B = centre.size(0), H = centre.size(2), W = centre.size(3), N = B * H * W;
+  const torch::Tensor steps = iterates.contiguous();
+  const torch::Tensor a = affinity.contiguous(), c = centre.contiguous(), px = pos_x.contiguous(), py = pos_y.contiguous();
+  const torch::Tensor sparse = sparse_depth_m.defined() ? sparse_depth_m.contiguous() : torch::Tensor();
+  NlspnPropagationGrads grads{torch::Tensor(), torch::zeros_like(a), torch::zeros_like(c), torch::zeros_like(px),
+                              torch::zeros_like(py)};
+  torch::Tensor grad = grad_out.to(torch::kFloat32).contiguous().clone(), grad_src = torch::empty_like(grad);
+  // One scatter buffer per thread: a tap's gradient lands on whichever pixel the offset points at.
+  const int threads = std::max(1, at::get_num_threads());
+  torch::Tensor scatter = torch::empty({threads, N}, grad.options());
+  const PropagationGradProblem problem{
+      {a.data_ptr<float>(), c.data_ptr<float>(), px.data_ptr<float>(), py.data_ptr<float>(),
+       sparse.defined() ? sparse.data_ptr<float>() : nullptr, H, W},
+      grad.data_ptr<float>(), grads.affinity.data_ptr<float>(), grads.centre.data_ptr<float>(),
+      grads.pos_x.data_ptr<float>(), grads.pos_y.data_ptr<float>()};
+  for (int64_t it = T - 1; it >= 0; --it) {
+    scatter.zero_();
+    const float* src = steps.data_ptr<float>() + it * N;
+    float* gs = grad_src.data_ptr<float>();
+    float* sc = scatter.data_ptr<float>();
+    at::parallel_for(0, B * H, 8, [&](int64_t begin, int64_t end) {
+      const int tid = at::get_thread_num();
+      RAYFUSION_CHECK(tid >= 0 && tid < threads, "NLSPN backward kernel: thread ", tid, " of ", threads);
+      PropagateRowsBackward(problem, src, gs, sc + tid * N, begin, end);
+    });
+    torch::add_out(grad, grad_src, scatter.sum(0).view_as(grad));  // grad aliases problem.grad_out
+  }
+  grads.depth = grad;
+  return grads;
 }
 
 }  // namespace rayfusion

@@ -14,6 +14,8 @@
 
 #include <torch/torch.h>
 
+#include <array>
+
 namespace rayfusion {
 
 // q: B x Dq x P x C, k and v: B x Dk x P x C (P rays; the token layout of RayAttention), float32 on the
@@ -25,6 +27,11 @@ inline constexpr int64_t kMaxAttentionTokens = 128;
 inline constexpr int64_t kMaxAttentionHeadChannels = 64;
 torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                   const torch::Tensor& key_mask, int64_t heads, double scale);
+// Gradients {dq, dk, dv} of RayAttentionCoreCpu's output for its gradient grad_out (B x Dq x P x C), same
+// arguments and limits; recomputes the weights ray by ray. Masked keys pass no gradient to q and k.
+std::array<torch::Tensor, 3> RayAttentionCoreBackwardCpu(const torch::Tensor& q, const torch::Tensor& k,
+                                                         const torch::Tensor& v, const torch::Tensor& key_mask,
+                                                         const torch::Tensor& grad_out, int64_t heads, double scale);
 
 // Trilinear sampling with zero padding, as F::grid_sample(volume, grid, bilinear, zeros, align_corners =
 // true) times `valid`, but from voxel coordinates: volume B x C x D x h x w (any layout; read
@@ -38,9 +45,21 @@ torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume, const torch:
 // sparse_depth_m is defined). depth_m, centre, sparse_depth_m: B x 1 x H x W; affinity, pos_x, pos_y
 // (pixel coordinates of the 8 neighbours): B x 8 x H x W. As the torch ops of NLSPNImpl::forward,
 // without a B x 8 x H x W sampling grid per iteration.
+// With `iterates`, also returns every step's input depth (iterations x B x 1 x H x W) for the backward.
 torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
                                 const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
-                                int64_t iterations);
+                                int64_t iterations, torch::Tensor* iterates = nullptr);
+
+// Gradients of NlspnPropagateCpu's result for its gradient grad_out (B x 1 x H x W), from the iterates it
+// returned: of the initial depth, affinity, centre and the neighbour positions (none for the sparse
+// depth, an input). A coordinate that border padding clamps passes no gradient, as grid_sample's.
+struct NlspnPropagationGrads {
+  torch::Tensor depth, affinity, centre, pos_x, pos_y;
+};
+NlspnPropagationGrads NlspnPropagateBackwardCpu(const torch::Tensor& iterates, const torch::Tensor& affinity,
+                                                const torch::Tensor& centre, const torch::Tensor& pos_x,
+                                                const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
+                                                const torch::Tensor& grad_out);
 
 // cat(skip, nearest-upsampled coarse) along channels, as CatChannels({skip, UpsampleNearestVolume(coarse,
 // skip's D x h x w)}) (volume_layout.h) with ATen's nearest source indices, in one pass that writes the

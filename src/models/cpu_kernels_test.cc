@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "models/kernel_autograd.h"
 #include "models/ray_attention.h"
 #include "models/volume_alignment.h"
 #include "models/volume_layout.h"
@@ -66,8 +67,12 @@ TEST(RayAttentionKernel, UsedOnlyWithoutGradientsAndModuleAgreesEitherWay) {
   RayAttention attention(32, 4, 0.0);
   const torch::Tensor x = torch::randn({1, 16, 50, 32}), y = torch::randn({1, 16, 50, 32});
   const torch::Tensor mask = torch::rand({1, 16, 50}) > 0.2;
-  EXPECT_FALSE(UseCpuInferenceKernel(x));  // gradients on: autograd needs the torch ops
-  const torch::Tensor with_grad = attention->forward(x, y, y, mask);
+  EXPECT_FALSE(UseCpuInferenceKernel(x));  // gradients on: not the inference kernel
+  torch::Tensor with_grad;
+  {
+    CpuTrainingKernelsGuard torch_ops(false);  // nor the one with hand-written gradients: the torch ops
+    with_grad = attention->forward(x, y, y, mask);
+  }
   EXPECT_TRUE(with_grad.requires_grad());
   torch::Tensor no_grad;
   {

@@ -47,10 +47,25 @@ torch::Tensor BenchmarkIntrinsics(int64_t batch, int64_t H, int64_t W) {
       .contiguous();
 }
 
-std::string ModelBenchmarkResult::ToJson() const {
-  nlohmann::json ops = nlohmann::json::array();
+void SummarizeProfile(const OpProfile& profile, int64_t top, std::vector<ProfiledOp>* top_ops,
+                      std::vector<OpCall>* slowest_calls) {
+  top_ops->clear();
+  for (const auto& [name, s] : profile.ops()) top_ops->push_back({name, s.calls, s.self_ms, s.flops * 1e-9});
+  std::sort(top_ops->begin(), top_ops->end(), [](const ProfiledOp& a, const ProfiledOp& b) { return a.self_ms > b.self_ms; });
+  if (static_cast<int64_t>(top_ops->size()) > top) top_ops->resize(static_cast<size_t>(top));
+  *slowest_calls = profile.SlowestCalls(static_cast<size_t>(top));
+}
+
+nlohmann::json ProfileJson(const std::vector<ProfiledOp>& top_ops, const std::vector<OpCall>& slowest_calls) {
+  nlohmann::json ops = nlohmann::json::array(), calls = nlohmann::json::array();
   for (const ProfiledOp& op : top_ops)
     ops.push_back({{"name", op.name}, {"calls", op.calls}, {"self_ms", op.self_ms}, {"gflop", op.gflop}});
+  for (const OpCall& c : slowest_calls)
+    calls.push_back({{"name", c.name}, {"caller", c.caller}, {"input_sizes", c.input_sizes}, {"self_ms", c.self_ms}});
+  return {{"top_ops", ops}, {"slowest_calls", calls}};
+}
+
+std::string ModelBenchmarkResult::ToJson() const {
   nlohmann::json j = {{"variant", variant},
                       {"height_px", height_px},
                       {"width_px", width_px},
@@ -64,14 +79,10 @@ std::string ModelBenchmarkResult::ToJson() const {
                       {"tensor_peak_mib", tensor_peak_mib},
                       {"stage_ms", stage_ms}};
   if (!top_ops.empty()) {
-    nlohmann::json calls = nlohmann::json::array();
-    for (const OpCall& c : slowest_calls)
-      calls.push_back({{"name", c.name}, {"caller", c.caller}, {"input_sizes", c.input_sizes}, {"self_ms", c.self_ms}});
-    j["slowest_calls"] = calls;
+    j.update(ProfileJson(top_ops, slowest_calls));
     j["counted_gflop"] = counted_gflop;
     j["achieved_gflops"] = achieved_gflops;
     j["profiled_frame_ms"] = profiled_frame_ms;
-    j["top_ops"] = ops;
   }
   return j.dump();
 }
@@ -134,11 +145,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
     profile.Stop();
     result.counted_gflop = profile.TotalFlops() * 1e-9;
     result.achieved_gflops = result.counted_gflop / std::max(result.median_ms * 1e-3, 1e-9);
-    for (const auto& [name, s] : profile.ops()) result.top_ops.push_back({name, s.calls, s.self_ms, s.flops * 1e-9});
-    std::sort(result.top_ops.begin(), result.top_ops.end(),
-              [](const ProfiledOp& a, const ProfiledOp& b) { return a.self_ms > b.self_ms; });
-    if (static_cast<int64_t>(result.top_ops.size()) > options.profile_top_ops) result.top_ops.resize(options.profile_top_ops);
-    result.slowest_calls = profile.SlowestCalls(static_cast<size_t>(options.profile_top_ops));
+    SummarizeProfile(profile, options.profile_top_ops, &result.top_ops, &result.slowest_calls);
   }
   return result;
 }

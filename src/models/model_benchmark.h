@@ -13,6 +13,8 @@
 #include "core/config.h"
 #include "models/op_profile.h"
 
+#include <nlohmann/json_fwd.hpp>
+
 namespace rayfusion {
 
 // Median of timings (mean of the middle two for an even count; 0 for none).
@@ -44,6 +46,12 @@ struct ProfiledOp {
   double self_ms = 0.0;
   double gflop = 0.0;
 };
+
+// The `top` ops with the most self time and the `top` slowest single calls of a stopped profile.
+void SummarizeProfile(const OpProfile& profile, int64_t top, std::vector<ProfiledOp>* top_ops,
+                      std::vector<OpCall>* slowest_calls);
+// {"top_ops": [...], "slowest_calls": [...]} as the benchmarks' JSON reports them.
+nlohmann::json ProfileJson(const std::vector<ProfiledOp>& top_ops, const std::vector<OpCall>& slowest_calls);
 
 struct ModelBenchmarkResult {
   std::string variant;

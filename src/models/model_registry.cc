@@ -3,6 +3,7 @@
 #include <map>
 
 #include "core/config.h"
+#include "models/kernel_autograd.h"
 #include "models/rayfusion_model.h"
 
 namespace rayfusion {
@@ -33,7 +34,10 @@ const Registry<DepthVideoModel>& ModelRegistry() {
   return *registry;
 }
 
-DepthVideoModel BuildModel(const Config& cfg) { return ModelRegistry().Build(cfg.GetString("model.name"), cfg); }
+DepthVideoModel BuildModel(const Config& cfg) {
+  SetCpuTrainingKernelsEnabled(cfg.GetBool("system.cpu_training_kernels"));
+  return ModelRegistry().Build(cfg.GetString("model.name"), cfg);
+}
 
 int64_t PaperParameterCount(const std::string& name) {
   static const std::map<std::string, int64_t> kPaper = {{"rayfusion", 1150000},

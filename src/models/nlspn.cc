@@ -3,6 +3,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "models/cpu_kernels.h"
+#include "models/kernel_autograd.h"
 
 namespace rayfusion {
 
@@ -101,6 +102,10 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   if (UseCpuInferenceKernel(depth_m)) {
     return NlspnPropagateCpu(depth_m, affinity, centre, pos_x, pos_y,
                              options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
+  }
+  if (UseCpuTrainingKernel(depth_m)) {
+    return NlspnPropagateWithGrad(depth_m, affinity, centre, pos_x, pos_y,
+                                  options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
   }
   torch::Tensor depth = depth_m;
   const torch::Tensor fixed = sparse_depth_m > 0;

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "models/kernel_autograd.h"
+
 namespace rayfusion {
 namespace {
 
@@ -58,7 +60,11 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
     const torch::Tensor sparse = torch::where(torch::rand({2, 1, 13, 18}) < 0.1, torch::rand({2, 1, 13, 18}) * 5 + 0.5,
                                               torch::zeros({2, 1, 13, 18}));
     const torch::Tensor conf = torch::rand({2, 1, 13, 18}), rgb = torch::rand({2, 3, 13, 18});
-    const torch::Tensor reference = spn->forward(depth, conf, rgb, sparse);  // gradients on: torch ops
+    torch::Tensor reference;
+    {
+      CpuTrainingKernelsGuard torch_ops(false);
+      reference = spn->forward(depth, conf, rgb, sparse);  // gradients on, training kernels off: torch ops
+    }
     ASSERT_TRUE(reference.requires_grad());
     torch::InferenceMode guard;
     const torch::Tensor fast = spn->forward(depth, conf, rgb, sparse);
@@ -66,6 +72,47 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
     // contractive), and float rounding grows with it (measured: 8e-4 m absolute at 1243 m).
     const float scale = 1.0f + reference.abs().max().item<float>();
     EXPECT_LT((fast - reference.detach()).abs().max().item<float>(), 1e-5f * scale) << reset << " " << iterations;
+  }
+}
+
+// Training through the propagation kernel (kernel_autograd.h) gives the torch ops' output and gradients
+// for every parameter (offsets, affinities, gamma) and for the input depth and confidence.
+TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
+  torch::manual_seed(11);
+  for (int iterations : {1, 3, 18})
+  for (bool reset : {false, true}) {
+    NlspnOptions o;
+    o.reset_sparse = reset;
+    o.iterations = iterations;
+    NLSPN spn(o);
+    {
+      torch::NoGradGuard no_grad;
+      for (auto& p : spn->parameters()) p.copy_(torch::randn_like(p) * 0.1);  // offsets of a pixel or so
+    }
+    const torch::Tensor depth0 = torch::rand({2, 1, 13, 18}) * 5 + 0.5;
+    const torch::Tensor sparse = torch::where(torch::rand({2, 1, 13, 18}) < 0.1, torch::rand({2, 1, 13, 18}) * 5 + 0.5,
+                                              torch::zeros({2, 1, 13, 18}));
+    const torch::Tensor conf0 = torch::rand({2, 1, 13, 18}), rgb = torch::rand({2, 3, 13, 18});
+    const torch::Tensor upstream = torch::randn({2, 1, 13, 18});
+    auto run = [&](bool kernels) {
+      CpuTrainingKernelsGuard guard(kernels);
+      spn->zero_grad();
+      const torch::Tensor depth = depth0.clone().requires_grad_(), conf = conf0.clone().requires_grad_();
+      const torch::Tensor out = spn->forward(depth, conf, rgb, sparse);
+      (out * upstream).sum().backward();
+      std::vector<torch::Tensor> result = {out.detach(), depth.grad(), conf.grad()};
+      for (const auto& p : spn->parameters()) result.push_back(p.grad().clone());
+      return result;
+    };
+    const auto reference = run(false), kernel = run(true);
+    ASSERT_EQ(reference.size(), kernel.size());
+    for (size_t i = 0; i < reference.size(); ++i) {
+      const double scale = 1.0 + reference[i].abs().max().item<double>();
+      EXPECT_LT((kernel[i] - reference[i]).abs().max().item<double>(), 2e-4 * scale)
+          << "tensor " << i << " (0 output, 1 depth grad, 2 confidence grad, then parameters), reset " << reset
+          << ", " << iterations << " iterations";
+    }
+    EXPECT_GT(reference[1].abs().max().item<double>(), 1e-3);  // gradients that are compared are not zero
   }
 }
 

@@ -4,6 +4,7 @@
 
 #include "core/error.h"
 #include "models/cpu_kernels.h"
+#include "models/kernel_autograd.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -40,12 +41,15 @@ torch::Tensor RayAttentionImpl::forward(const torch::Tensor& query, const torch:
   const int64_t dh = channels_ / heads_;
   const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
   torch::Tensor q = TokenLinear(query, q_proj), k = TokenLinear(key, k_proj), v = TokenLinear(value, v_proj);
-  if (UseCpuInferenceKernel(query) && !(dropout_ > 0.0 && is_training()) && Dq <= kMaxAttentionTokens &&
-      Dk <= kMaxAttentionTokens && dh <= kMaxAttentionHeadChannels) {
+  const bool kernel_fits = !(dropout_ > 0.0 && is_training()) && Dq <= kMaxAttentionTokens &&
+                           Dk <= kMaxAttentionTokens && dh <= kMaxAttentionHeadChannels;
+  if (kernel_fits && UseCpuInferenceKernel(query)) {
     const torch::Tensor core = RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale);
     q.reset(), k.reset(), v.reset();  // three volumes fewer alive during the output projection
     return TokenLinear(core, out_proj);
   }
+  if (kernel_fits && UseCpuTrainingKernel(query))
+    return TokenLinear(RayAttentionCoreWithGrad(q, k, v, key_mask, heads_, scale), out_proj);
   // B x L x P x C -> B x P x heads x L x dh: one batch of tiny matrices per ray and head.
   auto split = [&](const torch::Tensor& x, int64_t L) { return x.view({B, L, P, heads_, dh}).permute({0, 2, 3, 1, 4}); };
   torch::Tensor scores = torch::matmul(split(q, Dq), split(k, Dk).transpose(-2, -1)) * scale;  // B P heads Dq Dk

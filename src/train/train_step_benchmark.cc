@@ -4,12 +4,15 @@
 #include <torch/torch.h>
 
 #include <chrono>
+#include <map>
+#include <vector>
 
 #include "core/config.h"
 #include "core/system_info.h"
 #include "geometry/depth_planes.h"
 #include "models/model_benchmark.h"
 #include "models/model_registry.h"
+#include "models/op_profile.h"
 #include "train/losses.h"
 
 namespace rayfusion {
@@ -18,14 +21,21 @@ std::string TrainStepBenchmarkResult::ToJson() const {
   const TrainStepBenchmarkOptions& o = options;
   nlohmann::json j = {{"variant", o.variant},         {"height_px", o.height_px},   {"width_px", o.width_px},
                       {"clip_length", o.clip_length}, {"batch_size", o.batch_size}, {"threads", at::get_num_threads()},
-                      {"cpu_allocator", o.cpu_allocator}, {"parameters", parameters}, {"step_ms", step_ms},
-                      {"median_ms", median_ms},       {"peak_rss_mib", peak_rss_mib}};
+                      {"cpu_allocator", o.cpu_allocator}, {"cpu_training_kernels", o.cpu_training_kernels},
+                      {"parameters", parameters}, {"step_ms", step_ms},
+                      {"median_ms", median_ms},       {"peak_rss_mib", peak_rss_mib},
+                      {"phase_ms", phase_ms}};
+  if (o.profile) {
+    j.update(ProfileJson(top_ops, slowest_calls));
+    j["profiled_step_ms"] = profiled_step_ms;
+  }
   return j.dump();
 }
 
 TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& options) {
   Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
+  cfg.Set("system.cpu_training_kernels", options.cpu_training_kernels);
   DepthVideoModel model = BuildModel(cfg);
   model->train();
   TrainStepBenchmarkResult result;
@@ -41,29 +51,67 @@ TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& 
   const int64_t B = options.batch_size, H = options.height_px, W = options.width_px;
   const double d_min = cfg.GetDouble("model.depth_min_m"), d_max = cfg.GetDouble("model.depth_max_m");
   const torch::Tensor K = BenchmarkIntrinsics(B, H, W);
-  for (int64_t s = 0; s < options.warmup_steps + options.steps; ++s) {
-    const auto start = std::chrono::steady_clock::now();
-    optimizer.zero_grad();
-    FusionState state;
-    torch::Tensor total;
+  using Clock = std::chrono::steady_clock;
+  const auto ms_since = [](Clock::time_point t) {
+    return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
+  };
+  // One optimiser step on a fresh synthetic clip; the phases' times in ms.
+  const auto run_step = [&](int64_t step) {
+    torch::manual_seed(static_cast<uint64_t>(step));
+    std::vector<StepInput> clip(static_cast<size_t>(options.clip_length));
+    std::vector<torch::Tensor> gts;
     for (int64_t t = 0; t < options.clip_length; ++t) {
-      StepInput in;
+      StepInput& in = clip[static_cast<size_t>(t)];
       in.rgb = torch::rand({B, 3, H, W});
-      const torch::Tensor gt = torch::rand({B, 1, H, W}) * (0.8 * (d_max - d_min)) + d_min + 0.1 * (d_max - d_min);
-      in.sparse_depth_m = torch::where(torch::rand({B, 1, H, W}) < 0.01, gt, torch::zeros_like(gt));
+      gts.push_back(torch::rand({B, 1, H, W}) * (0.8 * (d_max - d_min)) + d_min + 0.1 * (d_max - d_min));
+      in.sparse_depth_m = torch::where(torch::rand({B, 1, H, W}) < 0.01, gts.back(), torch::zeros_like(gts.back()));
       in.K = K;
       in.cam_to_world = torch::eye(4).unsqueeze(0).repeat({B, 1, 1});
       in.cam_to_world.index_put_({torch::indexing::Slice(), 0, 3}, 0.02 * static_cast<double>(t));
-      StepOutput out = model->Step(in, state);
+    }
+    std::map<std::string, double> phases;
+    Clock::time_point start = Clock::now();
+    optimizer.zero_grad();
+    phases["optimizer"] = ms_since(start);
+    FusionState state;
+    torch::Tensor total;
+    for (int64_t t = 0; t < options.clip_length; ++t) {
+      start = Clock::now();
+      StepOutput out = model->Step(clip[static_cast<size_t>(t)], state);
+      phases["forward"] += ms_since(start);
+      start = Clock::now();
       const torch::Tensor frame_loss =
-          loss->forward(out.coarse_depth_m, out.depth_m, out.probabilities, gt, has_refinement).total;
+          loss->forward(out.coarse_depth_m, out.depth_m, out.probabilities, gts[static_cast<size_t>(t)], has_refinement)
+              .total;
       total = total.defined() ? total + frame_loss : frame_loss;
+      phases["loss"] += ms_since(start);
       state = out.state;
     }
+    start = Clock::now();
     total.backward();
+    phases["backward"] = ms_since(start);
+    start = Clock::now();
     optimizer.step();
-    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    if (s >= options.warmup_steps) result.step_ms.push_back(ms);
+    phases["optimizer"] += ms_since(start);
+    return phases;
+  };
+  std::map<std::string, std::vector<double>> phase_times;
+  for (int64_t s = 0; s < options.warmup_steps + options.steps; ++s) {
+    const auto start = Clock::now();
+    const std::map<std::string, double> phases = run_step(s);
+    const double ms = ms_since(start);
+    if (s < options.warmup_steps) continue;
+    result.step_ms.push_back(ms);
+    for (const auto& [phase, t] : phases) phase_times[phase].push_back(t);
+  }
+  for (const auto& [phase, times] : phase_times) result.phase_ms[phase] = Median(times);
+  if (options.profile) {
+    OpProfile profile;
+    const auto start = Clock::now();
+    (void)run_step(options.warmup_steps + options.steps);
+    result.profiled_step_ms = ms_since(start);
+    profile.Stop();
+    SummarizeProfile(profile, options.profile_top_ops, &result.top_ops, &result.slowest_calls);
   }
   result.median_ms = Median(result.step_ms);
   result.peak_rss_mib = PeakResidentMemoryMiB();

@@ -4,8 +4,11 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
+
+#include "models/model_benchmark.h"
 
 namespace rayfusion {
 
@@ -17,6 +20,9 @@ struct TrainStepBenchmarkOptions {
   int64_t batch_size = 1;      // clips per step (train.batch_size)
   int64_t steps = 2;           // timed steps
   int64_t warmup_steps = 1;    // untimed steps before them
+  bool cpu_training_kernels = true;  // system.cpu_training_kernels: false = LibTorch's ops throughout
+  bool profile = false;        // one more step under OpProfile: per-op self times, forward and backward
+  int64_t profile_top_ops = 12;  // ops and single calls listed, by self time
   int threads = 0;             // intra-op threads (0 = all cores)
   std::string cpu_allocator = "caching";
 };
@@ -27,6 +33,13 @@ struct TrainStepBenchmarkResult {
   std::vector<double> step_ms;  // timed steps, in order
   double median_ms = 0.0;
   double peak_rss_mib = 0.0;    // of the whole process, after the run
+  // Median over the timed steps of each phase, ms: forward (the model over the clip), loss, backward,
+  // optimizer (AdamW's step plus zero_grad).
+  std::map<std::string, double> phase_ms;
+  // With options.profile:
+  double profiled_step_ms = 0.0;
+  std::vector<ProfiledOp> top_ops;    // by self time
+  std::vector<OpCall> slowest_calls;  // the profile_top_ops single calls with the most self time
   std::string ToJson() const;
 };
 

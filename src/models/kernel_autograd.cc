@@ -1,0 +1,94 @@
+#include "models/kernel_autograd.h"
+
+#include <torch/csrc/jit/frontend/tracer.h>
+
+#include <atomic>
+
+#include "models/cpu_kernels.h"
+
+namespace rayfusion {
+
+namespace {
+
+std::atomic<bool> training_kernels_enabled{true};
+
+using torch::autograd::AutogradContext;
+using torch::autograd::tensor_list;
+
+class RayAttentionCoreFunction : public torch::autograd::Function<RayAttentionCoreFunction> {
+ public:
+  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& q, const torch::Tensor& k,
+                               const torch::Tensor& v, const torch::Tensor& key_mask, int64_t heads, double scale) {
+    ctx->save_for_backward({q, k, v});
+    ctx->saved_data["key_mask"] = key_mask;  // an empty tensor = no mask (OrEmpty)
+    ctx->saved_data["heads"] = heads;
+    ctx->saved_data["scale"] = scale;
+    return RayAttentionCoreCpu(q, k, v, key_mask.numel() ? key_mask : torch::Tensor(), heads, scale);
+  }
+
+  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    torch::Tensor key_mask = ctx->saved_data["key_mask"].toTensor();
+    if (!key_mask.numel()) key_mask = torch::Tensor();
+    auto [dq, dk, dv] = RayAttentionCoreBackwardCpu(saved[0], saved[1], saved[2], key_mask, grad_outputs[0],
+                                                    ctx->saved_data["heads"].toInt(),
+                                                    ctx->saved_data["scale"].toDouble());
+    return {dq, dk, dv, torch::Tensor(), torch::Tensor(), torch::Tensor()};
+  }
+};
+
+class NlspnPropagateFunction : public torch::autograd::Function<NlspnPropagateFunction> {
+ public:
+  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& depth_m, const torch::Tensor& affinity,
+                               const torch::Tensor& centre, const torch::Tensor& pos_x, const torch::Tensor& pos_y,
+                               const torch::Tensor& sparse_depth_m, int64_t iterations) {
+    const torch::Tensor sparse = sparse_depth_m.numel() ? sparse_depth_m : torch::Tensor();
+    torch::Tensor iterates;
+    torch::Tensor out = NlspnPropagateCpu(depth_m, affinity, centre, pos_x, pos_y, sparse, iterations, &iterates);
+    // The steps' inputs (iterations x B x H x W floats: ~3 MiB at 176 x 256) instead of autograd's
+    // per-step graph of B x 8 x H x W grids, samples and products.
+    ctx->saved_data["iterates"] = iterates;
+    ctx->saved_data["sparse"] = sparse_depth_m;
+    ctx->save_for_backward({affinity, centre, pos_x, pos_y});
+    return out;
+  }
+
+  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    torch::Tensor sparse = ctx->saved_data["sparse"].toTensor();
+    if (!sparse.numel()) sparse = torch::Tensor();
+    const NlspnPropagationGrads g = NlspnPropagateBackwardCpu(ctx->saved_data["iterates"].toTensor(), saved[0],
+                                                              saved[1], saved[2], saved[3], sparse, grad_outputs[0]);
+    return {g.depth, g.affinity, g.centre, g.pos_x, g.pos_y, torch::Tensor(), torch::Tensor()};
+  }
+};
+
+// Function::apply needs defined tensors: an empty one stands for "none".
+torch::Tensor OrEmpty(const torch::Tensor& t, const torch::TensorOptions& options) {
+  return t.defined() ? t : torch::empty({0}, options);
+}
+
+}  // namespace
+
+void SetCpuTrainingKernelsEnabled(bool enabled) { training_kernels_enabled = enabled; }
+bool CpuTrainingKernelsEnabled() { return training_kernels_enabled; }
+
+bool UseCpuTrainingKernel(const torch::Tensor& t) {
+  return training_kernels_enabled && t.device().is_cpu() && t.scalar_type() == torch::kFloat32 &&
+         !torch::jit::tracer::isTracing();
+}
+
+torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                       const torch::Tensor& key_mask, int64_t heads, double scale) {
+  return RayAttentionCoreFunction::apply(q, k, v, OrEmpty(key_mask, q.options().dtype(torch::kBool)), heads, scale);
+}
+
+torch::Tensor NlspnPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
+                                     const torch::Tensor& centre, const torch::Tensor& pos_x,
+                                     const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
+                                     int64_t iterations) {
+  return NlspnPropagateFunction::apply(depth_m, affinity, centre, pos_x, pos_y,
+                                       OrEmpty(sparse_depth_m, depth_m.options()), iterations);
+}
+
+}  // namespace rayfusion

@@ -1,0 +1,46 @@
+// The CPU kernels of cpu_kernels.h as autograd functions, so that training runs them too: forward = the
+// inference kernel, backward = a hand-written kernel of the same kind. Why: LibTorch 1.13 runs the
+// torch-op versions far below the machine's speed on CPU (the per-ray attention's tiny batched matmuls
+// cost ~60 % of a training step at 176 x 256, most of it per-matrix dispatch). The functions are not
+// twice differentiable, and TorchScript export keeps tracing the torch ops (UseCpuTrainingKernel is
+// false under the tracer).
+#pragma once
+
+#include <torch/torch.h>
+
+namespace rayfusion {
+
+// True when the kernels with hand-written gradients may replace the torch ops for `t` while gradients
+// are on: CPU float32, not being traced, and enabled (system.cpu_training_kernels).
+bool UseCpuTrainingKernel(const torch::Tensor& t);
+
+// system.cpu_training_kernels, process-wide (BuildModel applies it; default on).
+void SetCpuTrainingKernelsEnabled(bool enabled);
+bool CpuTrainingKernelsEnabled();
+
+// Sets system.cpu_training_kernels for a scope (tests compare both paths), restoring it on exit.
+class CpuTrainingKernelsGuard {
+ public:
+  explicit CpuTrainingKernelsGuard(bool enabled) : previous_(CpuTrainingKernelsEnabled()) {
+    SetCpuTrainingKernelsEnabled(enabled);
+  }
+  ~CpuTrainingKernelsGuard() { SetCpuTrainingKernelsEnabled(previous_); }
+  CpuTrainingKernelsGuard(const CpuTrainingKernelsGuard&) = delete;
+  CpuTrainingKernelsGuard& operator=(const CpuTrainingKernelsGuard&) = delete;
+
+ private:
+  bool previous_;
+};
+
+// RayAttentionCoreCpu (same arguments and limits) with its gradient for q, k and v.
+torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                       const torch::Tensor& key_mask, int64_t heads, double scale);
+
+// NlspnPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
+// initial depth, affinity, centre and neighbour positions.
+torch::Tensor NlspnPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
+                                     const torch::Tensor& centre, const torch::Tensor& pos_x,
+                                     const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
+                                     int64_t iterations);
+
+}  // namespace rayfusion
