@@ -41,7 +41,7 @@ void PrintProfile(const std::vector<ProfiledOp>& top_ops, const std::vector<OpCa
 
 void PrintModel(const ModelBenchmarkResult& r, bool profile) {
   std::cout << r.variant << " " << r.height_px << "x" << r.width_px << " D " << r.num_planes << " threads " << r.threads
-            << " allocator " << r.cpu_allocator << ": median " << r.median_ms << " ms/frame over " << r.frame_ms.size()
+            << " allocator " << r.cpu_allocator << " " << r.precision << ": median " << r.median_ms << " ms/frame over " << r.frame_ms.size()
             << " frames, peak RSS " << r.peak_rss_mib << " MiB (tensors " << r.tensor_peak_mib << " MiB), "
             << r.parameters << " parameters\n";
   for (const auto& [stage, ms] : r.stage_ms) std::cout << "  " << stage << ": " << ms << " ms\n";
@@ -94,6 +94,7 @@ void RunBench(const BenchFlags& f) {
     t.threads = m.threads;
     t.cpu_allocator = m.cpu_allocator;
     t.steps = m.frames;
+    t.precision = m.precision;
     t.profile = f.profile;
     t.profile_top_ops = m.profile_top_ops;
     const TrainStepBenchmarkResult r = RunTrainStepBenchmark(t);
@@ -103,7 +104,7 @@ void RunBench(const BenchFlags& f) {
     }
     std::cout << r.options.variant << " training step, clip " << r.options.clip_length << " x batch "
               << r.options.batch_size << " at " << r.options.height_px << "x" << r.options.width_px << ": median "
-              << r.median_ms << " ms/step, peak RSS " << r.peak_rss_mib << " MiB"
+              << r.median_ms << " ms/step in " << r.options.precision << ", peak RSS " << r.peak_rss_mib << " MiB"
               << (r.options.cpu_training_kernels ? "" : " (LibTorch ops only)") << "\n";
     for (const auto& [phase, ms] : r.phase_ms) std::cout << "  " << phase << ": " << ms << " ms\n";
     if (!f.profile) return;
@@ -135,6 +136,8 @@ void AddBenchCommand(CLI::App& app) {
       ->check(CLI::PositiveNumber);
   cmd->add_option("--threads", f->model.threads, "intra-op threads")->check(CLI::PositiveNumber);
   cmd->add_option("--allocator", f->model.cpu_allocator, "CPU allocator: caching | default");
+  cmd->add_option("--precision", f->model.precision, "convolutions and linears in fp32 | bf16 (system.precision)")
+      ->check(CLI::IsMember({"fp32", "bf16"}));
   cmd->add_flag("--json", f->json, "one JSON object instead of text");
   cmd->add_flag("--profile", f->profile,
                 "also per-op self times, the slowest single calls, counted GFLOP and achieved GFLOP/s of one frame "

@@ -17,6 +17,7 @@ nlohmann::json SystemJson(const SystemInfo& s) {
           {"threads", s.intra_op_threads},          {"hardware_cores", s.hardware_cores},
           {"blas", s.blas_library},                 {"cuda_available", s.cuda_available},
           {"distributed_gloo", s.distributed_available}, {"build_type", s.build_type},
+          {"bf16", s.bf16},  // system.precision=bf16: native | converted | no
           // Optional: TSDF reconstruction metrics (eval.reconstruction.*) need it.
           {"open3d", Open3DAvailable() ? "yes (" + Open3DVersion() + ")" : std::string("no")}};
 }

@@ -52,6 +52,11 @@ void DeclareSystem(Declarer& d) {
   d.Bool("system.cpu_training_kernels", true,
          "train through the hand-written CPU kernels with hand-written gradients (src/models/kernel_autograd.h) "
          "where they apply; false = LibTorch's ops, as eager PyTorch runs them");
+  d.Choice("system.precision", "fp32",
+           "arithmetic of the convolutions and linears (src/models/compute_precision.h): bf16 runs them through "
+           "oneDNN's bf16 kernels (needs AVX-512; fast with AVX-512 BF16 or AMX, see rayfusion info), with fp32 "
+           "inputs, outputs, weights, normalisation, softmax, losses and optimiser",
+           {"fp32", "bf16"});
   d.Choice("system.log_level", "info", "spdlog level", {"trace", "debug", "info", "warn", "error"});
 }
 

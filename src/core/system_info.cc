@@ -67,7 +67,24 @@ SystemInfo GetSystemInfo() {
   info.distributed_available = true;
 #endif
   info.build_type = RAYFUSION_BUILD_TYPE;
+  const bool avx512 = CpuHasFlag("avx512bw") && CpuHasFlag("avx512vl") && CpuHasFlag("avx512dq");
+  info.bf16 = !avx512 ? "no" : (CpuHasFlag("avx512_bf16") || CpuHasFlag("amx_bf16")) ? "native" : "converted";
   return info;
+}
+
+bool CpuHasFlag(const std::string& flag) {
+  // The "flags" line of the first processor, with a space on either side.
+  static const std::string flags = [] {
+    std::ifstream in("/proc/cpuinfo");
+    std::string line;
+    while (std::getline(in, line))
+      if (line.rfind("flags", 0) == 0) {
+        const size_t colon = line.find(':');
+        return " " + (colon == std::string::npos ? std::string() : line.substr(colon + 1)) + " ";
+      }
+    return std::string();
+  }();
+  return flags.find(" " + flag + " ") != std::string::npos;
 }
 
 void ApplySystemConfig(const Config& cfg) {

@@ -17,9 +17,15 @@ struct SystemInfo {
   bool cuda_available = false;
   bool distributed_available = false;  // built with Gloo distributed training
   std::string build_type;
+  // bf16 convolutions (system.precision=bf16): "native" (AVX-512 BF16 or AMX-BF16: the fast case),
+  // "converted" (AVX-512 without BF16: runs, little faster than fp32) or "no" (refused).
+  std::string bf16;
 };
 
 SystemInfo GetSystemInfo();
+
+// True when /proc/cpuinfo lists `flag` (e.g. "avx512_bf16") for the first processor.
+bool CpuHasFlag(const std::string& flag);
 
 // Sets at::set_num_threads (0 = all cores), the global seed, spdlog's level and the CPU allocator from `cfg`.
 void ApplySystemConfig(const Config& cfg);

@@ -2,12 +2,12 @@
 # model benchmark.
 rayfusion_add_library(rayfusion_models
   SRCS batch_norm.cc conv_batch_norm.cc volume_layout.cc pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc
-       volume_alignment.cc ray_attention.cc cpu_kernels.cc kernel_autograd.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
+       volume_alignment.cc ray_attention.cc cpu_kernels.cc kernel_autograd.cc compute_precision.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
        rayfusion_model.cc model_registry.cc model_benchmark.cc op_profile.cc torchscript_export.cc
   DEPS rayfusion_geometry)
 
 rayfusion_add_test(models_test
-  SRCS conv_batch_norm_test.cc cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_test.cc cpu_kernels_test.cc kernel_autograd_test.cc volume_layout_test.cc op_profile_test.cc
+  SRCS conv_batch_norm_test.cc cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_test.cc cpu_kernels_test.cc kernel_autograd_test.cc compute_precision_test.cc volume_layout_test.cc op_profile_test.cc
        depth_regression_test.cc
        nlspn_test.cc rayfusion_model_test.cc
   DEPS rayfusion_models)

@@ -1,6 +1,7 @@
 #include "models/conv_batch_norm.h"
 
 #include "core/error.h"
+#include "models/compute_precision.h"
 #include "models/cpu_kernels.h"
 
 namespace rayfusion {
@@ -11,12 +12,12 @@ torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight,
                             SyncBatchNorm2dImpl& bn) {
   RAYFUSION_CHECK(weight.dim() == 4 && weight.size(0) == bn.num_features, "conv + batch norm: weight ", weight.sizes(),
                   " does not give the ", bn.num_features, " channels of the batch norm");
-  if (bn.is_training() || !UseCpuInferenceKernel(x)) return bn.forward(F::conv2d(x, weight, options));
+  if (bn.is_training() || !UseCpuInferenceKernel(x)) return bn.forward(PrecisionConv2d(x, weight, options));
   const torch::Tensor scale = bn.weight * torch::rsqrt(bn.running_var + bn.eps);
   torch::Tensor folded = weight * scale.view({-1, 1, 1, 1});
   // Both operands channels-last when the input is: LibTorch's fastest conv2d on this kind of machine.
   if (x.is_contiguous(at::MemoryFormat::ChannelsLast)) folded = folded.contiguous(at::MemoryFormat::ChannelsLast);
-  return F::conv2d(x, folded, options.bias(bn.bias - bn.running_mean * scale));
+  return PrecisionConv2d(x, folded, options.bias(bn.bias - bn.running_mean * scale));
 }
 
 torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv, SyncBatchNorm2dImpl& bn) {

@@ -1,6 +1,7 @@
 #include "models/conv_gru_fusion.h"
 
 #include "core/error.h"
+#include "models/compute_precision.h"
 
 namespace rayfusion {
 
@@ -21,9 +22,9 @@ torch::Tensor ConvGruFusionImpl::forward(const torch::Tensor& current, const tor
   RAYFUSION_CHECK(h.sizes() == current.sizes(), "ConvGRU fusion: hidden ", h.sizes(), " does not match the input ",
                   current.sizes());
   const torch::Tensor hx = torch::cat({h, current}, 1);
-  const torch::Tensor z = torch::sigmoid(convz->forward(hx));
-  const torch::Tensor r = torch::sigmoid(convr->forward(hx));
-  const torch::Tensor q = torch::tanh(convq->forward(torch::cat({r * h, current}, 1)));
+  const torch::Tensor z = torch::sigmoid(PrecisionConv(convz, hx));
+  const torch::Tensor r = torch::sigmoid(PrecisionConv(convr, hx));
+  const torch::Tensor q = torch::tanh(PrecisionConv(convq, torch::cat({r * h, current}, 1)));
   return (1 - z) * h + z * q;
 }
 

@@ -445,19 +445,35 @@ RAYFUSION_CPU_CLONES void PropagateRowsBackward(const PropagationGradProblem& g,
   const PropagationProblem& pr = g.fwd;
   const int64_t H = pr.H, W = pr.W;
   const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
+  std::vector<float> gu_row(static_cast<size_t>(W));
+  float* __restrict__ gu = gu_row.data();
   for (int64_t row = begin; row < end; ++row) {
     const int64_t b = row / H, y = row % H;
-    const float* image = src + b * H * W;
-    float* image_grad = scatter + b * H * W;
+    const float* __restrict__ image = src + b * H * W;
+    float* __restrict__ image_grad = scatter + b * H * W;
+    const float* __restrict__ go = g.grad_out + row * W;
+    const float* __restrict__ own = src + row * W;
+    const float* __restrict__ centre = pr.centre + row * W;
+    const float* __restrict__ sparse = pr.sparse ? pr.sparse + row * W : nullptr;
+    float* __restrict__ gc = g.grad_centre + row * W;
+    float* __restrict__ gs = grad_src + row * W;
     for (int64_t x = 0; x < W; ++x) {
-      const int64_t idx = row * W + x;
-      const float gu = (pr.sparse && pr.sparse[idx] > 0.0f) ? 0.0f : g.grad_out[idx];
-      g.grad_centre[idx] += gu * src[idx];
-      grad_src[idx] = pr.centre[idx] * gu;
-      if (gu == 0.0f) continue;
-      for (int64_t k = 0; k < 8; ++k) {
-        const int64_t kidx = ((b * 8 + k) * H + y) * W + x;
-        const float sx = pr.pos_x[kidx], sy = pr.pos_y[kidx];
+      gu[x] = (sparse && sparse[x] > 0.0f) ? 0.0f : go[x];
+      gc[x] += gu[x] * own[x];
+      gs[x] = centre[x] * gu[x];
+    }
+    // One neighbour at a time along the row: six contiguous streams per loop instead of 40 per pixel.
+    for (int64_t k = 0; k < 8; ++k) {
+      const int64_t off = ((b * 8 + k) * H + y) * W;
+      const float* __restrict__ pos_x = pr.pos_x + off;
+      const float* __restrict__ pos_y = pr.pos_y + off;
+      const float* __restrict__ affinity = pr.affinity + off;
+      float* __restrict__ ga_out = g.grad_affinity + off;
+      float* __restrict__ gpx = g.grad_pos_x + off;
+      float* __restrict__ gpy = g.grad_pos_y + off;
+      for (int64_t x = 0; x < W; ++x) {
+        if (gu[x] == 0.0f) continue;
+        const float sx = pos_x[x], sy = pos_y[x];
         const bool inside_x = sx >= 0.0f && sx <= x_max, inside_y = sy >= 0.0f && sy <= y_max;
         const float px = sx <= x_max ? (sx >= 0.0f ? sx : 0.0f) : x_max;
         const float py = sy <= y_max ? (sy >= 0.0f ? sy : 0.0f) : y_max;
@@ -467,10 +483,10 @@ RAYFUSION_CPU_CLONES void PropagateRowsBackward(const PropagationGradProblem& g,
         const float i00 = image[y0 * W + x0], i01 = image[y0 * W + x1], i10 = image[y1 * W + x0],
                     i11 = image[y1 * W + x1];
         const float top = (1.0f - tx) * i00 + tx * i01, bottom = (1.0f - tx) * i10 + tx * i11;
-        const float a = pr.affinity[kidx], ga = gu * a;
-        g.grad_affinity[kidx] += gu * ((1.0f - ty) * top + ty * bottom);
-        if (inside_x) g.grad_pos_x[kidx] += ga * ((1.0f - ty) * (i01 - i00) + ty * (i11 - i10));
-        if (inside_y) g.grad_pos_y[kidx] += ga * (bottom - top);
+        const float ga = gu[x] * affinity[x];
+        ga_out[x] += gu[x] * ((1.0f - ty) * top + ty * bottom);
+        if (inside_x) gpx[x] += ga * ((1.0f - ty) * (i01 - i00) + ty * (i11 - i10));
+        if (inside_y) gpy[x] += ga * (bottom - top);
         image_grad[y0 * W + x0] += ga * (1.0f - tx) * (1.0f - ty);
         image_grad[y0 * W + x1] += ga * tx * (1.0f - ty);
         image_grad[y1 * W + x0] += ga * (1.0f - tx) * ty;

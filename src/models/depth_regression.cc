@@ -1,6 +1,7 @@
 #include "models/depth_regression.h"
 
 #include "core/error.h"
+#include "models/compute_precision.h"
 
 namespace rayfusion {
 
@@ -26,7 +27,7 @@ DepthRegressionImpl::DepthRegressionImpl(int64_t channels, const DepthPlanes& pl
 DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& volume) {
   // NCDHW for the full 3x3x3 conv: LibTorch's Conv3d is fast in that layout (17 ms against 137 ms
   // channels-last at 384x512) and slow on a ChannelsLast3d input.
-  const torch::Tensor logits = ShufflePlaneLogits(conv->forward(volume.contiguous()));
+  const torch::Tensor logits = ShufflePlaneLogits(PrecisionConv(conv, volume.contiguous()));
   Output out;
   out.probabilities = torch::softmax(logits, 1);
   out.depth_m = ExpectedDepth(out.probabilities, planes_.DepthsTensor(volume.options()));

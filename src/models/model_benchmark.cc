@@ -72,6 +72,7 @@ std::string ModelBenchmarkResult::ToJson() const {
                       {"num_planes", num_planes},
                       {"threads", threads},
                       {"cpu_allocator", cpu_allocator},
+                      {"precision", precision},
                       {"parameters", parameters},
                       {"frame_ms", frame_ms},
                       {"median_ms", median_ms},
@@ -91,6 +92,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
   Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
   cfg.Set("model.num_planes", options.num_planes);
+  cfg.Set("system.precision", options.precision);
   DepthVideoModel model = BuildModel(cfg);
   model->eval();
   ModelBenchmarkResult result;
@@ -100,6 +102,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
   result.num_planes = options.num_planes;
   result.threads = at::get_num_threads();
   result.cpu_allocator = options.cpu_allocator;
+  result.precision = options.precision;
   result.parameters = model->ParameterCounts().at("total");
 
   torch::manual_seed(0);

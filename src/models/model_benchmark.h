@@ -36,6 +36,7 @@ struct ModelBenchmarkOptions {
   int64_t warmup_frames = 1;              // untimed frames before them
   int threads = 0;                        // intra-op threads (0 = all cores)
   std::string cpu_allocator = "caching";  // system.cpu_allocator: caching | default
+  std::string precision = "fp32";         // system.precision: fp32 | bf16
   bool profile = false;                   // one more frame under OpProfile: per-op times and FLOPs
   int64_t profile_top_ops = 12;           // ops listed, by self time
 };
@@ -60,6 +61,7 @@ struct ModelBenchmarkResult {
   int64_t num_planes = 0;
   int threads = 0;
   std::string cpu_allocator;
+  std::string precision;
   int64_t parameters = 0;
   std::vector<double> frame_ms;            // timed frames, in order
   double median_ms = 0.0;

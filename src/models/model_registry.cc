@@ -3,6 +3,7 @@
 #include <map>
 
 #include "core/config.h"
+#include "models/compute_precision.h"
 #include "models/kernel_autograd.h"
 #include "models/rayfusion_model.h"
 
@@ -36,6 +37,7 @@ const Registry<DepthVideoModel>& ModelRegistry() {
 
 DepthVideoModel BuildModel(const Config& cfg) {
   SetCpuTrainingKernelsEnabled(cfg.GetBool("system.cpu_training_kernels"));
+  SetComputePrecision(ParseComputePrecision(cfg.GetString("system.precision")));
   return ModelRegistry().Build(cfg.GetString("model.name"), cfg);
 }
 

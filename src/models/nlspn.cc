@@ -2,6 +2,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "models/compute_precision.h"
 #include "models/cpu_kernels.h"
 #include "models/kernel_autograd.h"
 
@@ -64,7 +65,8 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
     features = torch::cat({rgb, depth_m / scale, confidence, sparse_depth_m / scale}, 1);
   }
   // In-place ReLUs: at full resolution each 52-channel map is ~40 MiB at 384 x 512.
-  const torch::Tensor out = conv_out->forward(conv2->forward(conv1->forward(features).relu_()).relu_());
+  const torch::Tensor out =
+      PrecisionConv(conv_out, PrecisionConv(conv2, PrecisionConv(conv1, features).relu_()).relu_());
   const torch::Tensor offsets = out.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
   const torch::Tensor raw_affinity = out.index({Slice(), Slice(16, 24)});
 

@@ -1,6 +1,7 @@
 #include "models/rgbd_encoder.h"
 
 #include "core/error.h"
+#include "models/compute_precision.h"
 #include "models/conv_batch_norm.h"
 
 namespace rayfusion {
@@ -65,9 +66,9 @@ torch::Tensor RgbdEncoderImpl::forward(const torch::Tensor& x) {
   const torch::Tensor f2 = layer2->forward(f1);
   const torch::Tensor f4 = layer3->forward(f2);
   // Pool before the (linear) 1x1 heads: the same result as pooling after, at 1/16 of the cost.
-  const torch::Tensor s1 = head1->forward(F::avg_pool2d(f1, F::AvgPool2dFuncOptions(4)));
-  const torch::Tensor s2 = head2->forward(F::avg_pool2d(f2, F::AvgPool2dFuncOptions(2)));
-  const torch::Tensor s4 = head3->forward(f4);
+  const torch::Tensor s1 = PrecisionConv(head1, F::avg_pool2d(f1, F::AvgPool2dFuncOptions(4)));
+  const torch::Tensor s2 = PrecisionConv(head2, F::avg_pool2d(f2, F::AvgPool2dFuncOptions(2)));
+  const torch::Tensor s4 = PrecisionConv(head3, f4);
   return torch::cat({s1, s2, s4}, 1);
 }
 

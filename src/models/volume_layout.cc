@@ -1,6 +1,7 @@
 #include "models/volume_layout.h"
 
 #include "core/error.h"
+#include "models/compute_precision.h"
 #include "models/cpu_kernels.h"
 
 namespace rayfusion {
@@ -104,8 +105,9 @@ torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& 
                       weight.size(4) == 1,
                   "pointwise conv: weight ", weight.sizes(), " is not 1x1x1 over ", volume.size(1), " channels");
   // A 1x1 conv2d on the channels-last ray view: oneDNN runs it ~4x faster than the equivalent matmul.
-  const torch::Tensor out = F::conv2d(RayView(volume), weight.flatten(2).unsqueeze(3).contiguous(at::MemoryFormat::ChannelsLast),
-                                      F::Conv2dFuncOptions().bias(bias));
+  const torch::Tensor out =
+      PrecisionConv2d(RayView(volume), weight.flatten(2).unsqueeze(3).contiguous(at::MemoryFormat::ChannelsLast),
+                      F::Conv2dFuncOptions().bias(bias));
   return FromRayView(out, volume.size(3), volume.size(4));
 }
 
@@ -114,7 +116,7 @@ torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& 
                   linear->weight.size(1), " tokens, got ", tokens.sizes());
   const torch::Tensor image = tokens.contiguous().permute({0, 3, 1, 2});  // B x C x D x P, NHWC strides
   const torch::Tensor weight = linear->weight.view({linear->weight.size(0), linear->weight.size(1), 1, 1});
-  return F::conv2d(image, weight, F::Conv2dFuncOptions().bias(linear->bias)).permute({0, 2, 3, 1}).contiguous();
+  return PrecisionConv2d(image, weight, F::Conv2dFuncOptions().bias(linear->bias)).permute({0, 2, 3, 1}).contiguous();
 }
 
 }  // namespace rayfusion

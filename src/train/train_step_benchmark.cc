@@ -22,6 +22,7 @@ std::string TrainStepBenchmarkResult::ToJson() const {
   nlohmann::json j = {{"variant", o.variant},         {"height_px", o.height_px},   {"width_px", o.width_px},
                       {"clip_length", o.clip_length}, {"batch_size", o.batch_size}, {"threads", at::get_num_threads()},
                       {"cpu_allocator", o.cpu_allocator}, {"cpu_training_kernels", o.cpu_training_kernels},
+                      {"precision", o.precision},
                       {"parameters", parameters}, {"step_ms", step_ms},
                       {"median_ms", median_ms},       {"peak_rss_mib", peak_rss_mib},
                       {"phase_ms", phase_ms}};
@@ -36,6 +37,7 @@ TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& 
   Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
   cfg.Set("system.cpu_training_kernels", options.cpu_training_kernels);
+  cfg.Set("system.precision", options.precision);
   DepthVideoModel model = BuildModel(cfg);
   model->train();
   TrainStepBenchmarkResult result;

@@ -1,0 +1,77 @@
+#include "models/compute_precision.h"
+
+#include <torch/csrc/jit/frontend/tracer.h>
+
+#include <atomic>
+
+#include "core/error.h"
+#include "core/system_info.h"
+
+namespace rayfusion {
+
+namespace F = torch::nn::functional;
+
+namespace {
+
+std::atomic<ComputePrecision> current_precision{ComputePrecision::kFp32};
+
+bool UseBf16(const torch::Tensor& x) {
+  return current_precision == ComputePrecision::kBf16 && x.scalar_type() == torch::kFloat32 &&
+         !torch::jit::tracer::isTracing();
+}
+
+torch::Tensor ToBf16(const torch::Tensor& t) { return t.defined() ? t.to(torch::kBFloat16) : t; }
+
+}  // namespace
+
+ComputePrecision ParseComputePrecision(const std::string& name) {
+  if (name == "fp32") return ComputePrecision::kFp32;
+  if (name == "bf16") return ComputePrecision::kBf16;
+  Fail("config key 'system.precision': unknown '", name, "'; known: fp32, bf16");
+}
+
+std::string ComputePrecisionName(ComputePrecision precision) {
+  return precision == ComputePrecision::kBf16 ? "bf16" : "fp32";
+}
+
+void SetComputePrecision(ComputePrecision precision) {
+  RAYFUSION_CHECK(precision != ComputePrecision::kBf16 || GetSystemInfo().bf16 != "no",
+                  "system.precision=bf16: this CPU has no AVX-512 (BW, VL, DQ), which oneDNN's bf16 convolutions "
+                  "need; LibTorch's fallback is many times slower than fp32. Use system.precision=fp32");
+  current_precision = precision;
+}
+
+ComputePrecision GetComputePrecision() { return current_precision; }
+
+torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options) {
+  if (!UseBf16(x)) return F::conv2d(x, weight, options);
+  options.bias(ToBf16(options.bias()));
+  return F::conv2d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
+}
+
+torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv3dFuncOptions options) {
+  if (!UseBf16(x)) return F::conv3d(x, weight, options);
+  options.bias(ToBf16(options.bias()));
+  return F::conv3d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
+}
+
+namespace {
+
+template <typename Options, typename ModuleOptions>
+Options FunctionalOptions(const ModuleOptions& o, const torch::Tensor& bias) {
+  RAYFUSION_CHECK(c10::get_if<torch::enumtype::kZeros>(&o.padding_mode()) != nullptr,
+                  "conv at the compute precision: only zero padding is supported");
+  return Options().stride(o.stride()).padding(o.padding()).dilation(o.dilation()).groups(o.groups()).bias(bias);
+}
+
+}  // namespace
+
+torch::Tensor PrecisionConv(const torch::nn::Conv2d& conv, const torch::Tensor& x) {
+  return PrecisionConv2d(x, conv->weight, FunctionalOptions<F::Conv2dFuncOptions>(conv->options, conv->bias));
+}
+
+torch::Tensor PrecisionConv(const torch::nn::Conv3d& conv, const torch::Tensor& x) {
+  return PrecisionConv3d(x, conv->weight, FunctionalOptions<F::Conv3dFuncOptions>(conv->options, conv->bias));
+}
+
+}  // namespace rayfusion

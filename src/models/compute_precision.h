@@ -1,0 +1,52 @@
+// system.precision: the arithmetic type of the convolutions (and of the linears, which run as 1x1
+// convolutions, TokenLinear). bf16 runs them through oneDNN's bf16 kernels, 3-5x faster than fp32 for the
+// network's convolutions forward and backward on a CPU with AVX-512 BF16 (../shared/docs/engineering-notes.md,
+// issue 15); their inputs and outputs stay fp32 (cast at each call), so normalisation, softmax, the depth
+// regression, NLSPN's propagation, the alignment, the attention core, the losses and the optimiser (and
+// its fp32 weights) stay fp32. Process-wide, like system.threads; TorchScript export always traces fp32.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+
+namespace rayfusion {
+
+enum class ComputePrecision { kFp32, kBf16 };
+
+// "fp32" | "bf16"; anything else is a rayfusion::Error naming the key.
+ComputePrecision ParseComputePrecision(const std::string& name);
+std::string ComputePrecisionName(ComputePrecision precision);
+
+// Applies system.precision. bf16 on a CPU without AVX-512 (BW, VL, DQ: what oneDNN's bf16 kernels need) is
+// an error: LibTorch would fall back to a reference bf16 convolution many times slower than fp32.
+// `rayfusion info` says whether the CPU has native bf16 (SystemInfo::bf16).
+void SetComputePrecision(ComputePrecision precision);
+ComputePrecision GetComputePrecision();
+
+// Sets the precision for a scope (tests), restoring the previous one.
+class ComputePrecisionGuard {
+ public:
+  explicit ComputePrecisionGuard(ComputePrecision precision) : previous_(GetComputePrecision()) {
+    SetComputePrecision(precision);
+  }
+  ~ComputePrecisionGuard() { SetComputePrecision(previous_); }
+  ComputePrecisionGuard(const ComputePrecisionGuard&) = delete;
+  ComputePrecisionGuard& operator=(const ComputePrecisionGuard&) = delete;
+
+ private:
+  ComputePrecision previous_;
+};
+
+// F::conv2d / F::conv3d at the compute precision: in bf16, input, weight and bias are cast to bf16 and
+// the result back to the input's type (fp32), keeping the input's memory format. fp32 (or a
+// non-float32 input, or under the TorchScript tracer): exactly F::conv2d / F::conv3d.
+torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight,
+                              torch::nn::functional::Conv2dFuncOptions options = {});
+torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight,
+                              torch::nn::functional::Conv3dFuncOptions options = {});
+// A Conv2d / Conv3d module's forward at the compute precision (its own padding, stride, bias).
+torch::Tensor PrecisionConv(const torch::nn::Conv2d& conv, const torch::Tensor& x);
+torch::Tensor PrecisionConv(const torch::nn::Conv3d& conv, const torch::Tensor& x);
+
+}  // namespace rayfusion

@@ -1,0 +1,126 @@
+#include "models/compute_precision.h"
+
+#include <gtest/gtest.h>
+
+#include "core/config.h"
+#include "core/error.h"
+#include "core/system_info.h"
+#include "models/model_registry.h"
+#include "models/rayfusion_model.h"
+
+namespace rayfusion {
+namespace {
+
+namespace F = torch::nn::functional;
+
+#define SKIP_WITHOUT_BF16()                                                                           \
+  if (GetSystemInfo().bf16 == "no") GTEST_SKIP() << "this CPU has no AVX-512: system.precision=bf16 " \
+                                                    "is refused here (SetComputePrecision)"
+
+double RelativeError(const torch::Tensor& got, const torch::Tensor& expected) {
+  return ((got - expected).abs().max() / expected.abs().max().clamp_min(1e-12)).item<double>();
+}
+
+TEST(ComputePrecision, NamesAndErrors) {
+  EXPECT_EQ(ParseComputePrecision("fp32"), ComputePrecision::kFp32);
+  EXPECT_EQ(ParseComputePrecision("bf16"), ComputePrecision::kBf16);
+  EXPECT_EQ(ComputePrecisionName(ComputePrecision::kBf16), "bf16");
+  try {
+    ParseComputePrecision("fp16");
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("system.precision"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(GetComputePrecision(), ComputePrecision::kFp32);  // the default
+}
+
+TEST(ComputePrecision, Fp32IsExactlyTheTorchConvolution) {
+  torch::manual_seed(1);
+  const torch::Tensor x = torch::randn({2, 5, 9, 11}), w = torch::randn({7, 5, 3, 3}), b = torch::randn({7});
+  const auto o = F::Conv2dFuncOptions().padding(1).bias(b);
+  EXPECT_TRUE(PrecisionConv2d(x, w, o).equal(F::conv2d(x, w, o)));
+}
+
+TEST(ComputePrecision, Bf16ConvolutionsAreCloseInFp32OutWithFp32Gradients) {
+  SKIP_WITHOUT_BF16();
+  torch::manual_seed(2);
+  const torch::Tensor x0 = torch::randn({1, 16, 20, 24}).contiguous(at::MemoryFormat::ChannelsLast);
+  const torch::Tensor w0 = torch::randn({8, 16, 3, 3}) * 0.1, b0 = torch::randn({8});
+  auto run = [&](ComputePrecision p) {
+    ComputePrecisionGuard guard(p);
+    const torch::Tensor x = x0.clone().requires_grad_(), w = w0.clone().requires_grad_(), b = b0.clone().requires_grad_();
+    const torch::Tensor y = PrecisionConv2d(x, w, F::Conv2dFuncOptions().padding(1).bias(b));
+    y.pow(2).sum().backward();
+    return std::vector<torch::Tensor>{y.detach(), x.grad(), w.grad(), b.grad()};
+  };
+  const auto fp32 = run(ComputePrecision::kFp32), bf16 = run(ComputePrecision::kBf16);
+  for (size_t i = 0; i < fp32.size(); ++i) {
+    EXPECT_EQ(bf16[i].scalar_type(), torch::kFloat32) << i;
+    EXPECT_LT(RelativeError(bf16[i], fp32[i]), 3e-2) << i;  // bf16 keeps 8 significant bits
+    EXPECT_GT(RelativeError(bf16[i], fp32[i]), 0.0) << i;   // and really computed in bf16
+  }
+  EXPECT_TRUE(bf16[0].is_contiguous(at::MemoryFormat::ChannelsLast));
+  // A conv module, and a 3D convolution.
+  ComputePrecisionGuard guard(ComputePrecision::kBf16);
+  torch::nn::Conv3d conv3(torch::nn::Conv3dOptions(4, 6, 3).padding(1));
+  const torch::Tensor v = torch::randn({1, 4, 5, 6, 7});
+  const torch::Tensor expected = conv3->forward(v);
+  const torch::Tensor got = PrecisionConv(conv3, v);
+  EXPECT_EQ(got.scalar_type(), torch::kFloat32);
+  EXPECT_LT(RelativeError(got, expected), 3e-2);
+}
+
+// The whole network in bf16: a training step forward and backward stays finite and close to fp32 on the
+// same weights and inputs (the accuracy cost after training is measured in the README).
+TEST(ComputePrecision, ModelTrainingStepInBf16IsFiniteAndCloseToFp32) {
+  SKIP_WITHOUT_BF16();
+  Config cfg = Config::Defaults();
+  const DepthVideoModel model = BuildModel(cfg);
+  model->train();
+  torch::manual_seed(3);
+  const int64_t H = 48, W = 64;
+  StepInput in;
+  in.rgb = torch::rand({1, 3, H, W});
+  in.sparse_depth_m = torch::where(torch::rand({1, 1, H, W}) < 0.05, torch::rand({1, 1, H, W}) * 5 + 0.5,
+                                   torch::zeros({1, 1, H, W}));
+  in.K = torch::tensor({{0.9 * W, 0.0, 0.5 * (W - 1)}, {0.0, 0.9 * W, 0.5 * (H - 1)}, {0.0, 0.0, 1.0}}).unsqueeze(0);
+  in.cam_to_world = torch::eye(4).unsqueeze(0);
+  auto run = [&](ComputePrecision p) {
+    ComputePrecisionGuard guard(p);
+    model->zero_grad();
+    FusionState state;
+    StepOutput first = model->Step(in, state);
+    StepOutput second = model->Step(in, first.state);  // through the fusion with a previous frame
+    (first.depth_m.mean() + second.depth_m.mean() + second.coarse_depth_m.mean()).backward();
+    double grad_norm = 0.0;
+    bool finite = true;
+    for (const auto& p : model->parameters())
+      if (p.grad().defined()) {
+        finite = finite && torch::isfinite(p.grad()).all().item<bool>();
+        grad_norm += p.grad().pow(2).sum().item<double>();
+      }
+    return std::make_tuple(second.depth_m.detach(), second.coarse_depth_m.detach(), std::sqrt(grad_norm), finite);
+  };
+  // BatchNorm in training mode: both runs see the same batch statistics; running stats do not matter here.
+  const auto [depth32, coarse32, grad32, finite32] = run(ComputePrecision::kFp32);
+  const auto [depth16, coarse16, grad16, finite16] = run(ComputePrecision::kBf16);
+  EXPECT_TRUE(finite32);
+  EXPECT_TRUE(finite16);
+  EXPECT_TRUE(torch::isfinite(depth16).all().item<bool>());
+  EXPECT_EQ(depth16.scalar_type(), torch::kFloat32);
+  EXPECT_LT((depth16 - depth32).abs().mean().item<double>(), 0.02 * depth32.abs().mean().item<double>());
+  EXPECT_LT((coarse16 - coarse32).abs().mean().item<double>(), 0.02 * coarse32.abs().mean().item<double>());
+  EXPECT_NEAR(grad16 / grad32, 1.0, 0.1);
+}
+
+TEST(ComputePrecision, BuildModelAppliesSystemPrecision) {
+  SKIP_WITHOUT_BF16();
+  ComputePrecisionGuard restore(ComputePrecision::kFp32);
+  Config cfg = Config::Defaults();
+  cfg.Set("system.precision", std::string("bf16"));
+  (void)BuildModel(cfg);
+  EXPECT_EQ(GetComputePrecision(), ComputePrecision::kBf16);
+}
+
+}  // namespace
+}  // namespace rayfusion
