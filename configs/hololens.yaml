@@ -18,7 +18,9 @@ data:
   resize:
     factor: 0.5           # 270x180: a CPU step at a quarter of the pixels; K is scaled with the frames
   clip:
-    length: 3             # the fused state is trained two frames deep (what it meets at test time)
+    # 2-frame clips with the state detached (train.detach_state): 1451 steps in 30 minutes here beat the
+    # 3-frame clips' fewer steps (README "Real data": 28.4 mm fused / 29.0 single-view on frames 150-199).
+    length: 2
     stride: 1
   augment:
     # 176x256 random crops of the 270x180 frames; no flip or colour jitter (what the ablations ran).
@@ -28,10 +30,16 @@ data:
     color_jitter: 0.0
 model:
   depth_max_m: 10.0
+system:
+  # Convolutions in bf16 (src/models/compute_precision.h): 1.4x the steps of fp32 in the same 30 minutes
+  # on a CPU with AVX-512 BF16 (`rayfusion info` says bf16: native). Elsewhere set system.precision=fp32
+  # (bf16 is refused without AVX-512). A checkpoint trained in bf16 infers in fp32 as well (same MAE).
+  precision: bf16
 train:
   epochs: 1000            # bounded by train.max_time_s
+  detach_state: true
   batch_size: 1
-  lr_milestones: [3]       # lr halved after 3 epochs (about 20 of the 30 minutes on 2 cores)
+  lr_milestones: [3]       # lr halved after 3 epochs (417 steps: the first 9 of the 30 minutes on 2 cores)
   log_every_steps: 20
   val_every_steps: 100
   val_max_frames: 10

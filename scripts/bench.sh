@@ -7,8 +7,11 @@
 #      and the same step with LibTorch's default allocator (what the caching allocator buys),
 #   4. scaling with the number of depth planes D = 8, 16, 32,
 #   5. per-ray against whole-volume attention memory for D = 8, 16, 32 (the D^2 h w against (D h w)^2 terms),
-#   6. one training step on a clip (T = 3 frames, batch 1, 240x320),
-#   7. the same network in eager PyTorch (scripts/reference_model.py) at 384x512, for the side-by-side.
+#   6. one training step on a clip (T = 3 frames, batch 1, 240x320: the memory target),
+#   7. the same network in eager PyTorch (scripts/reference_model.py) at 384x512, for the side-by-side,
+#   8. training steps side by side at 176x256 and 384x512 crops (2-frame clips, batch 1): ours in fp32 and
+#      bf16 (where the CPU has AVX-512), ours through LibTorch's ops only (system.cpu_training_kernels=false)
+#      and the eager PyTorch twin's step (same network, losses, AdamW, clip, batch) in its own process.
 # Prints the tables and writes everything to out/bench/bench.json.
 #   scripts/bench.sh [--quick] [BUILD_DIR]     (--quick: 384x512 and the profile only)
 set -euo pipefail
@@ -69,6 +72,21 @@ if [[ $QUICK = 0 ]]; then
   run attention --attention-memory --height 384 --width 512 --planes 16
   run train_step --train-step --variant rayfusion --height 240 --width 320 --clip 3 --batch 1
 fi
+BF16=$("$BIN" info --json 2> /dev/null | python3 -c "import json, sys; print(json.load(sys.stdin)['system']['bf16'])" || echo no)
+TRAIN_SIZES="176x256 384x512"
+if [[ $QUICK = 1 ]]; then TRAIN_SIZES="176x256"; fi
+for size in $TRAIN_SIZES; do
+  h=${size%x*}; w=${size#*x}
+  run train_compare --train-step --height "$h" --width "$w" --clip 2 --batch 1 --frames 3
+  [[ $BF16 != no ]] && run train_compare --train-step --height "$h" --width "$w" --clip 2 --batch 1 --frames 3 --precision bf16
+  run train_compare --train-step --height "$h" --width "$w" --clip 2 --batch 1 --frames 3 --torch-ops
+  if /usr/bin/python3 -c "import torch" 2> /dev/null; then
+    echo "[bench] python eager reference training step $size" >&2
+    json=$(/usr/bin/python3 scripts/reference_model.py --train-step --height "$h" --width "$w" --clip 2 --batch 1 \
+           --frames 3 --threads "$THREADS" --json | tail -1)
+    echo "{\"kind\": \"python_train\", \"result\": $json}" >> "$LINES"
+  fi
+done
 run sgemm --sgemm  # again at the end: the machine's rate may drift during the run
 
 python3 - "$LINES" "$OUT/bench.json" <<'PY'
@@ -118,6 +136,21 @@ if att:
 for t in by.get("train_step", []):
     print(f"\ntraining step {t['variant']} {t['height_px']}x{t['width_px']}, clip {t['clip_length']} x batch "
           f"{t['batch_size']}: {t['median_ms']:.0f} ms/step, peak RSS {t['peak_rss_mib']:.0f} MiB")
+compare = by.get("train_compare", [])
+if compare:
+    print("\n| training step (2-frame clip, batch 1) | crop | ms/step | frames/s | vs eager PyTorch | peak RSS MiB |")
+    print("|---|---|---|---|---|---|")
+    for size in sorted({(t["height_px"], t["width_px"]) for t in compare}):
+        py = next((p for p in by.get("python_train", []) if (p["height_px"], p["width_px"]) == size), None)
+        rows = [(("rayfusion " + t["precision"]) if t["cpu_training_kernels"] else "rayfusion fp32, LibTorch ops only", t)
+                for t in compare if (t["height_px"], t["width_px"]) == size]
+        if py: rows.append(("eager PyTorch twin fp32", py))
+        for name, t in rows:
+            fps = 1000.0 * t["clip_length"] * t["batch_size"] / t["median_ms"]
+            vs = f"{py['median_ms'] / t['median_ms']:.2f}x" if py else "-"
+            print(f"| {name} | {size[0]}x{size[1]} | {t['median_ms']:.0f} | {fps:.2f} | {vs} | {t['peak_rss_mib']:.0f} |")
+            doc.setdefault("training_vs_eager", {})[f"{name} {size[0]}x{size[1]}"] = \
+                (py["median_ms"] / t["median_ms"]) if py else None
 tmp = sys.argv[2] + ".tmp"
 with open(tmp, "w") as f: json.dump(doc, f, indent=1)
 os.replace(tmp, sys.argv[2])

@@ -16,7 +16,7 @@ depth_regression.cc; NLSPN - nlspn.cc; RayFusionModel - rayfusion_model.cc and m
 main() - RunModelBenchmark in model_benchmark.cc.
 
   /usr/bin/python3 scripts/reference_model.py [--variant rayfusion] [--height 384] [--width 512]
-      [--frames 3] [--warmup 1] [--threads 2] [--json]
+      [--frames 3] [--warmup 1] [--threads 2] [--json] [--train-step [--clip 3] [--batch 1]]
 """
 import argparse
 import json
@@ -264,10 +264,81 @@ class RayFusionModel(nn.Module):
         if self.fusion is not None:
             aligned = align_volume(state[0], state[1], pose, quarter_intrinsics(K)) if state else (None, None)
             fused = self.fusion(volume, *aligned)
-        depth, prob = self.regression(fused)
+        coarse, prob = self.regression(fused)
+        depth = coarse
         if self.refinement is not None:
-            depth = self.refinement(depth, prob.max(1, keepdim=True)[0], rgb, sparse)  # model.spn.confidence max_prob
+            depth = self.refinement(coarse, prob.max(1, keepdim=True)[0], rgb, sparse)  # model.spn.confidence max_prob
+        self.last_coarse, self.last_prob = coarse, prob  # for the training loss
         return depth, (fused, pose)
+
+
+def masked_mean(per_pixel, mask):
+    return (per_pixel * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+def rayfusion_loss(coarse, refined, prob, gt, has_refinement):
+    """RayFusionLoss of src/train/losses.cc with the default weights (1, 1, 1): L1 on D_t, soft-label CE on
+    P_t (linear interpolation between the two nearest planes), L1 on D'_t; masked to gt > 0."""
+    valid = (gt > 0).float()
+    coord = ((gt.clamp(D_MIN, D_MAX) - D_MIN) / STEP).clamp(0, PLANES - 1)
+    lower = coord.floor().clamp_max(PLANES - 1)
+    upper = (lower + 1).clamp_max(PLANES - 1)
+    w_upper = torch.where(upper > lower, coord - lower, torch.zeros_like(coord))
+    labels = torch.zeros(gt.shape[0], PLANES, *gt.shape[2:])
+    labels.scatter_add_(1, lower.long(), (1 - w_upper) * valid)
+    labels.scatter_add_(1, upper.long(), w_upper * valid)
+    ce = masked_mean(-(labels * prob.clamp_min(1e-8).log()).sum(1, keepdim=True), valid)
+    total = masked_mean((coarse - gt).abs(), valid) + ce
+    if has_refinement:
+        total = total + masked_mean((refined - gt).abs(), valid)
+    return total
+
+
+def train_step_benchmark(a, model, params, use_spn):
+    """The training step of RunTrainStepBenchmark (src/train/train_step_benchmark.cc): a clip of --clip frames
+    carrying the state (not detached), the losses summed over the clip, one backward, AdamW (lr 1e-3, weight
+    decay 1e-4), on random frames with ~1 % sparse points; BatchNorm in training mode."""
+    model.train()
+    optimizer = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
+    H, W, B = a.height, a.width, a.batch
+    K = torch.tensor([[0.9 * W, 0, 0.5 * (W - 1)], [0, 0.9 * W, 0.5 * (H - 1)], [0, 0, 1]]).unsqueeze(0).repeat(B, 1, 1)
+    step_ms, step_cpu_ms = [], []
+    for s in range(a.warmup + a.frames):
+        torch.manual_seed(s)
+        clip = []
+        for t in range(a.clip):
+            rgb = torch.rand(B, 3, H, W)
+            gt = torch.rand(B, 1, H, W) * (0.8 * (D_MAX - D_MIN)) + D_MIN + 0.1 * (D_MAX - D_MIN)
+            sparse = torch.where(torch.rand(B, 1, H, W) < 0.01, gt, torch.zeros_like(gt))
+            pose = torch.eye(4).unsqueeze(0).repeat(B, 1, 1)
+            pose[:, 0, 3] = 0.02 * t
+            clip.append((rgb, sparse, pose, gt))
+        start, start_cpu = time.perf_counter(), time.process_time()
+        optimizer.zero_grad()
+        state, total = None, None
+        for rgb, sparse, pose, gt in clip:
+            depth, state = model.step(rgb, sparse, K, pose, state)
+            loss = rayfusion_loss(model.last_coarse, depth, model.last_prob, gt, use_spn)
+            total = loss if total is None else total + loss
+        total.backward()
+        optimizer.step()
+        elapsed, cpu = (time.perf_counter() - start) * 1e3, (time.process_time() - start_cpu) * 1e3
+        assert torch.isfinite(total), "non-finite loss"
+        if s >= a.warmup:
+            step_ms.append(elapsed)
+            step_cpu_ms.append(cpu)
+    result = {"impl": "python_eager", "measurement": "train_step", "variant": a.variant, "height_px": H,
+              "width_px": W, "clip_length": a.clip, "batch_size": B, "threads": torch.get_num_threads(),
+              "parameters": params, "step_ms": step_ms, "median_ms": statistics.median(step_ms),
+              "step_cpu_ms": step_cpu_ms,
+              "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+              "torch_version": torch.__version__}
+    if a.json:
+        print(json.dumps(result))
+    else:
+        print(f"python_eager {a.variant} training step, clip {a.clip} x batch {B} at {H}x{W}, "
+              f"{result['threads']} threads: median {result['median_ms']:.1f} ms/step over {len(step_ms)} steps "
+              f"({', '.join(f'{m:.0f}' for m in step_ms)}), peak RSS {result['peak_rss_mib']:.0f} MiB")
 
 
 def main():
@@ -279,6 +350,10 @@ def main():
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--train-step", action="store_true",
+                    help="time optimiser steps on clips instead (as rayfusion bench --train-step); --frames = steps")
+    ap.add_argument("--clip", type=int, default=3, help="--train-step: frames per clip")
+    ap.add_argument("--batch", type=int, default=1, help="--train-step: clips per step")
     a = ap.parse_args()
     if a.height % 4 or a.width % 4 or a.height < 4 or a.width < 4:
         ap.error(f"--height {a.height} / --width {a.width}: need multiples of 4 (the C++ padding is not mirrored)")
@@ -288,6 +363,9 @@ def main():
     model = RayFusionModel(use_fusion, use_spn).eval()
     params = sum(p.numel() for p in model.parameters())
     assert params == expected, f"{a.variant}: {params} parameters, the C++ model has {expected}"
+    if a.train_step:
+        train_step_benchmark(a, model, params, use_spn)
+        return
 
     torch.manual_seed(0)
     H, W = a.height, a.width

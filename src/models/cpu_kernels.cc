@@ -355,6 +355,107 @@ AttentionBlockFn BlockedAttentionFor(const AttentionProblem& pr) {
   return nullptr;
 }
 
+// Backward of AttentionRayBlock (same shapes, rays in vector lanes): per query the weights are recomputed
+// and dS = A (dA - rowsum(A dA)) formed in registers; dk and dv accumulate over the queries in the block's
+// arrays. As AttentionRaysBackward, masked keys pass no score gradient.
+template <int64_t kD, int64_t kDh>
+inline __attribute__((always_inline)) void AttentionRayBlockBackward(const AttentionGradProblem& g, int64_t b,
+                                                                     int64_t p0, int64_t n) {
+  const AttentionProblem& pr = g.fwd;
+  const int64_t P = pr.P, C = pr.C, L = kRayLanes;
+  alignas(64) float q[kD][kDh][kRayLanes], k[kD][kDh][kRayLanes], v[kD][kDh][kRayLanes], go[kD][kDh][kRayLanes];
+  alignas(64) float dk[kD][kDh][kRayLanes], dv[kD][kDh][kRayLanes];
+  alignas(64) float keep[kD][kRayLanes], bias[kD][kRayLanes];
+  alignas(64) float dq[kDh][kRayLanes];
+  for (int64_t j = 0; j < kD; ++j) {
+    const bool* m = pr.mask ? pr.mask + (b * kD + j) * P + p0 : nullptr;
+    for (int64_t r = 0; r < L; ++r) {
+      const bool kept = r >= n || !m || m[r];
+      keep[j][r] = kept ? 1.0f : 0.0f;
+      bias[j][r] = kept ? 0.0f : -1e9f;
+    }
+  }
+  if (n < L) {  // zeros in the unused lanes
+    for (auto* a : {&q, &k, &v, &go}) std::fill(&(*a)[0][0][0], &(*a)[0][0][0] + kD * kDh * L, 0.0f);
+  }
+  for (int64_t h = 0; h < pr.heads; ++h) {
+    const int64_t c0 = h * kDh;
+    auto gather = [&](const float* base, float (&dst)[kD][kDh][kRayLanes], float factor) {
+      for (int64_t i = 0; i < kD; ++i) {
+        const float* src = base + ((b * kD + i) * P + p0) * C + c0;
+        for (int64_t r = 0; r < n; ++r)
+          for (int64_t c = 0; c < kDh; ++c) dst[i][c][r] = src[r * C + c] * factor;
+      }
+    };
+    auto scatter = [&](float* base, const float (&src)[kDh][kRayLanes], int64_t i) {
+      float* dst = base + ((b * kD + i) * P + p0) * C + c0;
+      for (int64_t r = 0; r < n; ++r)
+        for (int64_t c = 0; c < kDh; ++c) dst[r * C + c] = src[c][r];
+    };
+    gather(pr.q, q, pr.scale);
+    gather(pr.k, k, 1.0f);
+    gather(pr.v, v, 1.0f);
+    gather(pr.out, go, 1.0f);  // the output gradient
+    std::fill(&dk[0][0][0], &dk[0][0][0] + kD * kDh * L, 0.0f);
+    std::fill(&dv[0][0][0], &dv[0][0][0] + kD * kDh * L, 0.0f);
+    for (int64_t i = 0; i < kD; ++i) {
+      VecF qi[kDh], gi[kDh];
+      for (int64_t c = 0; c < kDh; ++c) qi[c] = LoadVec(q[i][c]), gi[c] = LoadVec(go[i][c]);
+      VecF a[kD], da[kD];
+      for (int64_t j = 0; j < kD; ++j) {
+        VecF acc = qi[0] * LoadVec(k[j][0]), dacc = gi[0] * LoadVec(v[j][0]);
+        for (int64_t c = 1; c < kDh; ++c) acc += qi[c] * LoadVec(k[j][c]), dacc += gi[c] * LoadVec(v[j][c]);
+        a[j] = acc * LoadVec(keep[j]) + LoadVec(bias[j]);
+        da[j] = dacc;
+      }
+      VecF mx = a[0];
+      for (int64_t j = 1; j < kD; ++j) mx = a[j] > mx ? a[j] : mx;
+      VecF sum{};
+      for (int64_t j = 0; j < kD; ++j) a[j] = ExpNonPositive(a[j] - mx), sum += a[j];
+      const VecF inv = 1.0f / sum;
+      VecF delta{};
+      for (int64_t j = 0; j < kD; ++j) a[j] *= inv, delta += a[j] * da[j];
+      VecF dqi[kDh] = {};
+      for (int64_t j = 0; j < kD; ++j) {
+        const VecF ds = a[j] * (da[j] - delta) * LoadVec(keep[j]);  // of the score of scaled q and k
+        for (int64_t c = 0; c < kDh; ++c) {
+          dqi[c] += ds * LoadVec(k[j][c]);
+          VecF dkc = LoadVec(dk[j][c]) + ds * qi[c], dvc = LoadVec(dv[j][c]) + a[j] * gi[c];
+          __builtin_memcpy(dk[j][c], &dkc, sizeof(dkc));
+          __builtin_memcpy(dv[j][c], &dvc, sizeof(dvc));
+        }
+      }
+      for (int64_t c = 0; c < kDh; ++c) {
+        const VecF d = dqi[c] * pr.scale;
+        __builtin_memcpy(dq[c], &d, sizeof(d));
+      }
+      scatter(g.dq, dq, i);
+    }
+    for (int64_t j = 0; j < kD; ++j) {
+      scatter(g.dk, dk[j], j);
+      scatter(g.dv, dv[j], j);
+    }
+  }
+}
+
+template <int64_t kD, int64_t kDh>
+RAYFUSION_CPU_CLONES void AttentionRayBlocksBackward(const AttentionGradProblem& g, int64_t begin, int64_t end) {
+  const int64_t blocks = (g.fwd.P + kRayLanes - 1) / kRayLanes;
+  for (int64_t block = begin; block < end; ++block) {
+    const int64_t b = block / blocks, p0 = (block % blocks) * kRayLanes;
+    AttentionRayBlockBackward<kD, kDh>(g, b, p0, std::min(kRayLanes, g.fwd.P - p0));
+  }
+}
+
+using AttentionBlockBackwardFn = void (*)(const AttentionGradProblem&, int64_t, int64_t);
+AttentionBlockBackwardFn BlockedAttentionBackwardFor(const AttentionProblem& pr) {
+  if (pr.Dq != pr.Dk || pr.C != 8 * pr.heads) return nullptr;
+  if (pr.Dk == 16) return &AttentionRayBlocksBackward<16, 8>;
+  if (pr.Dk == 8) return &AttentionRayBlocksBackward<8, 8>;
+  if (pr.Dk == 32) return &AttentionRayBlocksBackward<32, 8>;
+  return nullptr;
+}
+
 struct SamplingProblem {
   const float* volume;  // B x D x h x w x C
   const float* coords;  // voxels x 3
@@ -382,6 +483,39 @@ RAYFUSION_CPU_CLONES void SampleVoxels(const SamplingProblem& pr, int64_t begin,
       if (weight == 0.0f) continue;
       const float* src = pr.volume + (((b * D + zi) * h + yi) * w + xi) * C;
       for (int64_t c = 0; c < C; ++c) o[c] += weight * src[c];  // vectorises over channels
+    }
+  }
+}
+
+// Backward of SampleVoxels for output voxels [begin, end): each valid voxel's C gradients go to its 8
+// corners with the forward's weights, into grad_volume (B x D x h x w x C; one buffer per thread, as
+// neighbouring output voxels share corners).
+struct SamplingGradProblem {
+  const float* grad_out;  // voxels x C
+  const float* coords;    // voxels x 3
+  const bool* valid;      // voxels
+  int64_t D, h, w, C, per_batch;
+};
+
+RAYFUSION_CPU_CLONES void SampleVoxelsBackward(const SamplingGradProblem& pr, float* grad_volume, int64_t begin,
+                                               int64_t end) {
+  const int64_t D = pr.D, h = pr.h, w = pr.w, C = pr.C;
+  for (int64_t n = begin; n < end; ++n) {
+    if (!pr.valid[n]) continue;
+    const int64_t b = n / pr.per_batch;
+    const float x = pr.coords[3 * n], y = pr.coords[3 * n + 1], z = pr.coords[3 * n + 2];
+    const float fx = __builtin_floorf(x), fy = __builtin_floorf(y), fz = __builtin_floorf(z);
+    const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
+    const float tx = x - fx, ty = y - fy, tz = z - fz;
+    const float* g = pr.grad_out + n * C;
+    for (int corner = 0; corner < 8; ++corner) {
+      const int64_t xi = x0 + (corner & 1), yi = y0 + ((corner >> 1) & 1), zi = z0 + ((corner >> 2) & 1);
+      if (xi < 0 || xi >= w || yi < 0 || yi >= h || zi < 0 || zi >= D) continue;
+      const float weight = ((corner & 1) ? tx : 1.0f - tx) * (((corner >> 1) & 1) ? ty : 1.0f - ty) *
+                           (((corner >> 2) & 1) ? tz : 1.0f - tz);
+      if (weight == 0.0f) continue;
+      float* dst = grad_volume + (((b * D + zi) * h + yi) * w + xi) * C;
+      for (int64_t c = 0; c < C; ++c) dst[c] += weight * g[c];  // vectorises over channels
     }
   }
 }
@@ -576,7 +710,12 @@ std::array<torch::Tensor, 3> RayAttentionCoreBackwardCpu(const torch::Tensor& q_
       {q.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(), mask.defined() ? mask.data_ptr<bool>() : nullptr,
        const_cast<float*>(grad_out.data_ptr<float>()), Dq, Dk, P, C, heads, static_cast<float>(scale)},
       grads[0].data_ptr<float>(), grads[1].data_ptr<float>(), grads[2].data_ptr<float>()};
-  at::parallel_for(0, B * P, 32, [&](int64_t begin, int64_t end) { AttentionRaysBackward(problem, begin, end); });
+  if (const AttentionBlockBackwardFn blocked = BlockedAttentionBackwardFor(problem.fwd)) {
+    const int64_t blocks = B * ((P + kRayLanes - 1) / kRayLanes);
+    at::parallel_for(0, blocks, 4, [&](int64_t begin, int64_t end) { blocked(problem, begin, end); });
+  } else {
+    at::parallel_for(0, B * P, 32, [&](int64_t begin, int64_t end) { AttentionRaysBackward(problem, begin, end); });
+  }
   return grads;
 }
 
@@ -602,6 +741,38 @@ torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume_in, const tor
   const SamplingProblem problem{vp, cp, mp, op, D, h, w, C, per_batch};
   at::parallel_for(0, voxels, 256, [&](int64_t begin, int64_t end) { SampleVoxels(problem, begin, end); });
   return out.permute({0, 4, 1, 2, 3});
+}
+
+torch::Tensor SampleVolumeTrilinearBackwardCpu(const torch::Tensor& grad_out_in, const torch::Tensor& coords_in,
+                                               const torch::Tensor& valid_in, at::IntArrayRef volume_sizes) {
+  RAYFUSION_CHECK(volume_sizes.size() == 5 && coords_in.dim() == 5 && coords_in.size(4) == 3 &&
+                      coords_in.size(0) == volume_sizes[0] && valid_in.sizes() == coords_in.sizes().slice(0, 4) &&
+                      grad_out_in.dim() == 5 && grad_out_in.size(0) == volume_sizes[0] &&
+                      grad_out_in.size(1) == volume_sizes[1] &&
+                      grad_out_in.sizes().slice(2) == coords_in.sizes().slice(1, 3),
+                  "volume sampling backward kernel: expected the output gradient B x C x D' x h' x w', coords B x D' "
+                  "x h' x w' x 3 and valid B x D' x h' x w' for a volume ", volume_sizes, ", got ", grad_out_in.sizes(),
+                  ", ", coords_in.sizes(), ", ", valid_in.sizes());
+  const std::vector<c10::IValue> profiled_inputs = {grad_out_in};
+  RECORD_FUNCTION("rayfusion::sample_volume_trilinear_backward", profiled_inputs);
+  const int64_t B = volume_sizes[0], C = volume_sizes[1], D = volume_sizes[2], h = volume_sizes[3], w = volume_sizes[4];
+  const int64_t Do = coords_in.size(1), ho = coords_in.size(2), wo = coords_in.size(3);
+  const torch::Tensor grad_out = grad_out_in.to(torch::kFloat32).permute({0, 2, 3, 4, 1}).contiguous();  // voxels x C
+  const torch::Tensor coords = coords_in.to(torch::kFloat32).contiguous();
+  const torch::Tensor valid = valid_in.to(torch::kBool).contiguous();
+  const int threads = std::max(1, at::get_num_threads());
+  const int64_t volume_numel = B * D * h * w * C;
+  torch::Tensor per_thread = torch::zeros({threads, volume_numel}, grad_out.options());
+  const SamplingGradProblem problem{grad_out.data_ptr<float>(), coords.data_ptr<float>(), valid.data_ptr<bool>(), D, h,
+                                    w, C, Do * ho * wo};
+  float* buffers = per_thread.data_ptr<float>();
+  at::parallel_for(0, B * Do * ho * wo, 256, [&](int64_t begin, int64_t end) {
+    const int tid = at::get_thread_num();
+    RAYFUSION_CHECK(tid >= 0 && tid < threads, "volume sampling backward kernel: thread ", tid, " of ", threads);
+    SampleVoxelsBackward(problem, buffers + tid * volume_numel, begin, end);
+  });
+  // B x D x h x w x C -> B x C x D x h x w with channels-last strides.
+  return (threads == 1 ? per_thread[0] : per_thread.sum(0)).view({B, D, h, w, C}).permute({0, 4, 1, 2, 3});
 }
 
 torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::Tensor& coarse_in) {

@@ -39,6 +39,12 @@ std::array<torch::Tensor, 3> RayAttentionCoreBackwardCpu(const torch::Tensor& q,
 // of `volume`, valid B x D' x h' x w' bool (false = output 0). Returns B x C x D' x h' x w' ChannelsLast3d.
 torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume, const torch::Tensor& coords,
                                        const torch::Tensor& valid);
+// The gradient of SampleVolumeTrilinearCpu's result for the volume (of sizes volume_sizes), given the
+// result's gradient grad_out (B x C x D' x h' x w'): every valid voxel's gradient spread over its 8
+// corners with the sampling weights. Returns B x C x D x h x w, ChannelsLast3d. (No gradient for the
+// coordinates: the alignment's come from poses and intrinsics.)
+torch::Tensor SampleVolumeTrilinearBackwardCpu(const torch::Tensor& grad_out, const torch::Tensor& coords,
+                                               const torch::Tensor& valid, at::IntArrayRef volume_sizes);
 
 // NLSPN's propagation (nlspn.h), `iterations` times: depth <- centre * depth + sum_k affinity_k *
 // bilinear(depth at (pos_x_k, pos_y_k), border padding), then depth <- sparse where sparse > 0 (when

@@ -4,6 +4,7 @@
 
 #include <atomic>
 
+#include "core/error.h"
 #include "models/cpu_kernels.h"
 
 namespace rayfusion {
@@ -34,6 +35,24 @@ class RayAttentionCoreFunction : public torch::autograd::Function<RayAttentionCo
                                                     ctx->saved_data["heads"].toInt(),
                                                     ctx->saved_data["scale"].toDouble());
     return {dq, dk, dv, torch::Tensor(), torch::Tensor(), torch::Tensor()};
+  }
+};
+
+class SampleVolumeFunction : public torch::autograd::Function<SampleVolumeFunction> {
+ public:
+  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& volume, const torch::Tensor& coords,
+                               const torch::Tensor& valid) {
+    ctx->saved_data["coords"] = coords;
+    ctx->saved_data["valid"] = valid;
+    ctx->saved_data["volume_sizes"] = volume.sizes().vec();
+    return SampleVolumeTrilinearCpu(volume, coords, valid);
+  }
+
+  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
+    const std::vector<int64_t> sizes = ctx->saved_data["volume_sizes"].toIntVector();
+    return {SampleVolumeTrilinearBackwardCpu(grad_outputs[0], ctx->saved_data["coords"].toTensor(),
+                                             ctx->saved_data["valid"].toTensor(), sizes),
+            torch::Tensor(), torch::Tensor()};
   }
 };
 
@@ -81,6 +100,12 @@ bool UseCpuTrainingKernel(const torch::Tensor& t) {
 torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                        const torch::Tensor& key_mask, int64_t heads, double scale) {
   return RayAttentionCoreFunction::apply(q, k, v, OrEmpty(key_mask, q.options().dtype(torch::kBool)), heads, scale);
+}
+
+torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
+                                            const torch::Tensor& valid) {
+  RAYFUSION_CHECK(!coords.requires_grad(), "volume sampling with gradient: the coordinates must not need one");
+  return SampleVolumeFunction::apply(volume, coords, valid);
 }
 
 torch::Tensor NlspnPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,

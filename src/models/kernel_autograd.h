@@ -36,6 +36,11 @@ class CpuTrainingKernelsGuard {
 torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                        const torch::Tensor& key_mask, int64_t heads, double scale);
 
+// SampleVolumeTrilinearCpu (same arguments) with its gradient for the volume; coords must not require a
+// gradient (they carry none here).
+torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
+                                            const torch::Tensor& valid);
+
 // NlspnPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
 // initial depth, affinity, centre and neighbour positions.
 torch::Tensor NlspnPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,

@@ -2,6 +2,7 @@
 
 #include "core/error.h"
 #include "models/cpu_kernels.h"
+#include "models/kernel_autograd.h"
 
 namespace rayfusion {
 
@@ -69,9 +70,12 @@ AlignedVolume AlignVolume(const torch::Tensor& previous, const torch::Tensor& pr
   const torch::Tensor valid = in_front & inside(u_prev, w) & inside(v_prev, h) & inside(i_prev, D);
 
   const torch::Tensor mask = valid.view({B, 1, D, h, w}).to(opts.dtype());
-  if (UseCpuInferenceKernel(previous)) {
+  const bool geometry_has_grad = u_prev.requires_grad() || v_prev.requires_grad() || i_prev.requires_grad();
+  if (UseCpuInferenceKernel(previous) || (UseCpuTrainingKernel(previous) && !geometry_has_grad)) {
     const torch::Tensor coords = torch::stack({u_prev, v_prev, i_prev}, -1).view({B, D, h, w, 3});
-    return {SampleVolumeTrilinearCpu(previous, coords, valid.view({B, D, h, w})), mask};
+    const torch::Tensor keep = valid.view({B, D, h, w});
+    if (UseCpuInferenceKernel(previous)) return {SampleVolumeTrilinearCpu(previous, coords, keep), mask};
+    return {SampleVolumeTrilinearWithGrad(previous, coords, keep), mask};
   }
   // align_corners = true: normalised -1 / +1 are the centres of the first / last voxel, so c -> 2c/(n-1)-1
   // maps integer voxel coordinates exactly. Invalid voxels are sent far outside (zeros padding).

@@ -252,11 +252,18 @@ TrainSummary Trainer::Run() {
 
   const int64_t start_step = progress.step;
   bool stop = false;
+  // Time the step spent waiting for the loader's next batch, summed since the last logged step: the
+  // loader should never make the step wait (its threads prepare clips while the step runs).
+  double loader_wait_s = 0.0;
+  int64_t steps_since_log = 0;
   for (int64_t epoch = progress.epoch; epoch < opt.epochs && !stop; ++epoch) {
     progress.epoch = epoch;
     loader.StartEpoch(epoch);
     for (int64_t skip = 0; skip < progress.batch_in_epoch; ++skip) loader.Next();  // resume mid-epoch
+    auto wait_start = Clock::now();
     while (auto batch = loader.Next()) {
+      loader_wait_s += std::chrono::duration<double>(Clock::now() - wait_start).count();
+      ++steps_since_log;
       model->train();
       optimizer.zero_grad();
       FusionState state;
@@ -315,12 +322,17 @@ TrainSummary Trainer::Run() {
         const double steps_per_s = done_here / std::max(elapsed, 1e-9);
         double eta = (planned_steps - progress.step) / std::max(steps_per_s, 1e-9);
         if (opt.max_time_s > 0) eta = std::min(eta, opt.max_time_s - elapsed);
-        spdlog::info("step {}/{} epoch {} loss {:.4f} (l1 {:.4f} ce {:.4f}{}) lr {:.2e} {:.2f} frames/s ETA {} rss {:.0f} MiB",
+        const double wait_ms = 1000.0 * loader_wait_s / std::max<int64_t>(steps_since_log, 1);
+        spdlog::info("step {}/{} epoch {} loss {:.4f} (l1 {:.4f} ce {:.4f}{}) lr {:.2e} {:.2f} frames/s (loader wait "
+                     "{:.0f} ms/step) ETA {} rss {:.0f} MiB",
                      progress.step, planned_steps, epoch, terms["total"], terms["l1"], terms["ce"],
                      has_refinement ? fmt::format(" spn_l1 {:.4f}", terms["spn_l1"]) : "", progress.lr,
-                     frames / std::max(elapsed, 1e-9), FormatDuration(eta), ResidentMemoryMiB());
+                     frames / std::max(elapsed, 1e-9), wait_ms, FormatDuration(eta), ResidentMemoryMiB());
         json record = {{"type", "train"}, {"step", progress.step}, {"epoch", epoch}, {"lr", progress.lr},
-                       {"frames_per_s", frames / std::max(elapsed, 1e-9)}, {"eta_s", eta}, {"elapsed_s", elapsed}};
+                       {"frames_per_s", frames / std::max(elapsed, 1e-9)}, {"eta_s", eta}, {"elapsed_s", elapsed},
+                       {"loader_wait_ms_per_step", wait_ms}};
+        loader_wait_s = 0.0;
+        steps_since_log = 0;
         for (const auto& [k, v] : terms) record[k == "total" ? "loss" : k] = v;
         record["frames"] = per_frame;
         record["grad_norm"] = grad_norms;
@@ -336,6 +348,7 @@ TrainSummary Trainer::Run() {
         summary.stopped_early = epoch + 1 < opt.epochs || progress.batch_in_epoch < batches_per_epoch;
         break;
       }
+      wait_start = Clock::now();
     }
     if (!stop) {
       ++summary.epochs_completed;

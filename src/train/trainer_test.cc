@@ -1,6 +1,7 @@
 #include "train/trainer.h"
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include <cerrno>
 #include <cmath>
@@ -91,7 +92,15 @@ TEST_F(TrainerTest, InterruptedAndResumedRunMatchesUninterruptedRun) {
     EXPECT_TRUE(fs::exists(runs / "b" / f)) << f;
   // The log of the resumed run has each step once.
   int train_records = 0;
-  for (const auto& line : ReadLines(runs / "b" / "log.jsonl")) train_records += line.find("\"type\":\"train\"") != std::string::npos;
+  for (const auto& line : ReadLines(runs / "b" / "log.jsonl")) {
+    if (line.find("\"type\":\"train\"") == std::string::npos) continue;
+    ++train_records;
+    // Every train record says how long the steps waited for the loader (ms per step since the last record).
+    const nlohmann::json record = nlohmann::json::parse(line);
+    ASSERT_TRUE(record.contains("loader_wait_ms_per_step")) << line;
+    EXPECT_GE(record["loader_wait_ms_per_step"].get<double>(), 0.0);
+    EXPECT_LT(record["loader_wait_ms_per_step"].get<double>(), 60000.0);
+  }
   EXPECT_EQ(train_records, 4);
 }
 
