@@ -34,9 +34,14 @@ find_package(Threads REQUIRED)
 # translation unit is built with -fopenmp, so without it our own kernels ran on one core.
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 
-if(RAYFUSION_WITH_DISTRIBUTED AND NOT EXISTS "/usr/include/gloo/config.h" AND NOT DEFINED GLOO_INCLUDE_DIR)
-  message(STATUS "RayFusion: gloo headers not found, distributed training disabled")
-  set(RAYFUSION_WITH_DISTRIBUTED OFF)
+# Gloo: LibTorch ships the library (c10d's Gloo process group is inside libtorch_cpu); libgloo-dev gives the
+# headers, found wherever they are installed (or -DGLOO_INCLUDE_DIR=...).
+if(RAYFUSION_WITH_DISTRIBUTED)
+  find_path(GLOO_INCLUDE_DIR gloo/config.h)
+  if(NOT GLOO_INCLUDE_DIR)
+    message(STATUS "RayFusion: gloo headers (gloo/config.h) not found, distributed training disabled; install libgloo-dev")
+    set(RAYFUSION_WITH_DISTRIBUTED OFF)
+  endif()
 endif()
 # Open3D (libopen3d-dev) is optional: only the TSDF reconstruction metrics of `rayfusion eval` need it.
 set(RAYFUSION_HAVE_OPEN3D OFF)

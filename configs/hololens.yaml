@@ -31,10 +31,10 @@ data:
 model:
   depth_max_m: 10.0
 system:
-  # Convolutions in bf16 (src/models/compute_precision.h): 1.4x the steps of fp32 in the same 30 minutes
-  # on a CPU with AVX-512 BF16 (`rayfusion info` says bf16: native). Elsewhere set system.precision=fp32
-  # (bf16 is refused without AVX-512). A checkpoint trained in bf16 infers in fp32 as well (same MAE).
-  precision: bf16
+  # Convolutions in bf16 where the CPU has native bf16 (src/models/compute_precision.h; `rayfusion info`
+  # says bf16: native), fp32 elsewhere: 1.4x the steps of fp32 in the same 30 minutes here. A checkpoint
+  # trained in bf16 infers in fp32 with the same MAE.
+  precision: auto
 train:
   epochs: 1000            # bounded by train.max_time_s
   detach_state: true

@@ -136,8 +136,8 @@ void AddBenchCommand(CLI::App& app) {
       ->check(CLI::PositiveNumber);
   cmd->add_option("--threads", f->model.threads, "intra-op threads")->check(CLI::PositiveNumber);
   cmd->add_option("--allocator", f->model.cpu_allocator, "CPU allocator: caching | default");
-  cmd->add_option("--precision", f->model.precision, "convolutions and linears in fp32 | bf16 (system.precision)")
-      ->check(CLI::IsMember({"fp32", "bf16"}));
+  cmd->add_option("--precision", f->model.precision, "convolutions and linears in fp32 | bf16 | auto (system.precision)")
+      ->check(CLI::IsMember({"fp32", "bf16", "auto"}));
   cmd->add_flag("--json", f->json, "one JSON object instead of text");
   cmd->add_flag("--profile", f->profile,
                 "also per-op self times, the slowest single calls, counted GFLOP and achieved GFLOP/s of one frame "

@@ -55,8 +55,9 @@ void DeclareSystem(Declarer& d) {
   d.Choice("system.precision", "fp32",
            "arithmetic of the convolutions and linears (src/models/compute_precision.h): bf16 runs them through "
            "oneDNN's bf16 kernels (needs AVX-512; fast with AVX-512 BF16 or AMX, see rayfusion info), with fp32 "
-           "inputs, outputs, weights, normalisation, softmax, losses and optimiser",
-           {"fp32", "bf16"});
+           "inputs, outputs, weights, normalisation, softmax, losses and optimiser; auto = bf16 where the CPU "
+           "has native bf16, else fp32",
+           {"fp32", "bf16", "auto"});
   d.Choice("system.log_level", "info", "spdlog level", {"trace", "debug", "info", "warn", "error"});
 }
 

@@ -78,15 +78,6 @@ ClipBatch MakeClipBatch(const std::vector<std::vector<Frame>>& clips) {
   return batch;
 }
 
-StepInput ToStepInput(const FrameBatch& batch) {
-  StepInput input;
-  input.rgb = batch.rgb;
-  input.sparse_depth_m = batch.sparse_depth_m;
-  input.K = batch.K;
-  input.cam_to_world = batch.cam_to_world;
-  return input;
-}
-
 FrameBatch ToDevice(const FrameBatch& batch, const torch::Device& device) {
   FrameBatch out = batch;
   out.rgb = batch.rgb.to(device);

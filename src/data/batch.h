@@ -8,7 +8,6 @@
 #include <vector>
 
 #include "data/frame.h"
-#include "models/depth_video_model.h"
 
 namespace rayfusion {
 
@@ -37,9 +36,6 @@ FrameBatch MakeFrameBatch(const std::vector<Frame>& frames);
 
 // clips[b][t] -> ClipBatch (T FrameBatches of B). Every clip must have the same length.
 ClipBatch MakeClipBatch(const std::vector<std::vector<Frame>>& clips);
-
-// The model's per-step input (same tensors, no copy).
-StepInput ToStepInput(const FrameBatch& batch);
 
 // Moves every tensor to `device`.
 FrameBatch ToDevice(const FrameBatch& batch, const torch::Device& device);

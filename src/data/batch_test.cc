@@ -53,11 +53,6 @@ TEST(FrameBatch, ShapesTypesAndValues) {
   EXPECT_EQ(batch.sequence_ids, (std::vector<std::string>{"a", "b"}));
   EXPECT_EQ(batch.frame_indices, (std::vector<int64_t>{0, 1}));
 
-  const StepInput input = ToStepInput(batch);
-  EXPECT_EQ(input.rgb.sizes(), batch.rgb.sizes());
-  EXPECT_TRUE(input.sparse_depth_m.is_same(batch.sparse_depth_m));
-  EXPECT_TRUE(input.cam_to_world.is_same(batch.cam_to_world));
-  EXPECT_EQ(input.K.sizes(), torch::IntArrayRef({2, 3, 3}));
 }
 
 TEST(FrameBatch, DifferentSizesAreAnErrorNamingBothFrames) {

@@ -92,6 +92,15 @@ EvaluationOptions EvaluationOptions::FromConfig(const Config& cfg) {
   return o;
 }
 
+StepInput ToStepInput(const FrameBatch& batch) {
+  StepInput input;
+  input.rgb = batch.rgb;
+  input.sparse_depth_m = batch.sparse_depth_m;
+  input.K = batch.K;
+  input.cam_to_world = batch.cam_to_world;
+  return input;
+}
+
 torch::Tensor DepthMatToTensor(const cv::Mat& depth_m) {
   RAYFUSION_CHECK(depth_m.type() == CV_32F, "depth map must be CV_32F metres");
   // One copy: from_blob needs contiguous rows, and the tensor must own its memory.

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "data/batch.h"
 #include "data/frame.h"
 #include "eval/depth_metrics.h"
 #include "models/depth_video_model.h"
@@ -64,6 +65,10 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
 EvaluationResult EvaluateBaseline(const std::string& baseline, const SequenceDataset& dataset,
                                   const SparseSampler& sampler, const EvaluationOptions& options,
                                   double max_depth_m, const FrameCallback& callback = nullptr);
+
+// The model's per-step input from a batch (same tensors, no copy). Here, above both the data and the
+// model layer, so that neither depends on the other.
+StepInput ToStepInput(const FrameBatch& batch);
 
 // H x W CV_32F <-> 1 x 1 x H x W float tensor.
 torch::Tensor DepthMatToTensor(const cv::Mat& depth_m);

@@ -29,6 +29,21 @@ struct EvaluationSetup {
   SparseSampler sampler{SparseSamplerOptions::FromConfig(cfg, true)};
 };
 
+// The model's input shares the batch's tensors (no copy); the batch's GT and ids stay out of it.
+TEST(SequenceEvaluator, StepInputSharesTheBatchTensors) {
+  FrameBatch batch;
+  batch.rgb = torch::rand({2, 3, 8, 10});
+  batch.sparse_depth_m = torch::rand({2, 1, 8, 10});
+  batch.gt_depth_m = torch::rand({2, 1, 8, 10});
+  batch.K = torch::eye(3).repeat({2, 1, 1});
+  batch.cam_to_world = torch::eye(4).repeat({2, 1, 1});
+  const StepInput input = ToStepInput(batch);
+  EXPECT_TRUE(input.rgb.is_same(batch.rgb));
+  EXPECT_TRUE(input.sparse_depth_m.is_same(batch.sparse_depth_m));
+  EXPECT_TRUE(input.cam_to_world.is_same(batch.cam_to_world));
+  EXPECT_TRUE(input.K.is_same(batch.K));
+}
+
 TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
   EvaluationSetup s(3);
   EvaluationOptions options = EvaluationOptions::FromConfig(s.cfg);

@@ -27,7 +27,8 @@ torch::Tensor ToBf16(const torch::Tensor& t) { return t.defined() ? t.to(torch::
 ComputePrecision ParseComputePrecision(const std::string& name) {
   if (name == "fp32") return ComputePrecision::kFp32;
   if (name == "bf16") return ComputePrecision::kBf16;
-  Fail("config key 'system.precision': unknown '", name, "'; known: fp32, bf16");
+  if (name == "auto") return GetSystemInfo().bf16 == "native" ? ComputePrecision::kBf16 : ComputePrecision::kFp32;
+  Fail("config key 'system.precision': unknown '", name, "'; known: fp32, bf16, auto");
 }
 
 std::string ComputePrecisionName(ComputePrecision precision) {

@@ -14,7 +14,8 @@ namespace rayfusion {
 
 enum class ComputePrecision { kFp32, kBf16 };
 
-// "fp32" | "bf16"; anything else is a rayfusion::Error naming the key.
+// "fp32" | "bf16" | "auto" (bf16 where the CPU has native bf16, SystemInfo::bf16 == "native", else fp32);
+// anything else is a rayfusion::Error naming the key.
 ComputePrecision ParseComputePrecision(const std::string& name);
 std::string ComputePrecisionName(ComputePrecision precision);
 

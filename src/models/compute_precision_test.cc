@@ -25,6 +25,8 @@ TEST(ComputePrecision, NamesAndErrors) {
   EXPECT_EQ(ParseComputePrecision("fp32"), ComputePrecision::kFp32);
   EXPECT_EQ(ParseComputePrecision("bf16"), ComputePrecision::kBf16);
   EXPECT_EQ(ComputePrecisionName(ComputePrecision::kBf16), "bf16");
+  EXPECT_EQ(ParseComputePrecision("auto"),
+            GetSystemInfo().bf16 == "native" ? ComputePrecision::kBf16 : ComputePrecision::kFp32);
   try {
     ParseComputePrecision("fp16");
     FAIL() << "no error";

@@ -11,8 +11,8 @@ namespace rayfusion {
 namespace F = torch::nn::functional;
 using torch::indexing::Slice;
 
-NlspnOptions NlspnOptions::FromConfig(const Config& cfg) {
-  NlspnOptions o;
+NLSPNOptions NLSPNOptions::FromConfig(const Config& cfg) {
+  NLSPNOptions o;
   o.iterations = cfg.GetInt("model.spn.iterations");
   o.channels = cfg.GetInt("model.spn.channels");
   o.gamma_init = cfg.GetDouble("model.spn.gamma_init");
@@ -32,7 +32,7 @@ torch::Tensor PlaneConfidence(const torch::Tensor& probabilities, const torch::T
   return probabilities.gather(1, lower) + probabilities.gather(1, lower + 1);
 }
 
-NLSPNImpl::NLSPNImpl(const NlspnOptions& options) : options_(options) {
+NLSPNImpl::NLSPNImpl(const NLSPNOptions& options) : options_(options) {
   const int64_t c = options.channels;
   auto conv = [](int64_t in, int64_t out) {
     return torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, 3).padding(1));

@@ -16,7 +16,7 @@ namespace rayfusion {
 
 class Config;
 
-struct NlspnOptions {
+struct NLSPNOptions {
   int64_t iterations = 18;           // propagation steps (NLSPN: 18)
   int64_t channels = 40;             // width of the shallow 2D convs
   double gamma_init = 0.5;           // TGASS gamma, initial value
@@ -25,7 +25,7 @@ struct NlspnOptions {
   // by the frame's mean depth (scale-free), "plain" = both in metres.
   std::string guidance = "normalized";
   std::string confidence = "max_prob";  // max_prob | two_plane
-  static NlspnOptions FromConfig(const Config& cfg);
+  static NLSPNOptions FromConfig(const Config& cfg);
 };
 
 // Confidence of the regressed depth from P_t (B x D x H x W): max_prob = max_i P_i; two_plane = the
@@ -35,18 +35,18 @@ torch::Tensor PlaneConfidence(const torch::Tensor& probabilities, const torch::T
 
 class NLSPNImpl : public torch::nn::Module {
  public:
-  explicit NLSPNImpl(const NlspnOptions& options);
+  explicit NLSPNImpl(const NLSPNOptions& options);
   // depth_m, confidence, sparse_depth_m: B x 1 x H x W; rgb B x 3 x H x W. Returns the refined depth.
   torch::Tensor forward(const torch::Tensor& depth_m, const torch::Tensor& confidence, const torch::Tensor& rgb,
                         const torch::Tensor& sparse_depth_m);
   // The 8 neighbour weights and the centre weight of the last forward (for tests): B x 8 x H x W, B x 1 x H x W.
   const torch::Tensor& last_affinity() const { return last_affinity_; }
-  const NlspnOptions& options() const { return options_; }
+  const NLSPNOptions& options() const { return options_; }
   // The zero-initialised conv producing offsets and affinities (tests perturb it).
   torch::nn::Conv2d& output_conv() { return conv_out; }
 
  private:
-  NlspnOptions options_;
+  NLSPNOptions options_;
   torch::nn::Conv2d conv1{nullptr};
   torch::nn::Conv2d conv2{nullptr};
   torch::nn::Conv2d conv_out{nullptr};  // 16 offset channels (dy, dx per neighbour) + 8 affinities

@@ -10,7 +10,7 @@ namespace {
 TEST(NLSPN, IdentityAtInitialisation) {
   torch::manual_seed(5);
   for (bool reset : {false, true}) {
-    NlspnOptions o;
+    NLSPNOptions o;
     o.reset_sparse = reset;
     NLSPN spn(o);
     const torch::Tensor depth = torch::rand({2, 1, 12, 17}) * 5 + 0.5;
@@ -28,7 +28,7 @@ TEST(NLSPN, IdentityAtInitialisation) {
 }
 
 TEST(NLSPN, OffsetsPastTheImageEdgeDoNotPullBorderDepthsToZero) {
-  NlspnOptions o;
+  NLSPNOptions o;
   NLSPN spn(o);
   {
     torch::NoGradGuard no_grad;
@@ -48,7 +48,7 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
   torch::manual_seed(9);
   for (int iterations : {1, 2, 18})
   for (bool reset : {false, true}) {
-    NlspnOptions o;
+    NLSPNOptions o;
     o.reset_sparse = reset;
     o.iterations = iterations;
     NLSPN spn(o);
@@ -81,7 +81,7 @@ TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
   torch::manual_seed(11);
   for (int iterations : {1, 3, 18})
   for (bool reset : {false, true}) {
-    NlspnOptions o;
+    NLSPNOptions o;
     o.reset_sparse = reset;
     o.iterations = iterations;
     NLSPN spn(o);
@@ -118,7 +118,7 @@ TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
 
 TEST(NLSPN, TrainedAffinitiesAreNormalisedAndSmoothDepth) {
   torch::manual_seed(6);
-  NlspnOptions o;
+  NLSPNOptions o;
   o.reset_sparse = false;
   NLSPN spn(o);
   {
@@ -151,7 +151,7 @@ TEST(NLSPN, PlainGuidanceReadsDepthInMetres) {
   // (depth and sparse depth are divided by the frame's mean).
   torch::manual_seed(11);
   for (const std::string guidance : {"normalized", "plain"}) {
-    NlspnOptions o;
+    NLSPNOptions o;
     o.guidance = guidance;
     NLSPN spn(o);
     {

@@ -23,7 +23,7 @@ RayFusionModelOptions RayFusionModelOptions::FromConfig(const Config& cfg, const
   o.use_spn = use_spn;
   o.cost_volume = CostVolumeOptions::FromConfig(cfg);
   o.ray_fusion = RayFusionOptions::FromConfig(cfg);
-  o.spn = NlspnOptions::FromConfig(cfg);
+  o.spn = NLSPNOptions::FromConfig(cfg);
   return o;
 }
 

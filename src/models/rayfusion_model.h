@@ -57,7 +57,7 @@ struct RayFusionModelOptions {
   bool use_spn = true;
   CostVolumeOptions cost_volume;
   RayFusionOptions ray_fusion;
-  NlspnOptions spn;
+  NLSPNOptions spn;
   // model.* of `cfg`; `fusion` and `use_spn` come from the variant, not the config.
   static RayFusionModelOptions FromConfig(const Config& cfg, const std::string& name, FusionKind fusion, bool use_spn);
 };

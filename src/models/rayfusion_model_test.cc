@@ -202,13 +202,15 @@ TEST(RayFusionModel, EncoderDepthUnitsAndBlocksAreOptions) {
   for (int64_t c : {32, 64, 128}) extra += 2 * (9 * c * c + 2 * c);
   EXPECT_EQ(deeper->ParameterCounts().at("total") - base->ParameterCounts().at("total"), extra);
   EXPECT_TRUE(deeper->named_parameters().contains("cost_volume.encoder.layer3.1.conv2.weight"));
-  // The same weights read the sparse depth in other units (metres by default), so the output differs.
+  // The same weights read the sparse depth in other units (metres by default), so the output differs. (The
+  // computation is deterministic: equal inputs would give bit-equal outputs; at random initialisation the
+  // difference is small, ~1e-4 m, so the bound only has to exceed float rounding.)
   CopyWeights(base, normalized);
   base->eval();
   normalized->eval();
   torch::NoGradGuard no_grad;
   const StepInput in = MakeInput(1, 32, 48, 0.0, 4);
-  EXPECT_GT((base->Step(in, {}).depth_m - normalized->Step(in, {}).depth_m).abs().max().item<double>(), 1e-4);
+  EXPECT_GT((base->Step(in, {}).depth_m - normalized->Step(in, {}).depth_m).abs().max().item<double>(), 1e-5);
   EXPECT_THROW(Build("rayfusion", {"model.cost_volume.encoder_depth_input=feet"}), ConfigError);
 }
 

@@ -6,6 +6,7 @@ rayfusion_add_library(rayfusion_train
 if(RAYFUSION_WITH_DISTRIBUTED)
   # distributed.cc compiles the c10d Gloo process group (libtorch ships it; libgloo-dev gives the headers).
   target_compile_definitions(rayfusion_train PRIVATE RAYFUSION_WITH_DISTRIBUTED)
+  target_include_directories(rayfusion_train PRIVATE ${GLOO_INCLUDE_DIR})
 endif()
 
 rayfusion_add_test(train_losses_test SRCS losses_test.cc DEPS rayfusion_train)
