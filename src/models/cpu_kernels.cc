@@ -271,6 +271,21 @@ inline VecF LoadVec(const float* p) {
   return x;
 }
 
+// Per key and lane the score's factor and offset (1, 0 or 0, -1e9 for a masked key; lanes past n keep
+// every key) for rays [p0, p0 + n) of batch b: shared by the blocked forward and backward.
+template <int64_t kD>
+inline __attribute__((always_inline)) void KeyMaskLanes(const AttentionProblem& pr, int64_t b, int64_t p0, int64_t n,
+                                                        float (&keep)[kD][kRayLanes], float (&bias)[kD][kRayLanes]) {
+  for (int64_t j = 0; j < kD; ++j) {
+    const bool* m = pr.mask ? pr.mask + (b * kD + j) * pr.P + p0 : nullptr;
+    for (int64_t r = 0; r < kRayLanes; ++r) {
+      const bool kept = r >= n || !m || m[r];
+      keep[j][r] = kept ? 1.0f : 0.0f;
+      bias[j][r] = kept ? 0.0f : -1e9f;
+    }
+  }
+}
+
 // Rays [p0, p0 + n) of batch b, n <= kRayLanes; lanes past n compute on zeros and are not stored.
 template <int64_t kD, int64_t kDh>
 inline __attribute__((always_inline)) void AttentionRayBlock(const AttentionProblem& pr, int64_t b, int64_t p0,
@@ -282,14 +297,7 @@ inline __attribute__((always_inline)) void AttentionRayBlock(const AttentionProb
   alignas(64) float q[kD][kDh][kRayLanes], k[kD][kDh][kRayLanes], v[kD][kDh][kRayLanes];
   alignas(64) float keep[kD][kRayLanes], bias[kD][kRayLanes];  // score * keep + bias: 1, 0 or 0, -1e9 (masked key)
   alignas(64) float o[kDh][kRayLanes];
-  for (int64_t j = 0; j < kD; ++j) {
-    const bool* m = pr.mask ? pr.mask + (b * kD + j) * P + p0 : nullptr;
-    for (int64_t r = 0; r < L; ++r) {
-      const bool kept = r >= n || !m || m[r];
-      keep[j][r] = kept ? 1.0f : 0.0f;
-      bias[j][r] = kept ? 0.0f : -1e9f;
-    }
-  }
+  KeyMaskLanes<kD>(pr, b, p0, n, keep, bias);
   if (n < L) {  // zeros in the unused lanes
     for (auto* a : {&q, &k, &v}) std::fill(&(*a)[0][0][0], &(*a)[0][0][0] + kD * kDh * L, 0.0f);
   }
@@ -367,14 +375,7 @@ inline __attribute__((always_inline)) void AttentionRayBlockBackward(const Atten
   alignas(64) float dk[kD][kDh][kRayLanes], dv[kD][kDh][kRayLanes];
   alignas(64) float keep[kD][kRayLanes], bias[kD][kRayLanes];
   alignas(64) float dq[kDh][kRayLanes];
-  for (int64_t j = 0; j < kD; ++j) {
-    const bool* m = pr.mask ? pr.mask + (b * kD + j) * P + p0 : nullptr;
-    for (int64_t r = 0; r < L; ++r) {
-      const bool kept = r >= n || !m || m[r];
-      keep[j][r] = kept ? 1.0f : 0.0f;
-      bias[j][r] = kept ? 0.0f : -1e9f;
-    }
-  }
+  KeyMaskLanes<kD>(pr, b, p0, n, keep, bias);
   if (n < L) {  // zeros in the unused lanes
     for (auto* a : {&q, &k, &v, &go}) std::fill(&(*a)[0][0][0], &(*a)[0][0][0] + kD * kDh * L, 0.0f);
   }
