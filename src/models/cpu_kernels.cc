@@ -61,6 +61,22 @@ struct AttentionProblem {
   float scale;
 };
 
+// The softmax of key-major scores st[j * Dq + i] over the keys j, for every query i at once (vectorised
+// over the queries): st becomes exp(score - max) and inv_sum the reciprocal of each query's sum, so the
+// weights are st[j * Dq + i] * inv_sum[i]. Shared by the scalar forward and backward kernels.
+inline __attribute__((always_inline)) void ExpScoresKeyMajor(float* st, int64_t Dq, int64_t Dk, float* mx,
+                                                             float* inv_sum) {
+  for (int64_t i = 0; i < Dq; ++i) mx[i] = st[i];
+  for (int64_t j = 1; j < Dk; ++j)
+    for (int64_t i = 0; i < Dq; ++i) mx[i] = st[j * Dq + i] > mx[i] ? st[j * Dq + i] : mx[i];
+  for (int64_t j = 0; j < Dk; ++j)
+    for (int64_t i = 0; i < Dq; ++i) st[j * Dq + i] = ExpNonPositive(st[j * Dq + i] - mx[i]);
+  for (int64_t i = 0; i < Dq; ++i) inv_sum[i] = 0.0f;
+  for (int64_t j = 0; j < Dk; ++j)
+    for (int64_t i = 0; i < Dq; ++i) inv_sum[i] += st[j * Dq + i];
+  for (int64_t i = 0; i < Dq; ++i) inv_sum[i] = 1.0f / inv_sum[i];
+}
+
 // Any shape (the blocked kernel below takes the common ones): rays [begin, end) of the flattened B x P
 // rays, one at a time.
 RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begin, int64_t end) {
@@ -113,15 +129,7 @@ RAYFUSION_CPU_CLONES void AttentionRays(const AttentionProblem& pr, int64_t begi
         if (pr.mask && bias[j] != 0.0f)
           for (int64_t i = 0; i < Dq; ++i) sj[i] = bias[j];
       }
-      for (int64_t i = 0; i < Dq; ++i) mx[i] = st[i];
-      for (int64_t j = 1; j < Dk; ++j)
-        for (int64_t i = 0; i < Dq; ++i) mx[i] = st[j * Dq + i] > mx[i] ? st[j * Dq + i] : mx[i];
-      for (int64_t j = 0; j < Dk; ++j)
-        for (int64_t i = 0; i < Dq; ++i) st[j * Dq + i] = ExpNonPositive(st[j * Dq + i] - mx[i]);
-      for (int64_t i = 0; i < Dq; ++i) sum[i] = 0.0f;
-      for (int64_t j = 0; j < Dk; ++j)
-        for (int64_t i = 0; i < Dq; ++i) sum[i] += st[j * Dq + i];
-      for (int64_t i = 0; i < Dq; ++i) sum[i] = 1.0f / sum[i];
+      ExpScoresKeyMajor(st, Dq, Dk, mx, sum);
       for (int64_t i = 0; i < Dq; ++i)
         for (int64_t c = 0; c < dh; ++c) ol[i * C + c0 + c] = 0.0f;
       for (int64_t j = 0; j < Dk; ++j) {
@@ -202,15 +210,8 @@ RAYFUSION_CPU_CLONES void AttentionRaysBackward(const AttentionGradProblem& g, i
         if (masked[j])
           for (int64_t i = 0; i < Dq; ++i) aj[i] = -1e9f;
       }
-      for (int64_t i = 0; i < Dq; ++i) mx[i] = at[i];
-      for (int64_t j = 1; j < Dk; ++j)
-        for (int64_t i = 0; i < Dq; ++i) mx[i] = at[j * Dq + i] > mx[i] ? at[j * Dq + i] : mx[i];
-      for (int64_t j = 0; j < Dk; ++j)
-        for (int64_t i = 0; i < Dq; ++i) at[j * Dq + i] = ExpNonPositive(at[j * Dq + i] - mx[i]);
-      for (int64_t i = 0; i < Dq; ++i) sum[i] = 0.0f;
-      for (int64_t j = 0; j < Dk; ++j)
-        for (int64_t i = 0; i < Dq; ++i) sum[i] += at[j * Dq + i];
-      for (int64_t i = 0; i < Dq; ++i) sum[i] = 1.0f / sum[i], delta[i] = 0.0f;
+      ExpScoresKeyMajor(at, Dq, Dk, mx, sum);
+      for (int64_t i = 0; i < Dq; ++i) delta[i] = 0.0f;
       for (int64_t j = 0; j < Dk; ++j)
         for (int64_t i = 0; i < Dq; ++i) {
           at[j * Dq + i] *= sum[i];
