@@ -44,7 +44,10 @@ Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::stri
 
 DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint) {
   DepthVideoModel model = BuildModel(cfg);
-  const CheckpointInfo info = LoadCheckpoint(checkpoint, *model, nullptr, /*restore_rng=*/false);
+  const CheckpointInfo info = LoadCheckpoint(checkpoint, *model, nullptr, /*restore_rng=*/false,
+                                             ParseCheckpointWeights(cfg.GetString("eval.weights")));
+  if (info.loaded_averaged)
+    spdlog::info("{}: the averaged weights (train.ema_decay; eval.weights=trained loads the trained ones)", checkpoint);
   if (info.model_name != model->Name())
     spdlog::info("checkpoint trained as '{}' evaluated as '{}'", info.model_name, model->Name());
   // The network's weights do not depend on every model.* key (the plane count and depth range change no

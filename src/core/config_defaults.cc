@@ -221,6 +221,10 @@ void DeclareTrain(Declarer& d) {
   d.Real("train.lr_decay_start", 0.0,
          "cosine schedule: share of the run's budget trained at train.lr before the cosine decay begins", 0.0, 0.999);
   d.Int("train.lr_warmup_steps", 0, "linear ramp of the rate from lr / N to lr over the first N steps (0 = none)", 0, kBig);
+  d.Real("train.ema_decay", 0.0,
+         "keep an exponential moving average of the weights with this decay per step (0 = off; 0.995 averages "
+         "about the last 200 steps); saved in checkpoints as their averaged weights, which validation, best.pt "
+         "and eval.weights=averaged use", 0.0, 0.99999);
   d.Real("train.grad_clip_norm", 0.0, "clip the global gradient norm to this value (0 = off)", 0.0, kBig);
   d.Bool("train.detach_state", false, "detach the fused state between the frames of a clip (truncate backprop through time)");
   d.Real("train.loss.l1_weight", 1.0, "weight of L1 on the regressed depth D_t", 0.0, kBig);
@@ -247,6 +251,10 @@ void DeclareEval(Declarer& d) {
   d.Choice("eval.units", "auto", "metric units: auto (mm & 1/km for void/kitti, m & 1/m otherwise) | mm | m", {"auto", "mm", "m"});
   d.Real("eval.depth_min_m", 0.0, "GT depths at or below this are not evaluated, metres (paper VOID 0.2)", 0.0, 1e6);
   d.Real("eval.depth_max_m", 10.0, "GT depths above this are not evaluated, metres (paper VOID 5, ScanNet 10, KITTI 1e6)", 1e-6, 1e7);
+  d.Choice("eval.weights", "averaged",
+           "weights eval, infer and export load from a checkpoint: averaged (the weight average of "
+           "train.ema_decay where the checkpoint has one, else the trained weights) | trained",
+           {"averaged", "trained"});
   d.Int("eval.max_frames", 0, "frames evaluated per sequence (0 = all)", 0, kBig);
   d.Bool("eval.single_view", false, "drop the fused state every frame (the paper's single-view 'S' rows)");
   d.Int("eval.state_reset_every", 0,

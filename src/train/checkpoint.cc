@@ -218,17 +218,18 @@ CheckpointInfo ReadInfo(torch::serialize::InputArchive& archive, const std::stri
   info.model_name = name.toStringRef();
   info.config_yaml = config.toStringRef();
   info.progress = ProgressFromTensor(progress, path);
+  torch::serialize::InputArchive averaged;
+  info.has_averaged_weights = archive.try_read("averaged", averaged);
   return info;
 }
 
-CheckpointInfo LoadCheckpointUnguarded(const std::string& path, torch::nn::Module& model,
-                                       torch::optim::Optimizer* optimizer, bool restore_rng) {
-  auto archive = OpenArchive(path);
-  CheckpointInfo info = ReadInfo(archive, path);
-  torch::serialize::InputArchive model_archive;
-  RAYFUSION_CHECK(archive.try_read("model", model_archive), path, ": checkpoint has no model weights");
+// Loads the weights archived under `key` ("model" or "averaged") into `model`, strictly.
+void LoadWeights(torch::serialize::InputArchive& archive, const std::string& key, const CheckpointInfo& info,
+                 const std::string& path, torch::nn::Module& model) {
+  torch::serialize::InputArchive weights;
+  RAYFUSION_CHECK(archive.try_read(key, weights), path, ": checkpoint has no ", key, " weights");
   std::vector<std::string> problems;
-  LoadModuleStrict(model, model_archive, "", problems);
+  LoadModuleStrict(model, weights, "", problems);
   if (!problems.empty()) {
     std::string list;
     for (size_t i = 0; i < problems.size() && i < 12; ++i) list += "\n  " + problems[i];
@@ -238,8 +239,17 @@ CheckpointInfo LoadCheckpointUnguarded(const std::string& path, torch::nn::Modul
   }
   // SaveCheckpoint never writes non-finite weights: a file holding them is corrupt.
   for (const auto& p : model.named_parameters())
-    RAYFUSION_CHECK(torch::isfinite(p.value()).all().item<bool>(), path, ": checkpoint holds NaN or infinite weights (",
-                    p.key(), "): the file is corrupt");
+    RAYFUSION_CHECK(torch::isfinite(p.value()).all().item<bool>(), path, ": checkpoint holds NaN or infinite ",
+                    key == "model" ? "" : "averaged ", "weights (", p.key(), "): the file is corrupt");
+}
+
+CheckpointInfo LoadCheckpointUnguarded(const std::string& path, torch::nn::Module& model,
+                                       torch::optim::Optimizer* optimizer, bool restore_rng,
+                                       CheckpointWeights weights) {
+  auto archive = OpenArchive(path);
+  CheckpointInfo info = ReadInfo(archive, path);
+  info.loaded_averaged = weights == CheckpointWeights::kAveragedIfPresent && info.has_averaged_weights;
+  LoadWeights(archive, info.loaded_averaged ? "averaged" : "model", info, path, model);
   if (optimizer) {
     torch::serialize::InputArchive optim_archive;
     RAYFUSION_CHECK(archive.try_read("optimizer", optim_archive), path,
@@ -272,9 +282,11 @@ bool AllParametersFinite(const torch::nn::Module& model) {
 
 void SaveCheckpoint(const std::string& path, const torch::nn::Module& model, const std::string& model_name,
                     torch::optim::Optimizer* optimizer, const TrainingProgress& progress,
-                    const std::string& config_yaml) {
+                    const std::string& config_yaml, const torch::nn::Module* averaged) {
   RAYFUSION_CHECK(AllParametersFinite(model), "refusing to write ", path,
                   ": the model has NaN or infinite parameters (the previous checkpoint is kept)");
+  RAYFUSION_CHECK(averaged == nullptr || AllParametersFinite(*averaged), "refusing to write ", path,
+                  ": the averaged weights are NaN or infinite (the previous checkpoint is kept)");
   torch::serialize::OutputArchive archive;
   archive.write("format_version", c10::IValue(kFormatVersion));
   archive.write("model_name", c10::IValue(model_name));
@@ -283,6 +295,11 @@ void SaveCheckpoint(const std::string& path, const torch::nn::Module& model, con
   torch::serialize::OutputArchive model_archive;
   model.save(model_archive);
   archive.write("model", model_archive);
+  if (averaged) {
+    torch::serialize::OutputArchive averaged_archive;
+    averaged->save(averaged_archive);
+    archive.write("averaged", averaged_archive);
+  }
   if (optimizer) {
     torch::serialize::OutputArchive optim_archive;
     optimizer->save(optim_archive);
@@ -298,9 +315,25 @@ void SaveCheckpoint(const std::string& path, const torch::nn::Module& model, con
   AtomicWriteFile(path, [&](std::ostream& out) { archive.save_to(out); });
 }
 
+CheckpointWeights ParseCheckpointWeights(const std::string& name) {
+  if (name == "averaged") return CheckpointWeights::kAveragedIfPresent;
+  if (name == "trained") return CheckpointWeights::kTrained;
+  Fail("checkpoint weights '", name, "' unknown: averaged | trained");
+}
+
 CheckpointInfo LoadCheckpoint(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
-                              bool restore_rng) {
-  return NamingTheFile(path, [&] { return LoadCheckpointUnguarded(path, model, optimizer, restore_rng); });
+                              bool restore_rng, CheckpointWeights weights) {
+  return NamingTheFile(path, [&] { return LoadCheckpointUnguarded(path, model, optimizer, restore_rng, weights); });
+}
+
+bool LoadAveragedWeights(const std::string& path, torch::nn::Module& averaged) {
+  return NamingTheFile(path, [&] {
+    auto archive = OpenArchive(path);
+    const CheckpointInfo info = ReadInfo(archive, path);
+    if (!info.has_averaged_weights) return false;
+    LoadWeights(archive, "averaged", info, path, averaged);
+    return true;
+  });
 }
 
 CheckpointInfo ReadCheckpointInfo(const std::string& path) {

@@ -23,20 +23,33 @@ struct CheckpointInfo {
   std::string model_name;
   std::string config_yaml;
   TrainingProgress progress;
+  bool has_averaged_weights = false;  // the file holds a weight average (train.ema_decay > 0)
+  bool loaded_averaged = false;       // LoadCheckpoint put the averaged weights into the model
 };
 
-// Writes `path` atomically. `optimizer` may be null (an exported / weights-only checkpoint). Throws,
-// leaving any existing file untouched, if a parameter is NaN or infinite.
+// Which weights LoadCheckpoint puts into the model: the trained ones (what training resumes from) or the
+// average of the last steps' weights (train/weight_average.h) where the file has one, else the trained.
+enum class CheckpointWeights { kTrained, kAveragedIfPresent };
+// "averaged" | "trained" (eval.weights); anything else is an error listing them.
+CheckpointWeights ParseCheckpointWeights(const std::string& name);
+
+// Writes `path` atomically. `optimizer` may be null (an exported / weights-only checkpoint); `averaged`, the
+// weight average of the same architecture, may be null (none kept). Throws, leaving any existing file
+// untouched, if a parameter is NaN or infinite.
 void SaveCheckpoint(const std::string& path, const torch::nn::Module& model, const std::string& model_name,
                     torch::optim::Optimizer* optimizer, const TrainingProgress& progress,
-                    const std::string& config_yaml);
+                    const std::string& config_yaml, const torch::nn::Module* averaged = nullptr);
 
 // Loads weights strictly into `model`: every parameter and buffer must be present with the same shape,
 // and the file must hold no others; otherwise the error lists the differing keys and shapes. Restores the
 // optimiser (when given) and the CPU RNG state (when `restore_rng`). Truncated or foreign files give an
 // error naming the file.
 CheckpointInfo LoadCheckpoint(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
-                              bool restore_rng);
+                              bool restore_rng, CheckpointWeights weights = CheckpointWeights::kTrained);
+
+// Loads the file's weight average into `averaged` (strictly, as the model); false, loading nothing, when the
+// file holds none.
+bool LoadAveragedWeights(const std::string& path, torch::nn::Module& averaged);
 
 // Reads only the metadata (model name, config, progress).
 CheckpointInfo ReadCheckpointInfo(const std::string& path);

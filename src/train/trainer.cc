@@ -1,5 +1,6 @@
 #include "train/trainer.h"
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
@@ -7,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <mutex>
 #include <optional>
 
 #include "core/error.h"
@@ -25,6 +27,7 @@
 #include "train/losses.h"
 #include "train/lr_schedule.h"
 #include "train/step_diagnostics.h"
+#include "train/weight_average.h"
 
 namespace rayfusion {
 
@@ -41,6 +44,7 @@ TrainerOptions TrainerOptions::FromConfig(const Config& cfg) {
   o.weight_decay = cfg.GetDouble("train.weight_decay");
   o.schedule = LrScheduleOptions::FromConfig(cfg);
   o.grad_clip_norm = cfg.GetDouble("train.grad_clip_norm");
+  o.ema_decay = cfg.GetDouble("train.ema_decay");
   o.detach_state = cfg.GetBool("train.detach_state");
   o.log_every_steps = cfg.GetInt("train.log_every_steps");
   o.val_every_steps = cfg.GetInt("train.val_every_steps");
@@ -176,12 +180,39 @@ TrainSummary Trainer::Run() {
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg_);
   RayFusionLoss loss(planes, LossWeights::FromConfig(cfg_));
 
+  // The weight average lives on rank 0, which validates and writes the checkpoints. Its model is built with
+  // the RNG state put back, so that the data order and sampling do not depend on whether it is kept.
+  std::optional<WeightAverage> average;
+  std::shared_ptr<DepthVideoModelImpl> averaged_model;
+  if (opt.ema_decay > 0 && is_main) {
+    auto generator = at::detail::getDefaultCPUGenerator();
+    torch::Tensor rng;
+    {
+      std::lock_guard<std::mutex> lock(generator.mutex());
+      rng = generator.get_state();
+    }
+    averaged_model = BuildModel(cfg_);  // draws initial weights from the generator (then overwritten)
+    {
+      std::lock_guard<std::mutex> lock(generator.mutex());
+      generator.set_state(rng);
+    }
+    averaged_model->to(device);
+    average.emplace(averaged_model, *model, opt.ema_decay);
+  }
+  // What validation, best.pt and the summary judge: the averaged weights where they are kept.
+  DepthVideoModelImpl& judged = averaged_model ? *averaged_model : *model;
+
   TrainingProgress progress;
   JsonlLog log(run / "log.jsonl");
   if (resume_) {
     RAYFUSION_CHECK(fs::exists(last_path), "cannot resume: ", last_path.string(), " does not exist");
     const CheckpointInfo info = LoadCheckpoint(last_path.string(), *model, &optimizer, /*restore_rng=*/true);
     progress = info.progress;
+    if (average && !LoadAveragedWeights(last_path.string(), average->averaged())) {
+      spdlog::warn("{} holds no averaged weights (trained without train.ema_decay): the average starts from its "
+                   "trained weights", last_path.string());
+      average->CopyFrom(*model);
+    }
     if (is_main) log.TruncateAfter(progress.step);
     spdlog::info("resumed {} at epoch {}, step {} (batch {} of the epoch)", last_path.string(), progress.epoch,
                  progress.step, progress.batch_in_epoch);
@@ -214,7 +245,8 @@ TrainSummary Trainer::Run() {
   auto elapsed_s = [&] { return elapsed_before_s + std::chrono::duration<double>(Clock::now() - start).count(); };
   auto save = [&](const fs::path& path) {
     progress.elapsed_s = elapsed_s();
-    SaveCheckpoint(path.string(), *model, model->Name(), &optimizer, progress, config_yaml);
+    SaveCheckpoint(path.string(), *model, model->Name(), &optimizer, progress, config_yaml,
+                   average ? &average->averaged() : nullptr);
   };
   auto save_periodic = [&] {
     save(last_path);
@@ -230,9 +262,10 @@ TrainSummary Trainer::Run() {
   auto validate = [&] {
     if (!val_data) return;
     const auto start = Clock::now();
-    const EvaluationResult r = EvaluateModel(*model, *val_data, val_sampler, val_options);
+    const EvaluationResult r = EvaluateModel(judged, *val_data, val_sampler, val_options);
     json record = MetricsJson(r, val_options.metric);
     record["type"] = "val";
+    record["weights"] = average ? "averaged" : "trained";
     record["step"] = progress.step;
     record["epoch"] = progress.epoch;
     record["seconds"] = std::chrono::duration<double>(Clock::now() - start).count();
@@ -314,6 +347,7 @@ TrainSummary Trainer::Run() {
       progress.lr = schedule.Apply(optimizer, {epoch, progress.step, fraction_done});
       optimizer.step();
       ++progress.step;
+      if (average) average->Update(*model, progress.step);
       ++progress.batch_in_epoch;
 
       const int64_t done_here = progress.step - start_step;

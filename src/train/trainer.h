@@ -6,7 +6,7 @@
 //   RUN_DIR/config.yaml            the resolved config (with docs)
 //   RUN_DIR/log.jsonl              one JSON record per logged step ("type": "train") and validation ("val")
 //   RUN_DIR/checkpoints/last.pt    the newest checkpoint (resume point)
-//   RUN_DIR/checkpoints/best.pt    the best validation MAE so far
+//   RUN_DIR/checkpoints/best.pt    the best validation MAE so far (of the averaged weights with train.ema_decay)
 //   RUN_DIR/checkpoints/step_<N>.pt  periodic snapshots (the two newest are kept)
 #pragma once
 
@@ -29,6 +29,7 @@ struct TrainerOptions {
   double weight_decay = 1e-4;
   LrScheduleOptions schedule;      // train.lr_schedule and its keys
   double grad_clip_norm = 0;       // 0 = off
+  double ema_decay = 0;            // weight average per step (train/weight_average.h); 0 = none kept
   bool detach_state = false;       // truncate backprop through the state between frames
   int64_t log_every_steps = 10;
   int64_t val_every_steps = 200;   // 0 = only at the end

@@ -56,9 +56,10 @@ class TrainerTest : public ::testing::Test {
     return cfg;
   }
 
-  static std::vector<torch::Tensor> Weights(const std::string& checkpoint, const Config& cfg) {
+  static std::vector<torch::Tensor> Weights(const std::string& checkpoint, const Config& cfg,
+                                            CheckpointWeights which = CheckpointWeights::kTrained) {
     DepthVideoModel model = BuildModel(cfg);
-    LoadCheckpoint(checkpoint, *model, nullptr, false);
+    LoadCheckpoint(checkpoint, *model, nullptr, false, which);
     std::vector<torch::Tensor> w;
     for (const auto& p : model->parameters()) w.push_back(p.detach().clone());
     for (const auto& b : model->buffers()) w.push_back(b.detach().clone());
@@ -102,6 +103,39 @@ TEST_F(TrainerTest, InterruptedAndResumedRunMatchesUninterruptedRun) {
     EXPECT_LT(record["loader_wait_ms_per_step"].get<double>(), 60000.0);
   }
   EXPECT_EQ(train_records, 4);
+}
+
+TEST_F(TrainerTest, KeepsAWeightAverageThatResumesExactlyAndIsWhatValidationJudges) {
+  testing::TempDir runs;
+  const Config full = MakeConfig({"train.max_steps=4", "train.ema_decay=0.9", "train.val_every_steps=2"});
+  Trainer(full, (runs / "a").string(), false).Run();
+  Trainer(MakeConfig({"train.max_steps=2", "train.ema_decay=0.9", "train.val_every_steps=2"}), (runs / "b").string(),
+          false)
+      .Run();
+  Trainer(LoadRunConfig((runs / "b").string(), {"train.max_steps=4"}), (runs / "b").string(), true).Run();
+
+  const std::string last_a = (runs / "a" / "checkpoints" / "last.pt").string();
+  ASSERT_TRUE(ReadCheckpointInfo(last_a).has_averaged_weights);
+  const auto trained = Weights(last_a, full);
+  const auto averaged_a = Weights(last_a, full, CheckpointWeights::kAveragedIfPresent);
+  const auto averaged_b =
+      Weights((runs / "b" / "checkpoints" / "last.pt").string(), full, CheckpointWeights::kAveragedIfPresent);
+  ASSERT_EQ(averaged_a.size(), averaged_b.size());
+  bool differs_from_trained = false;
+  for (size_t i = 0; i < averaged_a.size(); ++i) {
+    EXPECT_TRUE(torch::allclose(averaged_a[i], averaged_b[i], 1e-5, 1e-6)) << "averaged tensor " << i;
+    if (averaged_a[i].is_floating_point() && !torch::allclose(averaged_a[i], trained[i])) differs_from_trained = true;
+  }
+  EXPECT_TRUE(differs_from_trained) << "the average equals the trained weights";
+  // Validation judged the averaged weights, and says so.
+  int val_records = 0;
+  for (const auto& line : ReadLines(runs / "a" / "log.jsonl")) {
+    const nlohmann::json record = nlohmann::json::parse(line);
+    if (record.value("type", "") != "val") continue;
+    ++val_records;
+    EXPECT_EQ(record.value("weights", ""), "averaged") << line;
+  }
+  EXPECT_GE(val_records, 2);
 }
 
 TEST_F(TrainerTest, RefusesToOverwriteARunAndReportsEmptyDataAndOversizedBatches) {
