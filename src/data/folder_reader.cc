@@ -1,7 +1,5 @@
 #include "data/folder_reader.h"
 
-#include <spdlog/spdlog.h>
-
 #include <map>
 
 #include "core/config.h"
@@ -38,15 +36,164 @@ std::string PoseFromEntry(const PoseEntry& entry, const std::string& format, Pos
   return std::string();
 }
 
+// A recording's frame files: the candidates are every stem of rgb/, sparse/ and gt/.
+struct FolderFiles {
+  fs::path dir;
+  std::vector<fs::path> rgb;
+  std::map<std::string, fs::path> rgb_of;  // stem -> rgb file
+  std::vector<std::string> stems;
+  bool has_gt = false;
+};
+
+FolderFiles ListFolderFiles(const fs::path& dir) {
+  FolderFiles files;
+  files.dir = dir;
+  files.rgb = ListFiles(dir / "rgb", {".png", ".jpg", ".jpeg"});
+  RAYFUSION_CHECK(!files.rgb.empty(), (dir / "rgb").string(), ": no png or jpg images");
+  RAYFUSION_CHECK(fs::is_directory(dir / "sparse"), (dir / "sparse").string(),
+                  ": folder does not exist (sparse/<stem>.png, value / data.folder.sparse_scale = metres)");
+  files.has_gt = fs::is_directory(dir / "gt");
+  for (size_t i = 1; i < files.rgb.size(); ++i)
+    RAYFUSION_CHECK(files.rgb[i].stem() != files.rgb[i - 1].stem(), files.rgb[i].string(), " and ",
+                    files.rgb[i - 1].string(), " have the same stem: frames are paired by stem, keep one");
+  for (const fs::path& p : files.rgb) files.rgb_of.emplace(p.stem().string(), p);
+  // The frames are every stem of rgb/, sparse/ and gt/ (each frame needs all of them), so that a frame
+  // missing one is skipped with a note naming the file instead of never existing. poses/ is not part of
+  // it: a trajectory may hold more poses than the frames exported.
+  files.stems = UnionOfStems({files.rgb, ListFiles(dir / "sparse", {".png"}),
+                              files.has_gt ? ListFiles(dir / "gt", {".png"}) : std::vector<fs::path>{}});
+  return files;
+}
+
+// A recording's poses before its frames are selected: poses.txt, else poses/<stem>.txt, else none.
+struct FolderPoses {
+  bool has_poses = false;
+  std::string format;               // "matrix" or "tum"
+  std::vector<PoseEntry> entries;   // poses.txt; empty: poses/<stem>.txt files (or none)
+  std::vector<int64_t> pose_line;   // the entry of candidate frame i (-1: none)
+};
+
+// poses.txt: one pose per frame in frame order; when a frame's rgb is missing, "the frames" may mean the rgb
+// files or every candidate: either count fits. `pose_format` is data.folder.pose_format.
+FolderPoses ReadPosesTxt(const fs::path& poses_txt, const FolderFiles& files, const std::string& pose_format) {
+  FolderPoses poses;
+  poses.has_poses = true;
+  poses.format = pose_format;
+  poses.pose_line.assign(files.stems.size(), -1);
+  const std::vector<std::string> lines = ReadLines(poses_txt);
+  for (size_t k = 0; k < lines.size(); ++k) {
+    const std::string source = StrCat(poses_txt.string(), " entry ", k + 1);
+    poses.entries.push_back(PoseEntry{ParseLineNumbers(lines[k], source), source});
+  }
+  const size_t n_entries = poses.entries.size(), n_stems = files.stems.size(), n_rgb = files.rgb.size();
+  if (n_entries == n_stems) {
+    for (size_t i = 0; i < n_stems; ++i) poses.pose_line[i] = static_cast<int64_t>(i);
+  } else if (n_entries == n_rgb) {
+    int64_t k = 0;
+    for (size_t i = 0; i < n_stems; ++i)
+      if (files.rgb_of.count(files.stems[i])) poses.pose_line[i] = k++;
+  } else {
+    Fail(poses_txt.string(), " holds ", n_entries, " poses but ", (files.dir / "rgb").string(), " holds ", n_rgb,
+         " frames", n_stems != n_rgb ? StrCat(" (", n_stems, " with those of sparse/ and gt/)") : "",
+         ": one pose per frame, in frame order");
+  }
+  if (poses.format == "auto") {
+    const size_t n = poses.entries.front().values.size();
+    RAYFUSION_CHECK(n == 16 || n == 12 || n == 8, poses.entries.front().source, ": ", n,
+                    " numbers; expected 16 (flattened 4x4), 12 (3x4) or 8 (TUM t x y z qx qy qz qw)");
+    poses.format = n == 8 ? "tum" : "matrix";
+  }
+  for (const PoseEntry& e : poses.entries) {
+    const size_t n = e.values.size();
+    if (poses.format == "tum")
+      RAYFUSION_CHECK(n == 8, e.source, ": ", n, " numbers; a TUM line is t x y z qx qy qz qw (data.folder.pose_format=",
+                      pose_format, ")");
+    else
+      RAYFUSION_CHECK(n == 16 || n == 12, e.source, ": ", n,
+                      " numbers; a matrix line is a flattened 4x4 (16) or 3x4 (12) (data.folder.pose_format=",
+                      pose_format, ")");
+  }
+  return poses;
+}
+
+// Why candidate frame i cannot be used, or ""; sets *pose when the recording has poses.
+std::string WhyFrameInvalid(const FolderFiles& files, const FolderPoses& poses, size_t i, Pose* pose) {
+  const std::string& stem = files.stems[i];
+  const fs::path& dir = files.dir;
+  if (!files.rgb_of.count(stem)) {
+    for (const char* ext : {".png", ".jpg", ".jpeg"}) {  // something else under the name (a folder)
+      const fs::path other = dir / "rgb" / (stem + ext);
+      if (fs::exists(other)) return StrCat(other.string(), ": colour image is not a file");
+    }
+    return StrCat((dir / "rgb" / (stem + ".png")).string(), ": colour image does not exist (nor a .jpg)");
+  }
+  const std::string& rgb_name = files.rgb_of.at(stem).string();
+  std::string why = WhyMissing(dir / "sparse" / (stem + ".png"), StrCat("sparse depth of ", rgb_name));
+  if (why.empty() && files.has_gt) why = WhyMissing(dir / "gt" / (stem + ".png"), StrCat("ground truth of ", rgb_name));
+  if (!why.empty() || !poses.has_poses) return why;
+  if (poses.entries.empty()) {
+    const fs::path p = dir / "poses" / (stem + ".txt");
+    std::vector<double> values;
+    why = ReadFrameNumbers(p, StrCat("pose of ", rgb_name), &values);
+    return why.empty() ? PoseFromEntry(PoseEntry{values, p.string()}, poses.format, pose) : why;
+  }
+  return PoseFromEntry(poses.entries[static_cast<size_t>(poses.pose_line[i])], poses.format, pose);
+}
+
+// The data.folder.* keys.
+struct FolderOptions {
+  double sparse_units_per_metre = 1000.0;  // data.folder.sparse_scale
+  double gt_units_per_metre = 1000.0;      // data.folder.gt_scale
+  std::string pose_format = "auto";        // data.folder.pose_format
+};
+
+// Lists the recording `dir` into `index`.
+void ListRecording(const fs::path& dir, const FolderOptions& options, DatasetIndex* index) {
+  IndexedSequence seq;
+  seq.info.id = FolderName(dir);
+  seq.sparse_units_per_metre = options.sparse_units_per_metre;
+  seq.gt_units_per_metre = options.gt_units_per_metre;
+  const Intrinsics K = ReadKTxt(dir / "K.txt");
+  const FolderFiles files = ListFolderFiles(dir);
+  FolderPoses poses;
+  if (fs::is_regular_file(dir / "poses.txt")) {
+    poses = ReadPosesTxt(dir / "poses.txt", files, options.pose_format);
+  } else if (fs::is_directory(dir / "poses")) {
+    poses.has_poses = true;
+    poses.format = "matrix";
+  } else {
+    index->Note(StrCat(index->Where(seq.info.id), ": no poses.txt or poses/ folder: has_pose = false, frames run single-view"));
+  }
+
+  std::vector<Pose> frame_poses(files.stems.size());
+  const FrameSelection sel = index->SelectFrames(static_cast<int64_t>(files.stems.size()), [&](int64_t i) {
+    return WhyFrameInvalid(files, poses, static_cast<size_t>(i), &frame_poses[static_cast<size_t>(i)]);
+  });
+  for (int64_t i : sel.kept) {
+    const std::string& stem = files.stems[static_cast<size_t>(i)];
+    IndexedFrame f;
+    f.id = stem;
+    f.rgb = files.rgb_of.at(stem);
+    f.sparse_depth = dir / "sparse" / (stem + ".png");
+    if (files.has_gt) f.gt_depth = dir / "gt" / (stem + ".png");
+    f.K = K;
+    f.cam_to_world = frame_poses[static_cast<size_t>(i)];
+    f.has_pose = poses.has_poses;
+    seq.frames.push_back(std::move(f));
+  }
+  index->AddSequence(std::move(seq), sel);
+}
+
 }  // namespace
 
-FolderReader::FolderReader(const Config& cfg, Split split) {
-  const ReaderOptions opt = ReaderOptions::FromConfig(cfg, split);
-  sparse_units_per_metre_ = cfg.GetDouble("data.folder.sparse_scale");
-  gt_units_per_metre_ = cfg.GetDouble("data.folder.gt_scale");
-  pose_format_ = cfg.GetString("data.folder.pose_format");
-  RAYFUSION_CHECK(fs::is_directory(opt.root), opt.root.string(), ": recording folder does not exist (data.root)");
-
+DatasetIndex FolderReader::List(const Config& cfg, Split split) {
+  DatasetIndex index("folder", "recording", ReaderOptions::FromConfig(cfg, split));
+  const ReaderOptions& opt = index.options();
+  FolderOptions options;
+  options.sparse_units_per_metre = cfg.GetDouble("data.folder.sparse_scale");
+  options.gt_units_per_metre = cfg.GetDouble("data.folder.gt_scale");
+  options.pose_format = cfg.GetString("data.folder.pose_format");
+  index.Root("recording folder");
   std::vector<fs::path> dirs;
   if (fs::is_regular_file(opt.root / "K.txt")) {
     dirs.push_back(opt.root);
@@ -57,140 +204,13 @@ FolderReader::FolderReader(const Config& cfg, Split split) {
                     ": missing (nor does any sub-folder have a K.txt); a recording folder needs K.txt, the 3x3 "
                     "intrinsics in pixels at the rgb resolution: intrinsics are never guessed");
   }
-  if (opt.max_sequences > 0 && static_cast<int64_t>(dirs.size()) > opt.max_sequences)
-    dirs.resize(static_cast<size_t>(opt.max_sequences));
-  for (const fs::path& d : dirs) IndexSequence(d, opt);
-  RAYFUSION_CHECK(!sequences_.empty(), opt.root.string(), ": no recording with usable frames",
-                  WhatWasLeftOut(notes_));
+  dirs.resize(index.SequencesToList(dirs.size()));
+  for (const fs::path& d : dirs) ListRecording(d, options, &index);
+  index.CheckNotEmpty(StrCat(opt.root.string(), ": no recording with usable frames"));
+  return index;
 }
 
-void FolderReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) {
-  FolderSequence seq;
-  seq.dir = dir;
-  seq.info.id = FolderName(dir);
-  seq.K = ReadKTxt(dir / "K.txt");
-  const std::vector<fs::path> rgb = ListFiles(dir / "rgb", {".png", ".jpg", ".jpeg"});
-  RAYFUSION_CHECK(!rgb.empty(), (dir / "rgb").string(), ": no png or jpg images");
-  RAYFUSION_CHECK(fs::is_directory(dir / "sparse"), (dir / "sparse").string(),
-                  ": folder does not exist (sparse/<stem>.png, value / data.folder.sparse_scale = metres)");
-  seq.has_gt = fs::is_directory(dir / "gt");
-  for (size_t i = 1; i < rgb.size(); ++i)
-    RAYFUSION_CHECK(rgb[i].stem() != rgb[i - 1].stem(), rgb[i].string(), " and ", rgb[i - 1].string(),
-                    " have the same stem: frames are paired by stem, keep one");
-  std::map<std::string, fs::path> rgb_of;  // stem -> rgb file
-  for (const fs::path& p : rgb) rgb_of.emplace(p.stem().string(), p);
-  // The frames are every stem of rgb/, sparse/ and gt/ (each frame needs all of them), so that a frame
-  // missing one is skipped with a note naming the file instead of never existing. poses/ is not part of
-  // it: a trajectory may hold more poses than the frames exported.
-  const std::vector<std::string> stems =
-      UnionOfStems({rgb, ListFiles(dir / "sparse", {".png"}),
-                    seq.has_gt ? ListFiles(dir / "gt", {".png"}) : std::vector<fs::path>{}});
-
-  // Poses: poses.txt, else poses/<stem>.txt, else none.
-  const fs::path poses_txt = dir / "poses.txt";
-  const fs::path poses_dir = dir / "poses";
-  std::vector<PoseEntry> entries;
-  // pose_line[i]: the poses.txt entry of candidate frame i (-1: none). One pose per frame in frame order;
-  // when a frame's rgb is missing, "the frames" may mean the rgb files or every candidate: either count fits.
-  std::vector<int64_t> pose_line(stems.size(), -1);
-  std::string format = pose_format_;
-  if (fs::is_regular_file(poses_txt)) {
-    seq.has_poses = true;
-    const std::vector<std::string> lines = ReadLines(poses_txt);
-    for (size_t k = 0; k < lines.size(); ++k) {
-      const std::string source = StrCat(poses_txt.string(), " entry ", k + 1);
-      entries.push_back(PoseEntry{ParseLineNumbers(lines[k], source), source});
-    }
-    if (entries.size() == stems.size()) {
-      for (size_t i = 0; i < stems.size(); ++i) pose_line[i] = static_cast<int64_t>(i);
-    } else if (entries.size() == rgb.size()) {
-      int64_t k = 0;
-      for (size_t i = 0; i < stems.size(); ++i)
-        if (rgb_of.count(stems[i])) pose_line[i] = k++;
-    } else {
-      Fail(poses_txt.string(), " holds ", entries.size(), " poses but ", (dir / "rgb").string(), " holds ", rgb.size(),
-           " frames", stems.size() != rgb.size() ? StrCat(" (", stems.size(), " with those of sparse/ and gt/)") : "",
-           ": one pose per frame, in frame order");
-    }
-    if (format == "auto") {
-      const size_t n = entries.front().values.size();
-      RAYFUSION_CHECK(n == 16 || n == 12 || n == 8, entries.front().source, ": ", n,
-                      " numbers; expected 16 (flattened 4x4), 12 (3x4) or 8 (TUM t x y z qx qy qz qw)");
-      format = n == 8 ? "tum" : "matrix";
-    }
-    for (const PoseEntry& e : entries) {
-      const size_t n = e.values.size();
-      if (format == "tum")
-        RAYFUSION_CHECK(n == 8, e.source, ": ", n, " numbers; a TUM line is t x y z qx qy qz qw (data.folder.pose_format=",
-                        pose_format_, ")");
-      else
-        RAYFUSION_CHECK(n == 16 || n == 12, e.source, ": ", n,
-                        " numbers; a matrix line is a flattened 4x4 (16) or 3x4 (12) (data.folder.pose_format=",
-                        pose_format_, ")");
-    }
-  } else if (fs::is_directory(poses_dir)) {
-    seq.has_poses = true;
-    format = "matrix";
-  } else {
-    notes_.push_back(StrCat("recording ", seq.info.id, ": no poses.txt or poses/ folder: has_pose = false, frames run single-view"));
-  }
-
-  std::vector<Pose> poses(stems.size());
-  const FrameSelection sel = SelectFrames(static_cast<int64_t>(stems.size()), opt, [&](int64_t i) {
-    const std::string& stem = stems[static_cast<size_t>(i)];
-    if (!rgb_of.count(stem)) {
-      for (const char* ext : {".png", ".jpg", ".jpeg"}) {  // something else under the name (a folder)
-        const fs::path other = dir / "rgb" / (stem + ext);
-        if (fs::exists(other)) return StrCat(other.string(), ": colour image is not a file");
-      }
-      return StrCat((dir / "rgb" / (stem + ".png")).string(), ": colour image does not exist (nor a .jpg)");
-    }
-    const std::string& rgb_name = rgb_of.at(stem).string();
-    std::string why = WhyMissing(dir / "sparse" / (stem + ".png"), StrCat("sparse depth of ", rgb_name));
-    if (why.empty() && seq.has_gt) why = WhyMissing(dir / "gt" / (stem + ".png"), StrCat("ground truth of ", rgb_name));
-    if (!why.empty() || !seq.has_poses) return why;
-    Pose& pose = poses[static_cast<size_t>(i)];
-    if (entries.empty()) {
-      const fs::path p = poses_dir / (stem + ".txt");
-      std::vector<double> values;
-      why = ReadFrameNumbers(p, StrCat("pose of ", rgb_name), &values);
-      return why.empty() ? PoseFromEntry(PoseEntry{values, p.string()}, format, &pose) : why;
-    }
-    return PoseFromEntry(entries[static_cast<size_t>(pose_line[static_cast<size_t>(i)])], format, &pose);
-  });
-  for (int64_t i : sel.kept) {
-    const std::string& stem = stems[static_cast<size_t>(i)];
-    seq.frames.push_back(FrameEntry{stem, rgb_of.at(stem), poses[static_cast<size_t>(i)]});
-  }
-  if (!ReportSequenceSelection("folder", StrCat("recording ", seq.info.id), sel, &notes_)) return;
-  seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
-  sequences_.push_back(std::move(seq));
-}
-
-const SequenceInfo& FolderReader::Sequence(int64_t sequence) const {
-  return CheckedAt(sequences_, sequence, "folder", "sequence").info;
-}
-
-Frame FolderReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  const FolderSequence& seq = CheckedAt(sequences_, sequence, "folder", "sequence");
-  const FrameEntry& e = CheckedAt(seq.frames, frame, "folder", "frame", " in recording " + seq.info.id);
-  Frame f;
-  f.sequence_id = seq.info.id;
-  f.frame_id = e.stem;
-  f.index = frame;
-  f.rgb = ReadRgbImage(e.rgb);
-  const fs::path sparse_path = seq.dir / "sparse" / (e.stem + ".png");
-  f.sparse_depth_m = ReadDepthMetres(sparse_path, sparse_units_per_metre_);
-  CheckSameSize(f.rgb, e.rgb, f.sparse_depth_m, sparse_path);
-  if (seq.has_gt) {
-    const fs::path gt_path = seq.dir / "gt" / (e.stem + ".png");
-    f.gt_depth_m = ReadDepthMetres(gt_path, gt_units_per_metre_);
-    CheckSameSize(f.rgb, e.rgb, f.gt_depth_m, gt_path);
-  }
-  f.K = seq.K;
-  f.cam_to_world = e.cam_to_world;
-  f.has_pose = seq.has_poses;
-  return f;
-}
+FolderReader::FolderReader(const Config& cfg, Split split)
+    : IndexedSequenceDataset(List(cfg, split), &LoadColourAndDepthPngs) {}
 
 }  // namespace rayfusion

@@ -19,48 +19,17 @@
 // listed in Notes() unless data.bad_frame_policy=error, which makes it an error naming the file.
 #pragma once
 
-#include <filesystem>
-#include <string>
-#include <vector>
-
-#include "data/sequence_dataset.h"
+#include "data/indexed_dataset.h"
 
 namespace rayfusion {
 
-struct ReaderOptions;
-
-class FolderReader : public SequenceDataset {
+class FolderReader : public IndexedSequenceDataset {
  public:
   FolderReader(const Config& cfg, Split split);
 
-  std::string Name() const override { return "folder"; }
-  int64_t NumSequences() const override { return static_cast<int64_t>(sequences_.size()); }
-  const SequenceInfo& Sequence(int64_t sequence) const override;
-  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
-  std::vector<std::string> Notes() const override { return notes_; }
-
- private:
-  struct FrameEntry {
-    std::string stem;
-    std::filesystem::path rgb;  // sparse/gt paths follow from the stem
-    Pose cam_to_world;
-  };
-  struct FolderSequence {
-    SequenceInfo info;
-    std::filesystem::path dir;
-    Intrinsics K;
-    bool has_gt = false;
-    bool has_poses = false;
-    std::vector<FrameEntry> frames;
-  };
-
-  void IndexSequence(const std::filesystem::path& dir, const ReaderOptions& options);
-
-  double sparse_units_per_metre_ = 1000.0;
-  double gt_units_per_metre_ = 1000.0;
-  std::string pose_format_ = "auto";
-  std::vector<FolderSequence> sequences_;
-  std::vector<std::string> notes_;
+  // The recording(s) under data.root and their frames (reads K.txt, the poses and the folder listings;
+  // decodes no image).
+  static DatasetIndex List(const Config& cfg, Split split);
 };
 
 }  // namespace rayfusion

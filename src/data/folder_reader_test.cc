@@ -28,9 +28,7 @@ void WriteRecording(const fs::path& dir, const std::vector<int>& ids, bool with_
 }
 
 Config TestConfig(const fs::path& root) {
-  Config cfg = Config::Defaults();
-  cfg.Set("data.name", std::string("folder"));
-  cfg.Set("data.root", root.string());
+  Config cfg = testing::ReaderConfig("folder", root);
   cfg.Set("data.folder.sparse_scale", 1000.0);
   cfg.Set("data.folder.gt_scale", 256.0);
   return cfg;

@@ -1,9 +1,8 @@
 #include "data/kitti_reader.h"
 
-#include <spdlog/spdlog.h>
-
 #include <cctype>
 #include <cmath>
+#include <map>
 #include <sstream>
 
 #include "core/config.h"
@@ -140,14 +139,151 @@ Pose OxtsImuToWorld(const std::vector<double>& packet, double scale) {
   return Pose(Rz * Ry * Rx, t);
 }
 
-KittiReader::KittiReader(const Config& cfg, Split split) {
-  const ReaderOptions opt = ReaderOptions::FromConfig(cfg, split);
+namespace {
+
+// Where a sequence's poses come from (see the header).
+struct PoseSource {
+  fs::path dir;                  // poses/<cam> or poses/; empty: OXTS
+  bool from_cam2_poses = false;  // poses/ holds camera 2's poses
+  std::string name;              // for the note: "poses/<cam>", "poses (image_02)", "oxts"
+};
+
+PoseSource FindPoseSource(const fs::path& drive_dir, const std::string& cam) {
+  if (fs::is_directory(drive_dir / "poses" / cam)) return PoseSource{drive_dir / "poses" / cam, false, "poses/" + cam};
+  if (fs::is_directory(drive_dir / "poses")) return PoseSource{drive_dir / "poses", true, "poses (image_02)"};
+  return PoseSource{fs::path(), false, "oxts"};
+}
+
+// The raw date folder of `drive`: data.kitti.raw_root/<date> when set, else <root>/raw/<date>, else <root>/<date>.
+fs::path DateFolder(const fs::path& root, const std::string& raw_root, const std::string& drive) {
+  const std::string date = drive.substr(0, 10);
+  if (!raw_root.empty()) {
+    const fs::path date_dir = fs::path(raw_root) / date;
+    RAYFUSION_CHECK(fs::is_directory(date_dir), date_dir.string(),
+                    ": KITTI raw date folder does not exist (data.kitti.raw_root=", raw_root, ")");
+    return date_dir;
+  }
+  if (fs::is_directory(root / "raw" / date)) return root / "raw" / date;
+  if (fs::is_directory(root / date)) return root / date;
+  Fail("KITTI raw date folder for drive ", drive, " not found: tried ", (root / "raw" / date).string(), " and ",
+       (root / date).string(), "; set data.kitti.raw_root to the folder holding the date folders");
+}
+
+// One (drive, camera) sequence being listed.
+struct KittiCamera {
+  std::string cam;
+  fs::path velodyne_dir, groundtruth_dir, color_dir, oxts_dir;  // groundtruth_dir empty: no GT
+  PoseSource poses;
+};
+
+// Why frame `stem` cannot be used, or ""; reads its pose or OXTS numbers into *v.
+std::string WhyFrameInvalid(const KittiCamera& c, const std::string& stem, std::vector<double>* v) {
+  std::string why = WhyMissing(c.velodyne_dir / (stem + ".png"), "KITTI LiDAR depth (velodyne_raw)");
+  if (why.empty() && !c.groundtruth_dir.empty()) why = WhyMissing(c.groundtruth_dir / (stem + ".png"), "KITTI ground truth");
+  if (why.empty()) why = WhyMissing(c.color_dir / (stem + ".png"), "KITTI raw colour image");
+  if (!why.empty()) return why;
+  if (!c.poses.dir.empty()) {
+    const fs::path p = c.poses.dir / (stem + ".txt");
+    why = ReadFrameNumbers(p, "pose file", v);
+    if (why.empty() && !Pose::IsValidMatrix(*v, 1e-3, &why)) why = StrCat(p.string(), ": invalid pose: ", why);
+    return why;
+  }
+  const fs::path p = c.oxts_dir / (stem + ".txt");
+  why = ReadFrameNumbers(p, "OXTS packet", v);
+  if (!why.empty()) return why;
+  if (v->size() != kOxtsValues) return StrCat(p.string(), ": an OXTS packet holds ", kOxtsValues, " values, found ", v->size());
+  for (int k = 0; k < 6; ++k)
+    if (!std::isfinite((*v)[k])) return StrCat(p.string(), ": OXTS position/orientation holds NaN or infinity");
+  if (std::abs((*v)[0]) >= 90.0) return StrCat(p.string(), ": OXTS latitude ", (*v)[0], " is not in (-90, 90)");
+  return std::string();
+}
+
+// The camera-to-world poses of the kept frames from their numbers (values[i] for candidate i): OXTS with
+// scale and origin from the first kept frame, its camera anchored at the identity; or pose files, camera-2
+// poses moved by the stereo baseline for image_03.
+std::vector<Pose> KeptPoses(const KittiCamera& c, const KittiCalibration& calib, const std::vector<int64_t>& kept,
+                            const std::vector<std::string>& stems, const std::vector<std::vector<double>>& values) {
+  std::vector<Pose> poses;
+  if (kept.empty()) return poses;
+  if (c.poses.dir.empty()) {
+    const std::vector<double>& first = values[kept.front()];
+    const double scale = std::cos(first[0] * M_PI / 180.0);
+    const Pose imu_from_cam = calib.CamFromImu(c.cam).Inverse();
+    const cv::Vec3d origin = OxtsImuToWorld(first, scale).t();
+    Pose world_from_first;
+    for (size_t n = 0; n < kept.size(); ++n) {
+      const Pose imu = OxtsImuToWorld(values[kept[n]], scale);
+      const Pose world_from_cam = Pose(imu.R(), imu.t() - origin) * imu_from_cam;
+      if (n == 0) world_from_first = world_from_cam.Inverse();
+      poses.push_back(world_from_first * world_from_cam);
+    }
+    return poses;
+  }
+  const Pose cam2_from_cam = c.poses.from_cam2_poses && c.cam == "image_03"
+                                 ? Translation(calib.Baseline("image_02") - calib.Baseline("image_03"), 0, 0)
+                                 : Pose::Identity();
+  for (int64_t i : kept)
+    poses.push_back(Pose::FromNumbers(values[i], (c.poses.dir / (stems[i] + ".txt")).string()) * cam2_from_cam);
+  return poses;
+}
+
+// Lists camera `cam` of the drive (depth completion folder `drive_dir`, raw folder `raw_drive`) into `index`.
+void ListCamera(const fs::path& drive_dir, const fs::path& raw_drive, const KittiCalibration& calib,
+                const std::string& cam, DatasetIndex* index) {
+  KittiCamera c;
+  c.cam = cam;
+  c.velodyne_dir = drive_dir / "proj_depth" / "velodyne_raw" / cam;
+  const fs::path gt_dir = drive_dir / "proj_depth" / "groundtruth" / cam;
+  if (fs::is_directory(gt_dir)) c.groundtruth_dir = gt_dir;
+  c.color_dir = raw_drive / cam / "data";
+  c.oxts_dir = raw_drive / "oxts" / "data";
+  IndexedSequence seq;
+  seq.info.id = drive_dir.filename().string() + "/" + cam;
+  seq.gt_units_per_metre = seq.sparse_units_per_metre = kKittiDepthUnitsPerMetre;
+  const Intrinsics K = calib.K(cam);
+  const std::vector<fs::path> velodyne = ListFiles(c.velodyne_dir, {".png"});
+  RAYFUSION_CHECK(!velodyne.empty(), c.velodyne_dir.string(), ": no LiDAR pngs");
+  // The frames are the depth-completion frames: every stem of velodyne_raw/ and groundtruth/ (the two
+  // hold the same frames), so a frame missing one of them is skipped with a note instead of never
+  // existing. The raw colour and OXTS folders hold more frames by design (DC drops 5 at each end).
+  const std::vector<std::string> stems =
+      UnionOfStems({velodyne, c.groundtruth_dir.empty() ? std::vector<fs::path>{} : ListFiles(c.groundtruth_dir, {".png"})});
+  c.poses = FindPoseSource(drive_dir, cam);
+
+  std::vector<std::vector<double>> values(stems.size());
+  const FrameSelection sel = index->SelectFrames(static_cast<int64_t>(stems.size()), [&](int64_t i) {
+    return WhyFrameInvalid(c, stems[static_cast<size_t>(i)], &values[static_cast<size_t>(i)]);
+  });
+  const std::vector<Pose> poses = KeptPoses(c, calib, sel.kept, stems, values);
+  for (size_t n = 0; n < sel.kept.size(); ++n) {
+    const std::string& stem = stems[static_cast<size_t>(sel.kept[n])];
+    IndexedFrame f;
+    f.id = stem;
+    f.rgb = c.color_dir / (stem + ".png");
+    f.sparse_depth = c.velodyne_dir / (stem + ".png");
+    if (!c.groundtruth_dir.empty()) f.gt_depth = c.groundtruth_dir / (stem + ".png");
+    f.K = K;
+    f.cam_to_world = poses[n];
+    seq.frames.push_back(std::move(f));
+  }
+  const std::string where = index->Where(seq.info.id);
+  if (!index->AddSequence(std::move(seq), sel)) return;
+  if (c.groundtruth_dir.empty())
+    index->Note(StrCat(where, ": no ground truth (", gt_dir.string(), " does not exist): gt_depth_m is empty"));
+  index->Note(StrCat(where, ": poses from ", c.poses.name));
+}
+
+}  // namespace
+
+DatasetIndex KittiReader::List(const Config& cfg, Split split) {
+  DatasetIndex index("kitti", "sequence", ReaderOptions::FromConfig(cfg, split));
+  const ReaderOptions& opt = index.options();
   const std::vector<std::string> cameras = cfg.GetStringList("data.kitti.cameras");
   RAYFUSION_CHECK(!cameras.empty(), "data.kitti.cameras is empty: name image_02 and/or image_03");
   for (const std::string& c : cameras) CheckCamera(c);
   const std::string raw_root = cfg.GetString("data.kitti.raw_root");
 
-  RAYFUSION_CHECK(fs::is_directory(opt.root), opt.root.string(), ": KITTI root does not exist (data.root)");
+  index.Root("KITTI root");
   const fs::path split_dir = opt.root / opt.split_name;
   RAYFUSION_CHECK(fs::is_directory(split_dir), split_dir.string(), ": folder does not exist (", opt.split_key, "=",
                   opt.split_name, "; KITTI depth completion has train/ and val/)");
@@ -158,145 +294,19 @@ KittiReader::KittiReader(const Config& cfg, Split split) {
   for (const fs::path& drive_dir : drives) {
     const std::string drive = drive_dir.filename().string();
     RAYFUSION_CHECK(LooksLikeDate(drive), drive_dir.string(), ": drive folder name does not start with its date (yyyy_mm_dd)");
-    const std::string date = drive.substr(0, 10);
-    fs::path date_dir;
-    if (!raw_root.empty()) {
-      date_dir = fs::path(raw_root) / date;
-      RAYFUSION_CHECK(fs::is_directory(date_dir), date_dir.string(), ": KITTI raw date folder does not exist (data.kitti.raw_root=",
-                      raw_root, ")");
-    } else if (fs::is_directory(opt.root / "raw" / date)) {
-      date_dir = opt.root / "raw" / date;
-    } else if (fs::is_directory(opt.root / date)) {
-      date_dir = opt.root / date;
-    } else {
-      Fail("KITTI raw date folder for drive ", drive, " not found: tried ", (opt.root / "raw" / date).string(), " and ",
-           (opt.root / date).string(), "; set data.kitti.raw_root to the folder holding the date folders");
-    }
-    auto calib_it = calib_cache.find(date_dir.string());
-    if (calib_it == calib_cache.end())
-      calib_it = calib_cache.emplace(date_dir.string(), KittiCalibration::FromFolder(date_dir)).first;
-    const KittiCalibration& calib = calib_it->second;
-    const fs::path raw_drive = date_dir / drive;
-
+    const fs::path date_dir = DateFolder(opt.root, raw_root, drive);
+    auto calib = calib_cache.find(date_dir.string());
+    if (calib == calib_cache.end()) calib = calib_cache.emplace(date_dir.string(), KittiCalibration::FromFolder(date_dir)).first;
     for (const std::string& cam : cameras) {
-      if (opt.max_sequences > 0 && static_cast<int64_t>(sequences_.size()) >= opt.max_sequences) break;
-      KittiSequence seq;
-      seq.info.id = drive + "/" + cam;
-      seq.velodyne_dir = drive_dir / "proj_depth" / "velodyne_raw" / cam;
-      const fs::path gt_dir = drive_dir / "proj_depth" / "groundtruth" / cam;
-      if (fs::is_directory(gt_dir)) seq.groundtruth_dir = gt_dir;
-      seq.color_dir = raw_drive / cam / "data";
-      seq.K = calib.K(cam);
-      const std::vector<fs::path> velodyne = ListFiles(seq.velodyne_dir, {".png"});
-      RAYFUSION_CHECK(!velodyne.empty(), seq.velodyne_dir.string(), ": no LiDAR pngs");
-      // The frames are the depth-completion frames: every stem of velodyne_raw/ and groundtruth/ (the two
-      // hold the same frames), so a frame missing one of them is skipped with a note instead of never
-      // existing. The raw colour and OXTS folders hold more frames by design (DC drops 5 at each end).
-      const std::vector<std::string> stems =
-          UnionOfStems({velodyne, seq.groundtruth_dir.empty() ? std::vector<fs::path>{} : ListFiles(seq.groundtruth_dir, {".png"})});
-
-      // Pose source (see the header).
-      fs::path pose_dir;
-      bool from_cam2_poses = false;
-      if (fs::is_directory(drive_dir / "poses" / cam)) {
-        pose_dir = drive_dir / "poses" / cam;
-        seq.pose_source = "poses/" + cam;
-      } else if (fs::is_directory(drive_dir / "poses")) {
-        pose_dir = drive_dir / "poses";
-        seq.pose_source = "poses (image_02)";
-        from_cam2_poses = true;
-      } else {
-        seq.pose_source = "oxts";
-      }
-
-      std::vector<std::vector<double>> values(stems.size());
-      const FrameSelection sel = SelectFrames(static_cast<int64_t>(stems.size()), opt, [&](int64_t i) {
-        const std::string& stem = stems[static_cast<size_t>(i)];
-        std::string why = WhyMissing(seq.velodyne_dir / (stem + ".png"), "KITTI LiDAR depth (velodyne_raw)");
-        if (why.empty() && !seq.groundtruth_dir.empty())
-          why = WhyMissing(seq.groundtruth_dir / (stem + ".png"), "KITTI ground truth");
-        if (why.empty()) why = WhyMissing(seq.color_dir / (stem + ".png"), "KITTI raw colour image");
-        if (!why.empty()) return why;
-        std::vector<double>& v = values[static_cast<size_t>(i)];
-        if (!pose_dir.empty()) {
-          const fs::path p = pose_dir / (stem + ".txt");
-          why = ReadFrameNumbers(p, "pose file", &v);
-          if (why.empty() && !Pose::IsValidMatrix(v, 1e-3, &why)) why = StrCat(p.string(), ": invalid pose: ", why);
-          return why;
-        }
-        const fs::path p = raw_drive / "oxts" / "data" / (stem + ".txt");
-        why = ReadFrameNumbers(p, "OXTS packet", &v);
-        if (!why.empty()) return why;
-        if (v.size() != kOxtsValues) return StrCat(p.string(), ": an OXTS packet holds ", kOxtsValues, " values, found ", v.size());
-        for (int k = 0; k < 6; ++k)
-          if (!std::isfinite(v[k])) return StrCat(p.string(), ": OXTS position/orientation holds NaN or infinity");
-        if (std::abs(v[0]) >= 90.0) return StrCat(p.string(), ": OXTS latitude ", v[0], " is not in (-90, 90)");
-        return std::string();
-      });
-
-      if (!sel.kept.empty() && pose_dir.empty()) {
-        // OXTS: scale and origin from the sequence's first frame, then anchor its camera at the identity.
-        const std::vector<double>& first = values[sel.kept.front()];
-        const double scale = std::cos(first[0] * M_PI / 180.0);
-        const Pose imu_from_cam = calib.CamFromImu(cam).Inverse();
-        const cv::Vec3d origin = OxtsImuToWorld(first, scale).t();
-        Pose world_from_first;
-        for (size_t n = 0; n < sel.kept.size(); ++n) {
-          const int64_t i = sel.kept[n];
-          const Pose imu = OxtsImuToWorld(values[i], scale);
-          const Pose world_from_cam = Pose(imu.R(), imu.t() - origin) * imu_from_cam;
-          if (n == 0) world_from_first = world_from_cam.Inverse();
-          seq.frames.push_back(FrameEntry{stems[static_cast<size_t>(i)], world_from_first * world_from_cam});
-        }
-      } else {
-        const Pose cam2_from_cam = from_cam2_poses && cam == "image_03"
-                                       ? Translation(calib.Baseline("image_02") - calib.Baseline("image_03"), 0, 0)
-                                       : Pose::Identity();
-        for (int64_t i : sel.kept) {
-          const std::string& stem = stems[static_cast<size_t>(i)];
-          const fs::path p = pose_dir / (stem + ".txt");
-          seq.frames.push_back(FrameEntry{stem, Pose::FromNumbers(values[i], p.string()) * cam2_from_cam});
-        }
-      }
-
-      if (!ReportSequenceSelection("kitti", StrCat("sequence ", seq.info.id), sel, &notes_)) continue;
-      if (seq.groundtruth_dir.empty())
-        notes_.push_back(StrCat("sequence ", seq.info.id, ": no ground truth (", gt_dir.string(),
-                                " does not exist): gt_depth_m is empty"));
-      notes_.push_back(StrCat("sequence ", seq.info.id, ": poses from ", seq.pose_source));
-      seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
-      sequences_.push_back(std::move(seq));
+      if (index.Full()) break;
+      ListCamera(drive_dir, date_dir / drive, calib->second, cam, &index);
     }
   }
-  RAYFUSION_CHECK(!sequences_.empty(), split_dir.string(), ": no KITTI sequence with usable frames",
-                  WhatWasLeftOut(notes_));
+  index.CheckNotEmpty(StrCat(split_dir.string(), ": no KITTI sequence with usable frames"));
+  return index;
 }
 
-const SequenceInfo& KittiReader::Sequence(int64_t sequence) const {
-  return CheckedAt(sequences_, sequence, "kitti", "sequence").info;
-}
-
-Frame KittiReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  const KittiSequence& seq = CheckedAt(sequences_, sequence, "kitti", "sequence");
-  const FrameEntry& e = CheckedAt(seq.frames, frame, "kitti", "frame", " in sequence " + seq.info.id);
-  const fs::path color_path = seq.color_dir / (e.stem + ".png");
-  const fs::path velodyne_path = seq.velodyne_dir / (e.stem + ".png");
-  Frame f;
-  f.sequence_id = seq.info.id;
-  f.frame_id = e.stem;
-  f.index = frame;
-  f.rgb = ReadRgbImage(color_path);
-  f.sparse_depth_m = ReadDepthMetres(velodyne_path, kKittiDepthUnitsPerMetre);
-  CheckSameSize(f.rgb, color_path, f.sparse_depth_m, velodyne_path);
-  if (!seq.groundtruth_dir.empty()) {
-    const fs::path gt_path = seq.groundtruth_dir / (e.stem + ".png");
-    f.gt_depth_m = ReadDepthMetres(gt_path, kKittiDepthUnitsPerMetre);
-    CheckSameSize(f.rgb, color_path, f.gt_depth_m, gt_path);
-  }
-  f.K = seq.K;
-  f.cam_to_world = e.cam_to_world;
-  f.has_pose = true;
-  return f;
-}
+KittiReader::KittiReader(const Config& cfg, Split split)
+    : IndexedSequenceDataset(List(cfg, split), &LoadColourAndDepthPngs) {}
 
 }  // namespace rayfusion

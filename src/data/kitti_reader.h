@@ -29,11 +29,10 @@
 #pragma once
 
 #include <filesystem>
-#include <map>
 #include <string>
 #include <vector>
 
-#include "data/sequence_dataset.h"
+#include "data/indexed_dataset.h"
 
 namespace rayfusion {
 
@@ -58,31 +57,13 @@ struct KittiCalibration {
 // `scale` = cos(lat_0 pi / 180) of the sequence's first frame.
 Pose OxtsImuToWorld(const std::vector<double>& packet, double scale);
 
-class KittiReader : public SequenceDataset {
+class KittiReader : public IndexedSequenceDataset {
  public:
   KittiReader(const Config& cfg, Split split);
 
-  std::string Name() const override { return "kitti"; }
-  int64_t NumSequences() const override { return static_cast<int64_t>(sequences_.size()); }
-  const SequenceInfo& Sequence(int64_t sequence) const override;
-  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
-  std::vector<std::string> Notes() const override { return notes_; }
-
- private:
-  struct FrameEntry {
-    std::string stem;  // 10 digits
-    Pose cam_to_world;
-  };
-  struct KittiSequence {
-    SequenceInfo info;
-    std::filesystem::path velodyne_dir, groundtruth_dir, color_dir;  // groundtruth_dir empty: no GT
-    Intrinsics K;
-    std::string pose_source;  // "oxts", "poses/<cam>", "poses"
-    std::vector<FrameEntry> frames;
-  };
-
-  std::vector<KittiSequence> sequences_;
-  std::vector<std::string> notes_;
+  // One sequence per (drive, camera) of the split and their frames (reads the calibration, the pose or OXTS
+  // files and the folder listings; decodes no image).
+  static DatasetIndex List(const Config& cfg, Split split);
 };
 
 }  // namespace rayfusion

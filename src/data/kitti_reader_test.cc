@@ -68,12 +68,7 @@ void WriteKitti(const fs::path& root, const fs::path& raw_dir, int first, int n,
   }
 }
 
-Config TestConfig(const fs::path& root) {
-  Config cfg = Config::Defaults();
-  cfg.Set("data.name", std::string("kitti"));
-  cfg.Set("data.root", root.string());
-  return cfg;
-}
+Config TestConfig(const fs::path& root) { return testing::ReaderConfig("kitti", root); }
 
 TEST(OxtsImuToWorld, FollowsPykitti) {
   std::vector<double> p(30, 0.0);

@@ -44,33 +44,6 @@ ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
   return o;
 }
 
-std::vector<std::string> SequencesOfSplit(const ReaderOptions& opt, const std::vector<std::string>& available,
-                                          const std::string& reader, const std::string& what, const fs::path& where,
-                                          const std::function<std::string(const std::string&)>& why_unusable,
-                                          std::vector<std::string>* notes) {
-  const fs::path split_file = opt.root / opt.split_name;
-  std::vector<std::string> names;
-  if (!opt.split_name.empty() && fs::is_regular_file(split_file)) {
-    for (const TextLine& line : ReadTextLines(split_file)) {
-      const std::string why = why_unusable(line.text);
-      RAYFUSION_CHECK(why.empty(), split_file.string(), ":", line.number, " names ", what, " '", line.text, "' but ", why);
-      names.push_back(line.text);
-    }
-    RAYFUSION_CHECK(!names.empty(), split_file.string(), ": split file lists no ", what, "s");
-    return names;
-  }
-  RAYFUSION_CHECK(!available.empty(), where.string(), ": no ", what, " folders");
-  if (opt.split_name.empty()) {  // asked for: every one (e.g. one recording split by data.<split>_frames)
-    notes->push_back(StrCat(opt.split_key, " is empty: using all ", available.size(), " ", what, "s under ", where.string()));
-  } else {
-    const std::string msg = StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
-                                   ") does not exist: using all ", available.size(), " ", what, "s under ", where.string());
-    spdlog::warn("{}: {}", reader, msg);
-    notes->push_back(msg);
-  }
-  return available;
-}
-
 FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options,
                             const std::function<std::string(int64_t)>& why_invalid) {
   FrameSelection selection;
@@ -100,25 +73,6 @@ std::string SkippedFramesNote(const std::string& where, const FrameSelection& se
   const int64_t unlisted = selection.num_skipped - static_cast<int64_t>(selection.skip_reasons.size());
   if (unlisted > 0) note += StrCat("; and ", unlisted, " more");
   return note;
-}
-
-void ReportSkippedFrames(const std::string& reader, const std::string& where, const FrameSelection& selection,
-                         std::vector<std::string>* notes) {
-  if (selection.num_skipped == 0) return;
-  const std::string note = SkippedFramesNote(where, selection);
-  // Frames past the per-frame warnings would otherwise only be counted in the notes.
-  if (selection.num_skipped > FrameSelection::kMaxWarnedSkips) spdlog::warn("{}: {}", reader, note);
-  notes->push_back(note);
-}
-
-bool ReportSequenceSelection(const std::string& reader, const std::string& where, const FrameSelection& selection,
-                             std::vector<std::string>* notes) {
-  ReportSkippedFrames(reader, where, selection, notes);
-  if (!selection.kept.empty()) return true;
-  const std::string msg = StrCat(where, ": no usable frame, dropped");
-  spdlog::warn("{}: {}", reader, msg);
-  notes->push_back(msg);
-  return false;
 }
 
 std::string WhatWasLeftOut(const std::vector<std::string>& notes) {
@@ -410,6 +364,12 @@ cv::Mat ReadDepthMetres(const fs::path& path, double units_per_metre) {
                         ") is ", row[u], "; depth must be finite and >= 0 (0 = invalid)");
     }
   }
+  return metres;
+}
+
+cv::Mat ReadDepthMetresOfSize(const fs::path& path, double units_per_metre, const cv::Mat& rgb, const fs::path& rgb_path) {
+  cv::Mat metres = ReadDepthMetres(path, units_per_metre);
+  CheckSameSize(rgb, rgb_path, metres, path);
   return metres;
 }
 

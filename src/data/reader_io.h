@@ -1,7 +1,7 @@
-// What the dataset readers share: the reader options from the config (root, frame step, caps, bad-frame
-// policy), split files, frame selection with counted skips, natural file ordering, numbered text lines, and
-// image decoding that turns every missing, truncated, corrupt or mistyped file into a rayfusion::Error naming
-// the file.
+// What the dataset readers share besides their skeleton (data/indexed_dataset.h): the reader options from
+// the config (root, frame step, caps, bad-frame policy), frame selection with counted skips, natural file
+// ordering, numbered text lines, and image decoding that turns every missing, truncated, corrupt or mistyped
+// file into a rayfusion::Error naming the file.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -43,24 +43,12 @@ std::string SplitKey(Split split);
 // The config key of the split's frame range: "data.train_frames", "data.val_frames" or "data.test_frames".
 std::string FramesKey(Split split);
 
-// The sequences of a split, for readers whose root holds several (ScanNet scenes, TUM sequences): the names
-// listed one a line in the split file <root>/<data.<split>_split> (each must pass `why_unusable`, which gives
-// a reason naming the folder or ""; an unusable one is an error naming the split file and its line), or, when
-// the value is empty or names no file, every one of `available` with a note saying so (warned as "<reader>:
-// ..." when a file was named but is absent). `what` is the singular noun ("scene"), `where` the folder that
-// holds them (for the messages).
-std::vector<std::string> SequencesOfSplit(const ReaderOptions& options, const std::vector<std::string>& available,
-                                          const std::string& reader, const std::string& what,
-                                          const std::filesystem::path& where,
-                                          const std::function<std::string(const std::string&)>& why_unusable,
-                                          std::vector<std::string>* notes);
-
 // Which candidate frames a sequence returns: every frame_step-th candidate of [first_frame, end_frame)
-// (counted from first_frame), minus those `why_invalid`
-// rejects (a non-empty reason naming the file, e.g. "<scene>/depth/3.png: depth image does not exist"), up
-// to max_frames_per_sequence. Candidates past the cap are never checked, so indexing costs no more than the
-// frames used. Each rejected frame is logged (spdlog warn, the first kMaxWarnedSkips of a call; the rest are
-// counted in the note of ReportSkippedFrames); with bad_frame_is_error, a rejected frame throws its reason.
+// (counted from first_frame), minus those `why_invalid` rejects (a non-empty reason naming the file, e.g.
+// "<scene>/depth/3.png: depth image does not exist"), up to max_frames_per_sequence. Candidates past the cap
+// are never checked, so indexing costs no more than the frames used. Each rejected frame is logged (spdlog
+// warn, the first kMaxWarnedSkips of a call; the rest are counted in the note DatasetIndex::AddSequence
+// makes); with bad_frame_is_error, a rejected frame throws its reason.
 struct FrameSelection {
   static constexpr int64_t kMaxWarnedSkips = 5;   // per-frame warnings per sequence
   static constexpr size_t kMaxListedSkips = 3;    // reasons kept for the note
@@ -72,31 +60,12 @@ FrameSelection SelectFrames(int64_t num_candidates, const ReaderOptions& options
                             const std::function<std::string(int64_t)>& why_invalid);
 
 // The note for a sequence's skipped frames, or "" when none was: "<where>: skipped 1 frame: <reason>",
-// "<where>: skipped 7 frames: <r1>; <r2>; <r3>; and 4 more". Readers push it to Notes() so that the run's
-// notes (rayfusion data, training's log.jsonl, eval's metrics.json) say what was left out.
+// "<where>: skipped 7 frames: <r1>; <r2>; <r3>; and 4 more". DatasetIndex::AddSequence records it, so that
+// the run's notes (rayfusion data, training's log.jsonl, eval's metrics.json) say what was left out.
 std::string SkippedFramesNote(const std::string& where, const FrameSelection& selection);
-// Appends SkippedFramesNote to `notes` (when frames were skipped) and, when more frames were skipped than
-// SelectFrames warned about one by one, warns it too ("<reader>: <note>").
-void ReportSkippedFrames(const std::string& reader, const std::string& where, const FrameSelection& selection,
-                         std::vector<std::string>* notes);
-
-// After a sequence's frames are selected: ReportSkippedFrames, and, when no frame is left, a warning and the
-// note "<where>: no usable frame, dropped". Returns whether the sequence keeps any frame.
-bool ReportSequenceSelection(const std::string& reader, const std::string& where, const FrameSelection& selection,
-                             std::vector<std::string>* notes);
 // The end of a reader's "no sequence with usable frames" error: what its notes say was left out and why
 // (" (sequence x: skipped 2 frames: <reason>; ...)"), so that the error itself names the files; "" without notes.
 std::string WhatWasLeftOut(const std::vector<std::string>& notes);
-
-// items[index] of a reader's sequences (or of a sequence's frames); an index out of range is an error
-// "<reader>: <what> <index> out of range [0, <n>)<where>".
-template <typename T>
-const T& CheckedAt(const std::vector<T>& items, int64_t index, const std::string& reader, const std::string& what,
-                   const std::string& where = std::string()) {
-  RAYFUSION_CHECK(index >= 0 && index < static_cast<int64_t>(items.size()), reader, ": ", what, " ", index,
-                  " out of range [0, ", items.size(), ")", where);
-  return items[static_cast<size_t>(index)];
-}
 
 // Why the frame's file `path` cannot be used, or "" when it is a regular file: "<path>: <what> does not
 // exist" (or "is not a file"). For SelectFrames' reasons: a frame's missing file skips that frame.
@@ -155,6 +124,11 @@ cv::Mat ReadDepthImage(const std::filesystem::path& path);
 // ReadDepthImage converted to CV_32F metres: value / units_per_metre (0 stays 0 = invalid; negative or
 // non-finite values are errors).
 cv::Mat ReadDepthMetres(const std::filesystem::path& path, double units_per_metre);
+
+// ReadDepthMetres of a depth png that must have the size of the colour image `rgb` (read from `rgb_path`):
+// a size mismatch is an error naming both files.
+cv::Mat ReadDepthMetresOfSize(const std::filesystem::path& path, double units_per_metre, const cv::Mat& rgb,
+                              const std::filesystem::path& rgb_path);
 
 // A single-channel validity map of any integer or float type (VOID: 0 / 256) as a CV_8U mask, 255 where > 0.
 cv::Mat ReadValidityMask(const std::filesystem::path& path);

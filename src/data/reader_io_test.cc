@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "core/config.h"
+#include "data/indexed_dataset.h"
 #include "data/reader_test_util.h"
 
 namespace rayfusion {
@@ -172,11 +173,19 @@ TEST(SelectFrames, NoteListsAFewReasonsAndCountsTheRest) {
   EXPECT_EQ(sel.kept.size(), 4u);
   EXPECT_EQ(sel.num_skipped, 6);
   EXPECT_EQ(SkippedFramesNote("scene s", sel), "scene s: skipped 6 frames: f0 missing; f1 missing; f2 missing; and 3 more");
-  std::vector<std::string> notes;
-  ReportSkippedFrames("test", "scene s", sel, &notes);
-  EXPECT_EQ(notes, (std::vector<std::string>{SkippedFramesNote("scene s", sel)}));
-  ReportSkippedFrames("test", "scene t", SelectFrames(3, opt, [](int64_t) { return std::string(); }), &notes);
-  EXPECT_EQ(notes.size(), 1u) << "no note when nothing was skipped";
+  // The index records the note when the sequence is added (data/indexed_dataset.h).
+  DatasetIndex index("test", "scene", opt);
+  auto sequence_of = [](const std::string& id, const FrameSelection& selection) {
+    IndexedSequence seq;
+    seq.info.id = id;
+    seq.frames.resize(selection.kept.size());
+    return seq;
+  };
+  index.AddSequence(sequence_of("s", sel), sel);
+  EXPECT_EQ(index.notes(), (std::vector<std::string>{SkippedFramesNote("scene s", sel)}));
+  const FrameSelection all = SelectFrames(3, opt, [](int64_t) { return std::string(); });
+  index.AddSequence(sequence_of("t", all), all);
+  EXPECT_EQ(index.notes().size(), 1u) << "no note when nothing was skipped";
 }
 
 TEST(ReaderIo, UnionOfStemsAndPerFrameFileReasons) {

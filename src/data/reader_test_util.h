@@ -23,6 +23,14 @@ namespace rayfusion::testing {
 
 namespace fs = std::filesystem;
 
+// The default config reading dataset `name` (data.name) from `root` (data.root).
+inline Config ReaderConfig(const std::string& name, const fs::path& root) {
+  Config cfg = Config::Defaults();
+  cfg.Set("data.name", name);
+  cfg.Set("data.root", root.string());
+  return cfg;
+}
+
 inline void WriteImage(const fs::path& path, const cv::Mat& image) {
   fs::create_directories(path.parent_path());
   ASSERT_TRUE(cv::imwrite(path.string(), image)) << path;

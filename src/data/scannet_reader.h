@@ -16,40 +16,17 @@
 // Poses are read when indexing (they decide which frames exist); images only in LoadFrame.
 #pragma once
 
-#include <filesystem>
-#include <string>
-#include <vector>
-
-#include "data/sequence_dataset.h"
+#include "data/indexed_dataset.h"
 
 namespace rayfusion {
 
-class ScanNetReader : public SequenceDataset {
+class ScanNetReader : public IndexedSequenceDataset {
  public:
   ScanNetReader(const Config& cfg, Split split);
 
-  std::string Name() const override { return "scannet"; }
-  int64_t NumSequences() const override { return static_cast<int64_t>(scenes_.size()); }
-  const SequenceInfo& Sequence(int64_t sequence) const override;
-  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
-  std::vector<std::string> Notes() const override { return notes_; }
-
- private:
-  struct FrameEntry {
-    std::string id;        // "<i>"
-    std::string color_ext;  // ".jpg", ".jpeg" or ".png", as written
-    Pose cam_to_world;
-  };
-  struct Scene {
-    SequenceInfo info;
-    std::filesystem::path dir;
-    Intrinsics K_depth;     // at depth resolution
-    cv::Size depth_size;    // from the first frame's png header; every depth must match it
-    std::vector<FrameEntry> frames;
-  };
-
-  std::vector<Scene> scenes_;
-  std::vector<std::string> notes_;
+  // The scenes of `split` and their frames (reads the split file, poses, intrinsic_depth.txt and one depth
+  // png header a scene; decodes no image).
+  static DatasetIndex List(const Config& cfg, Split split);
 };
 
 }  // namespace rayfusion

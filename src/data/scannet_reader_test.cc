@@ -41,12 +41,7 @@ void WriteScene(const fs::path& root, const std::string& id, int n) {
   }
 }
 
-Config TestConfig(const fs::path& root) {
-  Config cfg = Config::Defaults();
-  cfg.Set("data.name", std::string("scannet"));
-  cfg.Set("data.root", root.string());
-  return cfg;
-}
+Config TestConfig(const fs::path& root) { return testing::ReaderConfig("scannet", root); }
 
 TEST(ScanNetReader, ReadsTwoResolutionExportSortedNumerically) {
   TempDir dir;

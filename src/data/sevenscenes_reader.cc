@@ -1,7 +1,5 @@
 #include "data/sevenscenes_reader.h"
 
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <cctype>
 #include <iterator>
@@ -61,48 +59,19 @@ Intrinsics SevenScenesReader::DatasetIntrinsics() {
   return K;
 }
 
-SevenScenesReader::SevenScenesReader(const Config& cfg, Split split) {
-  const ReaderOptions opt = ReaderOptions::FromConfig(cfg, split);
-  RAYFUSION_CHECK(fs::is_directory(opt.root), opt.root.string(), ": 7-Scenes folder does not exist (data.root)");
-  RAYFUSION_CHECK(opt.split_name.empty() || opt.split_name == "train" || opt.split_name == "test", opt.split_key, "='",
-                  opt.split_name, "': 7-Scenes splits are 'train' (TrainSplit.txt) and 'test' (TestSplit.txt), or empty "
-                  "for every sequence");
-  std::vector<fs::path> scenes;
-  if (IsScene(opt.root)) {
-    scenes.push_back(opt.root);
-  } else {
-    for (const fs::path& d : ListDirectories(opt.root))
-      if (IsScene(d)) scenes.push_back(d);
-    RAYFUSION_CHECK(!scenes.empty(), opt.root.string(), ": no 7-Scenes scene here nor in its sub-folders (a scene folder "
-                    "holds seq-XX/frame-XXXXXX.{color.png,depth.png,pose.txt} and TrainSplit.txt / TestSplit.txt)");
-  }
-  if (opt.split_name.empty())
-    notes_.push_back(StrCat(opt.split_key, " is empty: every seq-XX folder of ", scenes.size(), " scene(s)"));
-  std::vector<std::pair<std::string, fs::path>> sequences;  // scene name, seq-XX folder
-  for (const fs::path& scene : scenes)
-    for (const fs::path& seq : SplitSequences(scene, opt)) sequences.emplace_back(FolderName(scene), seq);
-  if (opt.max_sequences > 0 && static_cast<int64_t>(sequences.size()) > opt.max_sequences)
-    sequences.resize(static_cast<size_t>(opt.max_sequences));
-  for (const auto& [scene, dir] : sequences) IndexSequence(scene, dir, opt);
-  RAYFUSION_CHECK(!sequences_.empty(), opt.root.string(), ": no 7-Scenes sequence with usable frames for split ",
-                  SplitName(split), " (", opt.split_key, "=", opt.split_name, ")");
-  notes_.push_back(
-      "7-Scenes depth is not registered to colour (two cameras, as the dataset is published): the colour is used as "
-      "recorded and K is the depth camera's (fx = fy = 585, cx = 320, cy = 240), so colour and depth may disagree by a "
-      "few pixels near edges");
-}
+namespace {
 
-std::vector<fs::path> SevenScenesReader::SplitSequences(const fs::path& scene, const ReaderOptions& opt) {
+// The seq-XX folders of `scene` in the split.
+std::vector<fs::path> SplitSequences(const fs::path& scene, DatasetIndex* index) {
+  const ReaderOptions& opt = index->options();
   std::vector<fs::path> all;
   for (const fs::path& d : ListDirectories(scene))
     if (IsSequenceFolder(d)) all.push_back(d);
   if (opt.split_name.empty()) return all;
   const fs::path split_file = scene / (opt.split_name == "train" ? "TrainSplit.txt" : "TestSplit.txt");
   if (!fs::is_regular_file(split_file)) {
-    const std::string msg = StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
-                                   ") does not exist: using all ", all.size(), " sequences of ", scene.string());
-    spdlog::warn("sevenscenes: {}", msg);
-    notes_.push_back(msg);
+    index->Warn(StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
+                       ") does not exist: using all ", all.size(), " sequences of ", scene.string()));
     return all;
   }
   std::vector<fs::path> listed;
@@ -118,10 +87,11 @@ std::vector<fs::path> SevenScenesReader::SplitSequences(const fs::path& scene, c
   return listed;
 }
 
-void SevenScenesReader::IndexSequence(const std::string& scene_name, const fs::path& dir, const ReaderOptions& opt) {
-  SceneSequence seq;
-  seq.dir = dir;
+// Lists the seq-XX folder `dir` of scene `scene_name` into `index`.
+void ListSequence(const std::string& scene_name, const fs::path& dir, DatasetIndex* index) {
+  IndexedSequence seq;
   seq.info.id = StrCat(scene_name, "/", dir.filename().string());
+  seq.gt_units_per_metre = kDepthUnitsPerMetre;
   // The frame names of each kind of file ("frame-000000"), so that a frame missing one is a noted skip.
   std::vector<std::vector<fs::path>> listings(std::size(kSuffixes));
   for (const fs::path& p : ListFiles(dir, {".png", ".txt"})) {
@@ -132,48 +102,74 @@ void SevenScenesReader::IndexSequence(const std::string& scene_name, const fs::p
   const std::vector<std::string> names = UnionOfStems(listings);
   RAYFUSION_CHECK(!names.empty(), dir.string(), ": no frame-XXXXXX.color.png / .depth.png / .pose.txt files");
   std::vector<Pose> poses(names.size());
-  const FrameSelection sel = SelectFrames(static_cast<int64_t>(names.size()), opt, [&](int64_t i) {
+  const FrameSelection sel = index->SelectFrames(static_cast<int64_t>(names.size()), [&](int64_t i) {
     const std::string& name = names[static_cast<size_t>(i)];
     std::string why = WhyMissing(dir / (name + ".depth.png"), "depth image");
     if (why.empty()) why = WhyMissing(dir / (name + ".color.png"), "colour image");
     return why.empty() ? ReadFramePose(dir / (name + ".pose.txt"), &poses[static_cast<size_t>(i)]) : why;
   });
-  for (int64_t i : sel.kept) seq.frames.push_back(FrameEntry{names[static_cast<size_t>(i)], poses[static_cast<size_t>(i)]});
-  if (!ReportSequenceSelection("sevenscenes", StrCat("sequence ", seq.info.id), sel, &notes_)) return;
-  for (const char* kind : {".depth.png", ".color.png"}) {
-    const fs::path first = dir / (seq.frames.front().id + kind);
-    CheckImageSize(first, ReadPngSize(first));
+  for (int64_t i : sel.kept) {
+    const std::string& name = names[static_cast<size_t>(i)];
+    IndexedFrame f;
+    f.id = name;
+    f.gt_depth = dir / (name + ".depth.png");
+    f.rgb = dir / (name + ".color.png");
+    f.K = SevenScenesReader::DatasetIntrinsics();
+    f.cam_to_world = poses[static_cast<size_t>(i)];
+    seq.frames.push_back(std::move(f));
   }
-  seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
-  sequences_.push_back(std::move(seq));
+  index->AddSequence(std::move(seq), sel, [](IndexedSequence& s) {
+    for (const fs::path& first : {s.frames.front().gt_depth, s.frames.front().rgb}) CheckImageSize(first, ReadPngSize(first));
+  });
 }
 
-const SequenceInfo& SevenScenesReader::Sequence(int64_t sequence) const {
-  return CheckedAt(sequences_, sequence, "sevenscenes", "sequence").info;
-}
-
-Frame SevenScenesReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  const SceneSequence& seq = CheckedAt(sequences_, sequence, "sevenscenes", "sequence");
-  const FrameEntry& e = CheckedAt(seq.frames, frame, "sevenscenes", "frame", " in sequence " + seq.info.id);
-  const fs::path depth_path = seq.dir / (e.id + ".depth.png");
-  const fs::path color_path = seq.dir / (e.id + ".color.png");
-  const cv::Mat raw_depth = ReadDepthImage(depth_path);
-  RAYFUSION_CHECK(raw_depth.type() == CV_16UC1, depth_path.string(),
+// Decodes one indexed frame: depth (uint16 mm, 65535 read as 0) and colour, both 640x480.
+void LoadSevenScenesImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f) {
+  const cv::Mat raw_depth = ReadDepthImage(frame.gt_depth);
+  RAYFUSION_CHECK(raw_depth.type() == CV_16UC1, frame.gt_depth.string(),
                   ": 7-Scenes depth must be a uint16 png (millimetres, 65535 = invalid)");
-  CheckImageSize(depth_path, raw_depth.size());
-  Frame f;
-  f.sequence_id = seq.info.id;
-  f.frame_id = e.id;
-  f.index = frame;
-  raw_depth.convertTo(f.gt_depth_m, CV_32F, 1.0 / kDepthUnitsPerMetre);
-  f.gt_depth_m.setTo(0.0f, raw_depth == kInvalidDepth);
-  f.rgb = ReadRgbImage(color_path);
-  CheckImageSize(color_path, f.rgb.size());
-  f.sparse_depth_m = cv::Mat::zeros(raw_depth.size(), CV_32F);
-  f.K = DatasetIntrinsics();
-  f.cam_to_world = e.cam_to_world;
-  f.has_pose = true;
-  return f;
+  CheckImageSize(frame.gt_depth, raw_depth.size());
+  raw_depth.convertTo(f->gt_depth_m, CV_32F, 1.0 / sequence.gt_units_per_metre);
+  f->gt_depth_m.setTo(0.0f, raw_depth == kInvalidDepth);
+  f->rgb = ReadRgbImage(frame.rgb);
+  CheckImageSize(frame.rgb, f->rgb.size());
 }
+
+}  // namespace
+
+DatasetIndex SevenScenesReader::List(const Config& cfg, Split split) {
+  DatasetIndex index("sevenscenes", "sequence", ReaderOptions::FromConfig(cfg, split));
+  const ReaderOptions& opt = index.options();
+  index.Root("7-Scenes folder");
+  RAYFUSION_CHECK(opt.split_name.empty() || opt.split_name == "train" || opt.split_name == "test", opt.split_key, "='",
+                  opt.split_name, "': 7-Scenes splits are 'train' (TrainSplit.txt) and 'test' (TestSplit.txt), or empty "
+                  "for every sequence");
+  std::vector<fs::path> scenes;
+  if (IsScene(opt.root)) {
+    scenes.push_back(opt.root);
+  } else {
+    for (const fs::path& d : ListDirectories(opt.root))
+      if (IsScene(d)) scenes.push_back(d);
+    RAYFUSION_CHECK(!scenes.empty(), opt.root.string(), ": no 7-Scenes scene here nor in its sub-folders (a scene folder "
+                    "holds seq-XX/frame-XXXXXX.{color.png,depth.png,pose.txt} and TrainSplit.txt / TestSplit.txt)");
+  }
+  if (opt.split_name.empty())
+    index.Note(StrCat(opt.split_key, " is empty: every seq-XX folder of ", scenes.size(), " scene(s)"));
+  std::vector<std::pair<std::string, fs::path>> sequences;  // scene name, seq-XX folder
+  for (const fs::path& scene : scenes)
+    for (const fs::path& seq : SplitSequences(scene, &index)) sequences.emplace_back(FolderName(scene), seq);
+  sequences.resize(index.SequencesToList(sequences.size()));
+  for (const auto& [scene, dir] : sequences) ListSequence(scene, dir, &index);
+  index.CheckNotEmpty(StrCat(opt.root.string(), ": no 7-Scenes sequence with usable frames for split ", SplitName(split),
+                             " (", opt.split_key, "=", opt.split_name, ")"));
+  index.Note(
+      "7-Scenes depth is not registered to colour (two cameras, as the dataset is published): the colour is used as "
+      "recorded and K is the depth camera's (fx = fy = 585, cx = 320, cy = 240), so colour and depth may disagree by a "
+      "few pixels near edges");
+  return index;
+}
+
+SevenScenesReader::SevenScenesReader(const Config& cfg, Split split)
+    : IndexedSequenceDataset(List(cfg, split), &LoadSevenScenesImages) {}
 
 }  // namespace rayfusion

@@ -21,47 +21,23 @@
 // sparse_depth_m is all zeros and the sparse policies sample from GT, as for ScanNet.
 #pragma once
 
-#include <filesystem>
-#include <string>
-#include <vector>
+#include <opencv2/core.hpp>
 
-#include "data/sequence_dataset.h"
+#include "data/indexed_dataset.h"
 
 namespace rayfusion {
 
-struct ReaderOptions;
-
-class SevenScenesReader : public SequenceDataset {
+class SevenScenesReader : public IndexedSequenceDataset {
  public:
   SevenScenesReader(const Config& cfg, Split split);
 
-  std::string Name() const override { return "sevenscenes"; }
-  int64_t NumSequences() const override { return static_cast<int64_t>(sequences_.size()); }
-  const SequenceInfo& Sequence(int64_t sequence) const override;
-  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
-  std::vector<std::string> Notes() const override { return notes_; }
+  // The split's seq-XX folders of the scene(s) under data.root and their frames (reads the split files,
+  // poses and two png headers a sequence; decodes no image).
+  static DatasetIndex List(const Config& cfg, Split split);
 
   // The fixed intrinsics and image size of 7-Scenes.
   static Intrinsics DatasetIntrinsics();
   static cv::Size DatasetImageSize() { return cv::Size(640, 480); }
-
- private:
-  struct FrameEntry {
-    std::string id;  // "frame-000000"
-    Pose cam_to_world;
-  };
-  struct SceneSequence {
-    SequenceInfo info;
-    std::filesystem::path dir;
-    std::vector<FrameEntry> frames;
-  };
-
-  // The seq-XX folders of `scene` in the split.
-  std::vector<std::filesystem::path> SplitSequences(const std::filesystem::path& scene, const ReaderOptions& options);
-  void IndexSequence(const std::string& scene_name, const std::filesystem::path& dir, const ReaderOptions& options);
-
-  std::vector<SceneSequence> sequences_;
-  std::vector<std::string> notes_;
 };
 
 }  // namespace rayfusion

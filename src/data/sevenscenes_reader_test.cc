@@ -14,12 +14,7 @@ namespace fs = std::filesystem;
 using testing::ExpectErrorContaining;
 using testing::TempDir;
 
-Config TestConfig(const fs::path& root) {
-  Config cfg = Config::Defaults();
-  cfg.Set("data.name", std::string("sevenscenes"));
-  cfg.Set("data.root", root.string());
-  return cfg;
-}
+Config TestConfig(const fs::path& root) { return testing::ReaderConfig("sevenscenes", root); }
 
 // chess: seq-01 (3 frames), seq-02 (2), seq-03 (2); train = sequences 1 and 3, test = sequence 2.
 void WriteChess(const fs::path& scene) {

@@ -1,7 +1,5 @@
 #include "data/tum_reader.h"
 
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -186,18 +184,124 @@ std::string InterpolatePose(const std::vector<GroundTruthEntry>& gt, const fs::p
   return std::string();
 }
 
+// The data.tum.* keys.
+struct TumOptions {
+  std::string camera = "auto";            // data.tum.camera
+  fs::path k_file;                        // data.tum.k_file
+  double max_time_diff_s = 0.02;          // data.tum.max_time_diff_s
+  double max_pose_gap_s = 0.1;            // data.tum.max_pose_gap_s
+  double depth_units_per_metre = 5000.0;  // data.tum.depth_scale
+};
+
+// The intrinsics of the sequence in `dir`, and where they came from (*source): a K file, a named camera, or
+// the camera the folder's name gives (noted).
+Intrinsics SequenceIntrinsics(const fs::path& dir, const std::string& id, const TumOptions& options,
+                              std::string* source, DatasetIndex* index) {
+  if (!options.k_file.empty()) {
+    *source = StrCat("data.tum.k_file=", options.k_file.string());
+    return ReadKTxt(options.k_file);
+  }
+  std::string camera = options.camera;
+  if (camera == "auto") {
+    for (const char* n : {"1", "2", "3"})
+      if (id.find(StrCat("freiburg", n)) != std::string::npos) camera = StrCat("fr", n);
+    RAYFUSION_CHECK(camera != "auto", dir.string(), ": the folder's name does not say which camera recorded it (no "
+                    "'freiburg1', 'freiburg2' or 'freiburg3'): set data.tum.camera=fr1|fr2|fr3|ros or data.tum.k_file");
+    index->Note(StrCat(index->Where(id), ": intrinsics of ", camera, " (data.tum.camera=auto, from the folder's name)"));
+  }
+  const auto* preset = std::find_if(std::begin(kPresets), std::end(kPresets),
+                                    [&](const CameraPreset& p) { return camera == p.name; });
+  RAYFUSION_CHECK(preset != std::end(kPresets), "data.tum.camera=", camera, ": not a TUM camera (fr1 | fr2 | fr3 | ros)");
+  Intrinsics K;
+  K.fx_px = preset->fx;
+  K.fy_px = preset->fy;
+  K.cx_px = preset->cx;
+  K.cy_px = preset->cy;
+  *source = StrCat("data.tum.camera=", camera);
+  return K;
+}
+
+// Lists the sequence folder `dir` into `index`.
+void ListSequence(const fs::path& dir, const TumOptions& options, DatasetIndex* index) {
+  IndexedSequence seq;
+  seq.info.id = FolderName(dir);
+  seq.gt_units_per_metre = options.depth_units_per_metre;
+  const Intrinsics K = SequenceIntrinsics(dir, seq.info.id, options, &seq.K_source, index);
+
+  const fs::path rgb_list = dir / "rgb.txt", depth_list = dir / "depth.txt", gt_path = dir / "groundtruth.txt";
+  CheckFileExists(depth_list, "TUM depth list (lines 'timestamp depth/<timestamp>.png')");
+  const std::vector<StampedFile> rgb = ReadStampedFiles(rgb_list);
+  const std::vector<StampedFile> depth = ReadStampedFiles(depth_list);
+  RAYFUSION_CHECK(!depth.empty(), depth_list.string(), ": lists no depth frames");
+  const std::vector<int64_t> rgb_of = Associate(depth, rgb, options.max_time_diff_s);
+  std::vector<GroundTruthEntry> gt;
+  const bool has_poses = fs::is_regular_file(gt_path);
+  if (has_poses) {
+    gt = ReadGroundTruth(gt_path);
+  } else {
+    index->Note(StrCat(index->Where(seq.info.id), ": no groundtruth.txt: has_pose = false, frames run single-view"));
+  }
+
+  std::vector<Pose> poses(depth.size());
+  const FrameSelection sel = index->SelectFrames(static_cast<int64_t>(depth.size()), [&](int64_t i) {
+    const StampedFile& d = depth[static_cast<size_t>(i)];
+    const std::string name = StrCat((dir / d.file).string(), " (t=", d.stamp, ")");
+    std::string why = WhyMissing(dir / d.file, "depth image");
+    if (!why.empty()) return why;
+    const int64_t j = rgb_of[static_cast<size_t>(i)];
+    if (j < 0) return name + WhyUnpaired(d, rgb, rgb_of, depth, rgb_list, options.max_time_diff_s);
+    why = WhyMissing(dir / rgb[static_cast<size_t>(j)].file, StrCat("colour image of ", name));
+    if (!why.empty() || !has_poses) return why;
+    why = InterpolatePose(gt, gt_path, d.t, options.max_pose_gap_s, &poses[static_cast<size_t>(i)]);
+    return why.empty() ? why : name + why;
+  });
+  for (int64_t i : sel.kept) {
+    const StampedFile& d = depth[static_cast<size_t>(i)];
+    IndexedFrame f;
+    f.id = d.stamp;
+    f.gt_depth = dir / d.file;
+    f.rgb = dir / rgb[static_cast<size_t>(rgb_of[static_cast<size_t>(i)])].file;
+    f.K = K;
+    f.cam_to_world = poses[static_cast<size_t>(i)];
+    f.has_pose = has_poses;
+    seq.frames.push_back(std::move(f));
+  }
+  index->AddSequence(std::move(seq), sel, [&](IndexedSequence& s) {
+    s.depth_size = ReadPngSize(s.frames.front().gt_depth);
+    RAYFUSION_CHECK(!options.k_file.empty() || s.depth_size == cv::Size(kPresetWidth, kPresetHeight),
+                    s.frames.front().gt_depth.string(), " is ", s.depth_size.width, "x", s.depth_size.height, " but ",
+                    s.K_source, " gives the intrinsics of 640x480 images: give the K of these images with data.tum.k_file");
+  });
+}
+
+// Decodes one indexed frame: depth (uint16, the sequence's size) and the colour registered to it.
+void LoadTumImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f) {
+  const cv::Mat raw_depth = ReadDepthImage(frame.gt_depth);
+  RAYFUSION_CHECK(raw_depth.type() == CV_16UC1, frame.gt_depth.string(), ": TUM depth must be a uint16 png (value / ",
+                  sequence.gt_units_per_metre, " = metres)");
+  RAYFUSION_CHECK(raw_depth.size() == sequence.depth_size, frame.gt_depth.string(), " is ", raw_depth.cols, "x",
+                  raw_depth.rows, " but the sequence's depth (", sequence.frames.front().gt_depth.string(), ", ",
+                  sequence.K_source, ") is ", sequence.depth_size.width, "x", sequence.depth_size.height);
+  raw_depth.convertTo(f->gt_depth_m, CV_32F, 1.0 / sequence.gt_units_per_metre);
+  f->rgb = ReadRgbImage(frame.rgb);
+  CheckSameSize(f->gt_depth_m, frame.gt_depth, f->rgb, frame.rgb);  // depth is registered to colour: one size, one K
+}
+
 }  // namespace
 
-TumReader::TumReader(const Config& cfg, Split split) {
-  const ReaderOptions opt = ReaderOptions::FromConfig(cfg, split);
-  camera_ = cfg.GetString("data.tum.camera");
-  k_file_ = cfg.GetString("data.tum.k_file");
-  max_time_diff_s_ = cfg.GetDouble("data.tum.max_time_diff_s");
-  max_pose_gap_s_ = cfg.GetDouble("data.tum.max_pose_gap_s");
-  depth_units_per_metre_ = cfg.GetDouble("data.tum.depth_scale");
-  RAYFUSION_CHECK(k_file_.empty() || camera_ == "auto", "data.tum.k_file=", k_file_.string(), " and data.tum.camera=",
-                  camera_, " both give the intrinsics: set one (data.tum.camera=auto with a K file)");
-  RAYFUSION_CHECK(fs::is_directory(opt.root), opt.root.string(), ": TUM sequence folder does not exist (data.root)");
+DatasetIndex TumReader::List(const Config& cfg, Split split) {
+  DatasetIndex index("tum", "sequence", ReaderOptions::FromConfig(cfg, split));
+  const ReaderOptions& opt = index.options();
+  TumOptions options;
+  options.camera = cfg.GetString("data.tum.camera");
+  options.k_file = cfg.GetString("data.tum.k_file");
+  options.max_time_diff_s = cfg.GetDouble("data.tum.max_time_diff_s");
+  options.max_pose_gap_s = cfg.GetDouble("data.tum.max_pose_gap_s");
+  options.depth_units_per_metre = cfg.GetDouble("data.tum.depth_scale");
+  RAYFUSION_CHECK(options.k_file.empty() || options.camera == "auto", "data.tum.k_file=", options.k_file.string(),
+                  " and data.tum.camera=", options.camera,
+                  " both give the intrinsics: set one (data.tum.camera=auto with a K file)");
+  index.Root("TUM sequence folder");
 
   std::vector<fs::path> dirs;
   if (fs::is_regular_file(opt.root / "rgb.txt")) {
@@ -209,112 +313,18 @@ TumReader::TumReader(const Config& cfg, Split split) {
     RAYFUSION_CHECK(!available.empty(), (opt.root / "rgb.txt").string(),
                     ": missing, nor does any sub-folder hold one; a TUM sequence folder holds rgb.txt, depth.txt and "
                     "groundtruth.txt (data.root)");
-    for (const std::string& name : SequencesOfSplit(opt, available, "tum", "sequence", opt.root, [&](const std::string& id) {
+    for (const std::string& name : index.SplitSequences(available, "sequence", opt.root, [&](const std::string& id) {
            return fs::is_regular_file(opt.root / id / "rgb.txt") ? std::string()
                                                                   : StrCat((opt.root / id / "rgb.txt").string(), " does not exist");
-         }, &notes_))
+         }))
       dirs.push_back(opt.root / name);
   }
-  if (opt.max_sequences > 0 && static_cast<int64_t>(dirs.size()) > opt.max_sequences)
-    dirs.resize(static_cast<size_t>(opt.max_sequences));
-  for (const fs::path& d : dirs) IndexSequence(d, opt);
-  RAYFUSION_CHECK(!sequences_.empty(), opt.root.string(), ": no TUM sequence with usable frames");
+  dirs.resize(index.SequencesToList(dirs.size()));
+  for (const fs::path& d : dirs) ListSequence(d, options, &index);
+  index.CheckNotEmpty(StrCat(opt.root.string(), ": no TUM sequence with usable frames"));
+  return index;
 }
 
-void TumReader::IndexSequence(const fs::path& dir, const ReaderOptions& opt) {
-  TumSequence seq;
-  seq.info.id = FolderName(dir);
-  const std::string where = StrCat("sequence ", seq.info.id);
-
-  // Intrinsics: a K file, a named camera, or the camera the folder's name gives.
-  std::string camera = camera_;
-  if (!k_file_.empty()) {
-    seq.K = ReadKTxt(k_file_);
-    seq.K_source = StrCat("data.tum.k_file=", k_file_.string());
-  } else {
-    if (camera == "auto") {
-      for (const char* n : {"1", "2", "3"})
-        if (seq.info.id.find(StrCat("freiburg", n)) != std::string::npos) camera = StrCat("fr", n);
-      RAYFUSION_CHECK(camera != "auto", dir.string(), ": the folder's name does not say which camera recorded it (no "
-                      "'freiburg1', 'freiburg2' or 'freiburg3'): set data.tum.camera=fr1|fr2|fr3|ros or data.tum.k_file");
-      notes_.push_back(StrCat(where, ": intrinsics of ", camera, " (data.tum.camera=auto, from the folder's name)"));
-    }
-    const auto* preset = std::find_if(std::begin(kPresets), std::end(kPresets),
-                                      [&](const CameraPreset& p) { return camera == p.name; });
-    RAYFUSION_CHECK(preset != std::end(kPresets), "data.tum.camera=", camera, ": not a TUM camera (fr1 | fr2 | fr3 | ros)");
-    seq.K.fx_px = preset->fx;
-    seq.K.fy_px = preset->fy;
-    seq.K.cx_px = preset->cx;
-    seq.K.cy_px = preset->cy;
-    seq.K_source = StrCat("data.tum.camera=", camera);
-  }
-
-  const fs::path rgb_list = dir / "rgb.txt", depth_list = dir / "depth.txt", gt_path = dir / "groundtruth.txt";
-  CheckFileExists(depth_list, "TUM depth list (lines 'timestamp depth/<timestamp>.png')");
-  const std::vector<StampedFile> rgb = ReadStampedFiles(rgb_list);
-  const std::vector<StampedFile> depth = ReadStampedFiles(depth_list);
-  RAYFUSION_CHECK(!depth.empty(), depth_list.string(), ": lists no depth frames");
-  const std::vector<int64_t> rgb_of = Associate(depth, rgb, max_time_diff_s_);
-  std::vector<GroundTruthEntry> gt;
-  seq.has_poses = fs::is_regular_file(gt_path);
-  if (seq.has_poses) {
-    gt = ReadGroundTruth(gt_path);
-  } else {
-    notes_.push_back(StrCat(where, ": no groundtruth.txt: has_pose = false, frames run single-view"));
-  }
-
-  std::vector<Pose> poses(depth.size());
-  const FrameSelection sel = SelectFrames(static_cast<int64_t>(depth.size()), opt, [&](int64_t i) {
-    const StampedFile& d = depth[static_cast<size_t>(i)];
-    const std::string name = StrCat((dir / d.file).string(), " (t=", d.stamp, ")");
-    std::string why = WhyMissing(dir / d.file, "depth image");
-    if (!why.empty()) return why;
-    const int64_t j = rgb_of[static_cast<size_t>(i)];
-    if (j < 0) return name + WhyUnpaired(d, rgb, rgb_of, depth, rgb_list, max_time_diff_s_);
-    why = WhyMissing(dir / rgb[static_cast<size_t>(j)].file, StrCat("colour image of ", name));
-    if (!why.empty() || !seq.has_poses) return why;
-    why = InterpolatePose(gt, gt_path, d.t, max_pose_gap_s_, &poses[static_cast<size_t>(i)]);
-    return why.empty() ? why : name + why;
-  });
-  for (int64_t i : sel.kept) {
-    const StampedFile& d = depth[static_cast<size_t>(i)];
-    seq.frames.push_back(FrameEntry{d.stamp, dir / d.file, dir / rgb[static_cast<size_t>(rgb_of[static_cast<size_t>(i)])].file,
-                                    poses[static_cast<size_t>(i)]});
-  }
-  if (!ReportSequenceSelection("tum", where, sel, &notes_)) return;
-  seq.size = ReadPngSize(seq.frames.front().depth);
-  RAYFUSION_CHECK(!k_file_.empty() || seq.size == cv::Size(kPresetWidth, kPresetHeight), seq.frames.front().depth.string(),
-                  " is ", seq.size.width, "x", seq.size.height, " but ", seq.K_source, " gives the intrinsics of 640x480 "
-                  "images: give the K of these images with data.tum.k_file");
-  seq.info.num_frames = static_cast<int64_t>(seq.frames.size());
-  sequences_.push_back(std::move(seq));
-}
-
-const SequenceInfo& TumReader::Sequence(int64_t sequence) const {
-  return CheckedAt(sequences_, sequence, "tum", "sequence").info;
-}
-
-Frame TumReader::LoadFrame(int64_t sequence, int64_t frame) const {
-  const TumSequence& seq = CheckedAt(sequences_, sequence, "tum", "sequence");
-  const FrameEntry& e = CheckedAt(seq.frames, frame, "tum", "frame", " in sequence " + seq.info.id);
-  const cv::Mat raw_depth = ReadDepthImage(e.depth);
-  RAYFUSION_CHECK(raw_depth.type() == CV_16UC1, e.depth.string(), ": TUM depth must be a uint16 png (value / ",
-                  depth_units_per_metre_, " = metres)");
-  RAYFUSION_CHECK(raw_depth.size() == seq.size, e.depth.string(), " is ", raw_depth.cols, "x", raw_depth.rows,
-                  " but the sequence's depth (", seq.frames.front().depth.string(), ", ", seq.K_source, ") is ",
-                  seq.size.width, "x", seq.size.height);
-  Frame f;
-  f.sequence_id = seq.info.id;
-  f.frame_id = e.id;
-  f.index = frame;
-  raw_depth.convertTo(f.gt_depth_m, CV_32F, 1.0 / depth_units_per_metre_);
-  f.rgb = ReadRgbImage(e.rgb);
-  CheckSameSize(f.gt_depth_m, e.depth, f.rgb, e.rgb);  // depth is registered to colour: one size, one K
-  f.sparse_depth_m = cv::Mat::zeros(seq.size, CV_32F);
-  f.K = seq.K;
-  f.cam_to_world = e.cam_to_world;
-  f.has_pose = seq.has_poses;
-  return f;
-}
+TumReader::TumReader(const Config& cfg, Split split) : IndexedSequenceDataset(List(cfg, split), &LoadTumImages) {}
 
 }  // namespace rayfusion

@@ -28,50 +28,17 @@
 // with a note). The sequence id is the folder's name.
 #pragma once
 
-#include <filesystem>
-#include <string>
-#include <vector>
-
-#include "data/sequence_dataset.h"
+#include "data/indexed_dataset.h"
 
 namespace rayfusion {
 
-struct ReaderOptions;
-
-class TumReader : public SequenceDataset {
+class TumReader : public IndexedSequenceDataset {
  public:
   TumReader(const Config& cfg, Split split);
 
-  std::string Name() const override { return "tum"; }
-  int64_t NumSequences() const override { return static_cast<int64_t>(sequences_.size()); }
-  const SequenceInfo& Sequence(int64_t sequence) const override;
-  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
-  std::vector<std::string> Notes() const override { return notes_; }
-
- private:
-  struct FrameEntry {
-    std::string id;  // the depth timestamp as written in depth.txt
-    std::filesystem::path depth, rgb;
-    Pose cam_to_world;
-  };
-  struct TumSequence {
-    SequenceInfo info;
-    Intrinsics K;
-    std::string K_source;  // "data.tum.camera=fr1" or the K file, for error messages
-    cv::Size size;         // of the first frame's depth png; every frame must match it
-    bool has_poses = false;
-    std::vector<FrameEntry> frames;
-  };
-
-  void IndexSequence(const std::filesystem::path& dir, const ReaderOptions& options);
-
-  std::string camera_ = "auto";
-  std::filesystem::path k_file_;
-  double max_time_diff_s_ = 0.02;
-  double max_pose_gap_s_ = 0.1;
-  double depth_units_per_metre_ = 5000.0;
-  std::vector<TumSequence> sequences_;
-  std::vector<std::string> notes_;
+  // The sequence(s) under data.root and their frames: association, interpolated poses, intrinsics (reads the
+  // text files and one depth png header a sequence; decodes no image).
+  static DatasetIndex List(const Config& cfg, Split split);
 };
 
 }  // namespace rayfusion

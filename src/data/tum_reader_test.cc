@@ -21,9 +21,7 @@ using testing::TumStamp;
 constexpr double kFx = 52.0, kFy = 51.5, kCx = 31.5, kCy = 23.5;
 
 Config TestConfig(const fs::path& root, const fs::path& k_file) {
-  Config cfg = Config::Defaults();
-  cfg.Set("data.name", std::string("tum"));
-  cfg.Set("data.root", root.string());
+  Config cfg = testing::ReaderConfig("tum", root);
   if (!k_file.empty()) {
     testing::WriteFile(k_file, StrCat(kFx, " 0 ", kCx, "\n0 ", kFy, " ", kCy, "\n0 0 1\n"));
     cfg.Set("data.tum.k_file", k_file.string());

@@ -14,38 +14,17 @@
 // data.bad_frame_policy=error, which makes it an error.
 #pragma once
 
-#include <filesystem>
-#include <string>
-#include <vector>
-
-#include "data/sequence_dataset.h"
+#include "data/indexed_dataset.h"
 
 namespace rayfusion {
 
-class VoidReader : public SequenceDataset {
+class VoidReader : public IndexedSequenceDataset {
  public:
   VoidReader(const Config& cfg, Split split);
 
-  std::string Name() const override { return "void"; }
-  int64_t NumSequences() const override { return static_cast<int64_t>(sequences_.size()); }
-  const SequenceInfo& Sequence(int64_t sequence) const override;
-  Frame LoadFrame(int64_t sequence, int64_t frame) const override;
-  std::vector<std::string> Notes() const override { return notes_; }
-
- private:
-  struct FrameEntry {
-    std::string stem;
-    std::filesystem::path image, sparse_depth, validity_map, ground_truth;
-    Intrinsics K;
-    Pose cam_to_world;
-  };
-  struct VoidSequence {
-    SequenceInfo info;
-    std::vector<FrameEntry> frames;
-  };
-
-  std::vector<VoidSequence> sequences_;
-  std::vector<std::string> notes_;
+  // The sequences of the split's list files and their frames (reads the lists, poses and K.txt files;
+  // decodes no image).
+  static DatasetIndex List(const Config& cfg, Split split);
 };
 
 }  // namespace rayfusion

@@ -53,9 +53,7 @@ void WriteVoid(const fs::path& root, int density, const std::string& split,
 }
 
 Config TestConfig(const fs::path& root, int64_t density = 150) {
-  Config cfg = Config::Defaults();
-  cfg.Set("data.name", std::string("void"));
-  cfg.Set("data.root", root.string());
+  Config cfg = testing::ReaderConfig("void", root);
   cfg.Set("data.void.density", density);
   return cfg;
 }
