@@ -147,6 +147,9 @@ void AddBenchCommand(CLI::App& app) {
   cmd->add_flag("--train-step", f->train_step, "time one optimiser step on a clip instead");
   cmd->add_option("--clip", f->train.clip_length, "--train-step: frames per clip")->check(CLI::PositiveNumber);
   cmd->add_option("--batch", f->train.batch_size, "--train-step: clips per step")->check(CLI::PositiveNumber);
+  cmd->add_flag("--detach-state", f->train.detach_state, "--train-step: the state detached between frames (train.detach_state)");
+  cmd->add_option("--recompute", f->train.recompute, "--train-step: none | frame (train.recompute)")
+      ->check(CLI::IsMember({"none", "frame"}));
   cmd->add_flag("--torch-ops{false}", f->train.cpu_training_kernels,
                 "--train-step: LibTorch's ops throughout, without our CPU kernels (system.cpu_training_kernels=false)");
   cmd->add_flag("--sgemm", f->sgemm, "the machine's sgemm rate (2048^3 torch::mm) instead");

@@ -221,12 +221,18 @@ void DeclareTrain(Declarer& d) {
   d.Real("train.lr_decay_start", 0.0,
          "cosine schedule: share of the run's budget trained at train.lr before the cosine decay begins", 0.0, 0.999);
   d.Int("train.lr_warmup_steps", 0, "linear ramp of the rate from lr / N to lr over the first N steps (0 = none)", 0, kBig);
-  d.Real("train.ema_decay", 0.0,
+  d.Real("train.ema_decay", 0.995,
          "keep an exponential moving average of the weights with this decay per step (0 = off; 0.995 averages "
          "about the last 200 steps); saved in checkpoints as their averaged weights, which validation, best.pt "
-         "and eval.weights=averaged use", 0.0, 0.99999);
+         "and eval.weights=averaged use (README Real data: 32.4 -> 28.4 mm on the held-out frames of one run)",
+         0.0, 0.99999);
   d.Real("train.grad_clip_norm", 0.0, "clip the global gradient norm to this value (0 = off)", 0.0, kBig);
   d.Bool("train.detach_state", false, "detach the fused state between the frames of a clip (truncate backprop through time)");
+  d.Choice("train.recompute", "none",
+           "with the state not detached: frame = keep only each frame's inputs and run it again in backward "
+           "(the memory of about one frame for one more forward per frame) | none = keep the clip's graph "
+           "(train/clip_step.h; a detached state always frees each frame's graph at once)",
+           {"none", "frame"});
   d.Real("train.loss.l1_weight", 1.0, "weight of L1 on the regressed depth D_t", 0.0, kBig);
   d.Real("train.loss.ce_weight", 1.0, "weight of the soft-label cross-entropy on P_t", 0.0, kBig);
   d.Real("train.loss.spn_l1_weight", 1.0, "weight of L1 on the refined depth D'_t", 0.0, kBig);

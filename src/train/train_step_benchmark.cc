@@ -13,6 +13,7 @@
 #include "models/model_benchmark.h"
 #include "models/model_registry.h"
 #include "models/op_profile.h"
+#include "train/clip_step.h"
 #include "train/losses.h"
 
 namespace rayfusion {
@@ -22,7 +23,7 @@ std::string TrainStepBenchmarkResult::ToJson() const {
   nlohmann::json j = {{"variant", o.variant},         {"height_px", o.height_px},   {"width_px", o.width_px},
                       {"clip_length", o.clip_length}, {"batch_size", o.batch_size}, {"threads", at::get_num_threads()},
                       {"cpu_allocator", o.cpu_allocator}, {"cpu_training_kernels", o.cpu_training_kernels},
-                      {"precision", o.precision},
+                      {"precision", o.precision}, {"detach_state", o.detach_state}, {"recompute", o.recompute},
                       {"parameters", parameters}, {"step_ms", step_ms},
                       {"median_ms", median_ms},       {"peak_rss_mib", peak_rss_mib},
                       {"phase_ms", phase_ms}};
@@ -47,7 +48,8 @@ TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& 
   const bool has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
   torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(cfg.GetDouble("train.lr"))
                                                          .weight_decay(cfg.GetDouble("train.weight_decay")));
-  RayFusionLoss loss(DepthPlanes::FromConfig(cfg), LossWeights::FromConfig(cfg));
+  const DepthPlanes planes = DepthPlanes::FromConfig(cfg);
+  RayFusionLoss loss(planes, LossWeights::FromConfig(cfg));
 
   torch::manual_seed(0);
   const int64_t B = options.batch_size, H = options.height_px, W = options.width_px;
@@ -71,27 +73,16 @@ TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& 
       in.cam_to_world = torch::eye(4).unsqueeze(0).repeat({B, 1, 1});
       in.cam_to_world.index_put_({torch::indexing::Slice(), 0, 3}, 0.02 * static_cast<double>(t));
     }
-    std::map<std::string, double> phases;
     Clock::time_point start = Clock::now();
     optimizer.zero_grad();
-    phases["optimizer"] = ms_since(start);
-    FusionState state;
-    torch::Tensor total;
-    for (int64_t t = 0; t < options.clip_length; ++t) {
-      start = Clock::now();
-      StepOutput out = model->Step(clip[static_cast<size_t>(t)], state);
-      phases["forward"] += ms_since(start);
-      start = Clock::now();
-      const torch::Tensor frame_loss =
-          loss->forward(out.coarse_depth_m, out.depth_m, out.probabilities, gts[static_cast<size_t>(t)], has_refinement)
-              .total;
-      total = total.defined() ? total + frame_loss : frame_loss;
-      phases["loss"] += ms_since(start);
-      state = out.state;
-    }
-    start = Clock::now();
-    total.backward();
-    phases["backward"] = ms_since(start);
+    const double zero_grad_ms = ms_since(start);
+    ClipStepOptions clip_options;
+    clip_options.detach_state = options.detach_state;
+    clip_options.recompute = ParseRecompute(options.recompute);
+    clip_options.has_refinement = has_refinement;
+    std::map<std::string, double> phases =
+        ForwardBackwardClip(*model, *loss, planes, clip, gts, clip_options).phase_ms;
+    phases["optimizer"] = zero_grad_ms;
     start = Clock::now();
     optimizer.step();
     phases["optimizer"] += ms_since(start);

@@ -21,6 +21,8 @@ struct TrainStepBenchmarkOptions {
   int64_t steps = 2;           // timed steps
   int64_t warmup_steps = 1;    // untimed steps before them
   std::string precision = "fp32";    // system.precision: fp32 | bf16
+  bool detach_state = false;         // train.detach_state: each frame back-propagated at once
+  std::string recompute = "none";    // train.recompute: none | frame
   bool cpu_training_kernels = true;  // system.cpu_training_kernels: false = LibTorch's ops throughout
   bool profile = false;        // one more step under OpProfile: per-op self times, forward and backward
   int64_t profile_top_ops = 12;  // ops and single calls listed, by self time

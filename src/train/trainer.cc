@@ -45,7 +45,7 @@ TrainerOptions TrainerOptions::FromConfig(const Config& cfg) {
   o.schedule = LrScheduleOptions::FromConfig(cfg);
   o.grad_clip_norm = cfg.GetDouble("train.grad_clip_norm");
   o.ema_decay = cfg.GetDouble("train.ema_decay");
-  o.detach_state = cfg.GetBool("train.detach_state");
+  o.clip_step = ClipStepOptions::FromConfig(cfg);
   o.log_every_steps = cfg.GetInt("train.log_every_steps");
   o.val_every_steps = cfg.GetInt("train.val_every_steps");
   o.val_max_frames = cfg.GetInt("train.val_max_frames");
@@ -179,6 +179,8 @@ TrainSummary Trainer::Run() {
   const LrSchedule schedule(opt.schedule);
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg_);
   RayFusionLoss loss(planes, LossWeights::FromConfig(cfg_));
+  ClipStepOptions clip_options = opt.clip_step;
+  clip_options.has_refinement = has_refinement;
 
   // The weight average lives on rank 0, which validates and writes the checkpoints. Its model is built with
   // the RNG state put back, so that the data order and sampling do not depend on whether it is kept.
@@ -299,32 +301,28 @@ TrainSummary Trainer::Run() {
       ++steps_since_log;
       model->train();
       optimizer.zero_grad();
-      FusionState state;
-      torch::Tensor total;
-      std::map<std::string, double> terms;
       // Decided before the step (the diagnostics are gathered while it runs) for the step number it will end on.
       const bool log_this_step = is_main && ((progress.step + 1) % opt.log_every_steps == 0 || progress.step + 1 == planned_steps);
-      json per_frame = json::array();  // diagnostics of each frame of the clip, on logged steps
+      std::vector<StepInput> frames;
+      std::vector<torch::Tensor> gts;
       for (const FrameBatch& frame_batch : *batch) {
         const FrameBatch on_device = ToDevice(frame_batch, device);
         RAYFUSION_CHECK(on_device.gt_depth_m.defined(), "training frame ", frame_batch.frame_ids.at(0),
                         " of sequence ", frame_batch.sequence_ids.at(0), " has no ground truth");
-        StepOutput out = model->Step(ToStepInput(on_device), state);
-        LossTerms t = loss->forward(out.coarse_depth_m, out.depth_m, out.probabilities, on_device.gt_depth_m, has_refinement);
-        total = total.defined() ? total + t.total : t.total;
-        for (const auto& [k, v] : t.values) terms[k] += v;
-        if (log_this_step) {
-          const FrameDiagnostics d = DiagnoseFrame(out, on_device.gt_depth_m, planes);
-          json frame = {{"fused", state.defined()}, {"plane_entropy", d.plane_entropy}, {"coarse_mae_m", d.coarse_mae_m},
-                        {"refined_mae_m", d.refined_mae_m}, {"floor_share", d.floor_share},
-                        {"far_from_coarse_share", d.far_from_coarse_share}};
-          for (const auto& [k, v] : t.values) frame[k] = v;
-          per_frame.push_back(frame);
-        }
-        state = out.state;
-        if (opt.detach_state && state.volume.defined()) state.volume = state.volume.detach();
+        frames.push_back(ToStepInput(on_device));
+        gts.push_back(on_device.gt_depth_m);
       }
-      total.backward();
+      const ClipStepResult clip_step = ForwardBackwardClip(*model, *loss, planes, frames, gts, clip_options, log_this_step);
+      std::map<std::string, double> terms = clip_step.terms;
+      json per_frame = json::array();  // diagnostics of each frame of the clip, on logged steps
+      for (size_t t = 0; t < clip_step.diagnostics.size(); ++t) {
+        const FrameDiagnostics& d = clip_step.diagnostics[t];
+        json frame = {{"fused", static_cast<bool>(clip_step.fused[t])}, {"plane_entropy", d.plane_entropy},
+                      {"coarse_mae_m", d.coarse_mae_m}, {"refined_mae_m", d.refined_mae_m},
+                      {"floor_share", d.floor_share}, {"far_from_coarse_share", d.far_from_coarse_share}};
+        for (const auto& [k, v] : clip_step.frame_terms[t]) frame[k] = v;
+        per_frame.push_back(frame);
+      }
       const std::map<std::string, double> grad_norms =
           log_this_step ? GradientNormsPerStage(*model) : std::map<std::string, double>{};
       const double elapsed = elapsed_s();

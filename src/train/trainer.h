@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/config.h"
+#include "train/clip_step.h"
 #include "train/lr_schedule.h"
 
 namespace rayfusion {
@@ -28,9 +29,9 @@ struct TrainerOptions {
   double lr = 1e-3;
   double weight_decay = 1e-4;
   LrScheduleOptions schedule;      // train.lr_schedule and its keys
+  ClipStepOptions clip_step;       // train.detach_state, train.recompute (how the clip's graph is held)
   double grad_clip_norm = 0;       // 0 = off
   double ema_decay = 0;            // weight average per step (train/weight_average.h); 0 = none kept
-  bool detach_state = false;       // truncate backprop through the state between frames
   int64_t log_every_steps = 10;
   int64_t val_every_steps = 200;   // 0 = only at the end
   int64_t val_max_frames = 50;     // 0 = whole split
