@@ -27,6 +27,14 @@ Config ResolveConfig(const ConfigOptions& options) {
   return cfg;
 }
 
+Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::string& checkpoint) {
+  return rayfusion::ResolveConfigWithCheckpoint(options.config_file, options.overrides, checkpoint);
+}
+
+Config ResolveConfigWithEmbedded(const ConfigOptions& options, const std::string& embedded_yaml, const std::string& source) {
+  return rayfusion::ResolveConfigWithEmbedded(options.config_file, options.overrides, embedded_yaml, source);
+}
+
 int RunCli(int argc, char** argv) {
   CLI::App app{"rayfusion: sparse depth video completion (RayFusion, ECCV 2024) on LibTorch"};
   app.require_subcommand(1);

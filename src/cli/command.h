@@ -8,8 +8,7 @@
 #include <vector>
 
 #include "core/config.h"
-#include "data/sequence_dataset.h"
-#include "models/depth_video_model.h"
+#include "train/checkpoint_model.h"
 
 namespace rayfusion::cli {
 
@@ -35,16 +34,11 @@ void AddInferCommand(CLI::App& app);
 void AddExportCommand(CLI::App& app);
 void AddBenchCommand(CLI::App& app);
 
-// Shared by eval and infer (eval_command.cc); splits are parsed by ParseSplit (data/sequence_dataset.h).
-// --config + overrides; without --config, the checkpoint's embedded config + overrides.
+// The config of eval, infer and export from their flags (train/checkpoint_model.h): --config + overrides;
+// without --config, the config embedded in the checkpoint (or export) + overrides.
 Config ResolveConfigWithCheckpoint(const ConfigOptions& options, const std::string& checkpoint);
-// Without --config: defaults, then `embedded_yaml` (a config stored in a checkpoint or export, named
-// `source` in errors), then the overrides. With --config (or no embedded config): ResolveConfig.
 Config ResolveConfigWithEmbedded(const ConfigOptions& options, const std::string& embedded_yaml, const std::string& source);
-// Builds the model named by the config and loads the checkpoint strictly (moved to system.device).
-DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint);
-void AddTrainCommand(CLI::App& app);
-void AddEvalCommand(CLI::App& app);
+using rayfusion::LoadModelFromCheckpoint;
 
 // Entry point of the `rayfusion` binary: parses, runs, turns errors into messages and exit codes
 // (0 success, 1 user error, 2 usage error).

@@ -10,6 +10,7 @@
 #include "core/testing.h"
 #include "data/pipeline_test_dataset.h"
 #include "data/synthetic_generator.h"
+#include "eval/metrics_record.h"
 #include "eval/report.h"
 #include "eval/tsdf_reconstruction.h"
 
@@ -31,13 +32,16 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
     args.insert(args.end(), common.begin(), common.end());
     const auto r = RunRayfusion(args);
     ASSERT_EQ(r.code, 0) << r.err;
-    const auto metrics = nlohmann::json::parse(ReadTextFile(dir / baseline / "metrics.json"));
-    for (const char* key : {"mae", "rmse", "imae", "irmse", "rel", "delta1", "delta2", "delta3", "frames", "units"})
-      EXPECT_TRUE(metrics.contains(key)) << key;
-    EXPECT_EQ(metrics["frames"].get<int>(), 6);
-    EXPECT_EQ(metrics["units"]["mae"].get<std::string>(), "m");
-    EXPECT_GT(metrics["mae"].get<double>(), 0.0);
-    EXPECT_LT(metrics["mae"].get<double>(), 1.0) << "a dense fill of 40 exact samples should be within a metre";
+    // metrics.json is the metrics record, in its one layout (eval/metrics_record_test.cc: that of older builds).
+    const fs::path metrics_path = dir / baseline / "metrics.json";
+    const MetricsRecord metrics = ReadMetricsRecord(metrics_path);
+    EXPECT_EQ(MetricsRecordToJson(metrics, MetricsLayout::kEvaluation), nlohmann::json::parse(ReadTextFile(metrics_path)));
+    EXPECT_EQ(metrics.method, baseline);
+    EXPECT_EQ(metrics.frames, 6);
+    EXPECT_EQ(metrics.distance_unit, "m");
+    EXPECT_GT(metrics.depth.mae, 0.0);
+    EXPECT_LT(metrics.depth.mae, 1.0) << "a dense fill of 40 exact samples should be within a metre";
+    EXPECT_GT(metrics.depth.delta3, 0.0);
     EXPECT_EQ(ReadLines(dir / baseline / "per_frame.csv").size(), 7u);  // header + 6 frames
     // Colour pngs for people, the metric maps themselves (float32 metres) for the report's figures.
     for (const char* suffix : {"_depth.png", "_gt.png", "_error.png", "_rgb.png", "_depth.npy", "_gt.npy", "_sparse.npy"})
@@ -96,9 +100,15 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
 TEST(ReportCommand, SaysWhetherFusionBeatsSingleViewAndTheModelsTheBaselines) {
   testing::TempDir dir;
   auto write = [&](const std::string& name, const std::string& method, double mae) {
-    testing::WriteFile(dir / name / "metrics.json",
-                       StrCat("{\"method\": \"", method, "\", \"mae\": ", mae, ", \"rmse\": 0.2, \"frames\": 4, "
-                              "\"units\": {\"mae\": \"m\", \"imae\": \"1/m\"}}"));
+    MetricsRecord record;
+    record.method = method;
+    record.depth.mae = mae;
+    record.depth.rmse = 0.2;
+    record.frames = 4;
+    record.distance_unit = "m";
+    record.inverse_unit = "1/m";
+    EnsureDirectory(dir / name);
+    WriteMetricsRecord(dir / name / "metrics.json", record);
     return (dir / name).string();
   };
   const std::string nearest = write("nearest", "nearest", 0.109), ip = write("ip", "ip_basic", 0.188);
@@ -133,32 +143,33 @@ TEST(EvalCommand, ReconstructionWritesMeshesAndAMetricsBlockPerSequence) {
     GTEST_SKIP() << Open3DMissingMessage();
   }
   ASSERT_EQ(r.code, 0) << r.err;
-  const auto metrics = nlohmann::json::parse(ReadTextFile(dir / "eval" / "metrics.json"));
-  ASSERT_TRUE(metrics.contains("reconstruction")) << metrics.dump(2);
-  const auto& rec = metrics["reconstruction"];
-  EXPECT_EQ(rec["sequences_scored"].get<int>(), 2);
-  EXPECT_DOUBLE_EQ(rec["voxel_size_m"].get<double>(), 0.08);
-  EXPECT_DOUBLE_EQ(rec["fscore_threshold_m"].get<double>(), 0.05);
-  EXPECT_EQ(rec["units"]["accuracy_m"].get<std::string>(), "m");
-  ASSERT_EQ(rec["sequences"].size(), 2u);
+  const fs::path metrics_path = dir / "eval" / "metrics.json";
+  const MetricsRecord metrics = ReadMetricsRecord(metrics_path);
+  EXPECT_EQ(MetricsRecordToJson(metrics, MetricsLayout::kEvaluation), nlohmann::json::parse(ReadTextFile(metrics_path)));
+  ASSERT_TRUE(metrics.reconstruction.has_value()) << ReadTextFile(metrics_path);
+  const ReconstructionRecord& rec = *metrics.reconstruction;
+  EXPECT_EQ(rec.sequences_scored, 2);
+  EXPECT_DOUBLE_EQ(rec.options.voxel_size_m, 0.08);
+  EXPECT_DOUBLE_EQ(rec.options.fscore_threshold_m, 0.05);
+  ASSERT_EQ(rec.sequences.size(), 2u);
   double fscore_sum = 0.0;
-  for (const auto& seq : rec["sequences"]) {
-    const std::string id = seq["sequence"].get<std::string>();
-    EXPECT_EQ(seq["frames_integrated"].get<int>(), 3) << id;
-    EXPECT_FALSE(seq.contains("error")) << seq.dump();
+  for (const auto& seq : rec.sequences) {
+    EXPECT_EQ(seq.frames_integrated, 3) << seq.sequence_id;
+    EXPECT_TRUE(seq.error.empty()) << seq.error;
     // A dense fill of 200 exact samples is close to GT: most of the surface within 5 cm at 8 cm voxels.
-    EXPECT_GT(seq["fscore"].get<double>(), 0.3) << seq.dump();
-    EXPECT_LE(seq["fscore"].get<double>(), 1.0);
-    EXPECT_GT(seq["accuracy_m"].get<double>(), 0.0);
-    EXPECT_LT(seq["accuracy_m"].get<double>(), 0.5);
-    fscore_sum += seq["fscore"].get<double>();
-    for (const char* mesh : {"pred_mesh", "gt_mesh"}) {
-      const fs::path path = dir / "eval" / seq[mesh].get<std::string>();
+    EXPECT_GT(seq.metrics.fscore, 0.3) << seq.sequence_id;
+    EXPECT_LE(seq.metrics.fscore, 1.0);
+    EXPECT_GT(seq.metrics.accuracy_m, 0.0);
+    EXPECT_LT(seq.metrics.accuracy_m, 0.5);
+    fscore_sum += seq.metrics.fscore;
+    for (const fs::path& mesh : {seq.pred_mesh, seq.gt_mesh}) {
+      const fs::path path = dir / "eval" / mesh;
+      EXPECT_TRUE(mesh.is_relative()) << mesh;
       EXPECT_TRUE(fs::exists(path)) << path;
       EXPECT_EQ(ReadTextFile(path).rfind("ply\n", 0), 0u) << path;
     }
   }
-  EXPECT_NEAR(rec["mean"]["fscore"].get<double>(), fscore_sum / 2, 1e-9);
+  EXPECT_NEAR(rec.mean.fscore, fscore_sum / 2, 1e-9);
   EXPECT_TRUE(fs::exists(dir / "eval" / "meshes" / "synth_test_000_gt.ply"));
   EXPECT_TRUE(fs::exists(dir / "eval" / "meshes" / "synth_test_001_pred.ply"));
 

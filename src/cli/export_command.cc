@@ -1,9 +1,8 @@
 // `rayfusion export`: the per-frame step of a checkpoint as TorchScript for one input size, traced in C++
-// (models/torchscript_export.h), with the size, planes, units and state shapes in the file's metadata.
-#include <spdlog/spdlog.h>
+// (train/checkpoint_model.h, models/torchscript_export.h), with the size, planes, units and state shapes in
+// the file's metadata.
 #include <unistd.h>
 
-#include <chrono>
 #include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -11,8 +10,6 @@
 #include "cli/command.h"
 #include "core/error.h"
 #include "core/file_util.h"
-#include "models/rayfusion_model.h"
-#include "models/torchscript_export.h"
 
 namespace rayfusion::cli {
 
@@ -42,26 +39,8 @@ void AddExportCommand(CLI::App& app) {
     EnsureDirectory(folder);
     RAYFUSION_CHECK(::access(folder.c_str(), W_OK) == 0, "rayfusion export: output folder '", folder.string(),
                     "' is not writable");
-    Config cfg = ResolveConfigWithCheckpoint(*options, *checkpoint);
-    if (cfg.GetString("system.device") != "cpu") {
-      spdlog::warn("export: traced on the CPU (system.device = {} ignored); the file runs on the CPU",
-                   cfg.GetString("system.device"));
-      cfg.Set("system.device", std::string("cpu"), "rayfusion export");
-    }
-    DepthVideoModel model = LoadModelFromCheckpoint(cfg, *checkpoint);
-    auto* rayfusion_model = dynamic_cast<RayFusionModelImpl*>(model.get());
-    RAYFUSION_CHECK(rayfusion_model, "rayfusion export: model '", model->Name(), "' is not a RayFusionModel");
-    const auto start = std::chrono::steady_clock::now();
-    const TorchScriptMetadata metadata =
-        ExportTorchScript(*rayfusion_model, {*height, *width, *batch}, cfg.ToYaml(false), out);
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    nlohmann::json summary = nlohmann::json::parse(metadata.ToJson());
-    summary["file"] = out.string();
-    summary["file_bytes"] = static_cast<int64_t>(fs::file_size(out));
-    summary["export_time_s"] = seconds;
-    summary["checkpoint"] = *checkpoint;
-    spdlog::info("export: wrote {} ({:.1f} MiB) in {:.1f} s", out.string(), summary["file_bytes"].get<double>() / (1 << 20),
-                 seconds);
+    const Config cfg = ResolveConfigWithCheckpoint(*options, *checkpoint);
+    const nlohmann::json summary = ExportCheckpointTorchScript(cfg, *checkpoint, {*height, *width, *batch}, out);
     std::cout << summary.dump(2) << "\n";
   });
 }

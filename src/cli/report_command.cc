@@ -28,7 +28,7 @@ void AddReportCommand(CLI::App& app) {
                   "Python interpreter with matplotlib that draws the figures (default: $RAYFUSION_PYTHON, else "
                   "/usr/bin/python3); without one the tables are still written");
   cmd->callback([options, output, python]() {
-    const std::vector<nlohmann::json> rows = ReadEvalMetrics(options->eval_dirs);
+    const std::vector<MetricsRecord> rows = ReadEvalMetrics(options->eval_dirs);
     std::cout << ReportMarkdown(rows);
     if (output->empty()) {
       RAYFUSION_CHECK(options->training_log.empty() && options->image_dirs.empty(),

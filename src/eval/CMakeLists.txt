@@ -1,8 +1,9 @@
 # Evaluation: metrics, reference baselines, the sequence evaluator (and inference, export, visualisation).
+# rayfusion_tsdf (below) for the reconstruction block of the metrics record and `rayfusion eval`'s meshes.
 rayfusion_add_library(rayfusion_eval
   SRCS depth_metrics.cc interpolation_baselines.cc sequence_evaluator.cc depth_visualization.cc npy_file.cc
-       eval_images.cc report.cc depth_video.cc
-  DEPS rayfusion_data rayfusion_models)
+       eval_images.cc report.cc depth_video.cc metrics_record.cc evaluation_run.cc inference_run.cc
+  DEPS rayfusion_data rayfusion_models rayfusion_tsdf)
 # The report finds scripts/plot_report.py in the source tree it was configured from (eval/source_dir.h), a
 # generated header rather than a -D so that the shared precompiled header stays valid for this target.
 configure_file(source_dir.h.in ${CMAKE_CURRENT_BINARY_DIR}/generated/eval/source_dir.h @ONLY)
@@ -17,6 +18,9 @@ rayfusion_add_test(eval_depth_visualization_test SRCS depth_visualization_test.c
 rayfusion_add_test(eval_report_test SRCS report_test.cc DEPS rayfusion_eval)
 rayfusion_add_test(eval_depth_video_test SRCS depth_video_test.cc DEPS rayfusion_eval)
 rayfusion_add_test(eval_sequence_evaluator_test SRCS sequence_evaluator_test.cc DEPS rayfusion_eval rayfusion_models rayfusion_data)
+rayfusion_add_test(eval_metrics_record_test SRCS metrics_record_test.cc DEPS rayfusion_eval)
+rayfusion_add_test(eval_evaluation_run_test SRCS evaluation_run_test.cc DEPS rayfusion_eval)
+rayfusion_add_test(eval_inference_run_test SRCS inference_run_test.cc DEPS rayfusion_eval)
 
 # TSDF reconstruction metrics: a small target of its own, compiled without the torch precompiled header so
 # that Open3D's Eigen / fmt headers never meet <torch/torch.h>; Open3D stays a private dependency (its

@@ -34,23 +34,23 @@ std::string CsvField(const std::string& s) {
   return quoted + "\"";
 }
 
-std::vector<std::string> SplitCsvLine(const std::string& line) {
-  std::vector<std::string> fields;
-  std::string field;
-  std::istringstream in(line);
-  while (std::getline(in, field, ',')) fields.push_back(field);
-  if (!line.empty() && line.back() == ',') fields.emplace_back();
-  return fields;
-}
-
 bool EndsWith(const std::string& s, const std::string& suffix) {
   return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 // The distance and inverse units of the first row ("?" when it has none).
-std::pair<std::string, std::string> Units(const std::vector<json>& rows) {
-  if (rows.empty() || !rows[0].contains("units")) return {"?", "?"};
-  return {rows[0]["units"].value("mae", "?"), rows[0]["units"].value("imae", "?")};
+std::pair<std::string, std::string> Units(const std::vector<MetricsRecord>& rows) {
+  auto unit = [](const std::string& u) { return u.empty() ? std::string("?") : u; };
+  if (rows.empty()) return {"?", "?"};
+  return {unit(rows[0].distance_unit), unit(rows[0].inverse_unit)};
+}
+
+// A row's method ("?" when its file names none).
+std::string MethodLabel(const MetricsRecord& r) { return r.method.empty() ? "?" : r.method; }
+
+// The header of per_frame_mae.csv.
+std::string PerFrameMaeHeader() {
+  return StrCat("method,sequence,frame,index,fused,", MetricKey(DepthMetric::kMae), ",", MetricKey(DepthMetric::kRmse), "\n");
 }
 
 // "a/b/" and "a/b" alike -> absolute "a/b".
@@ -71,24 +71,11 @@ std::vector<std::string> UniqueLabels(const std::vector<std::string>& names, con
 
 // per_frame.csv of one eval folder -> rows of per_frame_mae.csv (frames without GT left out).
 std::string PerFrameRows(const fs::path& csv_path, const std::string& method) {
-  const std::vector<std::string> lines = ReadLines(csv_path);
-  RAYFUSION_CHECK(!lines.empty(), csv_path.string(), ": empty (expected a header line)");
-  const std::vector<std::string> header = SplitCsvLine(lines[0]);
-  auto column = [&](const std::string& name) {
-    const auto it = std::find(header.begin(), header.end(), name);
-    RAYFUSION_CHECK(it != header.end(), csv_path.string(), ": no column '", name, "' in the header '", lines[0], "'");
-    return static_cast<size_t>(it - header.begin());
-  };
-  const size_t seq = column("sequence"), frame = column("frame"), index = column("index"), fused = column("fused"),
-               valid = column("valid_pixels"), mae = column("mae"), rmse = column("rmse");
   std::string out;
-  for (size_t i = 1; i < lines.size(); ++i) {
-    const std::vector<std::string> f = SplitCsvLine(lines[i]);
-    RAYFUSION_CHECK(f.size() == header.size(), csv_path.string(), ": line ", i + 1, " has ", f.size(), " fields, the header ",
-                    header.size());
-    if (f[valid] == "0") continue;  // no GT in the evaluated range: not scored
-    out += StrCat(CsvField(method), ",", CsvField(f[seq]), ",", CsvField(f[frame]), ",", f[index], ",", f[fused], ",", f[mae],
-                  ",", f[rmse], "\n");
+  for (const FrameResult& f : ReadPerFrameCsv(csv_path)) {
+    if (f.metrics.valid_pixels == 0) continue;  // no GT in the evaluated range: not scored
+    out += StrCat(CsvField(method), ",", CsvField(f.sequence_id), ",", CsvField(f.frame_id), ",", f.index, ",",
+                  f.fused ? 1 : 0, ",", f.metrics.mae, ",", f.metrics.rmse, "\n");
   }
   return out;
 }
@@ -99,8 +86,9 @@ std::string ImageDirMethod(const fs::path& image_dir) {
   const fs::path metrics = eval_dir / "metrics.json";
   if (fs::exists(metrics)) {
     try {
-      return json::parse(ReadTextFile(metrics)).value("method", eval_dir.filename().string());
-    } catch (const json::exception&) {
+      const MetricsRecord record = ReadMetricsRecord(metrics);
+      if (!record.method.empty()) return record.method;
+    } catch (const Error&) {
     }
   }
   return eval_dir.filename().string();
@@ -191,39 +179,32 @@ std::string Tail(const fs::path& path, size_t n) {
 
 }  // namespace
 
-std::vector<json> ReadEvalMetrics(const std::vector<std::string>& eval_dirs) {
-  std::vector<json> rows;
-  for (const auto& dir : eval_dirs) {
-    const fs::path path = fs::path(dir) / "metrics.json";
-    try {
-      rows.push_back(json::parse(ReadTextFile(path)));
-    } catch (const json::exception& e) {
-      Fail(path.string(), ": not valid JSON: ", e.what());
-    }
-  }
+std::vector<MetricsRecord> ReadEvalMetrics(const std::vector<std::string>& eval_dirs) {
+  std::vector<MetricsRecord> rows;
+  for (const auto& dir : eval_dirs) rows.push_back(ReadMetricsRecord(fs::path(dir) / "metrics.json"));
   return rows;
 }
 
-std::string MetricsTableMarkdown(const std::vector<json>& rows) {
+std::string MetricsTableMarkdown(const std::vector<MetricsRecord>& rows) {
   std::ostringstream md;
   const auto [du, iu] = Units(rows);
   md << "| method | MAE (" << du << ") | RMSE (" << du << ") | iMAE (" << iu << ") | iRMSE (" << iu
      << ") | REL | delta<1.25 | frames | s/frame |\n|---|---|---|---|---|---|---|---|---|\n";
   md << std::fixed;
   for (const auto& r : rows) {
-    md << "| " << r.value("method", "?") << std::setprecision(4) << " | " << r.value("mae", 0.0) << " | "
-       << r.value("rmse", 0.0) << " | " << r.value("imae", 0.0) << " | " << r.value("irmse", 0.0) << " | "
-       << r.value("rel", 0.0) << " | " << r.value("delta1", 0.0) << " | " << r.value("frames", 0) << " | "
-       << std::setprecision(3) << r.value("time_per_frame_s", 0.0) << " |\n";
+    const DepthMetrics& m = r.depth;
+    md << "| " << MethodLabel(r) << std::setprecision(4) << " | " << m.mae << " | " << m.rmse << " | " << m.imae << " | "
+       << m.irmse << " | " << m.rel << " | " << m.delta1 << " | " << r.frames << " | " << std::setprecision(3)
+       << r.time_per_frame_s << " |\n";
   }
   return md.str();
 }
 
-std::vector<std::string> ReportFindings(const std::vector<json>& rows) {
+std::vector<std::string> ReportFindings(const std::vector<MetricsRecord>& rows) {
   const std::string suffix = " (single-view)";
-  auto mae = [](const json& r) { return r.value("mae", 0.0); };
-  auto method = [](const json& r) { return r.value("method", std::string("?")); };
-  const std::string units = rows.empty() || !rows[0].contains("units") ? "" : " " + rows[0]["units"].value("mae", "");
+  auto mae = [](const MetricsRecord& r) { return r.depth.mae; };
+  auto method = [](const MetricsRecord& r) { return MethodLabel(r); };
+  const std::string units = rows.empty() || rows[0].distance_unit.empty() ? "" : " " + rows[0].distance_unit;
   // "SUBJECT beats OBJECT: MAE a against b m", or "does not beat".
   auto compare = [&](const std::string& subject, const std::string& object, double a, double b) {
     std::ostringstream o;
@@ -236,10 +217,10 @@ std::vector<std::string> ReportFindings(const std::vector<json>& rows) {
     const bool single = m.size() > suffix.size() && EndsWith(m, suffix);
     return single ? m.substr(0, m.size() - suffix.size()) : std::string();
   };
-  std::map<std::string, const json*> single_by_model;
+  std::map<std::string, const MetricsRecord*> single_by_model;
   for (const auto& r : rows)
     if (const std::string model = single_view_of(method(r)); !model.empty()) single_by_model[model] = &r;
-  std::vector<const json*> singles, fused, baselines;
+  std::vector<const MetricsRecord*> singles, fused, baselines;
   std::vector<std::string> findings;
   for (const auto& r : rows) {
     const std::string m = method(r);
@@ -254,15 +235,15 @@ std::vector<std::string> ReportFindings(const std::vector<json>& rows) {
     }
   }
   if (!baselines.empty()) {
-    const json* best = *std::min_element(baselines.begin(), baselines.end(), [&](auto* a, auto* b) { return mae(*a) < mae(*b); });
+    const MetricsRecord* best = *std::min_element(baselines.begin(), baselines.end(), [&](auto* a, auto* b) { return mae(*a) < mae(*b); });
     const std::string object = "the best interpolation baseline (" + method(*best) + ")";
     for (const auto* group : {&singles, &fused})
-      for (const json* r : *group) findings.push_back(compare(method(*r), object, mae(*r), mae(*best)));
+      for (const MetricsRecord* r : *group) findings.push_back(compare(method(*r), object, mae(*r), mae(*best)));
   }
   return findings;
 }
 
-std::string ReportMarkdown(const std::vector<json>& rows) {
+std::string ReportMarkdown(const std::vector<MetricsRecord>& rows) {
   std::string md = MetricsTableMarkdown(rows);
   const std::vector<std::string> findings = ReportFindings(rows);
   if (!findings.empty()) {
@@ -275,7 +256,9 @@ std::string ReportMarkdown(const std::vector<json>& rows) {
 TrainingCurves ReadTrainingCurves(const std::string& log_jsonl_path) {
   TrainingCurves curves;
   double offset_s = 0.0, last_s = 0.0;  // elapsed_s restarts at 0 in a resumed run: continue the time axis
-  for (const auto& line : ReadLines(log_jsonl_path)) {
+  const std::vector<std::string> lines = ReadLines(log_jsonl_path);
+  for (size_t i = 0; i < lines.size(); ++i) {
+    const std::string& line = lines[i];
     json r;
     try {
       r = json::parse(line);
@@ -288,19 +271,17 @@ TrainingCurves ReadTrainingCurves(const std::string& log_jsonl_path) {
       if (elapsed < last_s - offset_s) offset_s = last_s;
       last_s = offset_s + elapsed;
       curves.train.push_back({r.value("step", int64_t{0}), last_s, r.value("loss", 0.0), r.value("lr", 0.0)});
-    } else if (type == "val" && r.contains("mae")) {
-      curves.val.push_back(
-          {r.value("step", int64_t{0}), r.value("mae", 0.0), r.value("rmse", 0.0), r.value("frames", int64_t{0})});
-      // "m, 1/m": the distance unit first.
-      const std::string units = r.value("units", std::string("m"));
-      curves.val_unit = units.substr(0, units.find(','));
+    } else if (type == "val" && HasDepthMetrics(r)) {
+      const MetricsRecord val = MetricsRecordFromJson(r, StrCat(log_jsonl_path, ": record ", i + 1));
+      curves.val.push_back({r.value("step", int64_t{0}), val.depth.mae, val.depth.rmse, val.frames});
+      curves.val_unit = val.distance_unit.empty() ? "m" : val.distance_unit;
     }
   }
   RAYFUSION_CHECK(!curves.train.empty() || !curves.val.empty(), log_jsonl_path, ": no training or validation records to plot");
   return curves;
 }
 
-ReportData WriteReportData(const ReportOptions& options, const std::vector<json>& rows, const std::string& output_dir) {
+ReportData WriteReportData(const ReportOptions& options, const std::vector<MetricsRecord>& rows, const std::string& output_dir) {
   ReportData data;
   const fs::path out(output_dir);
   EnsureDirectory(out);
@@ -309,10 +290,12 @@ ReportData WriteReportData(const ReportOptions& options, const std::vector<json>
     data.files.push_back((out / name).string());
   };
   write("table.md", ReportMarkdown(rows));
-  write("table.json", json(rows).dump(2) + "\n");
+  json table = json::array();
+  for (const auto& r : rows) table.push_back(MetricsRecordToJson(r, MetricsLayout::kEvaluation));
+  write("table.json", table.dump(2) + "\n");
   const auto [du, iu] = Units(rows);
   std::vector<std::string> names;
-  for (const auto& r : rows) names.push_back(r.value("method", std::string("?")));
+  for (const auto& r : rows) names.push_back(MethodLabel(r));
   const std::vector<std::string> methods = UniqueLabels(names, options.eval_dirs);
   json manifest = {{"units", {{"distance", du}, {"inverse", iu}, {"maps", "m"}}},
                    {"methods", methods},
@@ -322,7 +305,7 @@ ReportData WriteReportData(const ReportOptions& options, const std::vector<json>
                    {"validation", nullptr}};
   json figures = {{"metrics", "metrics.png"}};
 
-  std::string per_frame = "method,sequence,frame,index,fused,mae,rmse\n";
+  std::string per_frame = PerFrameMaeHeader();
   bool any_per_frame = false;
   for (size_t i = 0; i < options.eval_dirs.size() && i < methods.size(); ++i) {
     const fs::path csv = fs::path(options.eval_dirs[i]) / "per_frame.csv";
@@ -344,7 +327,8 @@ ReportData WriteReportData(const ReportOptions& options, const std::vector<json>
     std::ostringstream train, val;
     train << std::setprecision(9) << "step,elapsed_s,loss,lr\n";
     for (const auto& p : curves.train) train << p.step << "," << p.elapsed_s << "," << p.loss << "," << p.lr << "\n";
-    val << std::setprecision(9) << "step,mae,rmse,frames\n";
+    val << std::setprecision(9) << "step," << MetricKey(DepthMetric::kMae) << "," << MetricKey(DepthMetric::kRmse)
+        << ",frames\n";
     for (const auto& p : curves.val) val << p.step << "," << p.mae << "," << p.rmse << "," << p.frames << "\n";
     write("training_loss.csv", train.str());
     write("validation.csv", val.str());

@@ -4,7 +4,8 @@
 // report says so in one line and keeps its tables and data files.
 //
 // Files in the report folder:
-//   table.md, table.json     the metrics of every eval folder (metrics.json rows), findings under the table
+//   table.md, table.json     the metrics record of every eval folder (eval/metrics_record.h; table.json: as
+//                            metrics.json writes them), findings under the table
 //   per_frame_mae.csv        method,sequence,frame,index,fused,mae,rmse: every scored frame of every folder
 //                            that has per_frame.csv, in the eval's units (metrics.json "units")
 //   training_loss.csv        step,elapsed_s,loss,lr from the train records of --training-log; elapsed_s is
@@ -16,25 +17,26 @@
 //   training_curves.png, metrics.png, per_frame_mae.png, maps_<stem>.png   the figures (plot_report.log: its output)
 #pragma once
 
-#include <nlohmann/json.hpp>
-
 #include <string>
 #include <vector>
 
+#include "eval/metrics_record.h"
+
 namespace rayfusion {
 
-// metrics.json of each folder, in order; throws naming the file when it is missing or not JSON.
-std::vector<nlohmann::json> ReadEvalMetrics(const std::vector<std::string>& eval_dirs);
+// metrics.json of each folder, in order; throws naming the file when it is missing, not JSON or not a
+// metrics record.
+std::vector<MetricsRecord> ReadEvalMetrics(const std::vector<std::string>& eval_dirs);
 
-// The markdown table of `rows` (metrics.json objects), units from the first row.
-std::string MetricsTableMarkdown(const std::vector<nlohmann::json>& rows);
+// The markdown table of `rows`, units from the first row.
+std::string MetricsTableMarkdown(const std::vector<MetricsRecord>& rows);
 
 // Whether fusion beats single-view ("NAME" against "NAME (single-view)") and each model the best
 // interpolation baseline (every other row), in MAE: one sentence each.
-std::vector<std::string> ReportFindings(const std::vector<nlohmann::json>& rows);
+std::vector<std::string> ReportFindings(const std::vector<MetricsRecord>& rows);
 
 // The table followed by the findings as a list: what table.md holds and the command prints.
-std::string ReportMarkdown(const std::vector<nlohmann::json>& rows);
+std::string ReportMarkdown(const std::vector<MetricsRecord>& rows);
 
 struct TrainingCurves {
   struct TrainPoint {
@@ -72,7 +74,7 @@ struct ReportData {
 };
 
 // Writes table.md, table.json, the CSV files and report_data.json into `output_dir` (created).
-ReportData WriteReportData(const ReportOptions& options, const std::vector<nlohmann::json>& rows,
+ReportData WriteReportData(const ReportOptions& options, const std::vector<MetricsRecord>& rows,
                            const std::string& output_dir);
 
 // The interpreter the report runs: $RAYFUSION_PYTHON, else /usr/bin/python3 (Debian's, which has

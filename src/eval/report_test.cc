@@ -19,6 +19,45 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+// A metrics record of `method` with these MAE / RMSE and the other metrics fixed, in metres.
+MetricsRecord Record(const std::string& method, double mae, double rmse, int64_t frames) {
+  MetricsRecord r;
+  r.method = method;
+  r.depth.mae = mae;
+  r.depth.rmse = rmse;
+  r.depth.imae = 0.05;
+  r.depth.irmse = 0.09;
+  r.frames = frames;
+  r.distance_unit = "m";
+  r.inverse_unit = "1/m";
+  return r;
+}
+
+// A log.jsonl "val" record as the trainer writes it.
+std::string ValLine(int64_t step, double mae, double rmse, int64_t frames, const std::string& distance_unit = "m",
+                    const std::string& inverse_unit = "1/m") {
+  MetricsRecord r = Record("", mae, rmse, frames);
+  r.distance_unit = distance_unit;
+  r.inverse_unit = inverse_unit;
+  json j = MetricsRecordToJson(r, MetricsLayout::kValidation);
+  j["type"] = "val";
+  j["step"] = step;
+  return j.dump() + "\n";
+}
+
+// One row of per_frame.csv.
+FrameResult Row(int64_t index, bool fused, int64_t valid_pixels, double mae, double rmse) {
+  FrameResult f;
+  f.sequence_id = "seq_a";
+  f.frame_id = std::to_string(index);
+  f.index = index;
+  f.fused = fused;
+  f.sparse_points = 25;
+  f.metrics = {mae, rmse, 0.01, 0.02, 0.03, 0.9, 0.0, 0.0, valid_pixels};
+  f.time_s = 0.5;
+  return f;
+}
+
 TEST(NpyFile, RoundTripsAFloatMapWithAnAlignedHeaderAndRefusesACutFile) {
   testing::TempDir dir;
   cv::Mat map(3, 5, CV_32F);
@@ -44,12 +83,11 @@ TEST(NpyFile, RoundTripsAFloatMapWithAnAlignedHeaderAndRefusesACutFile) {
 TEST(ReportData, TrainingCurvesContinueTheTimeAxisAcrossAResumeAndSkipACutLine) {
   testing::TempDir dir;
   testing::WriteFile(dir / "log.jsonl",
-                     "{\"type\": \"train\", \"step\": 10, \"loss\": 4.0, \"lr\": 0.001, \"elapsed_s\": 10.0}\n"
-                     "{\"type\": \"val\", \"step\": 10, \"mae\": 0.5, \"rmse\": 0.7, \"frames\": 20, \"units\": \"m, 1/m\"}\n"
-                     "{\"type\": \"train\", \"step\": 20, \"loss\": 2.0, \"lr\": 0.001, \"elapsed_s\": 20.0}\n"
-                     "{\"type\": \"train\", \"step\": 30, \"loss\": 1.0, \"lr\": 0.0005, \"elapsed_s\": 5.0}\n"  // resumed
-                     "{\"type\": \"val\", \"step\": 30, \"mae\": 0.25, \"rmse\": 0.4, \"frames\": 20, \"units\": \"mm, 1/km\"}\n"
-                     "{\"type\": \"train\", \"step\": 40, \"loss\"");
+                     "{\"type\": \"train\", \"step\": 10, \"loss\": 4.0, \"lr\": 0.001, \"elapsed_s\": 10.0}\n" +
+                         ValLine(10, 0.5, 0.7, 20) +
+                         "{\"type\": \"train\", \"step\": 20, \"loss\": 2.0, \"lr\": 0.001, \"elapsed_s\": 20.0}\n"
+                         "{\"type\": \"train\", \"step\": 30, \"loss\": 1.0, \"lr\": 0.0005, \"elapsed_s\": 5.0}\n" +  // resumed
+                         ValLine(30, 0.25, 0.4, 20, "mm", "1/km") + "{\"type\": \"train\", \"step\": 40, \"loss\"");
   const TrainingCurves c = ReadTrainingCurves((dir / "log.jsonl").string());
   ASSERT_EQ(c.train.size(), 3u);
   EXPECT_DOUBLE_EQ(c.train[1].elapsed_s, 20.0);
@@ -68,7 +106,7 @@ TEST(ReportData, TrainingCurvesContinueTheTimeAxisAcrossAResumeAndSkipACutLine) 
 struct ReportFixture {
   testing::TempDir dir;
   std::vector<std::string> eval_dirs;
-  std::vector<json> rows;
+  std::vector<MetricsRecord> rows;
   std::string log;
 
   ReportFixture() {
@@ -86,15 +124,12 @@ struct ReportFixture {
       const fs::path eval = dir / folder;
       eval_dirs.push_back(eval.string());
       const double mae = method == "nearest" ? 0.2 : 0.1;
-      testing::WriteFile(eval / "metrics.json",
-                         StrCat("{\"method\": \"", method, "\", \"mae\": ", mae, ", \"rmse\": ", 2 * mae, ", \"imae\": 0.05, "
-                                "\"irmse\": 0.09, \"frames\": 2, \"units\": {\"mae\": \"m\", \"imae\": \"1/m\"}}"));
-      rows.push_back(json::parse(ReadTextFile(eval / "metrics.json")));
-      testing::WriteFile(eval / "per_frame.csv",
-                         StrCat("sequence,frame,index,fused,sparse_points,valid_pixels,mae,rmse,imae,irmse,rel,delta1,time_s\n"
-                                "seq_a,0,0,0,25,1000,", mae, ",0.3,0.01,0.02,0.03,0.9,0.5\n"
-                                "seq_a,1,1,1,25,0,0,0,0,0,0,0,0.5\n"  // no GT: not scored
-                                "seq_a,2,2,1,25,1000,", mae / 2, ",0.2,0.01,0.02,0.03,0.9,0.5\n"));
+      fs::create_directories(eval);
+      WriteMetricsRecord(eval / "metrics.json", Record(method, mae, 2 * mae, 2));
+      rows.push_back(ReadMetricsRecord(eval / "metrics.json"));
+      AtomicWriteFile(eval / "per_frame.csv", PerFrameCsv({Row(0, false, 1000, mae, 0.3),
+                                                           Row(1, true, 0, 0.0, 0.0),  // no GT: not scored
+                                                           Row(2, true, 1000, mae / 2, 0.2)}));
       const cv::Mat pred = gt * 1.02 + 0.01;
       const cv::Mat confidence = method == "nearest" ? cv::Mat() : cv::Mat(size, CV_32F, cv::Scalar(0.75f));
       WriteEvalImages(eval / "images", {EvalImageStem("seq_a", "0"), rgb, pred, gt, sparse, confidence}, VisualizationOptions{});
@@ -102,8 +137,8 @@ struct ReportFixture {
     log = (dir / "log.jsonl").string();
     testing::WriteFile(log,
                        "{\"type\": \"train\", \"step\": 1, \"loss\": 8.0, \"lr\": 0.001, \"elapsed_s\": 1.5}\n"
-                       "{\"type\": \"train\", \"step\": 2, \"loss\": 3.0, \"lr\": 0.001, \"elapsed_s\": 2.5}\n"
-                       "{\"type\": \"val\", \"step\": 2, \"mae\": 0.3, \"rmse\": 0.5, \"frames\": 4, \"units\": \"m, 1/m\"}\n");
+                       "{\"type\": \"train\", \"step\": 2, \"loss\": 3.0, \"lr\": 0.001, \"elapsed_s\": 2.5}\n" +
+                           ValLine(2, 0.3, 0.5, 4));
   }
 };
 
@@ -120,7 +155,8 @@ TEST(ReportData, WritesTheTablesPerFrameMaeCurvesAndTheMapFramesThePlotScriptRea
 
   const std::vector<std::string> per_frame = ReadLines(out / "per_frame_mae.csv");
   ASSERT_EQ(per_frame.size(), 5u) << "header + 2 scored frames of each method (the frame without GT left out)";
-  EXPECT_EQ(per_frame[0], "method,sequence,frame,index,fused,mae,rmse");
+  EXPECT_EQ(per_frame[0], StrCat("method,sequence,frame,index,fused,", MetricKey(DepthMetric::kMae), ",",
+                                  MetricKey(DepthMetric::kRmse)));
   EXPECT_EQ(per_frame[1], "rayfusion,seq_a,0,0,0,0.1,0.3");
   EXPECT_EQ(per_frame[2], "rayfusion,seq_a,2,2,1,0.05,0.2");
   EXPECT_EQ(per_frame[4], "nearest,seq_a,2,2,1,0.1,0.2");

@@ -19,6 +19,7 @@
 #include "data/prefetch_loader.h"
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
+#include "eval/metrics_record.h"
 #include "eval/sequence_evaluator.h"
 #include "models/batch_norm.h"
 #include "models/model_registry.h"
@@ -100,12 +101,6 @@ std::string FormatDuration(double seconds) {
   if (seconds < 0 || !std::isfinite(seconds)) return "?";
   const int64_t s = static_cast<int64_t>(seconds);
   return s >= 3600 ? StrCat(s / 3600, "h", (s % 3600) / 60, "m") : StrCat(s / 60, "m", s % 60, "s");
-}
-
-json MetricsJson(const EvaluationResult& r, const MetricOptions& m) {
-  return {{"mae", r.mean.mae},       {"rmse", r.mean.rmse},   {"imae", r.mean.imae},
-          {"irmse", r.mean.irmse},   {"rel", r.mean.rel},     {"delta1", r.mean.delta1},
-          {"frames", r.frames},      {"units", m.DistanceUnit() + ", " + m.InverseUnit()}};
 }
 
 }  // namespace
@@ -265,7 +260,7 @@ TrainSummary Trainer::Run() {
     if (!val_data) return;
     const auto start = Clock::now();
     const EvaluationResult r = EvaluateModel(judged, *val_data, val_sampler, val_options);
-    json record = MetricsJson(r, val_options.metric);
+    json record = MetricsRecordToJson(MakeMetricsRecord(r, val_options.metric), MetricsLayout::kValidation);
     record["type"] = "val";
     record["weights"] = average ? "averaged" : "trained";
     record["step"] = progress.step;

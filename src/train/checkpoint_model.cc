@@ -1,0 +1,83 @@
+#include "train/checkpoint_model.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+
+#include "core/error.h"
+#include "core/system_info.h"
+#include "models/model_registry.h"
+#include "models/rayfusion_model.h"
+#include "train/checkpoint.h"
+
+namespace rayfusion {
+
+namespace fs = std::filesystem;
+
+Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vector<std::string>& overrides,
+                                 const std::string& embedded_yaml, const std::string& source) {
+  const bool from_file = !config_file.empty() || embedded_yaml.empty();
+  Config cfg = from_file ? Config::Load(config_file, overrides) : Config::Defaults();
+  if (!from_file) {
+    cfg.MergeYamlText(embedded_yaml, source + " (embedded config)");
+    cfg.MergeOverrides(overrides);
+  }
+  ApplySystemConfig(cfg);
+  return cfg;
+}
+
+Config ResolveConfigWithCheckpoint(const std::string& config_file, const std::vector<std::string>& overrides,
+                                   const std::string& checkpoint) {
+  // No config file: the checkpoint's own resolved config, then the overrides.
+  const bool embedded = config_file.empty() && !checkpoint.empty();
+  return ResolveConfigWithEmbedded(config_file, overrides, embedded ? ReadCheckpointInfo(checkpoint).config_yaml : "",
+                                   checkpoint);
+}
+
+DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint) {
+  DepthVideoModel model = BuildModel(cfg);
+  const CheckpointInfo info = LoadCheckpoint(checkpoint, *model, nullptr, /*restore_rng=*/false,
+                                             ParseCheckpointWeights(cfg.GetString("eval.weights")));
+  if (info.loaded_averaged)
+    spdlog::info("{}: the averaged weights (train.ema_decay; eval.weights=trained loads the trained ones)", checkpoint);
+  if (info.model_name != model->Name())
+    spdlog::info("checkpoint trained as '{}' evaluated as '{}'", info.model_name, model->Name());
+  // The network's weights do not depend on every model.* key (the plane count and depth range change no
+  // shape), so a checkpoint can load into a differently configured model: say so, key by key.
+  Config trained = Config::Defaults();
+  trained.MergeYamlText(info.config_yaml, checkpoint + " (embedded config)");
+  for (const auto& [key, entry] : cfg.Entries()) {
+    if (key.rfind("model.", 0) != 0 || key == "model.name") continue;
+    if (trained.Entry(key).value != entry.value)
+      spdlog::warn("{}: trained with {} = {}, now run with {}: results may not match the trained model", checkpoint, key,
+                   trained.ToYamlValue(key), cfg.ToYamlValue(key));
+  }
+  const torch::Device device(cfg.GetString("system.device") == "cuda" ? torch::kCUDA : torch::kCPU);
+  model->to(device);
+  return model;
+}
+
+nlohmann::json ExportCheckpointTorchScript(Config cfg, const std::string& checkpoint,
+                                           const TorchScriptExportOptions& size, const fs::path& output) {
+  if (cfg.GetString("system.device") != "cpu") {
+    spdlog::warn("export: traced on the CPU (system.device = {} ignored); the file runs on the CPU",
+                 cfg.GetString("system.device"));
+    cfg.Set("system.device", std::string("cpu"), "rayfusion export");
+  }
+  DepthVideoModel model = LoadModelFromCheckpoint(cfg, checkpoint);
+  auto* rayfusion_model = dynamic_cast<RayFusionModelImpl*>(model.get());
+  RAYFUSION_CHECK(rayfusion_model, "rayfusion export: model '", model->Name(), "' is not a RayFusionModel");
+  const auto start = std::chrono::steady_clock::now();
+  const TorchScriptMetadata metadata = ExportTorchScript(*rayfusion_model, size, cfg.ToYaml(false), output);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  nlohmann::json summary = nlohmann::json::parse(metadata.ToJson());
+  summary["file"] = output.string();
+  summary["file_bytes"] = static_cast<int64_t>(fs::file_size(output));
+  summary["export_time_s"] = seconds;
+  summary["checkpoint"] = checkpoint;
+  spdlog::info("export: wrote {} ({:.1f} MiB) in {:.1f} s", output.string(), summary["file_bytes"].get<double>() / (1 << 20),
+               seconds);
+  return summary;
+}
+
+}  // namespace rayfusion

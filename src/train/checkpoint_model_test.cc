@@ -1,0 +1,76 @@
+#include "train/checkpoint_model.h"
+
+#include <gtest/gtest.h>
+
+#include "core/error.h"
+#include "core/testing.h"
+#include "models/model_registry.h"
+#include "train/checkpoint.h"
+
+namespace rayfusion {
+namespace {
+
+// A checkpoint of the default model trained with model.depth_max_m = 8, holding trained and averaged weights
+// (two differently seeded models).
+struct CheckpointSetup {
+  CheckpointSetup() {
+    cfg = Config::Load("", {"model.spn.iterations=2", "model.depth_max_m=8"});
+    torch::manual_seed(1);
+    trained = BuildModel(cfg);
+    torch::manual_seed(2);
+    averaged = BuildModel(cfg);
+    SaveCheckpoint(path, *trained, trained->Name(), nullptr, {}, cfg.ToYaml(false), averaged.get());
+  }
+  testing::TempDir dir;
+  std::string path = (dir / "last.pt").string();
+  Config cfg = Config::Defaults();
+  DepthVideoModel trained{nullptr}, averaged{nullptr};
+};
+
+bool SameWeights(const torch::nn::Module& a, const torch::nn::Module& b) {
+  const auto pa = a.named_parameters(), pb = b.named_parameters();
+  for (const auto& p : pa)
+    if (!torch::equal(p.value(), pb[p.key()])) return false;
+  return pa.size() == pb.size();
+}
+
+TEST(CheckpointModel, TheConfigIsTheCheckpointsOwnUnlessAFileIsGivenAndOverridesApplyLast) {
+  CheckpointSetup s;
+  const Config embedded = ResolveConfigWithCheckpoint("", {"model.num_planes=12"}, s.path);
+  EXPECT_DOUBLE_EQ(embedded.GetDouble("model.depth_max_m"), 8.0) << "the checkpoint's own config";
+  EXPECT_EQ(embedded.GetInt("model.num_planes"), 12) << "then the overrides";
+  EXPECT_EQ(embedded.GetInt("model.spn.iterations"), 2);
+
+  testing::WriteFile(s.dir / "run.yaml", "model:\n  depth_max_m: 5.0\n");
+  const Config file = ResolveConfigWithCheckpoint((s.dir / "run.yaml").string(), {}, s.path);
+  EXPECT_DOUBLE_EQ(file.GetDouble("model.depth_max_m"), 5.0) << "a config file replaces the embedded config";
+  EXPECT_EQ(file.GetInt("model.spn.iterations"), Config::Defaults().GetInt("model.spn.iterations"));
+  EXPECT_DOUBLE_EQ(ResolveConfigWithCheckpoint("", {}, "").GetDouble("model.depth_max_m"),
+                   Config::Defaults().GetDouble("model.depth_max_m"))
+      << "no checkpoint: the defaults";
+
+  const std::string bad = testing::ErrorMessageOf(
+      [] { ResolveConfigWithEmbedded("", {}, "model: [unclosed", "model.pt"); });
+  EXPECT_NE(bad.find("model.pt (embedded config)"), std::string::npos) << bad;
+  const std::string missing = testing::ErrorMessageOf([&] { ResolveConfigWithCheckpoint("", {}, (s.dir / "none.pt").string()); });
+  EXPECT_NE(missing.find("none.pt"), std::string::npos) << missing;
+}
+
+TEST(CheckpointModel, LoadsTheAveragedOrTheTrainedWeightsAsEvalWeightsSays) {
+  CheckpointSetup s;
+  Config cfg = ResolveConfigWithCheckpoint("", {}, s.path);
+  cfg.Set("eval.weights", std::string("averaged"));
+  const DepthVideoModel averaged = LoadModelFromCheckpoint(cfg, s.path);
+  EXPECT_EQ(averaged->Name(), s.trained->Name());
+  EXPECT_TRUE(SameWeights(*averaged, *s.averaged));
+  cfg.Set("eval.weights", std::string("trained"));
+  const DepthVideoModel trained = LoadModelFromCheckpoint(cfg, s.path);
+  EXPECT_TRUE(SameWeights(*trained, *s.trained));
+  EXPECT_FALSE(SameWeights(*trained, *s.averaged));
+
+  const std::string missing = testing::ErrorMessageOf([&] { LoadModelFromCheckpoint(cfg, (s.dir / "none.pt").string()); });
+  EXPECT_NE(missing.find("none.pt"), std::string::npos) << missing;
+}
+
+}  // namespace
+}  // namespace rayfusion
