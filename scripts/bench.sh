@@ -7,7 +7,8 @@
 #      and the same step with LibTorch's default allocator (what the caching allocator buys),
 #   4. scaling with the number of depth planes D = 8, 16, 32,
 #   5. per-ray against whole-volume attention memory for D = 8, 16, 32 (the D^2 h w against (D h w)^2 terms),
-#   6. one training step on a clip (T = 3 frames, batch 1, 240x320: the memory target),
+#   6. one training step on a clip (T = 3 frames, batch 1, 240x320: the memory target), keeping the clip's
+#      graph, with train.recompute=frame and with the state detached,
 #   7. the same network in eager PyTorch (scripts/reference_model.py) at 384x512, for the side-by-side,
 #   8. training steps side by side at 176x256 and 384x512 crops (2-frame clips, batch 1): ours in fp32 and
 #      bf16 (where the CPU has AVX-512), ours through LibTorch's ops only (system.cpu_training_kernels=false)
@@ -71,6 +72,9 @@ if [[ $QUICK = 0 ]]; then
   for d in 8 16 32; do run attention --attention-memory --planes $d; done
   run attention --attention-memory --height 384 --width 512 --planes 16
   run train_step --train-step --variant rayfusion --height 240 --width 320 --clip 3 --batch 1
+  # The same step with one frame's graph alive at a time (src/train/clip_step.h): the 1.5 GiB target.
+  run train_step --train-step --variant rayfusion --height 240 --width 320 --clip 3 --batch 1 --recompute frame
+  run train_step --train-step --variant rayfusion --height 240 --width 320 --clip 3 --batch 1 --detach-state
 fi
 BF16=$("$BIN" info --json 2> /dev/null | python3 -c "import json, sys; print(json.load(sys.stdin)['system']['bf16'])" || echo no)
 TRAIN_SIZES="176x256 384x512"
@@ -134,8 +138,9 @@ if att:
         print(f"| {a['volume_h']}x{a['volume_w']}x{a['planes']} | {a['per_ray_score_bytes'] / 2**20:.2f} | "
               f"{a['per_ray_ms']:.1f} / {a['per_ray_kernel_ms']:.1f} | {a['whole_volume_score_bytes'] / 2**20:.0f} | {wv} |")
 for t in by.get("train_step", []):
+    how = ("state detached" if t.get("detach_state") else f"recompute {t.get('recompute', 'none')}")
     print(f"\ntraining step {t['variant']} {t['height_px']}x{t['width_px']}, clip {t['clip_length']} x batch "
-          f"{t['batch_size']}: {t['median_ms']:.0f} ms/step, peak RSS {t['peak_rss_mib']:.0f} MiB")
+          f"{t['batch_size']}, {how}: {t['median_ms']:.0f} ms/step, peak RSS {t['peak_rss_mib']:.0f} MiB")
 compare = by.get("train_compare", [])
 if compare:
     print("\n| training step (2-frame clip, batch 1) | crop | ms/step | frames/s | vs eager PyTorch | peak RSS MiB |")

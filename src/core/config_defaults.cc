@@ -196,6 +196,9 @@ void DeclareModel(Declarer& d) {
   d.Int("model.spn.channels", 52, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);
   d.Real("model.spn.gamma_init", 0.5, "TGASS normaliser gamma, initial value (learnable)", 1e-3, 100.0);
   d.Bool("model.spn.reset_sparse", true, "re-impose the sparse depth at its pixels after every iteration");
+  d.Int("model.spn.support_window_px", 17,
+        "keep the refined depth within the range of D_t and the sparse samples over this odd window around each "
+        "pixel (0 = off): no pixel extrapolated towards d_min by negative affinities", 0, 255);
   d.Choice("model.spn.guidance", "normalized",
            "what the affinity convs read: normalized (RGB, depth / mean depth, confidence, sparse / mean depth) or plain "
            "(RGB, depth in metres, confidence, sparse depth in metres)",

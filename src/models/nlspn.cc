@@ -1,5 +1,7 @@
 #include "models/nlspn.h"
 
+#include <limits>
+
 #include "core/config.h"
 #include "core/error.h"
 #include "models/compute_precision.h"
@@ -19,7 +21,26 @@ NLSPNOptions NLSPNOptions::FromConfig(const Config& cfg) {
   o.reset_sparse = cfg.GetBool("model.spn.reset_sparse");
   o.guidance = cfg.GetString("model.spn.guidance");
   o.confidence = cfg.GetString("model.spn.confidence");
+  o.support_window_px = cfg.GetInt("model.spn.support_window_px");
+  RAYFUSION_CHECK(o.support_window_px == 0 || o.support_window_px % 2 == 1, "model.spn.support_window_px = ",
+                  o.support_window_px, ": use an odd window (or 0 = off)");
   return o;
+}
+
+torch::Tensor ClampToLocalSupport(const torch::Tensor& refined_m, const torch::Tensor& coarse_m,
+                                  const torch::Tensor& sparse_depth_m, int64_t window_px) {
+  RAYFUSION_CHECK(window_px > 0 && window_px % 2 == 1, "support window of ", window_px, " px: must be odd and > 0");
+  torch::Tensor lower, upper;
+  {
+    torch::NoGradGuard no_grad;  // bounds only: the clamp guards, it teaches nothing
+    const auto pool = F::MaxPool2dFuncOptions(window_px).stride(1).padding(window_px / 2);
+    const torch::Tensor coarse = coarse_m.detach();
+    const torch::Tensor valid = sparse_depth_m > 0;
+    const double inf = std::numeric_limits<double>::infinity();
+    upper = torch::maximum(F::max_pool2d(coarse, pool), F::max_pool2d(torch::where(valid, sparse_depth_m, -inf), pool));
+    lower = -torch::maximum(F::max_pool2d(-coarse, pool), F::max_pool2d(torch::where(valid, -sparse_depth_m, -inf), pool));
+  }
+  return torch::clamp(refined_m, lower, upper);  // gradient 1 on the bounds too (ties are common: D'_t = D_t at start)
 }
 
 torch::Tensor PlaneConfidence(const torch::Tensor& probabilities, const torch::Tensor& depth_m,
@@ -101,20 +122,23 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   const torch::Tensor centre = 1.0 - affinity.sum(1, true);
   last_affinity_ = torch::cat({affinity, centre}, 1).detach();
 
+  torch::Tensor depth;
   if (UseCpuInferenceKernel(depth_m)) {
-    return NlspnPropagateCpu(depth_m, affinity, centre, pos_x, pos_y,
-                             options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
+    depth = NlspnPropagateCpu(depth_m, affinity, centre, pos_x, pos_y,
+                              options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
+  } else if (UseCpuTrainingKernel(depth_m)) {
+    depth = NlspnPropagateWithGrad(depth_m, affinity, centre, pos_x, pos_y,
+                                   options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
+  } else {
+    depth = depth_m;
+    const torch::Tensor fixed = sparse_depth_m > 0;
+    for (int64_t k = 0; k < options_.iterations; ++k) {
+      depth = centre * depth + (affinity * neighbours(depth, border_outside)).sum(1, true);
+      if (options_.reset_sparse) depth = torch::where(fixed, sparse_depth_m, depth);
+    }
   }
-  if (UseCpuTrainingKernel(depth_m)) {
-    return NlspnPropagateWithGrad(depth_m, affinity, centre, pos_x, pos_y,
-                                  options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
-  }
-  torch::Tensor depth = depth_m;
-  const torch::Tensor fixed = sparse_depth_m > 0;
-  for (int64_t k = 0; k < options_.iterations; ++k) {
-    depth = centre * depth + (affinity * neighbours(depth, border_outside)).sum(1, true);
-    if (options_.reset_sparse) depth = torch::where(fixed, sparse_depth_m, depth);
-  }
+  if (options_.support_window_px > 0)
+    depth = ClampToLocalSupport(depth, depth_m, sparse_depth_m, options_.support_window_px);
   return depth;
 }
 

@@ -25,8 +25,18 @@ struct NLSPNOptions {
   // by the frame's mean depth (scale-free), "plain" = both in metres.
   std::string guidance = "normalized";
   std::string confidence = "max_prob";  // max_prob | two_plane
+  // The refined depth is kept within what supports it near each pixel: the range of D_t and of the sparse
+  // samples over a window of this many pixels (odd; 0 = off). Propagation with negative affinities
+  // extrapolates and, over 18 steps, can drive isolated pixels towards d_min (near-zero depths that dominate
+  // iMAE / iRMSE) far from anything D_t or the samples say (README Real data).
+  int64_t support_window_px = 17;
   static NLSPNOptions FromConfig(const Config& cfg);
 };
+
+// `refined_m` clamped per pixel to [min, max] of `coarse_m` and of the sparse samples (`sparse_depth_m` > 0)
+// over the `window_px` x `window_px` window around it (all B x 1 x H x W). The bounds carry no gradient.
+torch::Tensor ClampToLocalSupport(const torch::Tensor& refined_m, const torch::Tensor& coarse_m,
+                                  const torch::Tensor& sparse_depth_m, int64_t window_px);
 
 // Confidence of the regressed depth from P_t (B x D x H x W): max_prob = max_i P_i; two_plane = the
 // mass on the two planes around depth_m (B x 1 x H x W). Returns B x 1 x H x W in [0, 1].

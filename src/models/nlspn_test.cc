@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/error.h"
 #include "models/kernel_autograd.h"
 
 namespace rayfusion {
@@ -171,6 +172,64 @@ TEST(NLSPN, PlainGuidanceReadsDepthInMetres) {
       EXPECT_LT(change, 1e-5);
     }
   }
+}
+
+}  // namespace
+}  // namespace rayfusion
+
+namespace rayfusion {
+namespace {
+
+TEST(ClampToLocalSupport, KeepsEachPixelWithinTheCoarseDepthAndSamplesAroundIt) {
+  // D_t is 2 m on the left half, 4 m on the right; one sample says 1 m at (2, 2).
+  torch::Tensor coarse = torch::full({1, 1, 8, 12}, 2.0);
+  coarse.index_put_({0, 0, torch::indexing::Slice(), torch::indexing::Slice(6, 12)}, 4.0);
+  torch::Tensor sparse = torch::zeros({1, 1, 8, 12});
+  sparse[0][0][2][2] = 1.0;
+  torch::Tensor refined = coarse.clone().requires_grad_(true);
+  torch::Tensor wild = refined * 1.0;
+  wild.index_put_({0, 0, 5, 1}, 0.001);  // collapsed far from any support
+  wild.index_put_({0, 0, 3, 2}, 1.2);    // below D_t but supported by the sample next to it
+  wild.index_put_({0, 0, 4, 6}, 3.0);    // at the edge, between both sides
+  wild.index_put_({0, 0, 0, 11}, 9.0);   // above everything around it
+  const torch::Tensor out = ClampToLocalSupport(wild, coarse, sparse, 3);
+  EXPECT_FLOAT_EQ(out[0][0][5][1].item<float>(), 2.0f);
+  EXPECT_FLOAT_EQ(out[0][0][3][2].item<float>(), 1.2f);
+  EXPECT_FLOAT_EQ(out[0][0][4][6].item<float>(), 3.0f);
+  EXPECT_FLOAT_EQ(out[0][0][0][11].item<float>(), 4.0f);
+  EXPECT_TRUE(torch::equal(out.index({0, 0, 7}), wild.index({0, 0, 7}))) << "unclamped pixels change";
+  // The gradient passes where nothing is clamped and stops where the bound holds.
+  out.sum().backward();
+  EXPECT_FLOAT_EQ(refined.grad()[0][0][7][3].item<float>(), 1.0f);
+  EXPECT_FLOAT_EQ(refined.grad()[0][0][0][11].item<float>(), 0.0f);
+  EXPECT_THROW(ClampToLocalSupport(wild, coarse, sparse, 4), Error);
+}
+
+TEST(NLSPN, SupportWindowBoundsTheRefinedDepthOfAnyAffinities) {
+  torch::manual_seed(9);
+  NLSPNOptions o;
+  NLSPN free_spn(o);
+  o.support_window_px = 5;
+  NLSPN bounded(o);
+  {
+    // Random large weights: affinities of both signs, propagation that extrapolates.
+    torch::NoGradGuard no_grad;
+    auto dst = bounded->named_parameters();
+    for (auto& p : free_spn->named_parameters()) {
+      p.value().copy_(torch::randn_like(p.value()) * 0.5);
+      dst[p.key()].copy_(p.value());
+    }
+  }
+  const torch::Tensor depth = torch::rand({1, 1, 20, 24}) * 3 + 1;
+  const torch::Tensor sparse = torch::where(torch::rand({1, 1, 20, 24}) < 0.05, torch::rand({1, 1, 20, 24}) * 3 + 1,
+                                            torch::zeros({1, 1, 20, 24}));
+  const torch::Tensor conf = torch::rand({1, 1, 20, 24}), rgb = torch::rand({1, 3, 20, 24});
+  torch::NoGradGuard no_grad;
+  const torch::Tensor unbounded = free_spn->forward(depth, conf, rgb, sparse);
+  const torch::Tensor out = bounded->forward(depth, conf, rgb, sparse);
+  EXPECT_TRUE(torch::allclose(out, ClampToLocalSupport(unbounded, depth, sparse, 5)));
+  EXPECT_GE(out.min().item<double>(), 1.0 - 1e-5);  // never below the smallest D_t or sample
+  EXPECT_LE(out.max().item<double>(), 4.0 + 1e-5);
 }
 
 }  // namespace
