@@ -1,6 +1,7 @@
 # Training: losses, the learning-rate schedule, checkpoints and the trainer.
 rayfusion_add_library(rayfusion_train
   SRCS losses.cc lr_schedule.cc checkpoint.cc distributed.cc launcher.cc step_diagnostics.cc trainer.cc
+       train_loop.cc
        weight_average.cc clip_step.cc checkpoint_model.cc
        train_step_benchmark.cc
   DEPS rayfusion_eval)
@@ -18,3 +19,4 @@ rayfusion_add_test(train_step_diagnostics_test SRCS step_diagnostics_test.cc DEP
 rayfusion_add_test(train_weight_average_test SRCS weight_average_test.cc DEPS rayfusion_train)
 rayfusion_add_test(train_checkpoint_model_test SRCS checkpoint_model_test.cc DEPS rayfusion_train)
 rayfusion_add_test(train_clip_step_test SRCS clip_step_test.cc DEPS rayfusion_train)
+rayfusion_add_test(train_loop_test SRCS train_loop_test.cc DEPS rayfusion_train)

@@ -1,6 +1,7 @@
 // Training from scratch: clips of T frames with the fused state carried through the clip and the loss
 // summed over its frames; AdamW with the rate of train.lr_schedule (lr_schedule.h); periodic, `last` and best-on-validation
-// checkpoints written atomically; exact resume from `last`; a progress line and a JSONL log.
+// checkpoints written atomically; exact resume from `last`; a progress line and a JSONL log. Run wires the data,
+// model and optimiser and runs the clip step in a TrainLoop whose hooks (train_loop.h) do the rest.
 //
 // Run folder layout:
 //   RUN_DIR/config.yaml            the resolved config (with docs)
@@ -17,6 +18,7 @@
 #include "core/config.h"
 #include "train/clip_step.h"
 #include "train/lr_schedule.h"
+#include "train/train_loop.h"  // TrainLoop, its hooks and CheckFiniteLoss
 
 namespace rayfusion {
 
@@ -65,10 +67,6 @@ class Trainer {
   bool resume_;
   DistributedContext* distributed_;
 };
-
-// Stops training on a NaN or infinite loss with a message naming the step and the last good checkpoint
-// (`last_checkpoint` may not exist yet). Checkpoints themselves refuse non-finite weights.
-void CheckFiniteLoss(double loss, int64_t step, int64_t epoch, const std::string& last_checkpoint);
 
 // The config a resumed run uses: RUN_DIR/config.yaml, then `overrides`.
 Config LoadRunConfig(const std::string& run_dir, const std::vector<std::string>& overrides);
