@@ -14,15 +14,19 @@ namespace F = torch::nn::functional;
 namespace {
 
 std::atomic<ComputePrecision> current_precision{ComputePrecision::kFp32};
+thread_local int fp32_scopes = 0;  // Fp32Scope nesting on this thread
 
 bool UseBf16(const torch::Tensor& x) {
-  return current_precision == ComputePrecision::kBf16 && x.scalar_type() == torch::kFloat32 &&
+  return current_precision == ComputePrecision::kBf16 && fp32_scopes == 0 && x.scalar_type() == torch::kFloat32 &&
          !torch::jit::tracer::isTracing();
 }
 
 torch::Tensor ToBf16(const torch::Tensor& t) { return t.defined() ? t.to(torch::kBFloat16) : t; }
 
 }  // namespace
+
+Fp32Scope::Fp32Scope() { ++fp32_scopes; }
+Fp32Scope::~Fp32Scope() { --fp32_scopes; }
 
 ComputePrecision ParseComputePrecision(const std::string& name) {
   if (name == "fp32") return ComputePrecision::kFp32;

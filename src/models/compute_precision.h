@@ -39,6 +39,18 @@ class ComputePrecisionGuard {
   ComputePrecision previous_;
 };
 
+// Within its scope this thread's convolutions run in fp32 whatever system.precision says: for the layers
+// whose input bf16 would quantise too coarsely. The RGB-D encoder's first conv reads the sparse depth in
+// metres, and bf16's 8-bit mantissa rounds 10 m to 4 cm steps (an fp32-trained model lost 10 % MAE in
+// bf16 before this; README Real data). Backward follows what forward ran.
+class Fp32Scope {
+ public:
+  Fp32Scope();
+  ~Fp32Scope();
+  Fp32Scope(const Fp32Scope&) = delete;
+  Fp32Scope& operator=(const Fp32Scope&) = delete;
+};
+
 // F::conv2d / F::conv3d at the compute precision: in bf16, input, weight and bias are cast to bf16 and
 // the result back to the input's type (fp32), keeping the input's memory format. fp32 (or a
 // non-float32 input, or under the TorchScript tracer): exactly F::conv2d / F::conv3d.

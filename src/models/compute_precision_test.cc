@@ -43,6 +43,25 @@ TEST(ComputePrecision, Fp32IsExactlyTheTorchConvolution) {
   EXPECT_TRUE(PrecisionConv2d(x, w, o).equal(F::conv2d(x, w, o)));
 }
 
+TEST(ComputePrecision, AnFp32ScopeRunsItsConvolutionsInFp32UnderBf16) {
+  SKIP_WITHOUT_BF16();
+  torch::manual_seed(3);
+  // Depths in metres: bf16 rounds them to 8 mantissa bits, fp32 does not.
+  const torch::Tensor x = torch::rand({1, 4, 12, 16}) * 10, w = torch::randn({6, 4, 3, 3}), b = torch::randn({6});
+  const auto o = F::Conv2dFuncOptions().padding(1).bias(b);
+  const torch::Tensor exact = F::conv2d(x, w, o);
+  ComputePrecisionGuard bf16(ComputePrecision::kBf16);
+  EXPECT_FALSE(PrecisionConv2d(x, w, o).equal(exact)) << "bf16 did not run";
+  {
+    const Fp32Scope fp32;
+    {
+      const Fp32Scope nested;
+    }
+    EXPECT_TRUE(PrecisionConv2d(x, w, o).equal(exact)) << "the scope (after a nested one ended) must stay fp32";
+  }
+  EXPECT_FALSE(PrecisionConv2d(x, w, o).equal(exact)) << "bf16 again after the scope";
+}
+
 TEST(ComputePrecision, Bf16ConvolutionsAreCloseInFp32OutWithFp32Gradients) {
   SKIP_WITHOUT_BF16();
   torch::manual_seed(2);

@@ -62,7 +62,12 @@ RgbdEncoderImpl::RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>
 }
 
 torch::Tensor RgbdEncoderImpl::forward(const torch::Tensor& x) {
-  const torch::Tensor f1 = layer1->forward(ConvBatchNorm(x, *conv1, *bn1).relu_());
+  torch::Tensor stem;
+  {
+    const Fp32Scope fp32;  // the input holds depth in metres (compute_precision.h)
+    stem = ConvBatchNorm(x, *conv1, *bn1).relu_();
+  }
+  const torch::Tensor f1 = layer1->forward(stem);
   const torch::Tensor f2 = layer2->forward(f1);
   const torch::Tensor f4 = layer3->forward(f2);
   // Pool before the (linear) 1x1 heads: the same result as pooling after, at 1/16 of the cost.
