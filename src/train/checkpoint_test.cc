@@ -8,20 +8,12 @@
 #include "core/error.h"
 #include "core/testing.h"
 #include "train/lr_schedule.h"
+#include "train/tiny_module_test_util.h"
 
 namespace rayfusion {
 namespace {
 
-struct TinyImpl : torch::nn::Module {
-  explicit TinyImpl(int64_t hidden = 4) {
-    fc = register_module("fc", torch::nn::Linear(3, hidden));
-    bn = register_module("bn", torch::nn::BatchNorm1d(hidden));
-  }
-  torch::Tensor forward(const torch::Tensor& x) { return bn->forward(fc->forward(x)); }
-  torch::nn::Linear fc{nullptr};
-  torch::nn::BatchNorm1d bn{nullptr};
-};
-TORCH_MODULE(Tiny);
+using testing::Tiny;
 
 TEST(Checkpoint, RoundTripRestoresWeightsOptimizerProgressAndRng) {
   testing::TempDir dir;

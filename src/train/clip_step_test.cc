@@ -48,14 +48,19 @@ class ClipStepTest : public ::testing::Test {
     for (const auto& b : model_->buffers()) initial_buffers_.push_back(b.clone());
   }
 
-  // The gradients one clip step leaves in the parameters, from the same weights and buffers every time.
-  Gradients Run(const ClipStepOptions& options, bool diagnose = false) {
+  // The starting buffers again and no gradients: every run starts from the same state.
+  void Reset() {
     {
       torch::NoGradGuard no_grad;
       size_t i = 0;
       for (auto& b : model_->buffers()) b.copy_(initial_buffers_[i++]);
     }
     for (auto& p : model_->parameters()) p.mutable_grad() = torch::Tensor();
+  }
+
+  // The gradients one clip step leaves in the parameters, from the same weights and buffers every time.
+  Gradients Run(const ClipStepOptions& options, bool diagnose = false) {
+    Reset();
     std::vector<torch::Tensor> gt;
     const auto clip = MakeClip(3, 32, 48, &gt);
     torch::manual_seed(21);  // dropout draws, where on
@@ -117,12 +122,7 @@ TEST_F(ClipStepTest, ADetachedStateBackPropagatesEachFrameAsOneBackwardOfTheSumW
   const Gradients a = Run(detached, /*diagnose=*/true);
   EXPECT_EQ(a.result.diagnostics.size(), 3u);
   // The reference: the frames' losses summed over a clip whose state is detached, one backward.
-  {
-    torch::NoGradGuard no_grad;
-    size_t i = 0;
-    for (auto& b : model_->buffers()) b.copy_(initial_buffers_[i++]);
-  }
-  for (auto& p : model_->parameters()) p.mutable_grad() = torch::Tensor();
+  Reset();
   std::vector<torch::Tensor> gt;
   const auto clip = MakeClip(3, 32, 48, &gt);
   FusionState state;
