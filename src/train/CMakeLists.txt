@@ -2,7 +2,7 @@
 rayfusion_add_library(rayfusion_train
   SRCS losses.cc lr_schedule.cc checkpoint.cc distributed.cc launcher.cc step_diagnostics.cc trainer.cc
        train_loop.cc
-       weight_average.cc clip_step.cc checkpoint_model.cc
+       weight_average.cc clip_step.cc cpu_rng_state.cc checkpoint_model.cc
        train_step_benchmark.cc
   DEPS rayfusion_eval)
 if(RAYFUSION_WITH_DISTRIBUTED)

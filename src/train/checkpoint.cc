@@ -1,16 +1,14 @@
 #include "train/checkpoint.h"
 
-#include <ATen/CPUGeneratorImpl.h>
-
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
-#include <mutex>
 #include <set>
 #include <vector>
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "train/cpu_rng_state.h"
 
 namespace rayfusion {
 
@@ -262,11 +260,7 @@ CheckpointInfo LoadCheckpointUnguarded(const std::string& path, torch::nn::Modul
   }
   if (restore_rng) {
     torch::Tensor rng;
-    if (archive.try_read("rng_state", rng)) {
-      auto gen = at::detail::getDefaultCPUGenerator();
-      std::lock_guard<std::mutex> lock(gen.mutex());
-      gen.set_state(rng);
-    }
+    if (archive.try_read("rng_state", rng)) SetCpuRngState(rng);
   }
   return info;
 }
@@ -305,11 +299,7 @@ void SaveCheckpoint(const std::string& path, const torch::nn::Module& model, con
     optimizer->save(optim_archive);
     archive.write("optimizer", optim_archive);
   }
-  {
-    auto gen = at::detail::getDefaultCPUGenerator();
-    std::lock_guard<std::mutex> lock(gen.mutex());
-    archive.write("rng_state", gen.get_state());
-  }
+  archive.write("rng_state", CpuRngState());
   // Through the one atomic writer: a failed write (disk full, read-only folder) is an error naming `path`
   // and the errno text, and the previous file at `path` stays as it was.
   AtomicWriteFile(path, [&](std::ostream& out) { archive.save_to(out); });

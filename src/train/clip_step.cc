@@ -1,13 +1,11 @@
 #include "train/clip_step.h"
 
-#include <ATen/CPUGeneratorImpl.h>
-
 #include <chrono>
 #include <functional>
-#include <mutex>
 
 #include "core/config.h"
 #include "core/error.h"
+#include "train/cpu_rng_state.h"
 
 namespace rayfusion {
 
@@ -18,18 +16,6 @@ using torch::autograd::variable_list;
 using Clock = std::chrono::steady_clock;
 
 double MsSince(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
-
-torch::Tensor CpuRngState() {
-  auto generator = at::detail::getDefaultCPUGenerator();
-  std::lock_guard<std::mutex> lock(generator.mutex());
-  return generator.get_state();
-}
-
-void SetCpuRngState(const torch::Tensor& state) {
-  auto generator = at::detail::getDefaultCPUGenerator();
-  std::lock_guard<std::mutex> lock(generator.mutex());
-  generator.set_state(state);
-}
 
 struct FrameResult {
   StepOutput out;

@@ -1,6 +1,5 @@
 #include "train/trainer.h"
 
-#include <ATen/CPUGeneratorImpl.h>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
@@ -8,7 +7,6 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <mutex>
 #include <optional>
 
 #include "core/error.h"
@@ -24,6 +22,7 @@
 #include "models/batch_norm.h"
 #include "models/model_registry.h"
 #include "train/checkpoint.h"
+#include "train/cpu_rng_state.h"
 #include "train/distributed.h"
 #include "train/losses.h"
 #include "train/lr_schedule.h"
@@ -163,17 +162,9 @@ class DistributedCheckHook : public TrainHook {
 // A second instance of the model for the weight average, built with the RNG state put back, so that the
 // data order and sampling do not depend on whether it is kept.
 std::shared_ptr<DepthVideoModelImpl> BuildAveragedModel(const Config& cfg, const torch::Device& device) {
-  auto generator = at::detail::getDefaultCPUGenerator();
-  torch::Tensor rng;
-  {
-    std::lock_guard<std::mutex> lock(generator.mutex());
-    rng = generator.get_state();
-  }
+  const torch::Tensor rng = CpuRngState();
   std::shared_ptr<DepthVideoModelImpl> averaged = BuildModel(cfg);  // draws initial weights (then overwritten)
-  {
-    std::lock_guard<std::mutex> lock(generator.mutex());
-    generator.set_state(rng);
-  }
+  SetCpuRngState(rng);
   averaged->to(device);
   return averaged;
 }
