@@ -191,6 +191,9 @@ void DeclareModel(Declarer& d) {
   d.Real("model.fusion.dropout", 0.0, "attention dropout probability (training only)", 0.0, 1.0);
   d.Bool("model.fusion.previous_residual", false,
          "add a same-plane linear path from the aligned previous ray (W SA_{t-1}) to the cross-attention's residual");
+  d.Bool("model.fusion.gated", false,
+         "cross-attention as SA_t + g * Attn(...) with a per-channel gate g starting at 0 (no norm after): the "
+         "fused path starts as the single-view path and takes from the previous frame what training finds helps");
 
   d.Int("model.spn.iterations", 18, "NLSPN propagation iterations (paper/NLSPN: 18)", 0, 1000);
   d.Int("model.spn.channels", 52, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);

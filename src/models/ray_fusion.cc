@@ -21,6 +21,7 @@ RayFusionOptions RayFusionOptions::FromConfig(const Config& cfg) {
   o.conv_layers = cfg.GetInt("model.fusion.conv_layers");
   o.dropout = cfg.GetDouble("model.fusion.dropout");
   o.previous_residual = cfg.GetBool("model.fusion.previous_residual");
+  o.gated = cfg.GetBool("model.fusion.gated");
   RAYFUSION_CHECK(o.channels % o.heads == 0, "model.fusion.heads = ", o.heads,
                   " must divide model.cost_volume.out_channels = ", o.channels);
   return o;
@@ -40,7 +41,11 @@ RayFusionImpl::RayFusionImpl(const RayFusionOptions& options) : options_(options
   cross_attention = register_module("cross_attention", RayAttention(C, options.heads, options.dropout));
   norm_self = register_module("norm_self", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
   norm_previous = register_module("norm_previous", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
-  norm_cross = register_module("norm_cross", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
+  if (options.gated) {
+    cross_gate = register_parameter("cross_gate", torch::zeros({C}));
+  } else {
+    norm_cross = register_module("norm_cross", torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})));
+  }
   if (options.previous_residual) previous_skip = register_module("previous_skip", torch::nn::Linear(C, C));
   if (options.ffn_channels > 0) {
     ffn1 = register_module("ffn1", torch::nn::Linear(C, options.ffn_channels));
@@ -70,15 +75,17 @@ torch::Tensor RayFusionImpl::FuseRays(torch::Tensor current_tokens, torch::Tenso
       // Rays without any valid key attend to all keys (no NaN) and are replaced by SA_t below.
       keys = key_mask | ray_has_previous.logical_not();
     }
-    torch::Tensor ca = fused + cross_attention->forward(fused, sa_prev, sa_prev, keys);
+    torch::Tensor update = cross_attention->forward(fused, sa_prev, sa_prev, keys);
     if (!previous_skip.is_empty()) {
       torch::Tensor skip = TokenLinear(sa_prev, previous_skip);
       // Voxels outside the previous frustum carry nothing: their tokens are masked out.
       if (key_mask.defined()) skip = skip * key_mask.unsqueeze(3).to(skip.scalar_type());
-      ca = ca + skip;
+      update = update + skip;
     }
     sa_prev.reset();
-    ca = norm_cross->forward(ca);
+    torch::Tensor ca = cross_gate.defined() ? fused + update * cross_gate.to(update.scalar_type()).view({1, 1, 1, C})
+                                            : norm_cross->forward(fused + update);
+    update.reset();
     fused = ray_has_previous.defined() ? torch::where(ray_has_previous.unsqueeze(3), ca, fused) : ca;
   }
   if (!ffn1.is_empty()) {

@@ -32,6 +32,12 @@ struct RayFusionOptions {
   // starts near uniform over the 16 planes passes only a ray summary until it has learnt to look at the
   // same plane; this path carries plane-specific depth from the first step (README "Real data").
   bool previous_residual = false;
+  // Gated cross-attention: CA = SA_t + g * (Attn(SA_t, SA_{t-1}, SA_{t-1}) [+ W SA_{t-1}]), g a per-channel
+  // gate that starts at 0 and no norm after the sum (the feed-forward's norm follows). At initialisation
+  // the fused path is then exactly the single-view path (CA := SA_t), so what the previous frame brings is
+  // added only as far as training finds it helps, instead of the post-norm residual perturbing every fused
+  // ray from the first step (README "Real data": fusion that pays).
+  bool gated = false;
   static RayFusionOptions FromConfig(const Config& cfg);
 };
 
@@ -59,6 +65,7 @@ class RayFusionImpl : public torch::nn::Module {
   torch::nn::LayerNorm norm_previous{nullptr};
   torch::nn::LayerNorm norm_cross{nullptr};
   torch::nn::Linear previous_skip{nullptr};  // model.fusion.previous_residual
+  torch::Tensor cross_gate;                  // model.fusion.gated: C, zero-initialised
   torch::nn::Linear ffn1{nullptr};
   torch::nn::Linear ffn2{nullptr};
   torch::nn::LayerNorm norm_ffn{nullptr};

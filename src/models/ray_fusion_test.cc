@@ -119,6 +119,42 @@ TEST(RayFusion, RaysWithoutValidPreviousVoxelsTakeTheSingleViewPath) {
   EXPECT_GT((fused - single).abs().max().item<float>(), 1e-3);
 }
 
+TEST(RayFusion, GatedCrossAttentionStartsAsTheSingleViewPathAndLearnsItsGate) {
+  torch::manual_seed(5);
+  RayFusionOptions o;
+  o.gated = true;
+  RayFusion fusion(o);
+  fusion->eval();
+  const torch::Tensor cur = torch::randn({1, o.channels, 16, 4, 5});
+  const torch::Tensor prev = torch::randn({1, o.channels, 16, 4, 5});
+  const torch::Tensor mask = torch::ones({1, 1, 16, 4, 5});
+  ForBothAttentionPaths([&](const char* path) {
+    EXPECT_EQ((fusion->forward(cur, prev, mask) - fusion->forward(cur)).abs().max().item<float>(), 0.0f)
+        << path << ": the gate starts closed";
+  });
+  // The loss reaches the gate (and through it, once open, the cross-attention).
+  fusion->forward(cur, prev, mask).square().sum().backward();
+  torch::Tensor gate;
+  for (const auto& p : fusion->named_parameters()) {
+    if (p.key() == "cross_gate") gate = p.value();
+  }
+  ASSERT_TRUE(gate.defined()) << "the gate is a parameter named cross_gate";
+  ASSERT_TRUE(gate.grad().defined());
+  EXPECT_GT(gate.grad().abs().max().item<float>(), 1e-6);
+  {
+    torch::NoGradGuard no_grad;
+    gate.fill_(0.5);
+  }
+  ForBothAttentionPaths([&](const char* path) {
+    torch::NoGradGuard no_grad;
+    EXPECT_GT((fusion->forward(cur, prev, mask) - fusion->forward(cur)).abs().max().item<float>(), 1e-3)
+        << path << ": an open gate lets the previous ray in";
+  });
+  RayFusionOptions plain;
+  EXPECT_EQ(static_cast<int64_t>(fusion->parameters().size()), static_cast<int64_t>(RayFusion(plain)->parameters().size()) - 1)
+      << "the post-norm's weight and bias give way to one gate";
+}
+
 TEST(RayFusion, PreviousResidualCarriesTheSamePlaneOfValidVoxelsOnly) {
   ForBothAttentionPaths([](const char* path) {
     torch::manual_seed(6);
