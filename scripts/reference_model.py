@@ -31,6 +31,8 @@ import torch.nn.functional as F
 
 D_MIN, D_MAX, PLANES = 0.001, 10.0, 16  # model.depth_min_m, model.depth_max_m, model.num_planes
 STEP = (D_MAX - D_MIN) / (PLANES - 1)
+# The C++ defaults model.fusion.gated and model.fusion.previous_residual.
+GATED, PREVIOUS_RESIDUAL = False, False
 # Variant -> (fusion, use_spn, parameters of the C++ model).
 VARIANTS = {"rayfusion": (True, True, 1146329), "rayfusion_no_spn": (True, False, 1107824),
             "rayfusion_no_fusion": (False, False, 1036880)}
@@ -179,12 +181,17 @@ class RayAttention(nn.Module):
 
 
 class RayFusion(nn.Module):
-    def __init__(self, C=32, heads=4, ffn=128, conv_layers=2):
+    def __init__(self, C=32, heads=4, ffn=128, conv_layers=2, gated=GATED, previous_residual=PREVIOUS_RESIDUAL):
         super().__init__()
         self.current_context = nn.Sequential(*(Pseudo3dConv(C, C) for _ in range(conv_layers)))
         self.previous_context = nn.Sequential(*(Pseudo3dConv(C, C) for _ in range(conv_layers)))
         self.self_attention, self.previous_self_attention, self.cross_attention = (RayAttention(C, heads) for _ in range(3))
-        self.norm_self, self.norm_previous, self.norm_cross, self.norm_ffn = (nn.LayerNorm(C) for _ in range(4))
+        self.norm_self, self.norm_previous, self.norm_ffn = (nn.LayerNorm(C) for _ in range(3))
+        # model.fusion.gated: CA = SA_t + g * update, g per channel from 0; else CA = LN(SA_t + update).
+        self.cross_gate = nn.Parameter(torch.zeros(C)) if gated else None
+        self.norm_cross = None if gated else nn.LayerNorm(C)
+        # model.fusion.previous_residual: update += W SA_{t-1} on valid voxels (same plane).
+        self.previous_skip = nn.Linear(C, C) if previous_residual else None
         self.ffn1, self.ffn2 = nn.Linear(C, ffn), nn.Linear(ffn, C)
 
     def forward(self, current, aligned=None, mask=None):
@@ -198,7 +205,10 @@ class RayFusion(nn.Module):
             sa_prev = self.norm_previous(prev + self.previous_self_attention(prev, prev, prev))
             key_mask = mask.reshape(B, D, h * w) > 0.5
             has_prev = key_mask.any(1, keepdim=True)  # rays without a valid key keep SA_t
-            ca = self.norm_cross(fused + self.cross_attention(fused, sa_prev, sa_prev, key_mask | ~has_prev))
+            update = self.cross_attention(fused, sa_prev, sa_prev, key_mask | ~has_prev)
+            if self.previous_skip is not None:
+                update = update + self.previous_skip(sa_prev) * key_mask.unsqueeze(3)
+            ca = fused + update * self.cross_gate if self.cross_gate is not None else self.norm_cross(fused + update)
             fused = torch.where(has_prev.unsqueeze(3), ca, fused)
         fused = self.norm_ffn(fused + self.ffn2(F.elu(self.ffn1(fused))))
         return fused.view(B, D, h, w, C).permute(0, 4, 1, 2, 3)

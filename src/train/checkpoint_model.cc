@@ -21,6 +21,20 @@ Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vect
   if (!from_file) {
     cfg.MergeYamlText(embedded_yaml, source + " (embedded config)");
     cfg.MergeOverrides(overrides);
+  } else if (!embedded_yaml.empty()) {
+    // The weights were trained as the embedded model.*: a config file names the data and the evaluation, not
+    // the network (a file's other model keys would fail the strict load or silently change the planes).
+    // Only the command line changes a model key of a trained model.
+    Config trained = Config::Defaults();
+    trained.MergeYamlText(embedded_yaml, source + " (embedded config)");
+    for (const auto& [key, entry] : trained.Entries()) {
+      if (key.rfind("model.", 0) != 0) continue;
+      const ConfigEntry& current = cfg.Entry(key);
+      if (current.source == "command line" || current.value == entry.value) continue;
+      spdlog::info("{}: {} = {} as trained ({} says {})", source, key, trained.ToYamlValue(key), current.source,
+                   cfg.ToYamlValue(key));
+      cfg.Set(key, entry.value, source + " (embedded config)");
+    }
   }
   ApplySystemConfig(cfg);
   return cfg;
@@ -28,10 +42,8 @@ Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vect
 
 Config ResolveConfigWithCheckpoint(const std::string& config_file, const std::vector<std::string>& overrides,
                                    const std::string& checkpoint) {
-  // No config file: the checkpoint's own resolved config, then the overrides.
-  const bool embedded = config_file.empty() && !checkpoint.empty();
-  return ResolveConfigWithEmbedded(config_file, overrides, embedded ? ReadCheckpointInfo(checkpoint).config_yaml : "",
-                                   checkpoint);
+  return ResolveConfigWithEmbedded(config_file, overrides,
+                                   checkpoint.empty() ? "" : ReadCheckpointInfo(checkpoint).config_yaml, checkpoint);
 }
 
 DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint) {

@@ -14,13 +14,13 @@
 
 namespace rayfusion {
 
-// With a config file (or no embedded config): defaults, the file, then `overrides`. Without one: defaults,
-// then `embedded_yaml` (a config stored in a checkpoint or an export, named `source` in errors), then
-// `overrides`. ApplySystemConfig either way.
+// Without a config file: defaults, then `embedded_yaml` (a config stored in a checkpoint or an export, named
+// `source` in errors), then `overrides`. With one: defaults, the file, then `overrides`, and then every
+// model.* key that the command line did not set takes the embedded config's value (logged where the file
+// differs): the weights fix the network. ApplySystemConfig either way.
 Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vector<std::string>& overrides,
                                  const std::string& embedded_yaml, const std::string& source);
-// The same with the config embedded in `checkpoint` (none read when a config file is given or `checkpoint`
-// is empty).
+// The same with the config embedded in `checkpoint` (none when `checkpoint` is empty).
 Config ResolveConfigWithCheckpoint(const std::string& config_file, const std::vector<std::string>& overrides,
                                    const std::string& checkpoint);
 

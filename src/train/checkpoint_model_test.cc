@@ -34,17 +34,21 @@ bool SameWeights(const torch::nn::Module& a, const torch::nn::Module& b) {
   return pa.size() == pb.size();
 }
 
-TEST(CheckpointModel, TheConfigIsTheCheckpointsOwnUnlessAFileIsGivenAndOverridesApplyLast) {
+TEST(CheckpointModel, TheConfigIsTheCheckpointsOwnUnlessAFileIsGivenWhoseModelKeysGiveWayToTheCheckpoints) {
   CheckpointSetup s;
   const Config embedded = ResolveConfigWithCheckpoint("", {"model.num_planes=12"}, s.path);
   EXPECT_DOUBLE_EQ(embedded.GetDouble("model.depth_max_m"), 8.0) << "the checkpoint's own config";
   EXPECT_EQ(embedded.GetInt("model.num_planes"), 12) << "then the overrides";
   EXPECT_EQ(embedded.GetInt("model.spn.iterations"), 2);
 
-  testing::WriteFile(s.dir / "run.yaml", "model:\n  depth_max_m: 5.0\n");
-  const Config file = ResolveConfigWithCheckpoint((s.dir / "run.yaml").string(), {}, s.path);
-  EXPECT_DOUBLE_EQ(file.GetDouble("model.depth_max_m"), 5.0) << "a config file replaces the embedded config";
-  EXPECT_EQ(file.GetInt("model.spn.iterations"), Config::Defaults().GetInt("model.spn.iterations"));
+  testing::WriteFile(s.dir / "run.yaml", "model:\n  depth_max_m: 5.0\n  num_planes: 24\n  fusion:\n    gated: true\neval:\n  depth_max_m: 5.0\n");
+  const Config file = ResolveConfigWithCheckpoint((s.dir / "run.yaml").string(), {"model.num_planes=12"}, s.path);
+  EXPECT_DOUBLE_EQ(file.GetDouble("eval.depth_max_m"), 5.0) << "a config file replaces the embedded config";
+  EXPECT_DOUBLE_EQ(file.GetDouble("model.depth_max_m"), 8.0) << "but the network stays the trained one";
+  EXPECT_EQ(file.GetInt("model.spn.iterations"), 2) << "even where the file is silent";
+  EXPECT_EQ(file.GetInt("model.num_planes"), 12) << "the command line still changes a model key";
+  EXPECT_NO_THROW(LoadModelFromCheckpoint(ResolveConfigWithCheckpoint((s.dir / "run.yaml").string(), {}, s.path), s.path))
+      << "a config file of another network (other modules) still loads the checkpoint";
   EXPECT_DOUBLE_EQ(ResolveConfigWithCheckpoint("", {}, "").GetDouble("model.depth_max_m"),
                    Config::Defaults().GetDouble("model.depth_max_m"))
       << "no checkpoint: the defaults";
