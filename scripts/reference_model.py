@@ -32,9 +32,9 @@ import torch.nn.functional as F
 D_MIN, D_MAX, PLANES = 0.001, 10.0, 16  # model.depth_min_m, model.depth_max_m, model.num_planes
 STEP = (D_MAX - D_MIN) / (PLANES - 1)
 # The C++ defaults model.fusion.gated and model.fusion.previous_residual.
-GATED, PREVIOUS_RESIDUAL = False, False
+GATED, PREVIOUS_RESIDUAL = True, True
 # Variant -> (fusion, use_spn, parameters of the C++ model).
-VARIANTS = {"rayfusion": (True, True, 1146329), "rayfusion_no_spn": (True, False, 1107824),
+VARIANTS = {"rayfusion": (True, True, 1147353), "rayfusion_no_spn": (True, False, 1108848),
             "rayfusion_no_fusion": (False, False, 1036880)}
 
 

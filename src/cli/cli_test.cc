@@ -59,7 +59,7 @@ TEST(Cli, BenchMeasuresAFrameAndRefusesBadFlags) {
   const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{')));
   EXPECT_EQ(j["variant"], "rayfusion");
   EXPECT_EQ(j["height_px"], 32);
-  EXPECT_EQ(j["parameters"], 1146329);  // the paper's 1.15 M
+  EXPECT_EQ(j["parameters"], 1147353);  // the paper's 1.15 M
   EXPECT_GT(j["median_ms"].get<double>(), 0.0);
   EXPECT_GT(j["peak_rss_mib"].get<double>(), 0.0);
   EXPECT_TRUE(j["stage_ms"].contains("fusion"));

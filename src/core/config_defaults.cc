@@ -189,9 +189,10 @@ void DeclareModel(Declarer& d) {
   d.Int("model.fusion.ffn_channels", 128, "hidden channels of the feed-forward after attention (0 = none)", 0, 4096);
   d.Int("model.fusion.conv_layers", 2, "3D conv layers applied to both volumes before attention", 0, 16);
   d.Real("model.fusion.dropout", 0.0, "attention dropout probability (training only)", 0.0, 1.0);
-  d.Bool("model.fusion.previous_residual", false,
+  // Both on since 2026-12-17 (README "Real data": fused 26.1 mm against single-view 28.9 on the real walk).
+  d.Bool("model.fusion.previous_residual", true,
          "add a same-plane linear path from the aligned previous ray (W SA_{t-1}) to the cross-attention's residual");
-  d.Bool("model.fusion.gated", false,
+  d.Bool("model.fusion.gated", true,
          "cross-attention as SA_t + g * Attn(...) with a per-channel gate g starting at 0 (no norm after): the "
          "fused path starts as the single-view path and takes from the previous frame what training finds helps");
 
@@ -319,6 +320,16 @@ const std::map<std::string, std::string>& RenamedConfigKeys() {
       {"train.dist.timeout_s", "train.distributed.timeout_s"},
   };
   return renamed;
+}
+
+const std::map<std::string, ConfigValue>& ValuesBeforeConfigKeysExisted() {
+  // 2026-12-17: the gated cross-attention with the same-plane path became the default; checkpoints written
+  // before model.fusion.gated existed have the post-norm cross-attention without that path.
+  static const std::map<std::string, ConfigValue> before = {
+      {"model.fusion.gated", false},
+      {"model.fusion.previous_residual", false},
+  };
+  return before;
 }
 
 Config Config::Defaults() {

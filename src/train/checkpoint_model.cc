@@ -5,6 +5,7 @@
 #include <chrono>
 
 #include "core/error.h"
+#include "core/renamed_config_keys.h"
 #include "core/system_info.h"
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
@@ -14,19 +15,33 @@ namespace rayfusion {
 
 namespace fs = std::filesystem;
 
+namespace {
+
+// Defaults, then a config embedded in a checkpoint or an export; keys it predates take the value they had
+// before they existed (core/renamed_config_keys.h).
+Config EmbeddedConfig(const std::string& embedded_yaml, const std::string& source) {
+  Config cfg = Config::Defaults();
+  cfg.MergeYamlText(embedded_yaml, source + " (embedded config)");
+  for (const auto& [key, value] : ValuesBeforeConfigKeysExisted()) {
+    if (cfg.Entry(key).source != "default") continue;
+    cfg.Set(key, value, source + " (embedded config, written before " + key + " existed)");
+  }
+  return cfg;
+}
+
+}  // namespace
+
 Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vector<std::string>& overrides,
                                  const std::string& embedded_yaml, const std::string& source) {
   const bool from_file = !config_file.empty() || embedded_yaml.empty();
-  Config cfg = from_file ? Config::Load(config_file, overrides) : Config::Defaults();
+  Config cfg = from_file ? Config::Load(config_file, overrides) : EmbeddedConfig(embedded_yaml, source);
   if (!from_file) {
-    cfg.MergeYamlText(embedded_yaml, source + " (embedded config)");
     cfg.MergeOverrides(overrides);
   } else if (!embedded_yaml.empty()) {
     // The weights were trained as the embedded model.*: a config file names the data and the evaluation, not
     // the network (a file's other model keys would fail the strict load or silently change the planes).
     // Only the command line changes a model key of a trained model.
-    Config trained = Config::Defaults();
-    trained.MergeYamlText(embedded_yaml, source + " (embedded config)");
+    const Config trained = EmbeddedConfig(embedded_yaml, source);
     for (const auto& [key, entry] : trained.Entries()) {
       if (key.rfind("model.", 0) != 0) continue;
       const ConfigEntry& current = cfg.Entry(key);
@@ -56,8 +71,7 @@ DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& ch
     spdlog::info("checkpoint trained as '{}' evaluated as '{}'", info.model_name, model->Name());
   // The network's weights do not depend on every model.* key (the plane count and depth range change no
   // shape), so a checkpoint can load into a differently configured model: say so, key by key.
-  Config trained = Config::Defaults();
-  trained.MergeYamlText(info.config_yaml, checkpoint + " (embedded config)");
+  const Config trained = EmbeddedConfig(info.config_yaml, checkpoint);
   for (const auto& [key, entry] : cfg.Entries()) {
     if (key.rfind("model.", 0) != 0 || key == "model.name") continue;
     if (trained.Entry(key).value != entry.value)

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <sstream>
+
 #include "core/error.h"
 #include "core/testing.h"
 #include "models/model_registry.h"
@@ -58,6 +60,32 @@ TEST(CheckpointModel, TheConfigIsTheCheckpointsOwnUnlessAFileIsGivenWhoseModelKe
   EXPECT_NE(bad.find("model.pt (embedded config)"), std::string::npos) << bad;
   const std::string missing = testing::ErrorMessageOf([&] { ResolveConfigWithCheckpoint("", {}, (s.dir / "none.pt").string()); });
   EXPECT_NE(missing.find("none.pt"), std::string::npos) << missing;
+}
+
+TEST(CheckpointModel, ACheckpointWrittenBeforeTheGatedFusionLoadsAsTheNetworkItWas) {
+  testing::TempDir dir;
+  const Config cfg = Config::Load("", {"model.spn.iterations=2", "model.fusion.gated=false",
+                                       "model.fusion.previous_residual=false"});
+  const DepthVideoModel model = BuildModel(cfg);
+  // Its embedded config as written then: without the two keys.
+  std::string yaml;
+  std::istringstream lines(cfg.ToYaml(false));
+  for (std::string line; std::getline(lines, line);) {
+    if (line.find("gated:") == std::string::npos && line.find("previous_residual:") == std::string::npos) yaml += line + "\n";
+  }
+  ASSERT_EQ(yaml.find("gated"), std::string::npos);
+  const std::string path = (dir / "old.pt").string();
+  SaveCheckpoint(path, *model, model->Name(), nullptr, {}, yaml);
+  ASSERT_TRUE(Config::Defaults().GetBool("model.fusion.gated")) << "today's default differs from the old network";
+
+  const Config own = ResolveConfigWithCheckpoint("", {}, path);
+  EXPECT_FALSE(own.GetBool("model.fusion.gated"));
+  EXPECT_FALSE(own.GetBool("model.fusion.previous_residual"));
+  EXPECT_NO_THROW(LoadModelFromCheckpoint(own, path));
+  testing::WriteFile(dir / "eval.yaml", "eval:\n  depth_max_m: 5.0\n");
+  EXPECT_NO_THROW(LoadModelFromCheckpoint(ResolveConfigWithCheckpoint((dir / "eval.yaml").string(), {}, path), path));
+  EXPECT_TRUE(ResolveConfigWithCheckpoint("", {"model.fusion.gated=true"}, path).GetBool("model.fusion.gated"))
+      << "the command line still wins";
 }
 
 TEST(CheckpointModel, LoadsTheAveragedOrTheTrainedWeightsAsEvalWeightsSays) {
