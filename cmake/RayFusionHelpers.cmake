@@ -45,7 +45,8 @@ function(rayfusion_add_library name)
   _rayfusion_common_target_setup(${name})
 endfunction()
 
-# rayfusion_add_test(NAME SRCS foo_test.cc DEPS lib1)  -> one GoogleTest executable, discovered by ctest.
+# rayfusion_add_test(NAME SRCS foo_test.cc DEPS lib1)  -> one GoogleTest executable, discovered by ctest
+# (called from tests/<layer>/CMakeLists.txt; every test links rayfusion_testing, tests/support/).
 function(rayfusion_add_test name)
   if(NOT RAYFUSION_BUILD_TESTS)
     return()

@@ -1,2 +1,15 @@
-# Tests across the libraries (the unit tests live beside the code in src/).
+# The tests, mirroring src/ (tests/<layer>/foo_test.cc tests src/<layer>/foo.h), the fuzz harness, and the
+# helpers they share (support/, the rayfusion_testing library every test links). Each test is registered
+# with ctest by rayfusion_add_test (cmake/RayFusionHelpers.cmake).
+if(NOT RAYFUSION_BUILD_TESTS)
+  return()
+endif()
+add_subdirectory(support)
+add_subdirectory(core)
+add_subdirectory(geometry)
+add_subdirectory(data)
+add_subdirectory(models)
+add_subdirectory(train)
+add_subdirectory(eval)
+add_subdirectory(cli)
 add_subdirectory(fuzz)

@@ -7,12 +7,3 @@ if(RAYFUSION_WITH_DISTRIBUTED)
   target_compile_definitions(rayfusion_core PRIVATE RAYFUSION_WITH_DISTRIBUTED)
 endif()
 
-if(RAYFUSION_BUILD_TESTS)
-  # Helpers for tests: temporary folders, the path of ../shared/data, skipping when it is absent.
-  rayfusion_add_library(rayfusion_testing SRCS testing.cc DEPS rayfusion_core GTest::gtest)
-endif()
-
-rayfusion_add_test(core_config_test SRCS config_test.cc DEPS rayfusion_core)
-rayfusion_add_test(core_atomic_file_test SRCS atomic_file_test.cc DEPS rayfusion_core)
-rayfusion_add_test(core_file_util_test SRCS file_util_test.cc DEPS rayfusion_core)
-rayfusion_add_test(core_cpu_allocator_test SRCS cpu_allocator_test.cc DEPS rayfusion_core)

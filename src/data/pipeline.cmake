@@ -5,9 +5,3 @@ list(APPEND RAYFUSION_DATA_PIPELINE_SRCS
   batch.cc
   prefetch_loader.cc
   synthetic_generator.cc)
-list(APPEND RAYFUSION_DATA_TESTS
-  sparse_sampler_test
-  clip_dataset_test
-  batch_test
-  prefetch_loader_test
-  synthetic_generator_test)

@@ -12,16 +12,6 @@ target_include_directories(rayfusion_eval PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/ge
 # imported target of every installed OpenCV module is defined by that same find_package).
 target_link_libraries(rayfusion_eval PUBLIC opencv_videoio)
 
-rayfusion_add_test(eval_depth_metrics_test SRCS depth_metrics_test.cc DEPS rayfusion_eval)
-rayfusion_add_test(eval_interpolation_baselines_test SRCS interpolation_baselines_test.cc DEPS rayfusion_eval)
-rayfusion_add_test(eval_depth_visualization_test SRCS depth_visualization_test.cc DEPS rayfusion_eval)
-rayfusion_add_test(eval_report_test SRCS report_test.cc DEPS rayfusion_eval)
-rayfusion_add_test(eval_depth_video_test SRCS depth_video_test.cc DEPS rayfusion_eval)
-rayfusion_add_test(eval_sequence_evaluator_test SRCS sequence_evaluator_test.cc DEPS rayfusion_eval rayfusion_models rayfusion_data)
-rayfusion_add_test(eval_metrics_record_test SRCS metrics_record_test.cc DEPS rayfusion_eval)
-rayfusion_add_test(eval_evaluation_run_test SRCS evaluation_run_test.cc DEPS rayfusion_eval)
-rayfusion_add_test(eval_inference_run_test SRCS inference_run_test.cc DEPS rayfusion_eval)
-
 # TSDF reconstruction metrics: a small target of its own, compiled without the torch precompiled header so
 # that Open3D's Eigen / fmt headers never meet <torch/torch.h>; Open3D stays a private dependency (its
 # include paths and definitions do not reach the users of tsdf_reconstruction.h).
@@ -33,4 +23,3 @@ if(RAYFUSION_HAVE_OPEN3D)
   target_link_libraries(rayfusion_tsdf PRIVATE Open3D::Open3D)
   target_compile_definitions(rayfusion_tsdf PRIVATE RAYFUSION_HAVE_OPEN3D)
 endif()
-rayfusion_add_test(eval_tsdf_reconstruction_test SRCS tsdf_reconstruction_test.cc DEPS rayfusion_tsdf)

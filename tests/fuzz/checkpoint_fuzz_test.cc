@@ -13,9 +13,9 @@
 #include "cli/command.h"
 #include "core/config.h"
 #include "core/error.h"
-#include "core/testing.h"
 #include "fuzz_harness.h"
 #include "models/model_registry.h"
+#include "support/testing.h"
 #include "train/checkpoint.h"
 
 namespace rayfusion::fuzz {

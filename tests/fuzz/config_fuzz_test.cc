@@ -10,8 +10,8 @@
 
 #include "core/config.h"
 #include "core/error.h"
-#include "core/testing.h"
 #include "fuzz_harness.h"
+#include "support/testing.h"
 
 namespace rayfusion::fuzz {
 namespace {

@@ -5,9 +5,9 @@
 #include <cstdio>
 
 #include "core/error.h"
-#include "data/pipeline_test_dataset.h"
-#include "data/reader_test_util.h"
 #include "data/synthetic_generator.h"
+#include "support/pipeline_test_dataset.h"
+#include "support/reader_test_util.h"
 
 namespace rayfusion::fuzz {
 

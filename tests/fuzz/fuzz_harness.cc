@@ -19,7 +19,7 @@
 
 #include "core/error.h"
 #include "core/subprocess.h"
-#include "core/testing.h"
+#include "support/testing.h"
 
 namespace rayfusion::fuzz {
 

@@ -11,10 +11,10 @@
 
 #include "core/config.h"
 #include "core/error.h"
-#include "core/testing.h"
 #include "data/sequence_dataset.h"
 #include "fuzz_datasets.h"
 #include "fuzz_harness.h"
+#include "support/testing.h"
 
 namespace rayfusion::fuzz {
 namespace {

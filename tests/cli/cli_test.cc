@@ -1,0 +1,79 @@
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "cli/command.h"
+#include "support/cli_testing.h"
+#include "support/testing.h"
+
+namespace rayfusion {
+namespace {
+
+using testing::RunRayfusion;
+
+const std::string kScannet = (testing::SourceDir() / "configs" / "scannet.yaml").string();
+
+TEST(Cli, InfoJsonShowsOverride) {
+  const auto r = RunRayfusion({"info", "--config", kScannet, "model.num_planes=32", "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("\"num_planes\": 32"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("\"libtorch_version\""), std::string::npos);
+  EXPECT_NE(r.out.find("\"blas\""), std::string::npos);
+  EXPECT_NE(r.out.find("\"datasets\""), std::string::npos);
+  EXPECT_NE(r.out.find("\"total\""), std::string::npos);
+}
+
+TEST(Cli, TypoKeyFailsNamingIt) {
+  const auto r = RunRayfusion({"info", "--config", kScannet, "model.num_plane=32"});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("model.num_plane"), std::string::npos) << r.err;
+}
+
+TEST(Cli, ThreadsOptionSetsTorchThreads) {
+  const auto r = RunRayfusion({"info", "system.threads=1", "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("\"threads\": 1"), std::string::npos) << r.out;
+}
+
+TEST(Cli, AllKeysListsDocs) {
+  const auto r = RunRayfusion({"info", "--all-keys"});
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.out.find("model.num_planes (an integer)"), std::string::npos);
+}
+
+TEST(Cli, UsageErrorsExitWithTwo) {
+  EXPECT_EQ(RunRayfusion({}).code, 2);
+  EXPECT_EQ(RunRayfusion({"frobnicate"}).code, 2);
+  const auto missing = RunRayfusion({"eval", "--baseline", "nearest"});  // --output is required
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_NE(missing.err.find("--output"), std::string::npos) << missing.err;
+  EXPECT_EQ(RunRayfusion({"bench", "--frames", "0"}).code, 2);
+  EXPECT_EQ(RunRayfusion({"eval", "--help"}).code, 0);
+}
+
+TEST(Cli, BenchMeasuresAFrameAndRefusesBadFlags) {
+  const auto r = RunRayfusion({"bench", "--height", "32", "--width", "48", "--frames", "1", "--threads", "1", "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(j["variant"], "rayfusion");
+  EXPECT_EQ(j["height_px"], 32);
+  EXPECT_EQ(j["parameters"], 1147353);  // the paper's 1.15 M
+  EXPECT_GT(j["median_ms"].get<double>(), 0.0);
+  EXPECT_GT(j["peak_rss_mib"].get<double>(), 0.0);
+  EXPECT_TRUE(j["stage_ms"].contains("fusion"));
+
+  const auto allocator = RunRayfusion({"bench", "--allocator", "fancy"});
+  EXPECT_EQ(allocator.code, 1);
+  EXPECT_NE(allocator.err.find("fancy"), std::string::npos) << allocator.err;
+  const auto half_size = RunRayfusion({"bench", "--height", "32"});
+  EXPECT_EQ(half_size.code, 1);
+  EXPECT_NE(half_size.err.find("--width"), std::string::npos) << half_size.err;
+  const auto two = RunRayfusion({"bench", "--sgemm", "--profile"});
+  EXPECT_EQ(two.code, 1);
+  EXPECT_NE(two.err.find("choose one"), std::string::npos) << two.err;
+}
+
+}  // namespace
+}  // namespace rayfusion

@@ -1,0 +1,125 @@
+#include "models/cpu_kernels.h"
+
+#include <gtest/gtest.h>
+
+#include "core/error.h"
+#include "models/kernel_autograd.h"
+#include "models/ray_attention.h"
+#include "models/volume_alignment.h"
+#include "models/volume_layout.h"
+#include "support/attention_reference_test_util.h"
+
+namespace rayfusion {
+namespace {
+
+using torch::indexing::Slice;
+
+
+TEST(RayAttentionKernel, MatchesTheTorchOpsWithAndWithoutMask) {
+  torch::manual_seed(3);
+  const int64_t B = 2, P = 151, Dq = 16, Dk = 12, C = 32, heads = 4;
+  const torch::Tensor q = torch::randn({B, Dq, P, C}), k = torch::randn({B, Dk, P, C}), v = torch::randn({B, Dk, P, C});
+  torch::Tensor mask = torch::rand({B, Dk, P}) > 0.4;
+  mask.index_put_({Slice(), 0}, true);
+  mask.index_put_({1, Slice(), 7}, false);  // a ray with every key masked: uniform weights, as the torch path gives
+  for (const torch::Tensor& m : {torch::Tensor(), mask}) {
+    const torch::Tensor expected = ReferenceCore(q, k, v, m, heads, 0.35);
+    const torch::Tensor got = RayAttentionCoreCpu(q, k, v, m, heads, 0.35);
+    ASSERT_EQ(got.sizes(), expected.sizes());
+    EXPECT_LT((got - expected).abs().max().item<float>(), 1e-5);
+  }
+  // Strided (non-contiguous) inputs give the same result.
+  const torch::Tensor qt = q.transpose(1, 2).contiguous().transpose(1, 2);
+  EXPECT_LT((RayAttentionCoreCpu(qt, k, v, mask, heads, 0.35) - ReferenceCore(q, k, v, mask, heads, 0.35))
+                .abs().max().item<float>(), 1e-5);
+  EXPECT_THROW(RayAttentionCoreCpu(q, k, v.narrow(1, 0, 5), mask, heads, 0.35), Error);
+  EXPECT_THROW(RayAttentionCoreCpu(q, k, v, mask, 5, 0.35), Error);
+  EXPECT_THROW(RayAttentionCoreCpu(q, k, v, mask.narrow(2, 0, 5), heads, 0.35), Error);
+}
+
+TEST(RayAttentionKernel, BlockedShapesMatchTheTorchOps) {
+  // D = 8, 16, 32 with 8 channels per head run 16 rays per pass; P = 37 leaves a partial last block.
+  torch::manual_seed(7);
+  for (const int64_t D : {8, 16, 32}) {
+    const int64_t B = 2, P = 37, C = 32, heads = 4;
+    const torch::Tensor q = torch::randn({B, D, P, C}) * 2.0, k = torch::randn({B, D, P, C}), v = torch::randn({B, D, P, C});
+    torch::Tensor mask = torch::rand({B, D, P}) > 0.5;
+    mask.index_put_({0, Slice(), 3}, false);   // every key of a ray masked: uniform weights
+    mask.index_put_({1, Slice(), 36}, false);  // ... in the partial block
+    mask.index_put_({1, Slice(), 20}, true);
+    for (const torch::Tensor& m : {torch::Tensor(), mask}) {
+      const torch::Tensor got = RayAttentionCoreCpu(q, k, v, m, heads, 0.35);
+      EXPECT_LT((got - ReferenceCore(q, k, v, m, heads, 0.35)).abs().max().item<float>(), 1e-5) << "D = " << D;
+    }
+  }
+}
+
+TEST(RayAttentionKernel, UsedOnlyWithoutGradientsAndModuleAgreesEitherWay) {
+  torch::manual_seed(4);
+  RayAttention attention(32, 4, 0.0);
+  const torch::Tensor x = torch::randn({1, 16, 50, 32}), y = torch::randn({1, 16, 50, 32});
+  const torch::Tensor mask = torch::rand({1, 16, 50}) > 0.2;
+  EXPECT_FALSE(UseCpuInferenceKernel(x));  // gradients on: not the inference kernel
+  torch::Tensor with_grad;
+  {
+    CpuTrainingKernelsGuard torch_ops(false);  // nor the one with hand-written gradients: the torch ops
+    with_grad = attention->forward(x, y, y, mask);
+  }
+  EXPECT_TRUE(with_grad.requires_grad());
+  torch::Tensor no_grad;
+  {
+    torch::InferenceMode guard;
+    EXPECT_TRUE(UseCpuInferenceKernel(x));
+    no_grad = attention->forward(x, y, y, mask);
+  }
+  EXPECT_LT((with_grad.detach() - no_grad).abs().max().item<float>(), 1e-5);
+  EXPECT_FALSE(UseCpuInferenceKernel(x.to(torch::kFloat64)));
+}
+
+TEST(VolumeSamplingKernel, MatchesGridSampleWithZeroPaddingAndMask) {
+  torch::manual_seed(5);
+  const int64_t B = 2, C = 5, D = 6, h = 7, w = 9;
+  const torch::Tensor volume = torch::randn({B, C, D, h, w});
+  // Coordinates inside, on the border and partly or fully outside the grid.
+  const torch::Tensor coords = torch::stack({torch::rand({B, 4, 5, 3}) * (w + 1) - 1.0, torch::rand({B, 4, 5, 3}) * (h + 1) - 1.0,
+                                             torch::rand({B, 4, 5, 3}) * (D + 1) - 1.0}, -1);
+  const torch::Tensor valid = torch::rand({B, 4, 5, 3}) > 0.2;
+  auto normalise = [](const torch::Tensor& c, int64_t n) { return c * (2.0 / (n - 1)) - 1.0; };
+  const torch::Tensor grid = torch::stack({normalise(coords.select(-1, 0), w), normalise(coords.select(-1, 1), h),
+                                           normalise(coords.select(-1, 2), D)}, -1);
+  namespace F = torch::nn::functional;
+  const torch::Tensor expected =
+      F::grid_sample(volume, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true)) *
+      valid.unsqueeze(1);
+  for (const torch::Tensor& input : {volume, ToChannelsLast3d(volume)}) {
+    const torch::Tensor got = SampleVolumeTrilinearCpu(input, coords, valid);
+    ASSERT_EQ(got.sizes(), expected.sizes());
+    EXPECT_LT((got - expected).abs().max().item<float>(), 1e-5);
+    EXPECT_TRUE(got.is_contiguous(at::MemoryFormat::ChannelsLast3d));
+  }
+  EXPECT_THROW(SampleVolumeTrilinearCpu(volume, coords.narrow(4, 0, 2), valid), Error);
+}
+
+TEST(VolumeSamplingKernel, AlignmentGivesTheSameVolumeOnBothPaths) {
+  torch::manual_seed(6);
+  const DepthPlanes planes(0.5, 8.0, 16);
+  const torch::Tensor previous = torch::randn({1, 4, 16, 10, 12});
+  const torch::Tensor K = torch::tensor({{11.0, 0.0, 5.5}, {0.0, 11.0, 4.5}, {0.0, 0.0, 1.0}}).unsqueeze(0);
+  torch::Tensor moved = torch::eye(4).unsqueeze(0);
+  moved.index_put_({0, 0, 3}, 0.3);
+  moved.index_put_({0, 2, 3}, -0.2);
+  moved.index_put_({0, 0, 1}, 0.05);  // a small rotation-like shear is fine for the comparison
+  moved.index_put_({0, 1, 0}, -0.05);
+  const AlignedVolume reference = AlignVolume(previous, torch::eye(4).unsqueeze(0), moved, K, planes);
+  AlignedVolume fast;
+  {
+    torch::InferenceMode guard;
+    fast = AlignVolume(previous, torch::eye(4).unsqueeze(0), moved, K, planes);
+  }
+  EXPECT_TRUE(fast.mask.equal(reference.mask));
+  EXPECT_GT(reference.mask.sum().item<float>(), 100.0f);
+  EXPECT_LT((fast.volume - reference.volume).abs().max().item<float>(), 1e-4);
+}
+
+}  // namespace
+}  // namespace rayfusion
