@@ -11,7 +11,7 @@ measures speed and memory, not accuracy.
 
 Mirrors: Pseudo3dConv - pseudo3d_conv.cc; UNet3d - unet3d.cc; BasicBlock2d, RgbdEncoder - rgbd_encoder.cc;
 sparse_volume_quarter, CostVolumeBuilder - cost_volume_builder.cc; align_volume - volume_alignment.cc;
-plane_encoding, RayAttention - ray_attention.cc; RayFusion - ray_fusion.cc; DepthRegression -
+plane_encoding, RayAttention - ray_attention.cc; RayFusion - ray_fusion_stage.cc; DepthRegression -
 depth_regression.cc; NLSPN - nlspn.cc; RayFusionModel - rayfusion_model.cc and model_registry.cc;
 main() - RunModelBenchmark in model_benchmark.cc.
 

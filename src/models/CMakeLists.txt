@@ -2,6 +2,6 @@
 # model benchmark.
 rayfusion_add_library(rayfusion_models
   SRCS batch_norm.cc conv_batch_norm.cc volume_layout.cc pseudo3d_conv.cc rgbd_encoder.cc unet3d.cc cost_volume_builder.cc
-       volume_alignment.cc ray_attention.cc cpu_kernels.cc kernel_autograd.cc compute_precision.cc ray_fusion.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
+       volume_alignment.cc ray_attention.cc cpu_kernels.cc kernel_autograd.cc compute_precision.cc ray_fusion_stage.cc conv_gru_fusion.cc depth_regression.cc nlspn.cc
        rayfusion_model.cc model_registry.cc model_benchmark.cc op_profile.cc torchscript_export.cc
   DEPS rayfusion_geometry)

@@ -825,7 +825,7 @@ void CheckPropagationShapes(const char* what, const torch::Tensor& depth_m, cons
 
 }  // namespace
 
-torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
+torch::Tensor NLSPNPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
                                 const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                 int64_t iterations, torch::Tensor* iterates) {
   CheckPropagationShapes("NLSPN kernel", depth_m, affinity, centre, pos_x, pos_y, sparse_depth_m);
@@ -847,7 +847,7 @@ torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tenso
   return current;
 }
 
-NlspnPropagationGrads NlspnPropagateBackwardCpu(const torch::Tensor& iterates, const torch::Tensor& affinity,
+NLSPNPropagationGrads NLSPNPropagateBackwardCpu(const torch::Tensor& iterates, const torch::Tensor& affinity,
                                                 const torch::Tensor& centre, const torch::Tensor& pos_x,
                                                 const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                                 const torch::Tensor& grad_out) {
@@ -863,7 +863,7 @@ NlspnPropagationGrads NlspnPropagateBackwardCpu(const torch::Tensor& iterates, c
   const torch::Tensor steps = iterates.contiguous();
   const torch::Tensor a = affinity.contiguous(), c = centre.contiguous(), px = pos_x.contiguous(), py = pos_y.contiguous();
   const torch::Tensor sparse = sparse_depth_m.defined() ? sparse_depth_m.contiguous() : torch::Tensor();
-  NlspnPropagationGrads grads{torch::Tensor(), torch::zeros_like(a), torch::zeros_like(c), torch::zeros_like(px),
+  NLSPNPropagationGrads grads{torch::Tensor(), torch::zeros_like(a), torch::zeros_like(c), torch::zeros_like(px),
                               torch::zeros_like(py)};
   torch::Tensor grad = grad_out.to(torch::kFloat32).contiguous().clone(), grad_src = torch::empty_like(grad);
   // One scatter buffer per thread: a tap's gradient lands on whichever pixel the offset points at.

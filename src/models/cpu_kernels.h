@@ -52,17 +52,17 @@ torch::Tensor SampleVolumeTrilinearBackwardCpu(const torch::Tensor& grad_out, co
 // (pixel coordinates of the 8 neighbours): B x 8 x H x W. As the torch ops of NLSPNImpl::forward,
 // without a B x 8 x H x W sampling grid per iteration.
 // With `iterates`, also returns every step's input depth (iterations x B x 1 x H x W) for the backward.
-torch::Tensor NlspnPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
+torch::Tensor NLSPNPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
                                 const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                 int64_t iterations, torch::Tensor* iterates = nullptr);
 
-// Gradients of NlspnPropagateCpu's result for its gradient grad_out (B x 1 x H x W), from the iterates it
+// Gradients of NLSPNPropagateCpu's result for its gradient grad_out (B x 1 x H x W), from the iterates it
 // returned: of the initial depth, affinity, centre and the neighbour positions (none for the sparse
 // depth, an input). A coordinate that border padding clamps passes no gradient, as grid_sample's.
-struct NlspnPropagationGrads {
+struct NLSPNPropagationGrads {
   torch::Tensor depth, affinity, centre, pos_x, pos_y;
 };
-NlspnPropagationGrads NlspnPropagateBackwardCpu(const torch::Tensor& iterates, const torch::Tensor& affinity,
+NLSPNPropagationGrads NLSPNPropagateBackwardCpu(const torch::Tensor& iterates, const torch::Tensor& affinity,
                                                 const torch::Tensor& centre, const torch::Tensor& pos_x,
                                                 const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                                 const torch::Tensor& grad_out);

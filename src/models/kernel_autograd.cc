@@ -56,14 +56,14 @@ class SampleVolumeFunction : public torch::autograd::Function<SampleVolumeFuncti
   }
 };
 
-class NlspnPropagateFunction : public torch::autograd::Function<NlspnPropagateFunction> {
+class NLSPNPropagateFunction : public torch::autograd::Function<NLSPNPropagateFunction> {
  public:
   static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& depth_m, const torch::Tensor& affinity,
                                const torch::Tensor& centre, const torch::Tensor& pos_x, const torch::Tensor& pos_y,
                                const torch::Tensor& sparse_depth_m, int64_t iterations) {
     const torch::Tensor sparse = sparse_depth_m.numel() ? sparse_depth_m : torch::Tensor();
     torch::Tensor iterates;
-    torch::Tensor out = NlspnPropagateCpu(depth_m, affinity, centre, pos_x, pos_y, sparse, iterations, &iterates);
+    torch::Tensor out = NLSPNPropagateCpu(depth_m, affinity, centre, pos_x, pos_y, sparse, iterations, &iterates);
     // The steps' inputs (iterations x B x H x W floats: ~3 MiB at 176 x 256) instead of autograd's
     // per-step graph of B x 8 x H x W grids, samples and products.
     ctx->saved_data["iterates"] = iterates;
@@ -76,7 +76,7 @@ class NlspnPropagateFunction : public torch::autograd::Function<NlspnPropagateFu
     const auto saved = ctx->get_saved_variables();
     torch::Tensor sparse = ctx->saved_data["sparse"].toTensor();
     if (!sparse.numel()) sparse = torch::Tensor();
-    const NlspnPropagationGrads g = NlspnPropagateBackwardCpu(ctx->saved_data["iterates"].toTensor(), saved[0],
+    const NLSPNPropagationGrads g = NLSPNPropagateBackwardCpu(ctx->saved_data["iterates"].toTensor(), saved[0],
                                                               saved[1], saved[2], saved[3], sparse, grad_outputs[0]);
     return {g.depth, g.affinity, g.centre, g.pos_x, g.pos_y, torch::Tensor(), torch::Tensor()};
   }
@@ -108,11 +108,11 @@ torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const t
   return SampleVolumeFunction::apply(volume, coords, valid);
 }
 
-torch::Tensor NlspnPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
+torch::Tensor NLSPNPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
                                      const torch::Tensor& centre, const torch::Tensor& pos_x,
                                      const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                      int64_t iterations) {
-  return NlspnPropagateFunction::apply(depth_m, affinity, centre, pos_x, pos_y,
+  return NLSPNPropagateFunction::apply(depth_m, affinity, centre, pos_x, pos_y,
                                        OrEmpty(sparse_depth_m, depth_m.options()), iterations);
 }
 

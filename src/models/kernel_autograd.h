@@ -41,9 +41,9 @@ torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tens
 torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
                                             const torch::Tensor& valid);
 
-// NlspnPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
+// NLSPNPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
 // initial depth, affinity, centre and neighbour positions.
-torch::Tensor NlspnPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
+torch::Tensor NLSPNPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
                                      const torch::Tensor& centre, const torch::Tensor& pos_x,
                                      const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                      int64_t iterations);

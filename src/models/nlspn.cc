@@ -124,10 +124,10 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
 
   torch::Tensor depth;
   if (UseCpuInferenceKernel(depth_m)) {
-    depth = NlspnPropagateCpu(depth_m, affinity, centre, pos_x, pos_y,
+    depth = NLSPNPropagateCpu(depth_m, affinity, centre, pos_x, pos_y,
                               options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
   } else if (UseCpuTrainingKernel(depth_m)) {
-    depth = NlspnPropagateWithGrad(depth_m, affinity, centre, pos_x, pos_y,
+    depth = NLSPNPropagateWithGrad(depth_m, affinity, centre, pos_x, pos_y,
                                    options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
   } else {
     depth = depth_m;

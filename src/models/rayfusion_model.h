@@ -1,3 +1,4 @@
+// Names: RayFusion (ray_fusion_stage.h) is the fusion stage F; RayFusionModel (rayfusion_model.h) the whole network.
 // The RayFusion model (Kim et al., ECCV 2024) as one online step:
 //   V_t = C(I_t, S_t)  ->  V'_t = F(align(V'_{t-1}), V_t)  ->  D_t, P_t = R(V'_t)  ->  D'_t = H(D_t, P_t, I_t, S_t)
 // and its ablation variants (model_registry.cc).
@@ -39,7 +40,7 @@
 #include "models/depth_regression.h"
 #include "models/depth_video_model.h"
 #include "models/nlspn.h"
-#include "models/ray_fusion.h"
+#include "models/ray_fusion_stage.h"
 
 namespace rayfusion {
 

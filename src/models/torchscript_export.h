@@ -5,7 +5,7 @@
 //     -> (depth_m, confidence, state_volume, state_cam_to_world, state_valid)
 // with the conventions of StepInput (depth_video_model.h). The first frame passes `initial_state()`
 // (a zero volume, identity pose, valid = false): the model treats valid = false exactly as "no previous
-// frame" (ray_fusion.h: rays without a valid previous voxel skip cross-attention), so one traced graph
+// frame" (ray_fusion_stage.h: rays without a valid previous voxel skip cross-attention), so one traced graph
 // serves every frame. Variants without fusion (rayfusion_no_fusion, rayfusion_single_view) keep the same
 // signature: they ignore the state inputs and still return a state, so callers need not tell them apart.
 // Sizes are constants of the trace; the input size, planes, units and state shapes are stored in the

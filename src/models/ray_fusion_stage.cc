@@ -1,4 +1,4 @@
-#include "models/ray_fusion.h"
+#include "models/ray_fusion_stage.h"
 
 #include "core/config.h"
 #include "core/error.h"

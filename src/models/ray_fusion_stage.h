@@ -1,3 +1,4 @@
+// Names: RayFusion (ray_fusion_stage.h) is the fusion stage F; RayFusionModel (rayfusion_model.h) the whole network.
 // F, ray-based fusion (paper), on the current cost volume V_t and the previous fused volume aligned into
 // frame t (volume_alignment.h):
 //   1. context: `conv_layers` pseudo-3D convs on each volume (separate weights: V_t is a cost volume,
