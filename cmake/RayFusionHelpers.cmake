@@ -20,6 +20,12 @@ function(_rayfusion_common_target_setup target)
   target_link_libraries(${target} PRIVATE OpenMP::OpenMP_CXX)  # same flags as the PCH (see CMakeLists.txt)
   if(TARGET rayfusion_pch AND NOT "${target}" STREQUAL "rayfusion_pch")
     target_precompile_headers(${target} REUSE_FROM rayfusion_pch)
+    # The precompiled header includes torch, OpenCV core, spdlog, yaml-cpp and nlohmann_json, so a target that
+    # reuses it compiles with their include paths, definitions and options (GCC rejects a PCH built with other
+    # definitions). A compile requirement only: what a target links is its DEPS / PRIVATE_DEPS.
+    target_include_directories(${target} SYSTEM PRIVATE $<TARGET_PROPERTY:rayfusion_pch,INTERFACE_INCLUDE_DIRECTORIES>)
+    target_compile_definitions(${target} PRIVATE $<TARGET_PROPERTY:rayfusion_pch,INTERFACE_COMPILE_DEFINITIONS>)
+    target_compile_options(${target} PRIVATE $<TARGET_PROPERTY:rayfusion_pch,INTERFACE_COMPILE_OPTIONS>)
   endif()
 endfunction()
 
@@ -27,7 +33,8 @@ endfunction()
 macro(rayfusion_setup_pch)
   file(WRITE "${CMAKE_BINARY_DIR}/rayfusion_pch.cc" "// Translation unit that owns the precompiled header.\n")
   add_library(rayfusion_pch OBJECT "${CMAKE_BINARY_DIR}/rayfusion_pch.cc")
-  # Same usage requirements as rayfusion_core, so every target can reuse this PCH.
+  # The libraries whose headers are precompiled; every target reusing the PCH gets their compile requirements
+  # (_rayfusion_common_target_setup).
   target_link_libraries(rayfusion_pch PUBLIC ${TORCH_LIBRARIES} yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json ${OpenCV_LIBS})
   target_compile_options(rayfusion_pch PRIVATE ${RAYFUSION_WARNING_FLAGS})
   target_link_libraries(rayfusion_pch PRIVATE OpenMP::OpenMP_CXX)
@@ -36,12 +43,15 @@ macro(rayfusion_setup_pch)
   set_target_properties(rayfusion_pch PROPERTIES POSITION_INDEPENDENT_CODE OFF)
 endmacro()
 
-# rayfusion_add_library(NAME SRCS a.cc b.cc DEPS lib1 lib2)
+# rayfusion_add_library(NAME SRCS a.cc b.cc DEPS lib1 lib2 PRIVATE_DEPS lib3)
+#   DEPS: what the library's headers include (linked PUBLIC: its users compile and link with them too);
+#   PRIVATE_DEPS: what only its .cc files use (linked PRIVATE: a static library still hands them to the final
+#   link, but their include paths and definitions stay inside the library).
 function(rayfusion_add_library name)
-  cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "" "" "SRCS;DEPS;PRIVATE_DEPS" ${ARGN})
   add_library(${name} STATIC ${ARG_SRCS})
   target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/src)
-  target_link_libraries(${name} PUBLIC ${ARG_DEPS})
+  target_link_libraries(${name} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
   _rayfusion_common_target_setup(${name})
 endfunction()
 

@@ -1,6 +1,7 @@
 rayfusion_add_library(rayfusion_core
   SRCS atomic_file.cc config.cc config_defaults.cc cpu_allocator.cc file_util.cc subprocess.cc system_info.cc
-  DEPS ${TORCH_LIBRARIES} yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json ${OpenCV_LIBS} Threads::Threads)
+  # The headers include no third-party header (config.h hides yaml-cpp behind void*).
+  PRIVATE_DEPS ${TORCH_LIBRARIES} yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json Threads::Threads)
 target_compile_definitions(rayfusion_core PRIVATE
   RAYFUSION_VERSION="${PROJECT_VERSION}" RAYFUSION_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 if(RAYFUSION_WITH_DISTRIBUTED)

@@ -8,4 +8,5 @@ include(${CMAKE_CURRENT_SOURCE_DIR}/pipeline.cmake)
 
 rayfusion_add_library(rayfusion_data
   SRCS ${RAYFUSION_DATA_READER_SRCS} ${RAYFUSION_DATA_PIPELINE_SRCS}
-  DEPS rayfusion_geometry)
+  DEPS rayfusion_core rayfusion_geometry ${TORCH_LIBRARIES} opencv_core
+  PRIVATE_DEPS opencv_imgproc opencv_imgcodecs spdlog::spdlog Threads::Threads)

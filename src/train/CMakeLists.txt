@@ -4,7 +4,8 @@ rayfusion_add_library(rayfusion_train
        train_loop.cc
        weight_average.cc clip_step.cc cpu_rng_state.cc checkpoint_model.cc
        train_step_benchmark.cc
-  DEPS rayfusion_eval)
+  DEPS rayfusion_core rayfusion_geometry rayfusion_models rayfusion_eval ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json
+  PRIVATE_DEPS rayfusion_data spdlog::spdlog)
 if(RAYFUSION_WITH_DISTRIBUTED)
   # distributed.cc compiles the c10d Gloo process group (libtorch ships it; libgloo-dev gives the headers).
   target_compile_definitions(rayfusion_train PRIVATE RAYFUSION_WITH_DISTRIBUTED)

@@ -7,3 +7,5 @@ set(RAYFUSION_DATA_TESTS
 foreach(test ${RAYFUSION_DATA_TESTS})
   rayfusion_add_test(data_${test} SRCS ${test}.cc DEPS rayfusion_data)
 endforeach()
+# It captures the readers' spdlog warnings.
+target_link_libraries(data_indexed_dataset_test PRIVATE spdlog::spdlog)

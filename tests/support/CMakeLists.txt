@@ -3,5 +3,7 @@
 # "support/<name>.h" (tests/ is their include root): the in-process CLI runner (cli_testing.h), files in the
 # readers' exact formats (reader_test_util.h, rgbd_benchmark_test_util.h), the generator's files read back
 # (pipeline_test_dataset.h), the tiny checkpoint module and the reference attention. Not part of any library.
-rayfusion_add_library(rayfusion_testing SRCS testing.cc DEPS rayfusion_core GTest::gtest)
+# The headers include gtest, OpenCV (images in the datasets' formats) and torch (the tiny modules).
+rayfusion_add_library(rayfusion_testing SRCS testing.cc DEPS GTest::gtest ${OpenCV_LIBS} ${TORCH_LIBRARIES}
+  PRIVATE_DEPS rayfusion_core)
 target_include_directories(rayfusion_testing PUBLIC ${PROJECT_SOURCE_DIR}/tests)
