@@ -68,6 +68,8 @@ endif()
 # One precompiled header for <torch/torch.h>, reused by every target (see cmake/RayFusionHelpers.cmake).
 rayfusion_setup_pch()
 
+# The layers, bottom-up: src/<layer> builds the library, tests/<layer> tests it.
+set(RAYFUSION_LAYERS core geometry data models train eval cli)
 add_subdirectory(src)
 add_subdirectory(apps)
 add_subdirectory(tests)
