@@ -5,19 +5,22 @@
 #include "core/config.h"
 #include "data/sparse_sampler.h"
 #include "models/model_registry.h"
+#include "support/fusion_gate_test_util.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 
 namespace rayfusion {
 namespace {
 
-// An untrained default model (NLSPN starts as identity plus the sparse reset) on a generated test sequence.
+// An untrained default model (NLSPN starts as identity plus the sparse reset; the fusion gate opened, as a
+// few training steps would, so that fused frames differ from single-view ones) on a generated test sequence.
 struct EvaluationSetup {
   explicit EvaluationSetup(int64_t frames) {
     GenerateSyntheticDataset(testing::TinySyntheticOptions(0, 0, 1, frames), dir / "data");
     dataset = testing::OpenGenerated(dir / "data", Split::kTest);
     torch::manual_seed(0);
     model = BuildModel(cfg);
+    testing::OpenFusionGates(*model);
   }
   EvaluationResult Run(const EvaluationOptions& options) const {
     return EvaluateModel(*model, *dataset, sampler, options);
@@ -74,8 +77,12 @@ TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
     const bool restarts = i % 3 == 0;
     EXPECT_EQ(reset.per_frame[i].fused, !restarts) << "frame " << i;
     // A restarted frame is exactly the single-view one; frame 1 has the same one-frame state either way.
-    if (restarts) EXPECT_DOUBLE_EQ(reset.per_frame[i].metrics.mae, single.per_frame[i].metrics.mae) << i;
-    if (i == 1) EXPECT_DOUBLE_EQ(reset.per_frame[i].metrics.mae, recurrent.per_frame[i].metrics.mae);
+    if (restarts) {
+      EXPECT_DOUBLE_EQ(reset.per_frame[i].metrics.mae, single.per_frame[i].metrics.mae) << i;
+    }
+    if (i == 1) {
+      EXPECT_DOUBLE_EQ(reset.per_frame[i].metrics.mae, recurrent.per_frame[i].metrics.mae);
+    }
   }
   EXPECT_NE(reset.per_frame[3].metrics.mae, recurrent.per_frame[3].metrics.mae) << "frame 3 lost its state";
   s.cfg.Set("eval.state_reset_every", int64_t{5});

@@ -5,6 +5,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "models/model_registry.h"
+#include "support/fusion_gate_test_util.h"
 
 namespace rayfusion {
 namespace {
@@ -123,6 +124,8 @@ TEST(RayFusionModel, GradientsReachEveryParameterOverTwoSteps) {
       torch::NoGradGuard no_grad;
       for (auto& item : model->named_parameters())
         if (item.key().find("refinement.conv_out") != std::string::npos) item.value().normal_(0.0, 0.01);
+      // The fusion gate starts closed, which blocks the gradient to what is behind it; open it likewise.
+      EXPECT_EQ(testing::OpenFusionGates(*model), 1);
     }
     const StepInput first = MakeInput(1, 32, 48, 0.0, 1);
     const StepInput second = MakeInput(1, 32, 48, 0.05, 2);
@@ -143,6 +146,7 @@ TEST(RayFusionModel, GradientsReachEveryParameterOverTwoSteps) {
 
 TEST(RayFusionModel, StateCarriesOverThreeFrames) {
   const DepthVideoModel model = Build("rayfusion");
+  testing::OpenFusionGates(*model);  // closed, it would make every frame single-view
   const DepthVideoModel single = Build("rayfusion_single_view");
   CopyWeights(model, single);
   model->eval();

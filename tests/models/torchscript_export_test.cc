@@ -10,6 +10,7 @@
 #include "core/file_util.h"
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
+#include "support/fusion_gate_test_util.h"
 #include "support/testing.h"
 
 namespace rayfusion {
@@ -38,6 +39,7 @@ std::shared_ptr<RayFusionModelImpl> Build(const std::string& name) {
   cfg.MergeOverrides({"model.depth_max_m=8", "model.spn.iterations=2"});
   torch::manual_seed(7);
   auto model = std::dynamic_pointer_cast<RayFusionModelImpl>(BuildModel(cfg));
+  testing::OpenFusionGates(*model);  // a closed gate would make the carried state change nothing
   // Non-trivial BN statistics so eval mode (running stats, not batch stats) is what gets traced.
   torch::NoGradGuard no_grad;
   for (auto& b : model->named_buffers())

@@ -101,7 +101,9 @@ TEST(VolumeAlignmentOnData, RealWalkPreviousGroundTruthLandsOnTheCurrentGroundTr
     std::printf("gap %ld frames: median |aligned - GT| %.4f m, unaligned %.4f, swapped poses %.4f\n",
                 static_cast<long>(gap), e.aligned, e.unaligned, e.swapped);
     EXPECT_LT(e.aligned, planes.step_m()) << "gap " << gap << ": unaligned " << e.unaligned << ", swapped " << e.swapped;
-    if (gap >= 4) EXPECT_LT(e.aligned, 0.5 * std::min(e.unaligned, e.swapped)) << "gap " << gap;
+    if (gap >= 4) {
+      EXPECT_LT(e.aligned, 0.5 * std::min(e.unaligned, e.swapped)) << "gap " << gap;
+    }
   }
 }
 
