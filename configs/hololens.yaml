@@ -19,7 +19,7 @@ data:
     factor: 0.5           # 270x180: a CPU step at a quarter of the pixels; K is scaled with the frames
   clip:
     # 2-frame clips with the state detached (train.detach_state): 1451 steps in 30 minutes here beat the
-    # 3-frame clips' fewer steps (README "Real data": 28.4 mm fused / 29.0 single-view on frames 150-199).
+    # 3-frame clips' fewer steps (README "Real data": 28.4 / 29.0 mm then; with the gated fusion, now the default, 26.1 mm fused / 28.9 single-view on frames 150-199).
     length: 2
     stride: 1
   augment:
