@@ -5,7 +5,8 @@
 //      the aligned V'_{t-1} an already fused one),
 //   2. tokens: every pixel's ray as D tokens of C channels, + sinusoidal encoding of the plane index,
 //   3. self-attention per ray on each volume, post-norm residual: SA = LN(F + Attn(F, F, F)),
-//   4. cross-attention, query SA_t, key/value SA_{t-1}: CA = LN(SA_t + Attn(SA_t, SA_{t-1}, SA_{t-1})),
+//   4. cross-attention, query SA_t, key/value SA_{t-1}: CA = SA_t + g * (Attn(SA_t, SA_{t-1}, SA_{t-1}) +
+//      W SA_{t-1}) by default (gated, previous_residual below), else the post-norm LN(SA_t + Attn(...)),
 //      keys whose aligned voxel is invalid (alignment mask 0) are masked out,
 //   5. feed-forward (ffn_channels, 0 = none): out = LN(CA + W2 ELU(W1 CA)); out is V'_t.
 // First frame, state.valid false, or a ray with no valid previous voxel: the CA step is skipped for that
@@ -32,13 +33,13 @@ struct RayFusionOptions {
   // (plane i to plane i; alignment puts one 3D point on one plane index in both volumes). Attention that
   // starts near uniform over the 16 planes passes only a ray summary until it has learnt to look at the
   // same plane; this path carries plane-specific depth from the first step (README "Real data").
-  bool previous_residual = false;
+  bool previous_residual = true;
   // Gated cross-attention: CA = SA_t + g * (Attn(SA_t, SA_{t-1}, SA_{t-1}) [+ W SA_{t-1}]), g a per-channel
   // gate that starts at 0 and no norm after the sum (the feed-forward's norm follows). At initialisation
   // the fused path is then exactly the single-view path (CA := SA_t), so what the previous frame brings is
   // added only as far as training finds it helps, instead of the post-norm residual perturbing every fused
   // ray from the first step (README "Real data": fusion that pays).
-  bool gated = false;
+  bool gated = true;
   static RayFusionOptions FromConfig(const Config& cfg);
 };
 

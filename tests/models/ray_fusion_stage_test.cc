@@ -4,6 +4,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "support/fusion_gate_test_util.h"
 
 namespace rayfusion {
 namespace {
@@ -44,6 +45,7 @@ TEST(RayFusion, RaysDoNotLeakIntoEachOther) {
     torch::manual_seed(2);
     RayFusionOptions o;
     RayFusion fusion(o);
+    testing::OpenFusionGates(*fusion);  // as after training: closed, the previous ray would add nothing
     fusion->eval();
     const int64_t N = 20, D = 16, C = o.channels;
     torch::Tensor cur = torch::randn({1, D, N, C}), prev = torch::randn({1, D, N, C});
@@ -65,6 +67,7 @@ TEST(RayFusion, InferencePathMatchesTheTorchOps) {
   torch::manual_seed(5);
   RayFusionOptions o;
   RayFusion fusion(o);
+  testing::OpenFusionGates(*fusion);
   fusion->eval();
   const int64_t B = 2, N = 23, D = 16, C = o.channels;
   const torch::Tensor cur = torch::randn({B, D, N, C}), prev = torch::randn({B, D, N, C});
@@ -83,6 +86,7 @@ TEST(RayFusion, AfterTheContextConvsOnlyRaysInTheReceptiveFieldChange) {
   torch::manual_seed(3);
   RayFusionOptions o;  // 2 pseudo-3D convs with 3x3 spatial kernels: receptive radius 2 pixels
   RayFusion fusion(o);
+  testing::OpenFusionGates(*fusion);
   fusion->eval();
   const int64_t h = 9, w = 11;
   torch::Tensor cur = torch::randn({1, o.channels, 16, h, w});
@@ -107,6 +111,7 @@ TEST(RayFusion, RaysWithoutValidPreviousVoxelsTakeTheSingleViewPath) {
   torch::manual_seed(4);
   RayFusionOptions o;
   RayFusion fusion(o);
+  testing::OpenFusionGates(*fusion);
   fusion->eval();
   const torch::Tensor cur = torch::randn({1, o.channels, 16, 4, 5});
   const torch::Tensor prev = torch::randn({1, o.channels, 16, 4, 5});
@@ -151,6 +156,7 @@ TEST(RayFusion, GatedCrossAttentionStartsAsTheSingleViewPathAndLearnsItsGate) {
         << path << ": an open gate lets the previous ray in";
   });
   RayFusionOptions plain;
+  plain.gated = false;
   EXPECT_EQ(static_cast<int64_t>(fusion->parameters().size()), static_cast<int64_t>(RayFusion(plain)->parameters().size()) - 1)
       << "the post-norm's weight and bias give way to one gate";
 }
@@ -161,6 +167,7 @@ TEST(RayFusion, PreviousResidualCarriesTheSamePlaneOfValidVoxelsOnly) {
     RayFusionOptions o;
     o.previous_residual = true;
     RayFusion fusion(o);
+    testing::OpenFusionGates(*fusion);  // the same-plane path goes through the gate
     fusion->eval();
     {
       // Without the attention outputs, what the previous ray brings goes through the same-plane path alone.
@@ -189,6 +196,7 @@ TEST(RayFusion, PreviousResidualCarriesTheSamePlaneOfValidVoxelsOnly) {
     EXPECT_EQ(diff.max().item<float>(), 0.0f) << path;
   });
   RayFusionOptions o;
+  o.previous_residual = false;
   const int64_t without = RayFusion(o)->parameters().size();
   o.previous_residual = true;
   EXPECT_EQ(static_cast<int64_t>(RayFusion(o)->parameters().size()), without + 2) << "one C x C linear more";
