@@ -12,7 +12,8 @@
 #   7. the same network in eager PyTorch (scripts/reference_model.py) at 384x512, for the side-by-side,
 #   8. training steps side by side at 176x256 and 384x512 crops (2-frame clips, batch 1): ours in fp32 and
 #      bf16 (where the CPU has AVX-512), ours through LibTorch's ops only (system.cpu_training_kernels=false)
-#      and the eager PyTorch twin's step (same network, losses, AdamW, clip, batch) in its own process.
+#      and the eager PyTorch twin's step (same network, losses, AdamW, clip, batch) in its own process,
+#   9. `rayfusion train` end to end over a fixed number of steps at both crops, fp32 and bf16.
 # Prints the tables and writes everything to out/bench/bench.json.
 #   scripts/bench.sh [--quick] [BUILD_DIR]     (--quick: 384x512 and the profile only)
 set -euo pipefail
@@ -91,6 +92,42 @@ for size in $TRAIN_SIZES; do
     echo "{\"kind\": \"python_train\", \"result\": $json}" >> "$LINES"
   fi
 done
+# 9. `rayfusion train` end to end (loader, losses, AdamW, weight average, log; validation only after the
+#    timed steps) over a fixed number of steps, on synthetic rooms rendered at 240x320 and 416x544 for the
+#    176x256 and 384x512 crops, 2-frame clips, batch 1: frames/s from log.jsonl between steps 10 and the last.
+E2E_SPECS="176x256:240x320:40 384x512:416x544:16"
+if [[ $QUICK = 1 ]]; then E2E_SPECS="176x256:240x320:40"; fi
+for spec in $E2E_SPECS; do
+  IFS=: read -r crop frame steps <<< "$spec"
+  data="$OUT/e2e_data_$frame"
+  if [[ ! -f "$data/scannetv2_train.txt" ]]; then
+    echo "[bench] rendering synthetic rooms at $frame -> $data" >&2
+    "$BIN" generate --config configs/synthetic.yaml --output "$data" synthetic.height="${frame%x*}" \
+      synthetic.width="${frame#*x}" synthetic.num_train_sequences=2 synthetic.num_val_sequences=1 \
+      synthetic.num_test_sequences=1 synthetic.frames_per_sequence=24 > /dev/null
+  fi
+  for precision in fp32 bf16; do
+    [[ $precision = bf16 && $BF16 = no ]] && continue
+    run_dir="$OUT/e2e_${crop}_$precision"
+    rm -rf "$run_dir"
+    echo "[bench] train_e2e $crop crops of $frame frames, $precision, $steps steps" >&2
+    "$BIN" train --config configs/synthetic.yaml --output "$run_dir" data.root="$data" \
+      data.augment.crop_height="${crop%x*}" data.augment.crop_width="${crop#*x}" data.clip.length=2 \
+      data.clip.stride=1 train.batch_size=1 train.max_steps="$steps" train.max_time_s=0 train.log_every_steps=1 \
+      train.val_every_steps=0 train.val_max_frames=2 train.checkpoint_every_steps=1000 system.precision="$precision" \
+      system.threads="$THREADS" > "$run_dir.log" 2>&1
+    python3 - "$run_dir/log.jsonl" "$crop" "$precision" >> "$LINES" <<'PY'
+import json, sys
+rec = [r for r in map(json.loads, open(sys.argv[1])) if r.get("type") == "train"]
+first = next(r for r in rec if r["step"] >= 10)
+last = rec[-1]
+h, w = map(int, sys.argv[2].split("x"))
+fps = 2 * (last["step"] - first["step"]) / (last["elapsed_s"] - first["elapsed_s"])
+print(json.dumps({"kind": "train_e2e", "result": {"height_px": h, "width_px": w, "precision": sys.argv[3],
+                  "steps": last["step"], "frames_per_s": fps, "ms_per_step": 2000.0 / fps}}))
+PY
+  done
+done
 run sgemm --sgemm  # again at the end: the machine's rate may drift during the run
 
 python3 - "$LINES" "$OUT/bench.json" <<'PY'
@@ -156,6 +193,17 @@ if compare:
             print(f"| {name} | {size[0]}x{size[1]} | {t['median_ms']:.0f} | {fps:.2f} | {vs} | {t['peak_rss_mib']:.0f} |")
             doc.setdefault("training_vs_eager", {})[f"{name} {size[0]}x{size[1]}"] = \
                 (py["median_ms"] / t["median_ms"]) if py else None
+e2e = by.get("train_e2e", [])
+if e2e:
+    print("\n| `rayfusion train` end to end (2-frame clips, batch 1) | crop | ms/step | frames/s | vs the eager twin's step |")
+    print("|---|---|---|---|---|")
+    for t in e2e:
+        py = next((p for p in by.get("python_train", []) if (p["height_px"], p["width_px"]) == (t["height_px"], t["width_px"])), None)
+        vs = f"{py['median_ms'] / t['ms_per_step']:.2f}x" if py else "-"
+        print(f"| rayfusion train {t['precision']} | {t['height_px']}x{t['width_px']} | {t['ms_per_step']:.0f} | "
+              f"{t['frames_per_s']:.2f} | {vs} |")
+        doc.setdefault("train_e2e_vs_eager_step", {})[f"{t['precision']} {t['height_px']}x{t['width_px']}"] = \
+            (py["median_ms"] / t["ms_per_step"]) if py else None
 tmp = sys.argv[2] + ".tmp"
 with open(tmp, "w") as f: json.dump(doc, f, indent=1)
 os.replace(tmp, sys.argv[2])

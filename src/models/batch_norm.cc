@@ -3,6 +3,7 @@
 #include <mutex>
 
 #include "core/error.h"
+#include "models/kernel_autograd.h"
 
 namespace rayfusion {
 
@@ -177,6 +178,22 @@ template <int SpatialDims>
 void SyncBatchNormNdImpl<SpatialDims>::pretty_print(std::ostream& stream) const {
   stream << "rayfusion::SyncBatchNorm" << SpatialDims << "d(" << num_features << ", eps=" << eps
          << ", momentum=" << momentum << ")";
+}
+
+torch::Tensor BatchNormActivation(const torch::Tensor& x, SyncBatchNorm2dImpl& bn, NormActivation activation) {
+  if (bn.is_training() && !ActiveBatchNormReducer() && torch::GradMode::is_enabled() && UseCpuTrainingKernel(x) &&
+      bn.momentum >= 0 && x.dim() == 4 && x.is_contiguous(at::MemoryFormat::ChannelsLast) && x.numel() > x.size(1)) {
+    bn.num_batches_tracked += 1;
+    torch::Tensor mean, var;
+    const torch::Tensor y = BatchNormActivationWithGrad(x, bn.weight, bn.bias, bn.eps, activation, &mean, &var);
+    torch::NoGradGuard no_grad;
+    const double n = static_cast<double>(x.numel() / x.size(1));
+    bn.running_mean.mul_(1 - bn.momentum).add_(mean, bn.momentum);
+    bn.running_var.mul_(1 - bn.momentum).add_(var * (n / (n - 1)), bn.momentum);  // unbiased, as torch
+    return y;
+  }
+  torch::Tensor y = bn.forward(x);
+  return activation == NormActivation::kElu ? torch::elu_(y) : y.relu_();
 }
 
 template class SyncBatchNormNdImpl<2>;

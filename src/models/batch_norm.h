@@ -17,6 +17,8 @@
 
 #include <memory>
 
+#include "models/cpu_kernels.h"  // NormActivation
+
 namespace rayfusion {
 
 // Sums a tensor over every process, in place. Every process calls it the same number of times in the same
@@ -73,5 +75,11 @@ using SyncBatchNorm2dImpl = SyncBatchNormNdImpl<2>;
 TORCH_MODULE(SyncBatchNorm2d);
 using SyncBatchNorm3dImpl = SyncBatchNormNdImpl<3>;
 TORCH_MODULE(SyncBatchNorm3d);
+
+// act(bn(x)) for a 4-D x, act ELU (alpha 1) or ReLU: while training on the CPU without a reducer, on a
+// channels-last x (the layout of the volumes' plane and ray views; others would be copied), one
+// kernel with a hand-written gradient (cpu_kernels.h BatchNormActivationCpu; the running statistics and
+// num_batches_tracked updated as torch's BatchNorm does); otherwise bn.forward and the in-place activation.
+torch::Tensor BatchNormActivation(const torch::Tensor& x, SyncBatchNorm2dImpl& bn, NormActivation activation);
 
 }  // namespace rayfusion

@@ -23,6 +23,22 @@ bool UseBf16(const torch::Tensor& x) {
 
 torch::Tensor ToBf16(const torch::Tensor& t) { return t.defined() ? t.to(torch::kBFloat16) : t; }
 
+// LibTorch 1.13 runs a batch-1 conv of at most 20480 input elements on its native kernel (use_mkldnn in
+// ConvUtils.h), whose backward took 11 ms for the coarsest depth-axis conv of training (1 x 96 x 2 x 48,
+// kernel 3 x 1) where oneDNN takes a fraction of one. A width-1 kernel treats the W columns independently,
+// so they may be the batch instead: the same sums, on oneDNN both ways.
+bool ColumnsAsBatch(const torch::Tensor& x, const torch::Tensor& weight, const F::Conv2dFuncOptions& options) {
+  const auto* padding = c10::get_if<torch::ExpandingArray<2>>(&options.padding());
+  return x.dim() == 4 && x.size(0) == 1 && x.size(3) > 1 && x.numel() <= 20480 && weight.size(3) == 1 &&
+         (*options.stride())[1] == 1 && padding != nullptr && (**padding)[1] == 0 && x.device().is_cpu() &&
+         !torch::jit::tracer::isTracing();
+}
+
+torch::Tensor Conv2d(const torch::Tensor& x, const torch::Tensor& weight, const F::Conv2dFuncOptions& options) {
+  if (!ColumnsAsBatch(x, weight, options)) return F::conv2d(x, weight, options);
+  return F::conv2d(x.permute({3, 1, 2, 0}), weight, options).permute({3, 1, 2, 0}).contiguous(x.suggest_memory_format());
+}
+
 }  // namespace
 
 Fp32Scope::Fp32Scope() { ++fp32_scopes; }
@@ -49,9 +65,9 @@ void SetComputePrecision(ComputePrecision precision) {
 ComputePrecision GetComputePrecision() { return current_precision; }
 
 torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options) {
-  if (!UseBf16(x)) return F::conv2d(x, weight, options);
+  if (!UseBf16(x)) return Conv2d(x, weight, options);
   options.bias(ToBf16(options.bias()));
-  return F::conv2d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
+  return Conv2d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
 }
 
 torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv3dFuncOptions options) {

@@ -53,7 +53,9 @@ class Fp32Scope {
 
 // F::conv2d / F::conv3d at the compute precision: in bf16, input, weight and bias are cast to bf16 and
 // the result back to the input's type (fp32), keeping the input's memory format. fp32 (or a
-// non-float32 input, or under the TorchScript tracer): exactly F::conv2d / F::conv3d.
+// non-float32 input, or under the TorchScript tracer): F::conv2d / F::conv3d (a batch-1 conv2d of at most
+// 20480 input elements with a width-1 kernel runs with its columns as the batch, so that LibTorch gives
+// it to oneDNN rather than its slow native kernel: the same sums).
 torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight,
                               torch::nn::functional::Conv2dFuncOptions options = {});
 torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight,

@@ -20,14 +20,33 @@ torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight,
   return PrecisionConv2d(x, folded, options.bias(bn.bias - bn.running_mean * scale));
 }
 
-torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv, SyncBatchNorm2dImpl& bn) {
+namespace {
+
+F::Conv2dFuncOptions BiasFreeConvOptions(const torch::nn::Conv2dImpl& conv) {
   RAYFUSION_CHECK(!conv.bias.defined(), "conv + batch norm: the conv has a bias (the batch norm's shift replaces it)");
   const auto& o = conv.options;
   RAYFUSION_CHECK(c10::get_if<torch::enumtype::kZeros>(&o.padding_mode()) != nullptr,
                   "conv + batch norm: only zero padding is supported");
-  return ConvBatchNorm(
-      x, conv.weight,
-      F::Conv2dFuncOptions().stride(o.stride()).padding(o.padding()).dilation(o.dilation()).groups(o.groups()), bn);
+  return F::Conv2dFuncOptions().stride(o.stride()).padding(o.padding()).dilation(o.dilation()).groups(o.groups());
+}
+
+}  // namespace
+
+torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv, SyncBatchNorm2dImpl& bn) {
+  return ConvBatchNorm(x, conv.weight, BiasFreeConvOptions(conv), bn);
+}
+
+torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options,
+                                      SyncBatchNorm2dImpl& bn, NormActivation activation) {
+  if (bn.is_training()) return BatchNormActivation(PrecisionConv2d(x, weight, options), bn, activation);
+  torch::Tensor y = ConvBatchNorm(x, weight, options, bn);
+  if (activation == NormActivation::kRelu) return y.relu_();
+  return UseCpuInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
+}
+
+torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv,
+                                      SyncBatchNorm2dImpl& bn, NormActivation activation) {
+  return ConvBatchNormActivation(x, conv.weight, BiasFreeConvOptions(conv), bn, activation);
 }
 
 }  // namespace rayfusion

@@ -17,4 +17,12 @@ torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight,
 // bn(conv(x)) for a bias-free Conv2d module (its weight, stride, padding, dilation and groups).
 torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv, SyncBatchNorm2dImpl& bn);
 
+// act(bn(conv(x))) (NormActivation: ELU alpha 1 or ReLU): folded as above at inference, and while training
+// the batch norm and activation as one kernel with its gradient where it applies (BatchNormActivation).
+torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::Tensor& weight,
+                                      torch::nn::functional::Conv2dFuncOptions options, SyncBatchNorm2dImpl& bn,
+                                      NormActivation activation);
+torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv,
+                                      SyncBatchNorm2dImpl& bn, NormActivation activation);
+
 }  // namespace rayfusion

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <vector>
 
 #include "core/error.h"
@@ -640,6 +641,113 @@ int64_t NearestSource(int64_t i, int64_t in, int64_t out) {
   return std::min(static_cast<int64_t>(__builtin_floorf(static_cast<float>(i) * scale)), in - 1);
 }
 
+// Per-channel sums over pixels [begin, end) of a pixels x C row-major map (channels-last), for
+// BatchNormActivation: of (x - shift) and its square (forward), or of g' and g' * (x - shift) with
+// g' = grad_y times the activation's derivative read off y (backward, grad_y non-null). Float partial sums
+// per block of kSumBlock pixels, added in double, so that a million pixels do not lose digits.
+constexpr int64_t kSumBlock = 256;
+
+template <bool kBackward, bool kElu>
+RAYFUSION_CPU_CLONES void ChannelSums(const float* x, const float* grad_y, const float* y, const float* shift,
+                                      int64_t C, int64_t begin, int64_t end, double* sum_a, double* sum_b) {
+  std::vector<float> a(static_cast<size_t>(C)), b(static_cast<size_t>(C));
+  for (int64_t block = begin; block < end; block += kSumBlock) {
+    std::fill(a.begin(), a.end(), 0.0f);
+    std::fill(b.begin(), b.end(), 0.0f);
+    for (int64_t p = block; p < std::min(end, block + kSumBlock); ++p) {
+      const float* xp = x + p * C;
+      if constexpr (kBackward) {
+        const float* gp = grad_y + p * C;
+        const float* yp = y + p * C;
+        for (int64_t c = 0; c < C; ++c) {
+          const float g = yp[c] > 0.0f ? gp[c] : (kElu ? gp[c] * (yp[c] + 1.0f) : 0.0f);
+          a[c] += g;
+          b[c] += g * (xp[c] - shift[c]);
+        }
+      } else {
+        for (int64_t c = 0; c < C; ++c) {
+          const float d = xp[c] - shift[c];
+          a[c] += d;
+          b[c] += d * d;
+        }
+      }
+    }
+    for (int64_t c = 0; c < C; ++c) {
+      sum_a[c] += a[c];
+      sum_b[c] += b[c];
+    }
+  }
+}
+
+// y = act(x * scale + offset) per channel over pixels [begin, end).
+template <bool kElu>
+RAYFUSION_CPU_CLONES void NormActivateRows(const float* x, const float* scale, const float* offset, int64_t C,
+                                           int64_t begin, int64_t end, float* y) {
+  for (int64_t p = begin; p < end; ++p) {
+    const float* xp = x + p * C;
+    float* yp = y + p * C;
+    for (int64_t c = 0; c < C; ++c) {
+      const float z = xp[c] * scale[c] + offset[c];
+      if constexpr (kElu) {
+        const float e = ExpNonPositive(z < 0.0f ? z : 0.0f) - 1.0f;
+        yp[c] = z > 0.0f ? z : e;
+      } else {
+        yp[c] = z > 0.0f ? z : 0.0f;
+      }
+    }
+  }
+}
+
+// grad_x = (g' - mean(g') - (x - mean) * k) * gain per channel, g' as in ChannelSums, over [begin, end).
+template <bool kElu>
+RAYFUSION_CPU_CLONES void NormActivateBackwardRows(const float* x, const float* grad_y, const float* y,
+                                                   const float* mean, const float* mean_g, const float* k,
+                                                   const float* gain, int64_t C, int64_t begin, int64_t end,
+                                                   float* grad_x) {
+  for (int64_t p = begin; p < end; ++p) {
+    const float* xp = x + p * C;
+    const float* gp = grad_y + p * C;
+    const float* yp = y + p * C;
+    float* op = grad_x + p * C;
+    for (int64_t c = 0; c < C; ++c) {
+      const float g = yp[c] > 0.0f ? gp[c] : (kElu ? gp[c] * (yp[c] + 1.0f) : 0.0f);
+      op[c] = (g - mean_g[c] - (xp[c] - mean[c]) * k[c]) * gain[c];
+    }
+  }
+}
+
+// Runs fn(begin, end, thread's double accumulators sum_a, sum_b) over pixels and returns the per-channel
+// totals (2 x C, double) summed over threads in thread order.
+template <typename Fn>
+torch::Tensor ParallelChannelSums(int64_t pixels, int64_t C, Fn&& fn) {
+  const int threads = std::max(1, at::get_num_threads());
+  std::vector<double> partial(static_cast<size_t>(threads * 2 * C), 0.0);
+  at::parallel_for(0, pixels, 1024, [&](int64_t begin, int64_t end) {
+    const int tid = at::get_thread_num();
+    RAYFUSION_CHECK(tid >= 0 && tid < threads, "BatchNorm kernel: thread ", tid, " of ", threads);
+    double* mine = partial.data() + static_cast<size_t>(tid * 2 * C);
+    fn(begin, end, mine, mine + C);
+  });
+  torch::Tensor total = torch::zeros({2, C}, torch::kFloat64);
+  double* t = total.data_ptr<double>();
+  for (int th = 0; th < threads; ++th) {
+    for (int64_t i = 0; i < 2 * C; ++i) t[i] += partial[static_cast<size_t>(th * 2 * C + i)];
+  }
+  return total;
+}
+
+RAYFUSION_CPU_CLONES void EluRange(float* x, int64_t begin, int64_t end) {
+  for (int64_t i = begin; i < end; ++i) {
+    const float z = x[i];
+    const float e = ExpNonPositive(z < 0.0f ? z : 0.0f) - 1.0f;
+    x[i] = z > 0.0f ? z : e;
+  }
+}
+
+torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
+  return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);
+}
+
 }  // namespace
 
 bool UseCpuInferenceKernel(const torch::Tensor& q) {
@@ -809,6 +917,55 @@ torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::
   return out;
 }
 
+CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& grad_in, int64_t skip_channels,
+                                                        at::IntArrayRef coarse_sizes) {
+  RAYFUSION_CHECK(grad_in.dim() == 5 && grad_in.scalar_type() == torch::kFloat32 && coarse_sizes.size() == 5 &&
+                      coarse_sizes[0] == grad_in.size(0) && skip_channels >= 0 &&
+                      skip_channels + coarse_sizes[1] == grad_in.size(1),
+                  "upsample + concatenate backward kernel: gradient ", grad_in.sizes(), " does not match ",
+                  skip_channels, " skip channels and a coarse volume of ", coarse_sizes);
+  const torch::Tensor grad = grad_in.contiguous(at::MemoryFormat::ChannelsLast3d);
+  const int64_t B = grad.size(0), C = grad.size(1), D = grad.size(2), h = grad.size(3), w = grad.size(4);
+  const int64_t Cs = skip_channels, Cc = coarse_sizes[1], Dc = coarse_sizes[2], hc = coarse_sizes[3],
+                wc = coarse_sizes[4];
+  const auto cl3d = grad.options().memory_format(at::MemoryFormat::ChannelsLast3d);
+  torch::Tensor grad_skip = torch::empty({B, Cs, D, h, w}, cl3d);
+  torch::Tensor grad_coarse = torch::empty(coarse_sizes, cl3d).zero_();  // torch::zeros drops the memory format
+  const float* gp = grad.data_ptr<float>();
+  float* sp = grad_skip.data_ptr<float>();
+  float* cp = grad_coarse.data_ptr<float>();
+  at::parallel_for(0, B * D * h, 16, [&](int64_t begin, int64_t end) {
+    for (int64_t row = begin; row < end; ++row) {
+      const float* g = gp + row * w * C;
+      float* s = sp + row * w * Cs;
+      for (int64_t x = 0; x < w; ++x) std::copy(g + x * C, g + x * C + Cs, s + x * Cs);
+    }
+  });
+  // The fine planes and rows that copy each coarse plane and row (nearest sources are monotone).
+  std::vector<std::vector<int64_t>> fine_d(static_cast<size_t>(Dc)), fine_y(static_cast<size_t>(hc));
+  for (int64_t d = 0; d < D; ++d) fine_d[static_cast<size_t>(NearestSource(d, Dc, D))].push_back(d);
+  for (int64_t y = 0; y < h; ++y) fine_y[static_cast<size_t>(NearestSource(y, hc, h))].push_back(y);
+  std::vector<int64_t> source_x(static_cast<size_t>(w));
+  for (int64_t x = 0; x < w; ++x) source_x[static_cast<size_t>(x)] = NearestSource(x, wc, w);
+  // One task per coarse row (b, dc, yc): it alone writes that row, summing its fine rows in order.
+  at::parallel_for(0, B * Dc * hc, 4, [&](int64_t begin, int64_t end) {
+    for (int64_t crow = begin; crow < end; ++crow) {
+      const int64_t b = crow / (Dc * hc), dc = (crow / hc) % Dc, yc = crow % hc;
+      float* coarse_row = cp + crow * wc * Cc;
+      for (int64_t d : fine_d[static_cast<size_t>(dc)]) {
+        for (int64_t y : fine_y[static_cast<size_t>(yc)]) {
+          const float* g = gp + ((b * D + d) * h + y) * w * C + Cs;
+          for (int64_t x = 0; x < w; ++x, g += C) {
+            float* c = coarse_row + source_x[static_cast<size_t>(x)] * Cc;
+            for (int64_t k = 0; k < Cc; ++k) c[k] += g[k];
+          }
+        }
+      }
+    }
+  });
+  return {grad_skip, grad_coarse};
+}
+
 namespace {
 
 void CheckPropagationShapes(const char* what, const torch::Tensor& depth_m, const torch::Tensor& affinity,
@@ -888,6 +1045,110 @@ NLSPNPropagationGrads NLSPNPropagateBackwardCpu(const torch::Tensor& iterates, c
   }
   grads.depth = grad;
   return grads;
+}
+
+BatchNormActivationResult BatchNormActivationCpu(const torch::Tensor& x_in, const torch::Tensor& weight,
+                                                 const torch::Tensor& bias, double eps, NormActivation activation) {
+  RAYFUSION_CHECK(x_in.dim() == 4 && x_in.scalar_type() == torch::kFloat32 && weight.numel() == x_in.size(1) &&
+                      bias.numel() == x_in.size(1) && x_in.numel() > x_in.size(1),
+                  "BatchNorm kernel: expected a float N x C x H x W input with more than one value per channel "
+                  "and C weights and biases, got ", x_in.sizes(), ", ", weight.sizes(), ", ", bias.sizes());
+  const std::vector<c10::IValue> profiled_inputs = {x_in};
+  RECORD_FUNCTION("rayfusion::batch_norm_activation", profiled_inputs);
+  const torch::Tensor x = ChannelsLastFloat(x_in);
+  const int64_t C = x.size(1), pixels = x.numel() / C;
+  const float* xp = x.data_ptr<float>();
+  // Sums of x - x[first pixel]: a shift inside the data keeps E[d^2] - E[d]^2 from cancelling.
+  const std::vector<float> shift(xp, xp + C);
+  const torch::Tensor sums = ParallelChannelSums(pixels, C, [&](int64_t begin, int64_t end, double* sa, double* sb) {
+    ChannelSums<false, false>(xp, nullptr, nullptr, shift.data(), C, begin, end, sa, sb);
+  });
+  const double* s = sums.data_ptr<double>();
+  torch::Tensor mean = torch::empty({C}, x.options()), invstd = torch::empty({C}, x.options());
+  torch::Tensor var = torch::empty({C}, x.options());
+  std::vector<float> scale(static_cast<size_t>(C)), offset(static_cast<size_t>(C));
+  const torch::Tensor w = weight.to(torch::kFloat32).contiguous(), b = bias.to(torch::kFloat32).contiguous();
+  for (int64_t c = 0; c < C; ++c) {
+    const double m = s[c] / static_cast<double>(pixels);
+    const double v = std::max(0.0, s[C + c] / static_cast<double>(pixels) - m * m);
+    const double inv = 1.0 / std::sqrt(v + eps);
+    mean.data_ptr<float>()[c] = static_cast<float>(shift[static_cast<size_t>(c)] + m);
+    var.data_ptr<float>()[c] = static_cast<float>(v);
+    invstd.data_ptr<float>()[c] = static_cast<float>(inv);
+    scale[static_cast<size_t>(c)] = static_cast<float>(w.data_ptr<float>()[c] * inv);
+    offset[static_cast<size_t>(c)] =
+        static_cast<float>(b.data_ptr<float>()[c] - (shift[static_cast<size_t>(c)] + m) * w.data_ptr<float>()[c] * inv);
+  }
+  torch::Tensor y = torch::empty_like(x);
+  float* yp = y.data_ptr<float>();
+  at::parallel_for(0, pixels, 1024, [&](int64_t begin, int64_t end) {
+    if (activation == NormActivation::kElu) {
+      NormActivateRows<true>(xp, scale.data(), offset.data(), C, begin, end, yp);
+    } else {
+      NormActivateRows<false>(xp, scale.data(), offset.data(), C, begin, end, yp);
+    }
+  });
+  return {y, mean, invstd, var};
+}
+
+BatchNormActivationGrads BatchNormActivationBackwardCpu(const torch::Tensor& grad_y_in, const torch::Tensor& x_in,
+                                                        const torch::Tensor& y_in, const torch::Tensor& mean_in,
+                                                        const torch::Tensor& invstd_in, const torch::Tensor& weight,
+                                                        NormActivation activation) {
+  RAYFUSION_CHECK(x_in.dim() == 4 && grad_y_in.sizes() == x_in.sizes() && y_in.sizes() == x_in.sizes() &&
+                      mean_in.numel() == x_in.size(1) && invstd_in.numel() == x_in.size(1) &&
+                      weight.numel() == x_in.size(1),
+                  "BatchNorm backward kernel: gradient ", grad_y_in.sizes(), ", input ", x_in.sizes(), ", output ",
+                  y_in.sizes(), " and ", mean_in.numel(), " channel statistics do not match");
+  const std::vector<c10::IValue> profiled_inputs = {grad_y_in};
+  RECORD_FUNCTION("rayfusion::batch_norm_activation_backward", profiled_inputs);
+  const torch::Tensor x = ChannelsLastFloat(x_in), y = ChannelsLastFloat(y_in), grad_y = ChannelsLastFloat(grad_y_in);
+  const torch::Tensor mean = mean_in.to(torch::kFloat32).contiguous(), invstd = invstd_in.to(torch::kFloat32).contiguous();
+  const torch::Tensor w = weight.to(torch::kFloat32).contiguous();
+  const int64_t C = x.size(1), pixels = x.numel() / C;
+  const float *xp = x.data_ptr<float>(), *yp = y.data_ptr<float>(), *gp = grad_y.data_ptr<float>();
+  const float* mp = mean.data_ptr<float>();
+  const bool elu = activation == NormActivation::kElu;
+  const torch::Tensor sums = ParallelChannelSums(pixels, C, [&](int64_t begin, int64_t end, double* sa, double* sb) {
+    if (elu) {
+      ChannelSums<true, true>(xp, gp, yp, mp, C, begin, end, sa, sb);
+    } else {
+      ChannelSums<true, false>(xp, gp, yp, mp, C, begin, end, sa, sb);
+    }
+  });
+  const double* s = sums.data_ptr<double>();  // sum g', sum g' (x - mean)
+  torch::Tensor grad_weight = torch::empty({C}, x.options()), grad_bias = torch::empty({C}, x.options());
+  std::vector<float> mean_g(static_cast<size_t>(C)), k(static_cast<size_t>(C)), gain(static_cast<size_t>(C));
+  for (int64_t c = 0; c < C; ++c) {
+    const double inv = invstd.data_ptr<float>()[c];
+    grad_bias.data_ptr<float>()[c] = static_cast<float>(s[c]);
+    grad_weight.data_ptr<float>()[c] = static_cast<float>(s[C + c] * inv);
+    mean_g[static_cast<size_t>(c)] = static_cast<float>(s[c] / static_cast<double>(pixels));
+    k[static_cast<size_t>(c)] = static_cast<float>(s[C + c] / static_cast<double>(pixels) * inv * inv);
+    gain[static_cast<size_t>(c)] = static_cast<float>(inv * w.data_ptr<float>()[c]);
+  }
+  torch::Tensor grad_x = torch::empty_like(x);
+  float* op = grad_x.data_ptr<float>();
+  at::parallel_for(0, pixels, 1024, [&](int64_t begin, int64_t end) {
+    if (elu) {
+      NormActivateBackwardRows<true>(xp, gp, yp, mp, mean_g.data(), k.data(), gain.data(), C, begin, end, op);
+    } else {
+      NormActivateBackwardRows<false>(xp, gp, yp, mp, mean_g.data(), k.data(), gain.data(), C, begin, end, op);
+    }
+  });
+  return {grad_x, grad_weight, grad_bias};
+}
+
+torch::Tensor& EluInPlaceCpu(torch::Tensor& t) {
+  if (!t.device().is_cpu() || t.scalar_type() != torch::kFloat32 || !t.is_non_overlapping_and_dense()) {
+    torch::elu_(t);
+    return t;
+  }
+  const std::vector<c10::IValue> profiled_inputs = {t};
+  RECORD_FUNCTION("rayfusion::elu_", profiled_inputs);
+  float* x = t.data_ptr<float>();  // dense: the storage run from data_ptr holds exactly the numel elements
+  at::parallel_for(0, t.numel(), 32768, [&](int64_t begin, int64_t end) { EluRange(x, begin, end); });
+  return t;
 }
 
 }  // namespace rayfusion

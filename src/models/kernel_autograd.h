@@ -8,6 +8,8 @@
 
 #include <torch/torch.h>
 
+#include "models/cpu_kernels.h"  // NormActivation
+
 namespace rayfusion {
 
 // True when the kernels with hand-written gradients may replace the torch ops for `t` while gradients
@@ -40,6 +42,15 @@ torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tens
 // gradient (they carry none here).
 torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
                                             const torch::Tensor& valid);
+
+// CatUpsampledNearestCpu (same arguments) with its gradient for the skip and the coarse volume.
+torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch::Tensor& coarse);
+
+// BatchNormActivationCpu (same arguments) with its gradient for x, weight and bias; the batch's mean and
+// biased variance (for the running statistics) in *batch_mean and *batch_var.
+torch::Tensor BatchNormActivationWithGrad(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
+                                          double eps, NormActivation activation, torch::Tensor* batch_mean,
+                                          torch::Tensor* batch_var);
 
 // NLSPNPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
 // initial depth, affinity, centre and neighbour positions.

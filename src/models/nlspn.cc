@@ -33,12 +33,20 @@ torch::Tensor ClampToLocalSupport(const torch::Tensor& refined_m, const torch::T
   torch::Tensor lower, upper;
   {
     torch::NoGradGuard no_grad;  // bounds only: the clamp guards, it teaches nothing
-    const auto pool = F::MaxPool2dFuncOptions(window_px).stride(1).padding(window_px / 2);
     const torch::Tensor coarse = coarse_m.detach();
     const torch::Tensor valid = sparse_depth_m > 0;
     const double inf = std::numeric_limits<double>::infinity();
-    upper = torch::maximum(F::max_pool2d(coarse, pool), F::max_pool2d(torch::where(valid, sparse_depth_m, -inf), pool));
-    lower = -torch::maximum(F::max_pool2d(-coarse, pool), F::max_pool2d(torch::where(valid, -sparse_depth_m, -inf), pool));
+    // The four window maxima (of D_t, the samples, and of their negatives for the minima) as the channels
+    // of one pooling, separably: a window x 1 then a 1 x window pass (max is exact either way). One
+    // 17 x 17 pooling per map cost ~8 ms at 176 x 256 (single-channel pools run on one core).
+    const torch::Tensor maps = torch::cat({coarse, torch::where(valid, sparse_depth_m, -inf), -coarse,
+                                           torch::where(valid, -sparse_depth_m, -inf)}, 1);
+    const int64_t r = window_px / 2;
+    const torch::Tensor maxima =
+        F::max_pool2d(F::max_pool2d(maps, F::MaxPool2dFuncOptions({window_px, 1}).stride(1).padding({r, 0})),
+                      F::MaxPool2dFuncOptions({1, window_px}).stride(1).padding({0, r}));
+    upper = torch::maximum(maxima.narrow(1, 0, 1), maxima.narrow(1, 1, 1));
+    lower = -torch::maximum(maxima.narrow(1, 2, 1), maxima.narrow(1, 3, 1));
   }
   return torch::clamp(refined_m, lower, upper);  // gradient 1 on the bounds too (ties are common: D'_t = D_t at start)
 }

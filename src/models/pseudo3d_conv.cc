@@ -21,13 +21,13 @@ Pseudo3dConvImpl::Pseudo3dConvImpl(int64_t in_channels, int64_t out_channels) {
 
 torch::Tensor Pseudo3dConvImpl::forward(const torch::Tensor& x) {
   const int64_t B = x.size(0), h = x.size(3), w = x.size(4);
-  const auto elu = F::ELUFuncOptions().inplace(true);
   // Channels-last weights: LibTorch's channels-last conv2d is fastest with both operands in that layout.
   const torch::Tensor w1 = conv1->weight.squeeze(2).contiguous(at::MemoryFormat::ChannelsLast);  // Co x Ci x 3 x 3
   const torch::Tensor w2 = conv2->weight.squeeze(4).contiguous(at::MemoryFormat::ChannelsLast);  // Co x Co x 3 x 1
-  const torch::Tensor y = F::elu(ConvBatchNorm(PlaneView(x), w1, F::Conv2dFuncOptions().padding({1, 1}), *bn1), elu);
-  const torch::Tensor z =
-      F::elu(ConvBatchNorm(RayView(FromPlaneView(y, B)), w2, F::Conv2dFuncOptions().padding({1, 0}), *bn2), elu);
+  const torch::Tensor y =
+      ConvBatchNormActivation(PlaneView(x), w1, F::Conv2dFuncOptions().padding({1, 1}), *bn1, NormActivation::kElu);
+  const torch::Tensor z = ConvBatchNormActivation(RayView(FromPlaneView(y, B)), w2, F::Conv2dFuncOptions().padding({1, 0}),
+                                                  *bn2, NormActivation::kElu);
   return FromRayView(z, h, w);
 }
 

@@ -28,7 +28,7 @@ BasicBlock2dImpl::BasicBlock2dImpl(int64_t in_channels, int64_t out_channels, in
 }
 
 torch::Tensor BasicBlock2dImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = ConvBatchNorm(x, *conv1, *bn1).relu_();
+  torch::Tensor y = ConvBatchNormActivation(x, *conv1, *bn1, NormActivation::kRelu);
   y = ConvBatchNorm(y, *conv2, *bn2);
   if (downsample.is_empty()) {
     y += x;
@@ -65,7 +65,7 @@ torch::Tensor RgbdEncoderImpl::forward(const torch::Tensor& x) {
   torch::Tensor stem;
   {
     const Fp32Scope fp32;  // the input holds depth in metres (compute_precision.h)
-    stem = ConvBatchNorm(x, *conv1, *bn1).relu_();
+    stem = ConvBatchNormActivation(x, *conv1, *bn1, NormActivation::kRelu);
   }
   const torch::Tensor f1 = layer1->forward(stem);
   const torch::Tensor f2 = layer2->forward(f1);

@@ -3,6 +3,7 @@
 #include "core/error.h"
 #include "models/compute_precision.h"
 #include "models/cpu_kernels.h"
+#include "models/kernel_autograd.h"
 
 namespace rayfusion {
 
@@ -96,6 +97,9 @@ torch::Tensor CatSkipAndUpsampled(const torch::Tensor& skip, const torch::Tensor
   CheckVolume(skip, "CatSkipAndUpsampled");
   CheckVolume(coarse, "CatSkipAndUpsampled");
   if (UseCpuInferenceKernel(skip)) return CatUpsampledNearestCpu(skip, coarse);
+  if (UseCpuTrainingKernel(skip) && coarse.scalar_type() == torch::kFloat32) {
+    return CatUpsampledNearestWithGrad(skip, coarse);
+  }
   return CatChannels({skip, UpsampleNearestVolume(coarse, {skip.size(2), skip.size(3), skip.size(4)})});
 }
 

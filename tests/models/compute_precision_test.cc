@@ -43,6 +43,28 @@ TEST(ComputePrecision, Fp32IsExactlyTheTorchConvolution) {
   EXPECT_TRUE(PrecisionConv2d(x, w, o).equal(F::conv2d(x, w, o)));
 }
 
+// The small width-1-kernel convs that run with their columns as the batch (the depth-axis half of a
+// pseudo-3D conv at the coarsest level): the same values and gradients as F::conv2d, channels-last in
+// channels-last out, and strided or padded kernels along H too.
+TEST(ComputePrecision, SmallDepthAxisConvolutionIsTheTorchConvolutionWithItsGradients) {
+  torch::manual_seed(2);
+  for (const auto& o : {F::Conv2dFuncOptions().padding({1, 0}), F::Conv2dFuncOptions().stride({2, 1}).padding({1, 0})}) {
+    const torch::Tensor x0 = torch::randn({1, 6, 4, 48}).contiguous(at::MemoryFormat::ChannelsLast);
+    const torch::Tensor w0 = torch::randn({5, 6, 3, 1}), b0 = torch::randn({5}), up = torch::randn({1, 5, (*o.stride())[0] == 2 ? 2 : 4, 48});
+    auto run = [&](bool ours) {
+      const torch::Tensor x = x0.clone().requires_grad_(), w = w0.clone().requires_grad_(), b = b0.clone().requires_grad_();
+      auto with_bias = o;
+      with_bias.bias(b);
+      const torch::Tensor y = ours ? PrecisionConv2d(x, w, with_bias) : F::conv2d(x, w, with_bias);
+      (y * up).sum().backward();
+      return std::vector<torch::Tensor>{y.detach(), x.grad(), w.grad(), b.grad()};
+    };
+    const auto got = run(true), expected = run(false);
+    EXPECT_TRUE(got[0].is_contiguous(at::MemoryFormat::ChannelsLast));
+    for (size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(torch::allclose(got[i], expected[i], 1e-5, 1e-5)) << i;
+  }
+}
+
 TEST(ComputePrecision, AnFp32ScopeRunsItsConvolutionsInFp32UnderBf16) {
   SKIP_WITHOUT_BF16();
   torch::manual_seed(3);

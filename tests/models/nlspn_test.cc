@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <limits>
+
 #include "core/error.h"
 #include "models/kernel_autograd.h"
 
@@ -203,6 +206,38 @@ TEST(ClampToLocalSupport, KeepsEachPixelWithinTheCoarseDepthAndSamplesAroundIt) 
   EXPECT_FLOAT_EQ(refined.grad()[0][0][7][3].item<float>(), 1.0f);
   EXPECT_FLOAT_EQ(refined.grad()[0][0][0][11].item<float>(), 0.0f);
   EXPECT_THROW(ClampToLocalSupport(wild, coarse, sparse, 4), Error);
+}
+
+// Against the definition, pixel by pixel: each output lies within [min, max] of D_t and the samples in its
+// window (clipped at the borders), for a batch of two and the default 17 px window.
+TEST(ClampToLocalSupport, BoundsAreTheWindowExtremaOfTheCoarseDepthAndSamples) {
+  torch::manual_seed(10);
+  const int64_t B = 2, H = 23, W = 29, window = 17, r = window / 2;
+  const torch::Tensor coarse = torch::rand({B, 1, H, W}) * 4 + 1;
+  const torch::Tensor sparse = torch::where(torch::rand({B, 1, H, W}) < 0.03, torch::rand({B, 1, H, W}) * 8 + 0.5,
+                                            torch::zeros({B, 1, H, W}));
+  const torch::Tensor wild = torch::rand({B, 1, H, W}) * 12 - 1;
+  const torch::Tensor out = ClampToLocalSupport(wild, coarse, sparse, window);
+  const auto c = coarse.accessor<float, 4>(), s = sparse.accessor<float, 4>(), x = wild.accessor<float, 4>();
+  const auto o = out.accessor<float, 4>();
+  for (int64_t b = 0; b < B; ++b) {
+    for (int64_t y = 0; y < H; ++y) {
+      for (int64_t u = 0; u < W; ++u) {
+        float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+        for (int64_t yy = std::max<int64_t>(0, y - r); yy <= std::min(H - 1, y + r); ++yy) {
+          for (int64_t uu = std::max<int64_t>(0, u - r); uu <= std::min(W - 1, u + r); ++uu) {
+            lo = std::min(lo, c[b][0][yy][uu]);
+            hi = std::max(hi, c[b][0][yy][uu]);
+            if (s[b][0][yy][uu] > 0) {
+              lo = std::min(lo, s[b][0][yy][uu]);
+              hi = std::max(hi, s[b][0][yy][uu]);
+            }
+          }
+        }
+        ASSERT_FLOAT_EQ(o[b][0][y][u], std::min(hi, std::max(lo, x[b][0][y][u]))) << b << " " << y << " " << u;
+      }
+    }
+  }
 }
 
 TEST(NLSPN, SupportWindowBoundsTheRefinedDepthOfAnyAffinities) {
