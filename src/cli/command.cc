@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "core/system_info.h"
+#include "train/config_tree.h"
 
 namespace rayfusion::cli {
 
@@ -22,7 +23,7 @@ void AddConfigOptions(CLI::App* cmd, ConfigOptions* options, bool config_require
 }
 
 Config ResolveConfig(const ConfigOptions& options) {
-  Config cfg = Config::Load(options.config_file, options.overrides);
+  Config cfg = LoadConfig(options.config_file, options.overrides);
   ApplySystemConfig(cfg);
   return cfg;
 }

@@ -16,6 +16,9 @@
 #include "cli/command.h"
 #include "core/error.h"
 #include "core/config.h"
+#include "core/option_binder.h"
+#include "core/system_info.h"
+#include "data/data_options.h"
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
 #include "geometry/projection.h"
@@ -158,7 +161,8 @@ void AddDataCommand(CLI::App& app) {
     // The sparse input as the model gets it: training's policy for train, evaluation's for val / test, seeded
     // by system.seed as evaluation is (training draws other points each epoch, as many of them).
     const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, which != Split::kTrain));
-    const uint64_t seed = static_cast<uint64_t>(cfg.GetInt("system.seed"));
+    const uint64_t seed = ReadOptions<SystemOptions>(cfg).seed;
+    const std::string root = ReadOptions<DataOptions>(cfg).root;
     const std::string policy_key = which == Split::kTrain ? "data.sparse.*" : "data.eval_sparse.*";
     std::string policy_error;  // the first frame the policy cannot be applied to
 
@@ -166,7 +170,7 @@ void AddDataCommand(CLI::App& app) {
     for (int64_t s = 0; s < dataset->NumSequences(); ++s)
       sequences.push_back({{"id", dataset->Sequence(s).id}, {"num_frames", dataset->Sequence(s).num_frames}});
     if (!*json) {
-      std::cout << "dataset " << dataset->Name() << " (data.root=" << cfg.GetString("data.root") << ", split " << *split
+      std::cout << "dataset " << dataset->Name() << " (data.root=" << root << ", split " << *split
                 << "): " << dataset->NumSequences() << " sequences, " << dataset->TotalFrames() << " frames\n";
       for (const auto& s : sequences)
         std::cout << "  sequence " << s["id"].get<std::string>() << ": " << s["num_frames"].get<int64_t>() << " frames\n";
@@ -202,7 +206,7 @@ void AddDataCommand(CLI::App& app) {
       notes.push_back(StrCat("sparse policy (", policy_key, ") ", sampler.options().ToString(), " cannot be applied: ",
                              policy_error));
     if (*json) {
-      const nlohmann::json out = {{"dataset", dataset->Name()},   {"root", cfg.GetString("data.root")},
+      const nlohmann::json out = {{"dataset", dataset->Name()},   {"root", root},
                                   {"split", *split},              {"num_sequences", dataset->NumSequences()},
                                   {"total_frames", dataset->TotalFrames()}, {"sequences", sequences},
                                   {"sparse_policy", SparsePolicyName(sampler.options().policy)},

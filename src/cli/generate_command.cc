@@ -5,6 +5,8 @@
 #include <iostream>
 
 #include "cli/command.h"
+#include "core/option_binder.h"
+#include "data/data_options.h"
 #include "data/synthetic_generator.h"
 
 namespace rayfusion::cli {
@@ -18,8 +20,8 @@ void AddGenerateCommand(CLI::App& app) {
   cmd->add_option("-o,--output", *output, "output folder (default: data.root of the config)");
   cmd->callback([options, output]() {
     const Config cfg = ResolveConfig(*options);
-    const std::string dir = output->empty() ? cfg.GetString("data.root") : *output;
-    const SyntheticOptions synthetic = SyntheticOptions::FromConfig(cfg);
+    const std::string dir = output->empty() ? ReadOptions<DataOptions>(cfg).root : *output;
+    const SyntheticOptions synthetic = ReadOptions<SyntheticOptions>(cfg);
     spdlog::info("synthetic: {} train / {} val / {} test rooms of {} frames at {}x{} into {}",
                  synthetic.num_train_sequences, synthetic.num_val_sequences, synthetic.num_test_sequences,
                  synthetic.frames_per_sequence, synthetic.width_px, synthetic.height_px, dir);

@@ -11,8 +11,11 @@
 
 #include "cli/command.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "core/system_info.h"
+#include "data/prefetch_loader.h"
 #include "train/distributed.h"
+#include "train/config_tree.h"
 #include "train/launcher.h"
 #include "train/trainer.h"
 
@@ -33,7 +36,7 @@ void AddTrainCommand(CLI::App& app) {
       ->check(CLI::Range(1, 1024));
   cmd->callback([options, output, resume, nproc]() {
     RAYFUSION_CHECK(output->empty() != resume->empty(), "rayfusion train: give exactly one of --output RUN_DIR or --resume RUN_DIR");
-    Config cfg = resume->empty() ? Config::Load(options->config_file, options->overrides)
+    Config cfg = resume->empty() ? LoadConfig(options->config_file, options->overrides)
                                  : LoadRunConfig(*resume, options->overrides);
     RAYFUSION_CHECK(resume->empty() || options->config_file.empty(),
                     "rayfusion train --resume uses the run's own config.yaml; pass changes as key=value overrides, not --config");
@@ -45,12 +48,12 @@ void AddTrainCommand(CLI::App& app) {
       RAYFUSION_CHECK(DistributedAvailable(), "rayfusion train --nproc ", *nproc,
                       ": this binary was built without Gloo: install libgloo-dev and reconfigure with "
                       "-DRAYFUSION_WITH_DISTRIBUTED=ON");
-      const int64_t batch = cfg.GetInt("train.batch_size");
+      const int64_t batch = ReadOptions<PrefetchLoaderOptions>(cfg).batch_size;
       RAYFUSION_CHECK(batch % *nproc == 0, "train.batch_size = ", batch, " (the global batch) does not divide over --nproc ",
                       *nproc, " ranks: use a multiple of ", *nproc);
       LocalLaunchOptions launch;
       launch.nproc = *nproc;
-      launch.grace_s = cfg.GetDouble("train.distributed.timeout_s");
+      launch.grace_s = ReadOptions<DistributedOptions>(cfg).timeout_s;
       launch.args = {"train"};
       if (!options->config_file.empty()) launch.args.insert(launch.args.end(), {"--config", options->config_file});
       if (resume->empty()) launch.args.insert(launch.args.end(), {"--output", *output});
@@ -63,7 +66,7 @@ void AddTrainCommand(CLI::App& app) {
     const DistributedOptions dist_options = DistributedOptions::FromEnvironment(cfg);
     if (dist_options.world_size > 1) {
       // All cores by default means this host's share of them: the ranks on one host would fight for them.
-      if (cfg.GetInt("system.threads") == 0) {
+      if (ReadOptions<SystemOptions>(cfg).threads == 0) {
         const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
         at::set_num_threads(std::max(1, cores / dist_options.local_world_size));
       }

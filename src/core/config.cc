@@ -194,8 +194,8 @@ ConfigEntry& Config::DeclareChoice(const std::string& key, const std::string& de
   return e;
 }
 
-Config Config::Load(const std::string& config_file, const std::vector<std::string>& overrides) {
-  Config cfg = Defaults();
+Config Config::Load(Config tree, const std::string& config_file, const std::vector<std::string>& overrides) {
+  Config cfg = std::move(tree);
   if (!config_file.empty()) cfg.MergeFile(config_file);
   cfg.MergeOverrides(overrides);
   return cfg;

@@ -1,5 +1,7 @@
-// The configuration tree: one commented tree of defaults (config_defaults.cc), YAML files that override
-// it (with `_base_` inheritance) and `key.sub=value` command-line overrides, in that order.
+// The configuration tree: one commented tree of defaults, YAML files that override it (with `_base_`
+// inheritance) and `key.sub=value` command-line overrides, in that order. The tree of defaults is declared
+// by the options structs' bindings (core/option_binder.h) and assembled in train/config_tree.h
+// (DefaultConfig, LoadConfig): each option has its key, default, unit, range and doc in one place.
 //
 // Every leaf has a type, a default, a doc string stating its unit, and optionally a range or a set of
 // choices. Unknown keys, wrong types and out-of-range values are errors that name the key and the
@@ -37,13 +39,11 @@ struct ConfigEntry {
 
 class Config {
  public:
-  // The full tree of defaults (see config_defaults.cc).
-  static Config Defaults();
+  // `tree` (the declared defaults), then `config_file` (if not empty), then `overrides` ("a.b=value").
+  // train/config_tree.h's LoadConfig does this with the project's whole tree.
+  static Config Load(Config tree, const std::string& config_file, const std::vector<std::string>& overrides = {});
 
-  // Defaults, then `config_file` (if not empty), then `overrides` ("a.b=value").
-  static Config Load(const std::string& config_file, const std::vector<std::string>& overrides = {});
-
-  // Declares a leaf (used by config_defaults.cc). Throws if the key exists.
+  // Declares a leaf (used by the option binder's declare mode). Throws if the key exists.
   ConfigEntry& Declare(const std::string& key, ConfigValue default_value, const std::string& doc);
   ConfigEntry& Declare(const std::string& key, ConfigValue default_value, const std::string& doc,
                        double min_value, double max_value);

@@ -1,4 +1,4 @@
-// Keys renamed since an earlier version, old name -> new name (defined in config_defaults.cc). Configs,
+// Keys renamed since an earlier version, old name -> new name (renamed_config_keys.cc). Configs,
 // overrides and the configs embedded in older checkpoints that use an old name still load: Config maps
 // them to the new name with a warning.
 #pragma once

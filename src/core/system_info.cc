@@ -8,6 +8,7 @@
 
 #include "core/config.h"
 #include "core/cpu_allocator.h"
+#include "core/option_binder.h"
 #include "core/error.h"
 
 #ifndef RAYFUSION_VERSION
@@ -87,18 +88,28 @@ bool CpuHasFlag(const std::string& flag) {
   return flags.find(" " + flag + " ") != std::string::npos;
 }
 
+void SystemOptions::Bind(OptionBinder& b) {
+  b.Int("system.threads", &threads, "intra-op CPU threads for LibTorch (at::set_num_threads); 0 = all cores", 0, 1024);
+  b.Choice("system.device", &device, "device to run on; cuda needs a CUDA build of LibTorch", {"cpu", "cuda"});
+  b.Int("system.seed", &seed, "seed for every random choice (sparse sampling, augmentation, init)", 0, 4294967295.0);
+  b.Choice("system.cpu_allocator", &cpu_allocator,
+           "LibTorch CPU allocator: caching keeps large blocks (>= 1 MiB, huge pages) for reuse, so a step "
+           "does not re-fault its memory every frame (src/core/cpu_allocator.h); default = c10's malloc-based one. "
+           "Takes effect at the start of a process",
+           {"caching", "default"});
+  b.Int("system.cpu_allocator_slack_mib", &caching_allocator.slack_mib,
+        "caching allocator: free blocks kept beyond the peak of live blocks, MiB", 0, 1048576);
+  b.Choice("system.log_level", &log_level, "spdlog level", {"trace", "debug", "info", "warn", "error"});
+}
+
 void ApplySystemConfig(const Config& cfg) {
-  const int64_t threads = cfg.GetInt("system.threads");
+  const SystemOptions o = ReadOptions<SystemOptions>(cfg);
   const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  at::set_num_threads(threads > 0 ? static_cast<int>(threads) : cores);
-  torch::manual_seed(static_cast<uint64_t>(cfg.GetInt("system.seed")));
-  spdlog::set_level(spdlog::level::from_str(cfg.GetString("system.log_level")));
-  if (cfg.GetString("system.cpu_allocator") == "caching") {
-    CachingCpuAllocatorOptions allocator;
-    allocator.slack_mib = cfg.GetInt("system.cpu_allocator_slack_mib");
-    InstallCachingCpuAllocator(allocator);
-  }
-  if (cfg.GetString("system.device") == "cuda") {
+  at::set_num_threads(o.threads > 0 ? static_cast<int>(o.threads) : cores);
+  torch::manual_seed(o.seed);
+  spdlog::set_level(spdlog::level::from_str(o.log_level));
+  if (o.cpu_allocator == "caching") InstallCachingCpuAllocator(o.caching_allocator);
+  if (o.device == "cuda") {
     RAYFUSION_CHECK(torch::cuda::is_available(),
                     "config key 'system.device' is cuda but this LibTorch build has no CUDA device; "
                     "use system.device=cpu or build against a CUDA LibTorch (see README)");

@@ -2,11 +2,27 @@
 // config section (threads, seed, log level) at the start of every command.
 #pragma once
 
+#include <cstdint>
 #include <string>
+
+#include "core/cpu_allocator.h"
 
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
+
+// system.* (core/option_binder.h): what ApplySystemConfig sets up, the device and the seed. The model layer
+// binds system.cpu_training_kernels and system.precision (models/model_registry.h).
+struct SystemOptions {
+  int64_t threads = 0;                     // intra-op threads; 0 = all cores
+  std::string device = "cpu";              // cpu | cuda
+  uint64_t seed = 0;                       // every random choice derives from it
+  std::string cpu_allocator = "caching";   // caching | default
+  CachingCpuAllocatorOptions caching_allocator;  // system.cpu_allocator_slack_mib
+  std::string log_level = "info";
+  void Bind(OptionBinder& b);
+};
 
 struct SystemInfo {
   std::string project_version;
@@ -27,7 +43,8 @@ SystemInfo GetSystemInfo();
 // True when /proc/cpuinfo lists `flag` (e.g. "avx512_bf16") for the first processor.
 bool CpuHasFlag(const std::string& flag);
 
-// Sets at::set_num_threads (0 = all cores), the global seed, spdlog's level and the CPU allocator from `cfg`.
+// Sets at::set_num_threads (0 = all cores), the global seed, spdlog's level and the CPU allocator from `cfg`
+// (SystemOptions).
 void ApplySystemConfig(const Config& cfg);
 
 // Peak resident memory of this process so far (VmHWM), in MiB; 0 where /proc is unavailable.

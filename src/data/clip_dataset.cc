@@ -7,20 +7,21 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 
 namespace rayfusion {
 
-ClipOptions ClipOptions::FromConfig(const Config& cfg) {
-  ClipOptions o;
-  o.length = cfg.GetInt("data.clip.length");
-  o.stride = cfg.GetInt("data.clip.stride");
-  o.crop_height_px = static_cast<int>(cfg.GetInt("data.augment.crop_height"));
-  o.crop_width_px = static_cast<int>(cfg.GetInt("data.augment.crop_width"));
-  o.hflip = cfg.GetBool("data.augment.hflip");
-  o.color_jitter = cfg.GetDouble("data.augment.color_jitter");
-  o.fused_sparse_drop = cfg.GetDouble("data.augment.fused_sparse_drop");
-  o.fused_sparse_keep = cfg.GetDouble("data.augment.fused_sparse_keep");
-  return o;
+void ClipOptions::Bind(OptionBinder& b) {
+  b.Int("data.clip.length", &length, "frames per training clip (T)", 1, 1000);
+  b.Int("data.clip.stride", &stride, "frames between the starts of consecutive training clips", 1, 100000);
+  b.Int("data.augment.crop_height", &crop_height_px, "random crop height in pixels (0 = no crop; paper: 384 ScanNet/VOID, 240 KITTI)", 0, 100000);
+  b.Int("data.augment.crop_width", &crop_width_px, "random crop width in pixels (0 = no crop; paper: 512 ScanNet/VOID, 1216 KITTI)", 0, 100000);
+  b.Bool("data.augment.hflip", &hflip, "random horizontal flip of a whole clip (pose conjugated by the mirror)");
+  b.Real("data.augment.color_jitter", &color_jitter, "max relative brightness/contrast/saturation change (0 = off)", 0.0, 1.0);
+  b.Real("data.augment.fused_sparse_drop", &fused_sparse_drop,
+         "probability that a fused frame (a clip's frames after the first) keeps only fused_sparse_keep of its "
+         "sparse samples, so that training rewards depth taken from the fused state (0 = off)", 0.0, 1.0);
+  b.Real("data.augment.fused_sparse_keep", &fused_sparse_keep, "share of its sparse samples a thinned fused frame keeps", 1e-6, 1.0);
 }
 
 namespace {

@@ -14,6 +14,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 struct ClipOptions {
   int64_t length = 3;      // frames per clip (T)
@@ -29,8 +30,8 @@ struct ClipOptions {
   double fused_sparse_drop = 0.0;
   double fused_sparse_keep = 0.2;  // share of the samples a thinned frame keeps, (0, 1]
 
-  // data.clip.* and data.augment.*
-  static ClipOptions FromConfig(const Config& cfg);
+  // data.clip.* and data.augment.* (core/option_binder.h)
+  void Bind(OptionBinder& b);
 };
 
 // The augmentation drawn once for a clip.

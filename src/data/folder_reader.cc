@@ -5,6 +5,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
 #include "data/reader_io.h"
 
 namespace rayfusion {
@@ -141,12 +142,6 @@ std::string WhyFrameInvalid(const FolderFiles& files, const FolderPoses& poses, 
 }
 
 // The data.folder.* keys.
-struct FolderOptions {
-  double sparse_units_per_metre = 1000.0;  // data.folder.sparse_scale
-  double gt_units_per_metre = 1000.0;      // data.folder.gt_scale
-  std::string pose_format = "auto";        // data.folder.pose_format
-};
-
 // Lists the recording `dir` into `index`.
 void ListRecording(const fs::path& dir, const FolderOptions& options, DatasetIndex* index) {
   IndexedSequence seq;
@@ -186,13 +181,17 @@ void ListRecording(const fs::path& dir, const FolderOptions& options, DatasetInd
 
 }  // namespace
 
+void FolderOptions::Bind(OptionBinder& b) {
+  b.Real("data.folder.sparse_scale", &sparse_units_per_metre, "folder reader: sparse png value per metre (1000 = mm, 256 = KITTI/VOID)", 1e-6, kUnbounded);
+  b.Real("data.folder.gt_scale", &gt_units_per_metre, "folder reader: ground-truth png value per metre", 1e-6, kUnbounded);
+  b.Choice("data.folder.pose_format", &pose_format, "folder reader poses.txt format: auto | matrix (16 numbers a line) | tum (t x y z qx qy qz qw)",
+           {"auto", "matrix", "tum"});
+}
+
 DatasetIndex FolderReader::List(const Config& cfg, Split split) {
   DatasetIndex index("folder", "recording", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
-  FolderOptions options;
-  options.sparse_units_per_metre = cfg.GetDouble("data.folder.sparse_scale");
-  options.gt_units_per_metre = cfg.GetDouble("data.folder.gt_scale");
-  options.pose_format = cfg.GetString("data.folder.pose_format");
+  const FolderOptions options = ReadOptions<FolderOptions>(cfg);
   index.Root("recording folder");
   std::vector<fs::path> dirs;
   if (fs::is_regular_file(opt.root / "K.txt")) {

@@ -19,9 +19,21 @@
 // listed in Notes() unless data.bad_frame_policy=error, which makes it an error naming the file.
 #pragma once
 
+#include <string>
+
 #include "data/indexed_dataset.h"
 
 namespace rayfusion {
+
+class OptionBinder;
+
+// data.folder.* (core/option_binder.h).
+struct FolderOptions {
+  double sparse_units_per_metre = 1000.0;  // data.folder.sparse_scale
+  double gt_units_per_metre = 1000.0;      // data.folder.gt_scale
+  std::string pose_format = "auto";        // data.folder.pose_format
+  void Bind(OptionBinder& b);
+};
 
 class FolderReader : public IndexedSequenceDataset {
  public:

@@ -8,6 +8,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "data/sparse_sampler.h"
 
 namespace rayfusion {
@@ -82,17 +83,21 @@ std::string ResizeOptions::Describe() const {
   return StrCat(kFactorKey, "=", factor);
 }
 
-ResizeOptions ResizeOptions::FromConfig(const Config& cfg) {
-  ResizeOptions o;
-  o.factor = cfg.GetDouble(kFactorKey);
-  o.width_px = static_cast<int>(cfg.GetInt(kWidthKey));
-  o.height_px = static_cast<int>(cfg.GetInt(kHeightKey));
-  RAYFUSION_CHECK((o.width_px > 0) == (o.height_px > 0), KeyWithSource(cfg, kWidthKey), " and ",
+void ResizeOptions::Bind(OptionBinder& b) {
+  // Applied by BuildDataset to every reader's frames: a factor or a target size.
+  b.Real(kFactorKey, &factor,
+         "scale every frame at load by this ratio: round(W*f) x round(H*f) pixels, K scaled with the pixel-centre "
+         "convention (0.5 = half width and height; 1 = off; not with data.resize.height/width)", 1e-3, 4.0);
+  b.Int(kHeightKey, &height_px, "resize every frame at load to this height in pixels (0 = off; set with data.resize.width)",
+        0, 100000);
+  b.Int(kWidthKey, &width_px, "resize every frame at load to this width in pixels (0 = off; set with data.resize.height)",
+        0, 100000);
+  const Config& cfg = b.config();
+  RAYFUSION_CHECK((width_px > 0) == (height_px > 0), KeyWithSource(cfg, kWidthKey), " and ",
                   KeyWithSource(cfg, kHeightKey), ": a target size needs both (pixels), or neither (0 = off)");
-  RAYFUSION_CHECK(o.factor == 1.0 || o.width_px == 0, KeyWithSource(cfg, kFactorKey), " and a target size ",
+  RAYFUSION_CHECK(factor == 1.0 || width_px == 0, KeyWithSource(cfg, kFactorKey), " and a target size ",
                   KeyWithSource(cfg, kWidthKey), ", ", KeyWithSource(cfg, kHeightKey),
                   " are both set: use one (factor 1 = off, or width = height = 0)");
-  return o;
 }
 
 cv::Mat ResizeDenseDepth(const cv::Mat& depth_m, cv::Size out) {

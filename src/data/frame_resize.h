@@ -30,6 +30,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 // data.resize.*: either a factor or a target size (not both).
 struct ResizeOptions {
@@ -44,9 +45,9 @@ struct ResizeOptions {
   // "data.resize.factor=0.5" or "data.resize.width=320, data.resize.height=240".
   std::string Describe() const;
 
-  // Reads data.resize.*; only one of height / width set, or a factor != 1 together with a target size,
-  // is an error naming the keys.
-  static ResizeOptions FromConfig(const Config& cfg);
+  // data.resize.* (core/option_binder.h); only one of height / width set, or a factor != 1 together with a
+  // target size, is an error naming the keys.
+  void Bind(OptionBinder& b);
 };
 
 // Resizes every map of `frame` to out_w x out_h pixels (see the top of this file) and updates K. Types

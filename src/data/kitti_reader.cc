@@ -8,6 +8,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
 #include "data/reader_io.h"
 
 namespace rayfusion {
@@ -275,13 +276,21 @@ void ListCamera(const fs::path& drive_dir, const fs::path& raw_drive, const Kitt
 
 }  // namespace
 
+void KittiOptions::Bind(OptionBinder& b) {
+  b.Str("data.kitti.raw_root", &raw_root,
+        "KITTI raw root (date folders with colour, oxts, calibration); empty = <data.root>/raw, or <data.root> "
+        "itself when it holds the date folders");
+  b.Strs("data.kitti.cameras", &cameras, "KITTI cameras to read (image_02 = left colour, image_03 = right)");
+}
+
 DatasetIndex KittiReader::List(const Config& cfg, Split split) {
   DatasetIndex index("kitti", "sequence", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
-  const std::vector<std::string> cameras = cfg.GetStringList("data.kitti.cameras");
+  const KittiOptions kitti = ReadOptions<KittiOptions>(cfg);
+  const std::vector<std::string>& cameras = kitti.cameras;
   RAYFUSION_CHECK(!cameras.empty(), "data.kitti.cameras is empty: name image_02 and/or image_03");
   for (const std::string& c : cameras) CheckCamera(c);
-  const std::string raw_root = cfg.GetString("data.kitti.raw_root");
+  const std::string& raw_root = kitti.raw_root;
 
   index.Root("KITTI root");
   const fs::path split_dir = opt.root / opt.split_name;

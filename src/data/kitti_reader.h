@@ -57,6 +57,15 @@ struct KittiCalibration {
 // `scale` = cos(lat_0 pi / 180) of the sequence's first frame.
 Pose OxtsImuToWorld(const std::vector<double>& packet, double scale);
 
+class OptionBinder;
+
+// data.kitti.* (core/option_binder.h).
+struct KittiOptions {
+  std::string raw_root;                                        // empty = <data.root>/raw or data.root
+  std::vector<std::string> cameras = {"image_02", "image_03"};  // left and right colour
+  void Bind(OptionBinder& b);
+};
+
 class KittiReader : public IndexedSequenceDataset {
  public:
   KittiReader(const Config& cfg, Split split);

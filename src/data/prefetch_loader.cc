@@ -7,16 +7,15 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 
 namespace rayfusion {
 
-PrefetchLoaderOptions PrefetchLoaderOptions::FromConfig(const Config& cfg) {
-  PrefetchLoaderOptions o;
-  o.num_workers = static_cast<int>(cfg.GetInt("data.loader.num_workers"));
-  o.prefetch_batches = static_cast<int>(cfg.GetInt("data.loader.prefetch"));
-  o.batch_size = cfg.GetInt("train.batch_size");
-  o.seed = static_cast<uint64_t>(cfg.GetInt("system.seed"));
-  return o;
+void PrefetchLoaderOptions::Bind(OptionBinder& b) {
+  b.Int("data.loader.num_workers", &num_workers, "background threads that read and prepare clips", 0, 64);
+  b.Int("data.loader.prefetch", &prefetch_batches, "prepared batches kept ready ahead of the training step", 1, 1024);
+  b.Int("train.batch_size", &batch_size, "clips per optimiser step, all ranks together (paper: 4)", 1, 4096);
+  b.Int("system.seed", &seed);  // core/system_info.h
 }
 
 PrefetchLoader::PrefetchLoader(const ClipDataset& clips, PrefetchLoaderOptions options)

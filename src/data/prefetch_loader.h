@@ -20,6 +20,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 struct PrefetchLoaderOptions {
   int num_workers = 2;           // background threads; 0 = batches are prepared inside Next()
@@ -31,8 +32,9 @@ struct PrefetchLoaderOptions {
   int rank = 0;                  // this process's shard ...
   int world_size = 1;            // ... of this many
 
-  // data.loader.num_workers, data.loader.prefetch, train.batch_size, system.seed (rank 0 of 1).
-  static PrefetchLoaderOptions FromConfig(const Config& cfg);
+  // data.loader.num_workers, data.loader.prefetch, train.batch_size, system.seed (rank 0 of 1;
+  // core/option_binder.h).
+  void Bind(OptionBinder& b);
 };
 
 class PrefetchLoader {

@@ -15,6 +15,8 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
+#include "data/data_options.h"
 
 namespace rayfusion {
 
@@ -25,16 +27,18 @@ std::string SplitKey(Split split) { return StrCat("data.", SplitName(split), "_s
 std::string FramesKey(Split split) { return StrCat("data.", SplitName(split), "_frames"); }
 
 ReaderOptions ReaderOptions::FromConfig(const Config& cfg, Split split) {
+  const DataOptions data = ReadOptions<DataOptions>(cfg);
   ReaderOptions o;
-  o.root = cfg.GetString("data.root");
+  o.root = data.root;
   o.split_key = SplitKey(split);
-  o.split_name = cfg.GetString(o.split_key);
-  o.frame_step = cfg.GetInt("data.frame_step");
-  o.max_frames_per_sequence = cfg.GetInt("data.max_frames_per_sequence");
-  o.max_sequences = cfg.GetInt("data.max_sequences");
-  o.bad_frame_is_error = cfg.GetString("data.bad_frame_policy") == "error";
+  o.split_name = split == Split::kTrain ? data.train_split : split == Split::kVal ? data.val_split : data.test_split;
+  o.frame_step = data.frame_step;
+  o.max_frames_per_sequence = data.max_frames_per_sequence;
+  o.max_sequences = data.max_sequences;
+  o.bad_frame_is_error = data.bad_frame_policy == "error";
   const std::string range_key = FramesKey(split);
-  const std::vector<int64_t> range = cfg.GetIntList(range_key);
+  const std::vector<int64_t>& range =
+      split == Split::kTrain ? data.train_frames : split == Split::kVal ? data.val_frames : data.test_frames;
   RAYFUSION_CHECK(range.size() == 2 && range[0] >= 0 && (range[1] == 0 || range[1] > range[0]), range_key,
                   ": expected [first, end] with 0 <= first < end (end 0 = to the last frame), got ", range.size(),
                   " values", range.size() == 2 ? " [" + std::to_string(range[0]) + ", " + std::to_string(range[1]) + "]" : "");

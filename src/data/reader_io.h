@@ -21,7 +21,7 @@ namespace rayfusion {
 
 class Config;
 
-// data.* keys every reader honours.
+// data.* keys every reader honours, for one split (from DataOptions, data/data_options.h).
 struct ReaderOptions {
   std::filesystem::path root;             // data.root
   std::string split_name;                 // value of data.<split>_split for the requested split

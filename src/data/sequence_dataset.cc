@@ -2,6 +2,8 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
+#include "data/data_options.h"
 #include "data/folder_reader.h"
 #include "data/frame_resize.h"
 #include "data/kitti_reader.h"
@@ -69,8 +71,8 @@ const Registry<std::unique_ptr<SequenceDataset>, Split>& DatasetRegistry() {
 
 std::unique_ptr<SequenceDataset> BuildDataset(const Config& cfg, Split split) {
   // data.resize is checked before the reader indexes its files, and applied here for every reader alike.
-  const ResizeOptions resize = ResizeOptions::FromConfig(cfg);
-  std::unique_ptr<SequenceDataset> dataset = DatasetRegistry().Build(cfg.GetString("data.name"), cfg, split);
+  const ResizeOptions resize = ReadOptions<ResizeOptions>(cfg);
+  std::unique_ptr<SequenceDataset> dataset = DatasetRegistry().Build(ReadOptions<DataOptions>(cfg).name, cfg, split);
   if (!resize.enabled()) return dataset;
   return std::make_unique<ResizedDataset>(std::move(dataset), resize);
 }

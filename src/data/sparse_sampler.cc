@@ -9,6 +9,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 
 namespace rayfusion {
 
@@ -30,19 +31,35 @@ SparsePolicy ParseSparsePolicy(const std::string& name, const std::string& key) 
   Fail(key, ": unknown sparse policy '", name, "' (known: dataset, random_points, density, scanlines)");
 }
 
+void SparseSamplerOptions::Bind(OptionBinder& b) {
+  b.Enum("data.sparse.policy", &policy,
+         "sparse input policy: dataset (the dataset's own sparse maps) | random_points (N valid GT pixels) | "
+         "density (a percentage of valid GT pixels) | scanlines (LiDAR-like rows)",
+         {{"dataset", SparsePolicy::kDataset},
+          {"random_points", SparsePolicy::kRandomPoints},
+          {"density", SparsePolicy::kDensity},
+          {"scanlines", SparsePolicy::kScanlines}});
+  b.Int("data.sparse.num_points", &num_points, "random_points: samples per frame (paper ScanNet: 300)", 1, kUnbounded);
+  b.Real("data.sparse.density_percent", &density_percent, "density: percent of valid GT pixels kept", 0.0001, 100.0);
+  b.Int("data.sparse.num_lines", &num_lines, "scanlines: number of LiDAR beams (image rows sampled)", 1, 4096);
+  b.Real("data.sparse.line_keep_fraction", &line_keep_fraction, "scanlines: fraction of pixels kept along each beam", 0.0001, 1.0);
+}
+
+void EvalSparseOptions::Bind(OptionBinder& b) {
+  b.Choice("data.eval_sparse.policy", &policy, "sparse policy at evaluation: same (as data.sparse) or one of its policies",
+           {"same", "dataset", "random_points", "density", "scanlines"});
+  b.Int("data.eval_sparse.num_points", &num_points, "eval random_points: samples per frame", 1, kUnbounded);
+  b.Real("data.eval_sparse.density_percent", &density_percent, "eval density: percent of valid GT pixels kept", 0.0001, 100.0);
+}
+
 SparseSamplerOptions SparseSamplerOptions::FromConfig(const Config& cfg, bool eval) {
-  SparseSamplerOptions o;
-  o.policy = ParseSparsePolicy(cfg.GetString("data.sparse.policy"), "data.sparse.policy");
-  o.num_points = cfg.GetInt("data.sparse.num_points");
-  o.density_percent = cfg.GetDouble("data.sparse.density_percent");
-  o.num_lines = cfg.GetInt("data.sparse.num_lines");
-  o.line_keep_fraction = cfg.GetDouble("data.sparse.line_keep_fraction");
+  SparseSamplerOptions o = ReadOptions<SparseSamplerOptions>(cfg);
   if (!eval) return o;
-  const std::string& eval_policy = cfg.GetString("data.eval_sparse.policy");
-  if (eval_policy == "same") return o;
-  o.policy = ParseSparsePolicy(eval_policy, "data.eval_sparse.policy");
-  o.num_points = cfg.GetInt("data.eval_sparse.num_points");
-  o.density_percent = cfg.GetDouble("data.eval_sparse.density_percent");
+  const EvalSparseOptions e = ReadOptions<EvalSparseOptions>(cfg);
+  if (e.policy == "same") return o;
+  o.policy = ParseSparsePolicy(e.policy, "data.eval_sparse.policy");
+  o.num_points = e.num_points;
+  o.density_percent = e.density_percent;
   return o;
 }
 

@@ -13,6 +13,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 enum class SparsePolicy { kDataset, kRandomPoints, kDensity, kScanlines };
 const char* SparsePolicyName(SparsePolicy policy);
@@ -26,11 +27,21 @@ struct SparseSamplerOptions {
   int64_t num_lines = 64;            // scanlines: beams (image rows) per frame
   double line_keep_fraction = 0.25;  // scanlines: fraction of valid pixels kept along each beam, (0, 1]
 
-  // Training options from data.sparse.*; with `eval`, data.eval_sparse.*: policy `same` then copies the
-  // training options unchanged, an explicit policy takes eval_sparse.num_points / density_percent (the
-  // scanline shape has no eval keys and comes from data.sparse).
+  // data.sparse.* (core/option_binder.h): the training options.
+  void Bind(OptionBinder& b);
+  // Training options from data.sparse.*; with `eval`, data.eval_sparse.* (EvalSparseOptions): policy `same`
+  // then copies the training options unchanged, an explicit policy takes eval_sparse.num_points /
+  // density_percent (the scanline shape has no eval keys and comes from data.sparse).
   static SparseSamplerOptions FromConfig(const Config& cfg, bool eval);
   std::string ToString() const;
+};
+
+// data.eval_sparse.*: the sparse input at evaluation (SparseSamplerOptions::FromConfig with `eval`).
+struct EvalSparseOptions {
+  std::string policy = "same";    // same (as data.sparse) or a SparsePolicyName
+  int64_t num_points = 300;       // random_points
+  double density_percent = 1.0;   // density
+  void Bind(OptionBinder& b);
 };
 
 class SparseSampler {

@@ -14,29 +14,28 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
 #include "data/seeded_random.h"
 
 namespace rayfusion {
 
 namespace fs = std::filesystem;
 
-SyntheticOptions SyntheticOptions::FromConfig(const Config& cfg) {
-  SyntheticOptions o;
-  o.num_train_sequences = cfg.GetInt("synthetic.num_train_sequences");
-  o.num_val_sequences = cfg.GetInt("synthetic.num_val_sequences");
-  o.num_test_sequences = cfg.GetInt("synthetic.num_test_sequences");
-  o.frames_per_sequence = cfg.GetInt("synthetic.frames_per_sequence");
-  o.height_px = static_cast<int>(cfg.GetInt("synthetic.height"));
-  o.width_px = static_cast<int>(cfg.GetInt("synthetic.width"));
-  o.hfov_deg = cfg.GetDouble("synthetic.hfov_deg");
-  o.step_m = cfg.GetDouble("synthetic.step_m");
-  o.room_min_m = cfg.GetDouble("synthetic.room_min_m");
-  o.room_max_m = cfg.GetDouble("synthetic.room_max_m");
-  o.num_objects = cfg.GetInt("synthetic.num_objects");
-  o.seed = static_cast<uint64_t>(cfg.GetInt("synthetic.seed"));
-  RAYFUSION_CHECK(o.room_min_m <= o.room_max_m, "synthetic.room_min_m (", o.room_min_m,
-                  ") must not exceed synthetic.room_max_m (", o.room_max_m, ")");
-  return o;
+void SyntheticOptions::Bind(OptionBinder& b) {
+  b.Int("synthetic.num_train_sequences", &num_train_sequences, "procedural rooms written to the train split", 0, 100000);
+  b.Int("synthetic.num_test_sequences", &num_test_sequences, "procedural rooms (different scenes) written to the test split", 0, 100000);
+  b.Int("synthetic.num_val_sequences", &num_val_sequences, "procedural rooms written to the val split", 0, 100000);
+  b.Int("synthetic.frames_per_sequence", &frames_per_sequence, "frames rendered per room", 1, 100000);
+  b.Int("synthetic.height", &height_px, "rendered image height in pixels", 16, 10000);
+  b.Int("synthetic.width", &width_px, "rendered image width in pixels", 16, 10000);
+  b.Real("synthetic.hfov_deg", &hfov_deg, "horizontal field of view in degrees", 10.0, 170.0);
+  b.Real("synthetic.step_m", &step_m, "camera travel between consecutive frames in metres", 0.0, 10.0);
+  b.Real("synthetic.room_min_m", &room_min_m, "smallest room side in metres", 1.0, 100.0);
+  b.Real("synthetic.room_max_m", &room_max_m, "largest room side in metres", 1.0, 100.0);
+  b.Int("synthetic.num_objects", &num_objects, "boxes, spheres and cylinders placed per room", 0, 1000);
+  b.Int("synthetic.seed", &seed, "seed of the scene and trajectory generator", 0, 4294967295.0);
+  RAYFUSION_CHECK(room_min_m <= room_max_m, "synthetic.room_min_m (", room_min_m,
+                  ") must not exceed synthetic.room_max_m (", room_max_m, ")");
 }
 
 std::string SyntheticOptions::Fingerprint() const {

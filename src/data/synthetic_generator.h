@@ -22,6 +22,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 struct SyntheticOptions {
   int64_t num_train_sequences = 8;
@@ -37,8 +38,8 @@ struct SyntheticOptions {
   int64_t num_objects = 8;   // boxes, spheres and cylinders per room
   uint64_t seed = 7;
 
-  // synthetic.*
-  static SyntheticOptions FromConfig(const Config& cfg);
+  // synthetic.* (core/option_binder.h)
+  void Bind(OptionBinder& b);
   // A stable text of every option that changes the output (stored per scene to make re-runs resumable).
   std::string Fingerprint() const;
 };

@@ -7,6 +7,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "data/reader_io.h"
 
 namespace rayfusion {
@@ -185,20 +186,12 @@ std::string InterpolatePose(const std::vector<GroundTruthEntry>& gt, const fs::p
 }
 
 // The data.tum.* keys.
-struct TumOptions {
-  std::string camera = "auto";            // data.tum.camera
-  fs::path k_file;                        // data.tum.k_file
-  double max_time_diff_s = 0.02;          // data.tum.max_time_diff_s
-  double max_pose_gap_s = 0.1;            // data.tum.max_pose_gap_s
-  double depth_units_per_metre = 5000.0;  // data.tum.depth_scale
-};
-
 // The intrinsics of the sequence in `dir`, and where they came from (*source): a K file, a named camera, or
 // the camera the folder's name gives (noted).
 Intrinsics SequenceIntrinsics(const fs::path& dir, const std::string& id, const TumOptions& options,
                               std::string* source, DatasetIndex* index) {
   if (!options.k_file.empty()) {
-    *source = StrCat("data.tum.k_file=", options.k_file.string());
+    *source = StrCat("data.tum.k_file=", options.k_file);
     return ReadKTxt(options.k_file);
   }
   std::string camera = options.camera;
@@ -289,16 +282,29 @@ void LoadTumImages(const IndexedSequence& sequence, const IndexedFrame& frame, F
 
 }  // namespace
 
+void TumOptions::Bind(OptionBinder& b) {
+  b.Choice("data.tum.camera", &camera,
+           "TUM RGB-D intrinsics at 640x480 (the benchmark's published pinhole values, depth registered to colour): "
+           "fr1 (517.3, 516.5, 318.6, 255.3) | fr2 (520.9, 521.0, 325.1, 249.7) | fr3 (535.4, 539.2, 320.1, 247.6) | "
+           "ros (525, 525, 319.5, 239.5) | auto (from 'freiburg1/2/3' in the sequence folder's name); fx fy cx cy in pixels",
+           {"auto", "fr1", "fr2", "fr3", "ros"});
+  b.Str("data.tum.k_file", &k_file,
+        "TUM: a K.txt (3x3, pixels, at the images' resolution; relative to the working directory) used instead of "
+        "data.tum.camera (leave that at auto)");
+  b.Real("data.tum.max_time_diff_s", &max_time_diff_s,
+         "TUM: a depth frame is paired with the colour frame of nearest timestamp within this many seconds "
+         "(one-to-one, as the benchmark's associate.py; its default 0.02 s)", 1e-6, 10.0);
+  b.Real("data.tum.max_pose_gap_s", &max_pose_gap_s,
+         "TUM: the two groundtruth.txt poses around a depth timestamp may be at most this many seconds apart for the "
+         "pose to be interpolated (else the frame is skipped)", 1e-6, 1e6);
+  b.Real("data.tum.depth_scale", &depth_units_per_metre, "TUM: depth png value per metre (the benchmark: 5000)", 1e-6, kUnbounded);
+}
+
 DatasetIndex TumReader::List(const Config& cfg, Split split) {
   DatasetIndex index("tum", "sequence", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
-  TumOptions options;
-  options.camera = cfg.GetString("data.tum.camera");
-  options.k_file = cfg.GetString("data.tum.k_file");
-  options.max_time_diff_s = cfg.GetDouble("data.tum.max_time_diff_s");
-  options.max_pose_gap_s = cfg.GetDouble("data.tum.max_pose_gap_s");
-  options.depth_units_per_metre = cfg.GetDouble("data.tum.depth_scale");
-  RAYFUSION_CHECK(options.k_file.empty() || options.camera == "auto", "data.tum.k_file=", options.k_file.string(),
+  const TumOptions options = ReadOptions<TumOptions>(cfg);
+  RAYFUSION_CHECK(options.k_file.empty() || options.camera == "auto", "data.tum.k_file=", options.k_file,
                   " and data.tum.camera=", options.camera,
                   " both give the intrinsics: set one (data.tum.camera=auto with a K file)");
   index.Root("TUM sequence folder");

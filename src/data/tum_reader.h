@@ -28,9 +28,23 @@
 // with a note). The sequence id is the folder's name.
 #pragma once
 
+#include <string>
+
 #include "data/indexed_dataset.h"
 
 namespace rayfusion {
+
+class OptionBinder;
+
+// data.tum.* (core/option_binder.h).
+struct TumOptions {
+  std::string camera = "auto";            // data.tum.camera
+  std::string k_file;                     // data.tum.k_file
+  double max_time_diff_s = 0.02;          // data.tum.max_time_diff_s
+  double max_pose_gap_s = 0.1;            // data.tum.max_pose_gap_s
+  double depth_units_per_metre = 5000.0;  // data.tum.depth_scale
+  void Bind(OptionBinder& b);
+};
 
 class TumReader : public IndexedSequenceDataset {
  public:

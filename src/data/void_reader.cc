@@ -5,6 +5,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
 #include "data/reader_io.h"
 
 namespace rayfusion {
@@ -107,10 +108,14 @@ void LoadVoidImages(const IndexedSequence& sequence, const IndexedFrame& frame, 
 
 }  // namespace
 
+void VoidOptions::Bind(OptionBinder& b) {
+  b.Int("data.void.density", &density, "VOID variant: number of sparse points (150 | 500 | 1500)", 150, 1500);
+}
+
 DatasetIndex VoidReader::List(const Config& cfg, Split split) {
   DatasetIndex index("void", "sequence", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
-  const int64_t density = cfg.GetInt("data.void.density");
+  const int64_t density = ReadOptions<VoidOptions>(cfg).density;
   index.Root("VOID root");
   const std::string variant = StrCat("void_", density);
   const fs::path base = opt.root / variant;

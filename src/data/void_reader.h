@@ -14,9 +14,19 @@
 // data.bad_frame_policy=error, which makes it an error.
 #pragma once
 
+#include <cstdint>
+
 #include "data/indexed_dataset.h"
 
 namespace rayfusion {
+
+class OptionBinder;
+
+// data.void.* (core/option_binder.h).
+struct VoidOptions {
+  int64_t density = 1500;  // sparse points of the variant: 150 | 500 | 1500
+  void Bind(OptionBinder& b);
+};
 
 class VoidReader : public IndexedSequenceDataset {
  public:

@@ -2,19 +2,19 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
+#include "data/data_options.h"
 
 namespace rayfusion {
 
-MetricOptions MetricOptions::FromConfig(const Config& cfg) {
-  MetricOptions o;
-  o.depth_min_m = cfg.GetDouble("eval.depth_min_m");
-  o.depth_max_m = cfg.GetDouble("eval.depth_max_m");
-  o.units = cfg.GetString("eval.units");
-  if (o.units == "auto") {
-    const std::string& data = cfg.GetString("data.name");
-    o.units = (data == "void" || data == "kitti") ? "mm" : "m";
+void MetricOptions::Bind(OptionBinder& b) {
+  b.Choice("eval.units", &units, "metric units: auto (mm & 1/km for void/kitti, m & 1/m otherwise) | mm | m", {"auto", "mm", "m"});
+  b.Real("eval.depth_min_m", &depth_min_m, "GT depths at or below this are not evaluated, metres (paper VOID 0.2)", 0.0, 1e6);
+  b.Real("eval.depth_max_m", &depth_max_m, "GT depths above this are not evaluated, metres (paper VOID 5, ScanNet 10, KITTI 1e6)", 1e-6, 1e7);
+  if (!b.declaring() && units == "auto") {
+    const std::string data = ReadOptions<DataOptions>(b.config()).name;
+    units = (data == "void" || data == "kitti") ? "mm" : "m";
   }
-  return o;
 }
 
 DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,

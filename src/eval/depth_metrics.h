@@ -10,17 +10,19 @@
 
 namespace rayfusion {
 
-class Config;
+class OptionBinder;
 
 struct MetricOptions {
-  double depth_min_m = 0.0;   // GT at or below is ignored
-  double depth_max_m = 1e6;   // GT above is ignored
-  std::string units = "m";    // "m" or "mm"
+  double depth_min_m = 0.0;    // GT at or below is ignored
+  double depth_max_m = 10.0;   // GT above is ignored
+  // "m" or "mm"; "auto" (the default) is resolved when read from a config: mm for data.name void / kitti,
+  // m otherwise (unresolved it scores as m).
+  std::string units = "auto";
   // Predictions are clamped to at least this depth before inversion (no division by zero), metres.
   double min_prediction_m = 1e-3;
 
-  // From eval.*; units "auto" resolves to mm for data.name void/kitti and m otherwise.
-  static MetricOptions FromConfig(const Config& cfg);
+  // eval.depth_min_m, eval.depth_max_m, eval.units (core/option_binder.h).
+  void Bind(OptionBinder& b);
   double DistanceScale() const { return units == "mm" ? 1000.0 : 1.0; }
   // Inverse depth in 1/m times this gives 1/km for "mm" units.
   double InverseScale() const { return units == "mm" ? 1000.0 : 1.0; }

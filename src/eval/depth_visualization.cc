@@ -10,23 +10,23 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "core/file_util.h"
 
 namespace rayfusion {
 
 namespace fs = std::filesystem;
 
-VisualizationOptions VisualizationOptions::FromConfig(const Config& cfg) {
-  VisualizationOptions o;
-  o.depth_png_scale = cfg.GetDouble("infer.depth_png_scale");
-  o.color_range = cfg.GetString("infer.color_range");
-  o.color_min_m = cfg.GetDouble("infer.color_min_m");
-  o.color_max_m = cfg.GetDouble("infer.color_max_m");
-  o.percentile_low = cfg.GetDouble("infer.color_percentile_low");
-  o.percentile_high = cfg.GetDouble("infer.color_percentile_high");
-  o.write_ply = cfg.GetBool("infer.write_ply");
-  o.ply_stride = static_cast<int>(cfg.GetInt("infer.ply_stride"));
-  return o;
+void VisualizationOptions::Bind(OptionBinder& b) {
+  b.Real("infer.depth_png_scale", &depth_png_scale, "written depth png value per metre (KITTI convention: 256)", 1e-6, 65535.0);
+  b.Choice("infer.color_range", &color_range, "depth colourisation range: fixed (color_min_m..color_max_m) or percentile",
+           {"fixed", "percentile"});
+  b.Real("infer.color_min_m", &color_min_m, "fixed colour range: depth shown as the first colour, metres", 0.0, 1e6);
+  b.Real("infer.color_max_m", &color_max_m, "fixed colour range: depth shown as the last colour, metres", 1e-6, 1e6);
+  b.Real("infer.color_percentile_low", &percentile_low, "percentile colour range: low percentile", 0.0, 100.0);
+  b.Real("infer.color_percentile_high", &percentile_high, "percentile colour range: high percentile", 0.0, 100.0);
+  b.Bool("infer.write_ply", &write_ply, "write a coloured .ply point cloud per frame");
+  b.Int("infer.ply_stride", &ply_stride, "keep every n-th pixel in each direction in the .ply (pixels)", 1, 1000);
 }
 
 ColorRange VisualizationOptions::RangeFor(const cv::Mat& depth_m) const {

@@ -11,7 +11,7 @@
 
 namespace rayfusion {
 
-class Config;
+class OptionBinder;
 
 struct ColorRange {
   double min_m = 0.0;
@@ -25,7 +25,8 @@ struct VisualizationOptions {
   double percentile_low = 2.0, percentile_high = 98.0;
   bool write_ply = false;
   int ply_stride = 2;
-  static VisualizationOptions FromConfig(const Config& cfg);
+  // infer.* (core/option_binder.h).
+  void Bind(OptionBinder& b);
   // The colour range for `depth_m` (fixed, or percentiles of its valid values).
   ColorRange RangeFor(const cv::Mat& depth_m) const;
 };

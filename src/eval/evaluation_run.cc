@@ -8,8 +8,11 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
+#include "data/data_options.h"
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
+#include "geometry/depth_planes.h"
 #include "eval/depth_visualization.h"
 #include "eval/eval_images.h"
 #include "eval/interpolation_baselines.h"
@@ -52,29 +55,40 @@ struct EvalFrameWriter {
 
 }  // namespace
 
+void ReconstructionOptions::Bind(OptionBinder& b) {
+  // 3D reconstruction metrics (needs a build with Open3D): TSDF fusion of the completed and of the GT depth.
+  b.Bool("eval.reconstruction.enabled", &enabled,
+         "fuse each sequence's completed depth and its GT depth (frames with a valid pose only) into TSDF meshes and "
+         "report accuracy / completeness / chamfer / precision / recall / F-score (needs a build with Open3D)");
+  b.Bool("eval.reconstruction.save_meshes", &save_meshes, "write OUTPUT/meshes/<sequence>_pred.ply and <sequence>_gt.ply");
+  tsdf.Bind(b);
+}
+
 MetricsRecord RunEvaluation(const Config& cfg, const EvaluationRunOptions& options) {
-  const bool reconstruct = cfg.GetBool("eval.reconstruction.enabled");
+  const ReconstructionOptions reconstruction = ReadOptions<ReconstructionOptions>(cfg);
+  const bool reconstruct = reconstruction.enabled;
   RAYFUSION_CHECK(!reconstruct || Open3DAvailable(), "eval.reconstruction.enabled: ", Open3DMissingMessage());
-  const TsdfOptions tsdf_options = reconstruct ? TsdfOptions::FromConfig(cfg) : TsdfOptions{};
+  if (reconstruct) reconstruction.tsdf.Validate("eval.reconstruction");
+  const TsdfOptions tsdf_options = reconstruct ? reconstruction.tsdf : TsdfOptions{};
   const fs::path output(options.output_dir);
   EnsureDirectory(output);
   cfg.Save((output / "config.yaml").string());
   const auto dataset = BuildDataset(cfg, ParseSplit(options.split));
-  RAYFUSION_CHECK(dataset->TotalFrames() > 0, "data.root '", cfg.GetString("data.root"), "' has no frames in split '",
+  RAYFUSION_CHECK(dataset->TotalFrames() > 0, "data.root '", ReadOptions<DataOptions>(cfg).root, "' has no frames in split '",
                   options.split, "'");
   for (const auto& note : dataset->Notes()) spdlog::info("data: {}", note);
   const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, true));
-  const EvaluationOptions eval_options = EvaluationOptions::FromConfig(cfg);
+  const EvaluationOptions eval_options = ReadOptions<EvaluationOptions>(cfg);
   EvalFrameWriter writer;
   writer.image_dir = output / "images";
   writer.save_images = options.save_images;
   writer.has_confidence = static_cast<bool>(options.load_model);
-  writer.vis = VisualizationOptions::FromConfig(cfg);
+  writer.vis = ReadOptions<VisualizationOptions>(cfg);
   writer.total = dataset->TotalFrames();
   std::unique_ptr<SequenceReconstructions> reconstructions;
   if (reconstruct) {
     reconstructions = std::make_unique<SequenceReconstructions>(
-        tsdf_options, cfg.GetBool("eval.reconstruction.save_meshes") ? output / "meshes" : fs::path());
+        tsdf_options, reconstruction.save_meshes ? output / "meshes" : fs::path());
     writer.reconstructions = reconstructions.get();
   }
   const FrameCallback callback = [&writer](const Frame& frame, const torch::Tensor& depth,
@@ -86,7 +100,8 @@ MetricsRecord RunEvaluation(const Config& cfg, const EvaluationRunOptions& optio
     DepthVideoModel model = options.load_model(cfg);
     result = EvaluateModel(*model, *dataset, sampler, eval_options, callback);
   } else {
-    result = EvaluateBaseline(options.baseline, *dataset, sampler, eval_options, cfg.GetDouble("model.depth_max_m"), callback);
+    result = EvaluateBaseline(options.baseline, *dataset, sampler, eval_options,
+                              ReadOptions<DepthPlaneOptions>(cfg).depth_max_m, callback);
   }
   MetricsRecord record = MakeMetricsRecord(result, eval_options.metric);
   record.data_notes = dataset->Notes();  // frames the reader left out, and why

@@ -12,11 +12,22 @@
 #include <string>
 
 #include "eval/metrics_record.h"
+#include "eval/tsdf_reconstruction.h"
 #include "models/depth_video_model.h"
 
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
+
+// eval.reconstruction.* (core/option_binder.h): whether RunEvaluation fuses and scores TSDF meshes (needs a
+// build with Open3D), whether it keeps them, and the fusion's settings.
+struct ReconstructionOptions {
+  bool enabled = false;
+  bool save_meshes = true;
+  TsdfOptions tsdf;  // validated only when enabled
+  void Bind(OptionBinder& b);
+};
 
 struct EvaluationRunOptions {
   std::string output_dir;  // created when missing

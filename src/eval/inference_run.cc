@@ -9,6 +9,8 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
+#include "data/data_options.h"
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
 #include "eval/depth_video.h"
@@ -52,11 +54,11 @@ nlohmann::json RunInference(const Config& cfg, DepthVideoModelImpl& model, const
   EnsureDirectory(out);
   cfg.Save((out / "config.yaml").string());
   const auto dataset = BuildDataset(cfg, ParseSplit(options.split));
-  RAYFUSION_CHECK(dataset->TotalFrames() > 0, "no frames to complete under '", cfg.GetString("data.root"), "'");
+  RAYFUSION_CHECK(dataset->TotalFrames() > 0, "no frames to complete under '", ReadOptions<DataOptions>(cfg).root, "'");
   for (const auto& note : dataset->Notes()) spdlog::info("data: {}", note);
   const SparseSampler sampler(SparseSamplerOptions::FromConfig(cfg, true));
-  const EvaluationOptions eval_options = EvaluationOptions::FromConfig(cfg);
-  const VisualizationOptions vis = VisualizationOptions::FromConfig(cfg);
+  const EvaluationOptions eval_options = ReadOptions<EvaluationOptions>(cfg);
+  const VisualizationOptions vis = ReadOptions<VisualizationOptions>(cfg);
   const int64_t total = dataset->TotalFrames();
   int64_t done = 0;
   std::unique_ptr<DepthVideoWriter> video;

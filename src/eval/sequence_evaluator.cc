@@ -6,6 +6,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "data/batch.h"
 #include "data/clip_dataset.h"
 #include "data/sequence_dataset.h"
@@ -80,16 +81,21 @@ EvaluationResult Stream(const std::string& method, const SequenceDataset& datase
 
 }  // namespace
 
-EvaluationOptions EvaluationOptions::FromConfig(const Config& cfg) {
-  EvaluationOptions o;
-  o.metric = MetricOptions::FromConfig(cfg);
-  o.max_frames_per_sequence = cfg.GetInt("eval.max_frames");
-  o.single_view = cfg.GetBool("eval.single_view");
-  o.state_reset_every = cfg.GetInt("eval.state_reset_every");
-  o.coarse_output = cfg.GetString("eval.output") == "coarse";
-  o.max_pose_jump_m = cfg.GetDouble("eval.max_pose_jump_m");
-  o.seed = static_cast<uint64_t>(cfg.GetInt("system.seed"));
-  return o;
+void EvaluationOptions::Bind(OptionBinder& b) {
+  metric.Bind(b);
+  b.Int("eval.max_frames", &max_frames_per_sequence, "frames evaluated per sequence (0 = all)", 0, kUnbounded);
+  b.Bool("eval.single_view", &single_view, "drop the fused state every frame (the paper's single-view 'S' rows)");
+  b.Int("eval.state_reset_every", &state_reset_every,
+        "restart the fused state every N frames of a sequence (0 = never: the recurrent state of the paper); "
+        "shows whether a state fused over many frames drifts from what training clips showed the model",
+        0, kUnbounded);
+  b.Enum("eval.output", &coarse_output,
+         "which depth of the model is scored and written: refined (the final output) or coarse (the regression D_t "
+         "before refinement, to see what each stage contributes)",
+         {{"refined", false}, {"coarse", true}});
+  b.Strs("eval.baselines", &baselines, "reference baselines evaluated beside the model: nearest | ip_basic");
+  b.Real("eval.max_pose_jump_m", &max_pose_jump_m, "a frame whose camera moved more than this from the previous one runs single-view, metres", 0.0, kUnbounded);
+  b.Int("system.seed", &seed);  // core/system_info.h
 }
 
 StepInput ToStepInput(const FrameBatch& batch) {

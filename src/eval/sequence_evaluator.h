@@ -17,6 +17,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 class SequenceDataset;
 class SparseSampler;
 
@@ -29,8 +30,9 @@ struct EvaluationOptions {
   bool coarse_output = false;           // score the regression D_t instead of the refined depth (eval.output)
   double max_pose_jump_m = 1.0;         // a larger camera jump from the previous frame runs single-view
   uint64_t seed = 0;                    // seeds the sparse sampling of evaluation frames
-  // eval.* and system.seed.
-  static EvaluationOptions FromConfig(const Config& cfg);
+  std::vector<std::string> baselines;   // eval.baselines (declared; no command reads it today)
+  // eval.* (the metric's too) and system.seed (core/option_binder.h).
+  void Bind(OptionBinder& b);
 };
 
 struct FrameResult {

@@ -12,6 +12,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
 
 #ifdef RAYFUSION_HAVE_OPEN3D
 #include <open3d/Open3DConfig.h>
@@ -49,16 +50,16 @@ std::string Open3DMissingMessage() {
          "libopen3d-dev and reconfigure (cmake -DRAYFUSION_WITH_OPEN3D=ON)";
 }
 
-TsdfOptions TsdfOptions::FromConfig(const Config& cfg) {
-  TsdfOptions o;
-  o.voxel_size_m = cfg.GetDouble("eval.reconstruction.voxel_size_m");
-  o.truncation_m = cfg.GetDouble("eval.reconstruction.truncation_m");
-  o.max_depth_m = cfg.GetDouble("eval.reconstruction.max_depth_m");
-  o.fscore_threshold_m = cfg.GetDouble("eval.reconstruction.fscore_threshold_m");
-  o.downsample_m = cfg.GetDouble("eval.reconstruction.downsample_m");
-  o.mask_pred_to_gt = cfg.GetBool("eval.reconstruction.mask_pred_to_gt");
-  o.Validate("eval.reconstruction");
-  return o;
+void TsdfOptions::Bind(OptionBinder& b) {
+  b.Real("eval.reconstruction.voxel_size_m", &voxel_size_m, "TSDF voxel size, metres", 1e-3, 10.0);
+  b.Real("eval.reconstruction.truncation_m", &truncation_m, "TSDF truncation distance, metres (at least the voxel size)", 1e-3, 100.0);
+  b.Real("eval.reconstruction.max_depth_m", &max_depth_m, "depths beyond this are not integrated (pred and GT alike), metres", 1e-3, 1e6);
+  b.Real("eval.reconstruction.fscore_threshold_m", &fscore_threshold_m, "distance threshold of precision / recall / F-score, metres (paper: 5 cm)", 1e-4, 10.0);
+  b.Real("eval.reconstruction.downsample_m", &downsample_m,
+         "mesh vertices are thinned on a voxel grid of this size before the comparison, metres (NeuralRecon: 2 cm; 0 = none)", 0.0, 10.0);
+  b.Bool("eval.reconstruction.mask_pred_to_gt", &mask_pred_to_gt,
+         "integrate the completed depth only where the frame's GT depth is valid (surfaces GT never saw then do not "
+         "lower precision); false = the whole completed depth map, as a user would fuse it");
 }
 
 void TsdfOptions::Validate(const std::string& source) const {

@@ -22,7 +22,7 @@
 
 namespace rayfusion {
 
-class Config;
+class OptionBinder;
 
 // Whether this build has Open3D, and its version ("0.16.1"; empty without it).
 bool Open3DAvailable();
@@ -39,8 +39,9 @@ struct TsdfOptions {
   // SequenceReconstructions only: integrate the prediction only where the frame's GT depth is valid, so
   // that surfaces GT never saw (sensor holes, out-of-range areas) do not count against precision.
   bool mask_pred_to_gt = false;
-  // eval.reconstruction.*; throws naming the key when truncation < voxel size.
-  static TsdfOptions FromConfig(const Config& cfg);
+  // eval.reconstruction.* but enabled and save_meshes (eval/evaluation_run.h; core/option_binder.h).
+  void Bind(OptionBinder& b);
+  // Throws naming `source` when a size is not positive or truncation < voxel size.
   void Validate(const std::string& source) const;
 };
 

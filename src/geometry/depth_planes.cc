@@ -7,6 +7,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 
 namespace rayfusion {
 
@@ -18,9 +19,15 @@ DepthPlanes::DepthPlanes(double depth_min_m, double depth_max_m, int64_t num_pla
   step_m_ = (depth_max_m - depth_min_m) / static_cast<double>(num_planes - 1);
 }
 
+void DepthPlaneOptions::Bind(OptionBinder& b) {
+  b.Int("model.num_planes", &num_planes, "D, depth hypothesis planes (paper: 16)", 2, 512);
+  b.Real("model.depth_min_m", &depth_min_m, "d_min, depth of plane 0 in metres (paper ScanNet/VOID 0.001, KITTI 0.1)", 0.0, 1e6);
+  b.Real("model.depth_max_m", &depth_max_m, "d_max, depth of plane D-1 in metres (paper ScanNet 10, VOID 6, KITTI 90)", 1e-3, 1e6);
+}
+
 DepthPlanes DepthPlanes::FromConfig(const Config& cfg) {
-  return DepthPlanes(cfg.GetDouble("model.depth_min_m"), cfg.GetDouble("model.depth_max_m"),
-                     cfg.GetInt("model.num_planes"));
+  const DepthPlaneOptions o = ReadOptions<DepthPlaneOptions>(cfg);
+  return DepthPlanes(o.depth_min_m, o.depth_max_m, o.num_planes);
 }
 
 int64_t DepthPlanes::Nearest(double depth_m) const {

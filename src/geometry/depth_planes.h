@@ -14,12 +14,22 @@ struct TensorOptions;
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
+
+// model.num_planes, model.depth_min_m, model.depth_max_m (core/option_binder.h); the model's options bind
+// the same keys without a doc (models/rayfusion_model.h).
+struct DepthPlaneOptions {
+  double depth_min_m = 0.001;
+  double depth_max_m = 10.0;
+  int64_t num_planes = 16;
+  void Bind(OptionBinder& b);
+};
 
 class DepthPlanes {
  public:
   // Throws unless 0 <= d_min < d_max and num_planes >= 2.
   DepthPlanes(double depth_min_m, double depth_max_m, int64_t num_planes);
-  // From model.depth_min_m, model.depth_max_m, model.num_planes.
+  // From model.depth_min_m, model.depth_max_m, model.num_planes (DepthPlaneOptions).
   static DepthPlanes FromConfig(const Config& cfg);
 
   int64_t size() const { return num_planes_; }

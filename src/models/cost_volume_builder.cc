@@ -2,26 +2,32 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
 
 namespace F = torch::nn::functional;
 
-CostVolumeOptions CostVolumeOptions::FromConfig(const Config& cfg) {
-  CostVolumeOptions o;
-  o.encoder_channels = cfg.GetIntList("model.cost_volume.encoder_channels");
-  o.image_feature_channels = cfg.GetInt("model.cost_volume.image_feature_channels");
-  o.unet_channels = cfg.GetIntList("model.cost_volume.unet_channels");
-  o.out_channels = cfg.GetInt("model.cost_volume.out_channels");
-  o.sparse_downsample = cfg.GetString("model.cost_volume.sparse_downsample");
-  o.encoder_blocks = cfg.GetInt("model.cost_volume.encoder_blocks");
-  o.encoder_depth_input = cfg.GetString("model.cost_volume.encoder_depth_input");
-  o.plane_depth_channel = cfg.GetBool("model.cost_volume.plane_depth_channel");
-  RAYFUSION_CHECK(o.encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
-                  o.encoder_channels.size());
-  RAYFUSION_CHECK(!o.unet_channels.empty(), "model.cost_volume.unet_channels: need at least one level");
-  return o;
+void CostVolumeOptions::Bind(OptionBinder& b) {
+  b.Ints("model.cost_volume.encoder_channels", &encoder_channels, "2D RGB-D encoder channels at 1/1, 1/2, 1/4 (CostDCNet: 64, 96, 128; 32 at full resolution for CPU speed)", 1, 4096);
+  b.Int("model.cost_volume.image_feature_channels", &image_feature_channels, "channels each encoder scale contributes to the feature volume", 1, 4096);
+  b.Ints("model.cost_volume.unet_channels", &unet_channels, "3D U-Net feature maps per level (CostDCNet f_maps 32, 48, 64, 80; sized to the paper's 1.03 M base)", 1, 4096);
+  b.Int("model.cost_volume.out_channels", &out_channels, "C, channels of the cost volume (fusion works on C-channel tokens)", 1, 4096);
+  b.Int("model.cost_volume.encoder_blocks", &encoder_blocks, "residual blocks per 2D encoder stage (CostDCNet-style ResNet: 1 here, 2 in a ResNet-18)", 1, 16);
+  b.Choice("model.cost_volume.encoder_depth_input", &encoder_depth_input,
+           "units of the sparse depth channel the 2D encoder reads beside RGB: metres, or normalized (divided by "
+           "model.depth_max_m; learns real data far slower, README \"Real data\")",
+           {"metres", "normalized"});
+  b.Bool("model.cost_volume.plane_depth_channel", &plane_depth_channel,
+         "add each plane's depth (encoder depth units) as one more channel of the U-Net's input volume, so "
+         "broadcast image features can be compared with the plane they sit on");
+  b.Choice("model.cost_volume.sparse_downsample", &sparse_downsample,
+           "bringing full-resolution occupancy/residual to 1/4: unshuffle (4x4 block -> 16 channels) or pool",
+           {"unshuffle", "pool"});
+  RAYFUSION_CHECK(encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
+                  encoder_channels.size());
+  RAYFUSION_CHECK(!unet_channels.empty(), "model.cost_volume.unet_channels: need at least one level");
 }
 
 std::pair<torch::Tensor, torch::Tensor> SparseOccupancyResidual(const torch::Tensor& sparse_depth_m,

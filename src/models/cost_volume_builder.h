@@ -17,6 +17,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 struct CostVolumeOptions {
   std::vector<int64_t> encoder_channels = {32, 64, 128};  // 2D stage widths at 1/1, 1/2, 1/4
@@ -34,7 +35,8 @@ struct CostVolumeOptions {
   // that carries the (2D-densified) sparse depth cannot say which plane it favours, except through what
   // the network learns from the zero padding at the ends of the ray (README "Real data").
   bool plane_depth_channel = false;
-  static CostVolumeOptions FromConfig(const Config& cfg);
+  // model.cost_volume.* (core/option_binder.h).
+  void Bind(OptionBinder& b);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }
 };

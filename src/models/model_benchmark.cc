@@ -9,6 +9,7 @@
 
 #include "core/config.h"
 #include "core/cpu_allocator.h"
+#include "core/option_binder.h"
 #include "core/system_info.h"
 #include "models/model_registry.h"
 #include "models/op_profile.h"
@@ -32,11 +33,18 @@ double NowMs() {
 
 }  // namespace
 
-Config BenchmarkConfig(int threads, const std::string& cpu_allocator) {
-  Config cfg = Config::Defaults();
+void ApplyBenchmarkSystem(Config& cfg, int threads, const std::string& cpu_allocator) {
   cfg.Set("system.threads", static_cast<int64_t>(threads));
   cfg.Set("system.cpu_allocator", cpu_allocator);
   ApplySystemConfig(cfg);
+}
+
+Config BenchmarkConfig(int threads, const std::string& cpu_allocator) {
+  Config cfg;
+  OptionBinder binder(&cfg);
+  DeclareOptions<SystemOptions>(binder);
+  DeclareModelOptions(binder);
+  ApplyBenchmarkSystem(cfg, threads, cpu_allocator);
   return cfg;
 }
 
@@ -107,7 +115,7 @@ ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
 
   torch::manual_seed(0);
   const int64_t H = options.height_px, W = options.width_px;
-  const double d_max = cfg.GetDouble("model.depth_max_m");
+  const double d_max = ReadOptions<DepthPlaneOptions>(cfg).depth_max_m;
   const torch::Tensor K = BenchmarkIntrinsics(1, H, W);
   c10::InferenceMode inference;
   FusionState state;

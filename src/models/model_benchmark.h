@@ -20,8 +20,11 @@ namespace rayfusion {
 // Median of timings (mean of the middle two for an even count; 0 for none).
 double Median(std::vector<double> values);
 
-// The default config with system.threads and system.cpu_allocator set and applied (ApplySystemConfig),
-// exactly as the executables set them: every benchmark starts from it.
+// Sets system.threads and system.cpu_allocator of `cfg` and applies them (ApplySystemConfig), exactly as the
+// executables set them: every benchmark starts so.
+void ApplyBenchmarkSystem(Config& cfg, int threads, const std::string& cpu_allocator);
+// The model layer's defaults (system.* and model.*: what BuildModel reads; the whole tree is
+// train/config_tree.h's) with ApplyBenchmarkSystem.
 Config BenchmarkConfig(int threads, const std::string& cpu_allocator);
 
 // B x 3 x 3 intrinsics of the benchmarks' synthetic camera for H x W frames (fx = fy = 0.9 W, centred).

@@ -3,6 +3,7 @@
 #include <map>
 
 #include "core/config.h"
+#include "core/option_binder.h"
 #include "models/compute_precision.h"
 #include "models/kernel_autograd.h"
 #include "models/rayfusion_model.h"
@@ -35,10 +36,31 @@ const Registry<DepthVideoModel>& ModelRegistry() {
   return *registry;
 }
 
+void ModelBuildOptions::Bind(OptionBinder& b) {
+  b.Str("model.name", &name,
+        "model from the model registry: rayfusion | rayfusion_no_spn | rayfusion_single_view | rayfusion_no_fusion | rayfusion_convgru");
+  b.Bool("system.cpu_training_kernels", &cpu_training_kernels,
+         "train through the hand-written CPU kernels with hand-written gradients (src/models/kernel_autograd.h) "
+         "where they apply; false = LibTorch's ops, as eager PyTorch runs them");
+  b.Choice("system.precision", &precision,
+           "arithmetic of the convolutions and linears (src/models/compute_precision.h): bf16 runs them through "
+           "oneDNN's bf16 kernels (needs AVX-512; fast with AVX-512 BF16 or AMX, see rayfusion info), with fp32 "
+           "inputs, outputs, weights, normalisation, softmax, losses and optimiser; auto = bf16 where the CPU "
+           "has native bf16, else fp32",
+           {"fp32", "bf16", "auto"});
+}
+
+void DeclareModelOptions(OptionBinder& b) {
+  DeclareOptions<ModelBuildOptions>(b);
+  DeclareOptions<DepthPlaneOptions>(b);  // before the model's options, which read the planes' keys
+  DeclareOptions<RayFusionModelOptions>(b);
+}
+
 DepthVideoModel BuildModel(const Config& cfg) {
-  SetCpuTrainingKernelsEnabled(cfg.GetBool("system.cpu_training_kernels"));
-  SetComputePrecision(ParseComputePrecision(cfg.GetString("system.precision")));
-  return ModelRegistry().Build(cfg.GetString("model.name"), cfg);
+  const ModelBuildOptions o = ReadOptions<ModelBuildOptions>(cfg);
+  SetCpuTrainingKernelsEnabled(o.cpu_training_kernels);
+  SetComputePrecision(ParseComputePrecision(o.precision));
+  return ModelRegistry().Build(o.name, cfg);
 }
 
 int64_t PaperParameterCount(const std::string& name) {

@@ -4,6 +4,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "models/compute_precision.h"
 #include "models/cpu_kernels.h"
 #include "models/kernel_autograd.h"
@@ -13,18 +14,22 @@ namespace rayfusion {
 namespace F = torch::nn::functional;
 using torch::indexing::Slice;
 
-NLSPNOptions NLSPNOptions::FromConfig(const Config& cfg) {
-  NLSPNOptions o;
-  o.iterations = cfg.GetInt("model.spn.iterations");
-  o.channels = cfg.GetInt("model.spn.channels");
-  o.gamma_init = cfg.GetDouble("model.spn.gamma_init");
-  o.reset_sparse = cfg.GetBool("model.spn.reset_sparse");
-  o.guidance = cfg.GetString("model.spn.guidance");
-  o.confidence = cfg.GetString("model.spn.confidence");
-  o.support_window_px = cfg.GetInt("model.spn.support_window_px");
-  RAYFUSION_CHECK(o.support_window_px == 0 || o.support_window_px % 2 == 1, "model.spn.support_window_px = ",
-                  o.support_window_px, ": use an odd window (or 0 = off)");
-  return o;
+void NLSPNOptions::Bind(OptionBinder& b) {
+  b.Int("model.spn.iterations", &iterations, "NLSPN propagation iterations (paper/NLSPN: 18)", 0, 1000);
+  b.Int("model.spn.channels", &channels, "channels of the shallow 2D convs estimating affinities and offsets", 1, 4096);
+  b.Real("model.spn.gamma_init", &gamma_init, "TGASS normaliser gamma, initial value (learnable)", 1e-3, 100.0);
+  b.Bool("model.spn.reset_sparse", &reset_sparse, "re-impose the sparse depth at its pixels after every iteration");
+  b.Int("model.spn.support_window_px", &support_window_px,
+        "keep the refined depth within the range of D_t and the sparse samples over this odd window around each "
+        "pixel (0 = off): no pixel extrapolated towards d_min by negative affinities", 0, 255);
+  b.Choice("model.spn.guidance", &guidance,
+           "what the affinity convs read: normalized (RGB, depth / mean depth, confidence, sparse / mean depth) or plain "
+           "(RGB, depth in metres, confidence, sparse depth in metres)",
+           {"normalized", "plain"});
+  b.Choice("model.spn.confidence", &confidence, "confidence from P_t: max_prob (max_i P_i) or two_plane (mass on planes around D_t)",
+           {"max_prob", "two_plane"});
+  RAYFUSION_CHECK(support_window_px == 0 || support_window_px % 2 == 1, "model.spn.support_window_px = ",
+                  support_window_px, ": use an odd window (or 0 = off)");
 }
 
 torch::Tensor ClampToLocalSupport(const torch::Tensor& refined_m, const torch::Tensor& coarse_m,

@@ -15,10 +15,11 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 struct NLSPNOptions {
   int64_t iterations = 18;           // propagation steps (NLSPN: 18)
-  int64_t channels = 40;             // width of the shallow 2D convs
+  int64_t channels = 52;             // width of the shallow 2D convs
   double gamma_init = 0.5;           // TGASS gamma, initial value
   bool reset_sparse = true;          // re-impose the sparse depth at its pixels after every step
   // What the affinity convs read beside RGB and confidence: "normalized" = depth and sparse depth divided
@@ -30,7 +31,8 @@ struct NLSPNOptions {
   // extrapolates and, over 18 steps, can drive isolated pixels towards d_min (near-zero depths that dominate
   // iMAE / iRMSE) far from anything D_t or the samples say (README Real data).
   int64_t support_window_px = 17;
-  static NLSPNOptions FromConfig(const Config& cfg);
+  // model.spn.* (core/option_binder.h).
+  void Bind(OptionBinder& b);
 };
 
 // `refined_m` clamped per pixel to [min, max] of `coarse_m` and of the sparse samples (`sparse_depth_m` > 0)

@@ -2,6 +2,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "models/cpu_kernels.h"
 #include "models/volume_layout.h"
 
@@ -13,18 +14,20 @@ namespace {
 constexpr int64_t kFfnPlanesPerChunk = 4;  // planes per feed-forward pass at inference
 }  // namespace
 
-RayFusionOptions RayFusionOptions::FromConfig(const Config& cfg) {
-  RayFusionOptions o;
-  o.channels = cfg.GetInt("model.cost_volume.out_channels");
-  o.heads = cfg.GetInt("model.fusion.heads");
-  o.ffn_channels = cfg.GetInt("model.fusion.ffn_channels");
-  o.conv_layers = cfg.GetInt("model.fusion.conv_layers");
-  o.dropout = cfg.GetDouble("model.fusion.dropout");
-  o.previous_residual = cfg.GetBool("model.fusion.previous_residual");
-  o.gated = cfg.GetBool("model.fusion.gated");
-  RAYFUSION_CHECK(o.channels % o.heads == 0, "model.fusion.heads = ", o.heads,
-                  " must divide model.cost_volume.out_channels = ", o.channels);
-  return o;
+void RayFusionOptions::Bind(OptionBinder& b) {
+  b.Int("model.cost_volume.out_channels", &channels);  // CostVolumeOptions documents it
+  b.Int("model.fusion.heads", &heads, "attention heads of ray self- and cross-attention", 1, 64);
+  b.Int("model.fusion.ffn_channels", &ffn_channels, "hidden channels of the feed-forward after attention (0 = none)", 0, 4096);
+  b.Int("model.fusion.conv_layers", &conv_layers, "3D conv layers applied to both volumes before attention", 0, 16);
+  b.Real("model.fusion.dropout", &dropout, "attention dropout probability (training only)", 0.0, 1.0);
+  // Both on since 2026-12-17 (README "Real data": fused 26.1 mm against single-view 28.9 on the real walk).
+  b.Bool("model.fusion.previous_residual", &previous_residual,
+         "add a same-plane linear path from the aligned previous ray (W SA_{t-1}) to the cross-attention's residual");
+  b.Bool("model.fusion.gated", &gated,
+         "cross-attention as SA_t + g * Attn(...) with a per-channel gate g starting at 0 (no norm after): the "
+         "fused path starts as the single-view path and takes from the previous frame what training finds helps");
+  RAYFUSION_CHECK(channels % heads == 0, "model.fusion.heads = ", heads,
+                  " must divide model.cost_volume.out_channels = ", channels);
 }
 
 RayFusionImpl::RayFusionImpl(const RayFusionOptions& options) : options_(options) {

@@ -22,6 +22,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 struct RayFusionOptions {
   int64_t channels = 32;       // C, token width (= model.cost_volume.out_channels)
@@ -40,7 +41,8 @@ struct RayFusionOptions {
   // added only as far as training finds it helps, instead of the post-norm residual perturbing every fused
   // ray from the first step (README "Real data": fusion that pays).
   bool gated = true;
-  static RayFusionOptions FromConfig(const Config& cfg);
+  // model.fusion.* and model.cost_volume.out_channels (core/option_binder.h).
+  void Bind(OptionBinder& b);
 };
 
 class RayFusionImpl : public torch::nn::Module {

@@ -4,6 +4,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "models/volume_alignment.h"
 
 namespace rayfusion {
@@ -11,19 +12,23 @@ namespace rayfusion {
 namespace F = torch::nn::functional;
 using torch::indexing::Slice;
 
+void RayFusionModelOptions::Bind(OptionBinder& b) {
+  b.Int("model.num_planes", &num_planes);  // geometry/depth_planes.h documents the planes
+  b.Real("model.depth_min_m", &depth_min_m);
+  b.Real("model.depth_max_m", &depth_max_m);
+  b.Choice("model.pad_mode", &pad_mode, "inputs whose size is not a multiple of 4: pad (replicate, output cropped back) or error",
+           {"pad", "error"});
+  cost_volume.Bind(b);  // before ray_fusion, which reads its model.cost_volume.out_channels
+  ray_fusion.Bind(b);
+  spn.Bind(b);
+}
+
 RayFusionModelOptions RayFusionModelOptions::FromConfig(const Config& cfg, const std::string& name,
                                                         FusionKind fusion, bool use_spn) {
-  RayFusionModelOptions o;
+  RayFusionModelOptions o = ReadOptions<RayFusionModelOptions>(cfg);
   o.name = name;
-  o.depth_min_m = cfg.GetDouble("model.depth_min_m");
-  o.depth_max_m = cfg.GetDouble("model.depth_max_m");
-  o.num_planes = cfg.GetInt("model.num_planes");
-  o.pad_mode = cfg.GetString("model.pad_mode");
   o.fusion = fusion;
   o.use_spn = use_spn;
-  o.cost_volume = CostVolumeOptions::FromConfig(cfg);
-  o.ray_fusion = RayFusionOptions::FromConfig(cfg);
-  o.spn = NLSPNOptions::FromConfig(cfg);
   return o;
 }
 

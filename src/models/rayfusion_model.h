@@ -3,7 +3,7 @@
 //   V_t = C(I_t, S_t)  ->  V'_t = F(align(V'_{t-1}), V_t)  ->  D_t, P_t = R(V'_t)  ->  D'_t = H(D_t, P_t, I_t, S_t)
 // and its ablation variants (model_registry.cc).
 //
-// Unpublished details chosen here (defaults in config_defaults.cc, model.*), sized to the paper's
+// Unpublished details chosen here (defaults in the option structs' initialisers, model.*), sized to the paper's
 // parameter budget at D = 16 (counted by ParameterCounts(); rayfusion_model_test checks +-5 %):
 //   C  2D encoder: conv3x3 4->32 + BN + ReLU, ResNet basic blocks 32 (1/1), 64 (1/2), 128 (1/4); a 1x1
 //      head of 16 channels per scale after average pooling to 1/4 (48 channels broadcast along D).
@@ -45,6 +45,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 enum class FusionKind { kRay, kRaySingleView, kConvGru, kNone };
 
@@ -59,7 +60,10 @@ struct RayFusionModelOptions {
   CostVolumeOptions cost_volume;
   RayFusionOptions ray_fusion;
   NLSPNOptions spn;
-  // model.* of `cfg`; `fusion` and `use_spn` come from the variant, not the config.
+  // model.* (core/option_binder.h): model.pad_mode, the planes (documented by geometry's DepthPlaneOptions)
+  // and the stages' options; not the name, `fusion` and `use_spn`, which come from the variant.
+  void Bind(OptionBinder& b);
+  // model.* of `cfg` for the variant `name`.
   static RayFusionModelOptions FromConfig(const Config& cfg, const std::string& name, FusionKind fusion, bool use_spn);
 };
 

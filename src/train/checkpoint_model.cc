@@ -5,22 +5,31 @@
 #include <chrono>
 
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "core/renamed_config_keys.h"
 #include "core/system_info.h"
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
 #include "train/checkpoint.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 
 namespace fs = std::filesystem;
+
+void CheckpointLoadOptions::Bind(OptionBinder& b) {
+  b.Choice("eval.weights", &weights,
+           "weights eval, infer and export load from a checkpoint: averaged (the weight average of "
+           "train.ema_decay where the checkpoint has one, else the trained weights) | trained",
+           {"averaged", "trained"});
+}
 
 namespace {
 
 // Defaults, then a config embedded in a checkpoint or an export; keys it predates take the value they had
 // before they existed (core/renamed_config_keys.h).
 Config EmbeddedConfig(const std::string& embedded_yaml, const std::string& source) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.MergeYamlText(embedded_yaml, source + " (embedded config)");
   for (const auto& [key, value] : ValuesBeforeConfigKeysExisted()) {
     if (cfg.Entry(key).source != "default") continue;
@@ -34,7 +43,7 @@ Config EmbeddedConfig(const std::string& embedded_yaml, const std::string& sourc
 Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vector<std::string>& overrides,
                                  const std::string& embedded_yaml, const std::string& source) {
   const bool from_file = !config_file.empty() || embedded_yaml.empty();
-  Config cfg = from_file ? Config::Load(config_file, overrides) : EmbeddedConfig(embedded_yaml, source);
+  Config cfg = from_file ? LoadConfig(config_file, overrides) : EmbeddedConfig(embedded_yaml, source);
   if (!from_file) {
     cfg.MergeOverrides(overrides);
   } else if (!embedded_yaml.empty()) {
@@ -64,7 +73,7 @@ Config ResolveConfigWithCheckpoint(const std::string& config_file, const std::ve
 DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& checkpoint) {
   DepthVideoModel model = BuildModel(cfg);
   const CheckpointInfo info = LoadCheckpoint(checkpoint, *model, nullptr, /*restore_rng=*/false,
-                                             ParseCheckpointWeights(cfg.GetString("eval.weights")));
+                                             ParseCheckpointWeights(ReadOptions<CheckpointLoadOptions>(cfg).weights));
   if (info.loaded_averaged)
     spdlog::info("{}: the averaged weights (train.ema_decay; eval.weights=trained loads the trained ones)", checkpoint);
   if (info.model_name != model->Name())
@@ -78,16 +87,15 @@ DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& ch
       spdlog::warn("{}: trained with {} = {}, now run with {}: results may not match the trained model", checkpoint, key,
                    trained.ToYamlValue(key), cfg.ToYamlValue(key));
   }
-  const torch::Device device(cfg.GetString("system.device") == "cuda" ? torch::kCUDA : torch::kCPU);
+  const torch::Device device(ReadOptions<SystemOptions>(cfg).device == "cuda" ? torch::kCUDA : torch::kCPU);
   model->to(device);
   return model;
 }
 
 nlohmann::json ExportCheckpointTorchScript(Config cfg, const std::string& checkpoint,
                                            const TorchScriptExportOptions& size, const fs::path& output) {
-  if (cfg.GetString("system.device") != "cpu") {
-    spdlog::warn("export: traced on the CPU (system.device = {} ignored); the file runs on the CPU",
-                 cfg.GetString("system.device"));
+  if (const std::string device = ReadOptions<SystemOptions>(cfg).device; device != "cpu") {
+    spdlog::warn("export: traced on the CPU (system.device = {} ignored); the file runs on the CPU", device);
     cfg.Set("system.device", std::string("cpu"), "rayfusion export");
   }
   DepthVideoModel model = LoadModelFromCheckpoint(cfg, checkpoint);

@@ -5,6 +5,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "train/cpu_rng_state.h"
 
 namespace rayfusion {
@@ -108,11 +109,13 @@ Recompute ParseRecompute(const std::string& name) {
   Fail("train.recompute '", name, "' unknown: none | frame");
 }
 
-ClipStepOptions ClipStepOptions::FromConfig(const Config& cfg) {
-  ClipStepOptions o;
-  o.detach_state = cfg.GetBool("train.detach_state");
-  o.recompute = ParseRecompute(cfg.GetString("train.recompute"));
-  return o;
+void ClipStepOptions::Bind(OptionBinder& b) {
+  b.Bool("train.detach_state", &detach_state, "detach the fused state between the frames of a clip (truncate backprop through time)");
+  b.Enum("train.recompute", &recompute,
+         "with the state not detached: frame = keep only each frame's inputs and run it again in backward "
+         "(the memory of about one frame for one more forward per frame) | none = keep the clip's graph "
+         "(train/clip_step.h; a detached state always frees each frame's graph at once)",
+         {{"none", Recompute::kNone}, {"frame", Recompute::kFrame}});
 }
 
 ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl& loss, const DepthPlanes& planes,

@@ -24,7 +24,7 @@
 
 namespace rayfusion {
 
-class Config;
+class OptionBinder;
 
 enum class Recompute { kNone, kFrame };
 // "none" | "frame" (train.recompute); anything else is an error listing them.
@@ -34,7 +34,8 @@ struct ClipStepOptions {
   bool detach_state = false;           // train.detach_state
   Recompute recompute = Recompute::kNone;  // train.recompute
   bool has_refinement = true;          // the model has an SPN: its L1 term is part of the loss
-  static ClipStepOptions FromConfig(const Config& cfg);
+  // train.detach_state, train.recompute (core/option_binder.h).
+  void Bind(OptionBinder& b);
 };
 
 struct ClipStepResult {

@@ -9,6 +9,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 
 #ifdef RAYFUSION_WITH_DISTRIBUTED
 // The c10d headers compile their Gloo parts only with this macro (Torch's CMake flags usually set it).
@@ -44,10 +45,22 @@ std::vector<torch::Tensor> ParametersAndBuffers(torch::nn::Module& model, bool i
 
 }  // namespace
 
+void DistributedOptions::Bind(OptionBinder& b) {
+  // Distributed data-parallel training (rayfusion train --nproc N, or RANK / WORLD_SIZE / MASTER_ADDR /
+  // MASTER_PORT in the environment) on c10d Gloo. train.batch_size stays the global batch: each rank takes
+  // batch_size / world_size clips per step.
+  b.Real("train.distributed.timeout_s", &timeout_s,
+         "distributed: seconds a rank waits for the others (rendezvous and every collective) before failing", 1.0, kUnbounded);
+  b.Real("train.distributed.main_wait_s", &main_wait_s,
+         "distributed: seconds ranks > 0 wait for rank 0's validation and final checkpoint (rank 0 dying ends the "
+         "wait at once)", 1.0, kUnbounded);
+  b.Bool("train.distributed.sync_batchnorm", &sync_batchnorm,
+         "distributed: BatchNorm statistics over the global batch (N ranks x b clips train like one process with "
+         "N*b); false = per rank, saving one all-reduce per BatchNorm layer and pass");
+}
+
 DistributedOptions DistributedOptions::FromEnvironment(const Config& cfg) {
-  DistributedOptions o;
-  o.timeout_s = cfg.GetDouble("train.distributed.timeout_s");
-  o.main_wait_s = cfg.GetDouble("train.distributed.main_wait_s");
+  DistributedOptions o = ReadOptions<DistributedOptions>(cfg);
   o.world_size = EnvInt("WORLD_SIZE", 1, 1, 65536);
   if (o.world_size == 1) return o;
   RAYFUSION_CHECK(std::getenv("RANK") != nullptr, "WORLD_SIZE=", o.world_size,

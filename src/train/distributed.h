@@ -20,6 +20,7 @@
 namespace rayfusion {
 
 class Config;
+class OptionBinder;
 
 struct DistributedOptions {
   int rank = 0;                           // RANK
@@ -30,7 +31,10 @@ struct DistributedOptions {
   int master_port = 29500;                // MASTER_PORT
   double timeout_s = 60.0;                // train.distributed.timeout_s: rendezvous and collectives, seconds
   double main_wait_s = 3600.0;            // train.distributed.main_wait_s: waiting for rank 0's own work, seconds
+  bool sync_batchnorm = true;             // train.distributed.sync_batchnorm: BatchNorm over the global batch
 
+  // train.distributed.* (core/option_binder.h).
+  void Bind(OptionBinder& b);
   // From RANK / WORLD_SIZE / MASTER_ADDR / MASTER_PORT / LOCAL_RANK / LOCAL_WORLD_SIZE and the
   // train.distributed section. Unset WORLD_SIZE (or 1) = a single process. Missing or malformed values are
   // errors naming the variable.

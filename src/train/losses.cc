@@ -2,6 +2,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 
 namespace rayfusion {
 
@@ -52,12 +53,10 @@ torch::Tensor SoftLabelCrossEntropyImpl::forward(const torch::Tensor& probabilit
   return MaskedMean(per_pixel, (gt_m > 0).to(probabilities.dtype()));
 }
 
-LossWeights LossWeights::FromConfig(const Config& cfg) {
-  LossWeights w;
-  w.l1 = cfg.GetDouble("train.loss.l1_weight");
-  w.ce = cfg.GetDouble("train.loss.ce_weight");
-  w.spn_l1 = cfg.GetDouble("train.loss.spn_l1_weight");
-  return w;
+void LossWeights::Bind(OptionBinder& b) {
+  b.Real("train.loss.l1_weight", &l1, "weight of L1 on the regressed depth D_t", 0.0, kUnbounded);
+  b.Real("train.loss.ce_weight", &ce, "weight of the soft-label cross-entropy on P_t", 0.0, kUnbounded);
+  b.Real("train.loss.spn_l1_weight", &spn_l1, "weight of L1 on the refined depth D'_t", 0.0, kUnbounded);
 }
 
 RayFusionLossImpl::RayFusionLossImpl(const DepthPlanes& planes, const LossWeights& weights) : weights_(weights) {

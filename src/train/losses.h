@@ -13,7 +13,7 @@
 
 namespace rayfusion {
 
-class Config;
+class OptionBinder;
 
 // Mean |depth - gt| over pixels with gt > 0. Shapes B x 1 x H x W (or any equal shapes).
 class MaskedL1LossImpl : public torch::nn::Module {
@@ -42,7 +42,8 @@ struct LossWeights {
   double l1 = 1.0;      // on the regressed depth D_t
   double ce = 1.0;      // on P_t
   double spn_l1 = 1.0;  // on the refined depth D'_t (ignored when the model has no SPN)
-  static LossWeights FromConfig(const Config& cfg);
+  // train.loss.* (core/option_binder.h).
+  void Bind(OptionBinder& b);
 };
 
 struct LossTerms {

@@ -5,19 +5,22 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 
 namespace rayfusion {
 
-LrScheduleOptions LrScheduleOptions::FromConfig(const Config& cfg) {
-  LrScheduleOptions o;
-  o.kind = cfg.GetString("train.lr_schedule");
-  o.base_lr = cfg.GetDouble("train.lr");
-  o.milestones_epochs = cfg.GetIntList("train.lr_milestones");
-  o.gamma = cfg.GetDouble("train.lr_gamma");
-  o.min_factor = cfg.GetDouble("train.lr_min_factor");
-  o.decay_start = cfg.GetDouble("train.lr_decay_start");
-  o.warmup_steps = cfg.GetInt("train.lr_warmup_steps");
-  return o;
+void LrScheduleOptions::Bind(OptionBinder& b) {
+  b.Real("train.lr", &base_lr, "AdamW learning rate (paper: 1e-3)", 0.0, 10.0);
+  b.Ints("train.lr_milestones", &milestones_epochs, "epochs at which the learning rate is multiplied by lr_gamma", 0, 1000000);
+  b.Real("train.lr_gamma", &gamma, "learning-rate factor at each milestone (paper: 0.5)", 0.0, 1.0);
+  b.Choice("train.lr_schedule", &kind,
+           "multistep (paper: x lr_gamma at each of lr_milestones) | cosine (half a cosine from lr to lr * "
+           "lr_min_factor over the run's budget: max_steps, epochs or max_time_s, whichever ends it first)",
+           {"multistep", "cosine"});
+  b.Real("train.lr_min_factor", &min_factor, "cosine schedule: the final rate as a fraction of train.lr", 0.0, 1.0);
+  b.Real("train.lr_decay_start", &decay_start,
+         "cosine schedule: share of the run's budget trained at train.lr before the cosine decay begins", 0.0, 0.999);
+  b.Int("train.lr_warmup_steps", &warmup_steps, "linear ramp of the rate from lr / N to lr over the first N steps (0 = none)", 0, kUnbounded);
 }
 
 LrSchedule::LrSchedule(LrScheduleOptions options) : options_(std::move(options)) {

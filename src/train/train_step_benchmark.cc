@@ -8,13 +8,16 @@
 #include <vector>
 
 #include "core/config.h"
+#include "core/option_binder.h"
 #include "core/system_info.h"
 #include "geometry/depth_planes.h"
 #include "models/model_benchmark.h"
 #include "models/model_registry.h"
 #include "models/op_profile.h"
 #include "train/clip_step.h"
+#include "train/config_tree.h"
 #include "train/losses.h"
+#include "train/trainer.h"
 
 namespace rayfusion {
 
@@ -35,7 +38,8 @@ std::string TrainStepBenchmarkResult::ToJson() const {
 }
 
 TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& options) {
-  Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
+  Config cfg = DefaultConfig();
+  ApplyBenchmarkSystem(cfg, options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
   cfg.Set("system.cpu_training_kernels", options.cpu_training_kernels);
   cfg.Set("system.precision", options.precision);
@@ -46,14 +50,15 @@ TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& 
   const auto counts = model->ParameterCounts();
   result.parameters = counts.at("total");
   const bool has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
-  torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(cfg.GetDouble("train.lr"))
-                                                         .weight_decay(cfg.GetDouble("train.weight_decay")));
+  const TrainerOptions train = ReadOptions<TrainerOptions>(cfg);
+  torch::optim::AdamW optimizer(model->parameters(),
+                                torch::optim::AdamWOptions(train.schedule.base_lr).weight_decay(train.weight_decay));
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg);
-  RayFusionLoss loss(planes, LossWeights::FromConfig(cfg));
+  RayFusionLoss loss(planes, ReadOptions<LossWeights>(cfg));
 
   torch::manual_seed(0);
   const int64_t B = options.batch_size, H = options.height_px, W = options.width_px;
-  const double d_min = cfg.GetDouble("model.depth_min_m"), d_max = cfg.GetDouble("model.depth_max_m");
+  const double d_min = planes.depth_min_m(), d_max = planes.depth_max_m();
   const torch::Tensor K = BenchmarkIntrinsics(B, H, W);
   using Clock = std::chrono::steady_clock;
   const auto ms_since = [](Clock::time_point t) {

@@ -11,9 +11,11 @@
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
 #include "core/system_info.h"
 #include "data/batch.h"
 #include "data/clip_dataset.h"
+#include "data/data_options.h"
 #include "data/prefetch_loader.h"
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
@@ -22,6 +24,7 @@
 #include "models/batch_norm.h"
 #include "models/model_registry.h"
 #include "train/checkpoint.h"
+#include "train/config_tree.h"
 #include "train/cpu_rng_state.h"
 #include "train/distributed.h"
 #include "train/losses.h"
@@ -36,28 +39,29 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 using nlohmann::json;
 
-TrainerOptions TrainerOptions::FromConfig(const Config& cfg) {
-  TrainerOptions o;
-  o.epochs = cfg.GetInt("train.epochs");
-  o.max_steps = cfg.GetInt("train.max_steps");
-  o.max_time_s = cfg.GetDouble("train.max_time_s");
-  o.lr = cfg.GetDouble("train.lr");
-  o.weight_decay = cfg.GetDouble("train.weight_decay");
-  o.schedule = LrScheduleOptions::FromConfig(cfg);
-  o.grad_clip_norm = cfg.GetDouble("train.grad_clip_norm");
-  o.ema_decay = cfg.GetDouble("train.ema_decay");
-  o.clip_step = ClipStepOptions::FromConfig(cfg);
-  o.log_every_steps = cfg.GetInt("train.log_every_steps");
-  o.val_every_steps = cfg.GetInt("train.val_every_steps");
-  o.val_max_frames = cfg.GetInt("train.val_max_frames");
-  o.checkpoint_every_steps = cfg.GetInt("train.checkpoint_every_steps");
-  return o;
+void TrainerOptions::Bind(OptionBinder& b) {
+  b.Int("train.epochs", &epochs, "passes over the training clips", 1, 1000000);
+  b.Int("train.max_steps", &max_steps, "stop after this many optimiser steps (0 = run all epochs)", 0, kUnbounded);
+  b.Real("train.max_time_s", &max_time_s, "stop (with a checkpoint) after this wall time in seconds (0 = no limit)", 0.0, kUnbounded);
+  b.Real("train.weight_decay", &weight_decay, "AdamW weight decay (paper: 1e-4)", 0.0, 10.0);
+  schedule.Bind(b);
+  b.Real("train.ema_decay", &ema_decay,
+         "keep an exponential moving average of the weights with this decay per step (0 = off; 0.995 averages "
+         "about the last 200 steps); saved in checkpoints as their averaged weights, which validation, best.pt "
+         "and eval.weights=averaged use (README Real data: 32.4 -> 28.4 mm on the held-out frames of one run)",
+         0.0, 0.99999);
+  b.Real("train.grad_clip_norm", &grad_clip_norm, "clip the global gradient norm to this value (0 = off)", 0.0, kUnbounded);
+  clip_step.Bind(b);
+  b.Int("train.log_every_steps", &log_every_steps, "steps between progress lines / JSONL log records", 1, kUnbounded);
+  b.Int("train.val_every_steps", &val_every_steps, "steps between validations (0 = only at the end)", 0, kUnbounded);
+  b.Int("train.val_max_frames", &val_max_frames, "frames evaluated per validation (0 = whole split)", 0, kUnbounded);
+  b.Int("train.checkpoint_every_steps", &checkpoint_every_steps, "steps between periodic checkpoints", 1, kUnbounded);
 }
 
 Config LoadRunConfig(const std::string& run_dir, const std::vector<std::string>& overrides) {
   const fs::path path = fs::path(run_dir) / "config.yaml";
   RAYFUSION_CHECK(fs::exists(path), "cannot resume ", run_dir, ": ", path.string(), " does not exist (not a run folder?)");
-  return Config::Load(path.string(), overrides);
+  return LoadConfig(path.string(), overrides);
 }
 
 namespace {
@@ -175,7 +179,8 @@ Trainer::Trainer(Config cfg, std::string run_dir, bool resume, DistributedContex
     : cfg_(std::move(cfg)), run_dir_(std::move(run_dir)), resume_(resume), distributed_(distributed) {}
 
 TrainSummary Trainer::Run() {
-  const TrainerOptions opt = TrainerOptions::FromConfig(cfg_);
+  const TrainerOptions opt = ReadOptions<TrainerOptions>(cfg_);
+  const SystemOptions system_options = ReadOptions<SystemOptions>(cfg_);
   const fs::path run(run_dir_);
   const fs::path ckpt_dir = run / "checkpoints";
   const fs::path last_path = ckpt_dir / "last.pt";
@@ -197,14 +202,14 @@ TrainSummary Trainer::Run() {
 
   // Data.
   auto train_data = BuildDataset(cfg_, Split::kTrain);
-  RAYFUSION_CHECK(train_data->NumSequences() > 0 && train_data->TotalFrames() > 0, "data.root '",
-                  cfg_.GetString("data.root"), "' has no training frames for data.name '", cfg_.GetString("data.name"),
-                  "' (split '", cfg_.GetString("data.train_split"), "')");
+  const DataOptions data = ReadOptions<DataOptions>(cfg_);
+  RAYFUSION_CHECK(train_data->NumSequences() > 0 && train_data->TotalFrames() > 0, "data.root '", data.root,
+                  "' has no training frames for data.name '", data.name, "' (split '", data.train_split, "')");
   for (const auto& note : train_data->Notes()) spdlog::info("train data: {}", note);
-  ClipDataset clips(*train_data, SparseSampler(SparseSamplerOptions::FromConfig(cfg_, false)), ClipOptions::FromConfig(cfg_));
-  RAYFUSION_CHECK(clips.NumClips() > 0, "no training clip of data.clip.length = ", cfg_.GetInt("data.clip.length"),
+  ClipDataset clips(*train_data, SparseSampler(SparseSamplerOptions::FromConfig(cfg_, false)), ReadOptions<ClipOptions>(cfg_));
+  RAYFUSION_CHECK(clips.NumClips() > 0, "no training clip of data.clip.length = ", clips.options().length,
                   " frames fits in the training sequences (the longest has fewer frames)");
-  PrefetchLoaderOptions loader_options = PrefetchLoaderOptions::FromConfig(cfg_);
+  PrefetchLoaderOptions loader_options = ReadOptions<PrefetchLoaderOptions>(cfg_);
   // train.batch_size is the global batch: each rank takes its share, so N ranks train like one process.
   const int64_t global_batch = loader_options.batch_size;
   RAYFUSION_CHECK(global_batch <= clips.NumClips(), "train.batch_size = ", global_batch,
@@ -225,21 +230,21 @@ TrainSummary Trainer::Run() {
     spdlog::warn("no validation split ({}); validation disabled", e.what());
   }
   const SparseSampler val_sampler(SparseSamplerOptions::FromConfig(cfg_, true));
-  EvaluationOptions val_options = EvaluationOptions::FromConfig(cfg_);
+  EvaluationOptions val_options = ReadOptions<EvaluationOptions>(cfg_);
   val_options.max_frames_total = opt.val_max_frames;
 
   // Model, optimiser, loss.
-  const torch::Device device(cfg_.GetString("system.device") == "cuda" ? torch::kCUDA : torch::kCPU);
+  const torch::Device device(system_options.device == "cuda" ? torch::kCUDA : torch::kCPU);
   // Seed right before building so that initial weights depend on system.seed alone.
-  torch::manual_seed(static_cast<uint64_t>(cfg_.GetInt("system.seed")));
+  torch::manual_seed(system_options.seed);
   DepthVideoModel model = BuildModel(cfg_);
   model->to(device);
   const auto counts = model->ParameterCounts();
   const bool has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
-  torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(opt.lr).weight_decay(opt.weight_decay));
+  torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(opt.schedule.base_lr).weight_decay(opt.weight_decay));
   const LrSchedule schedule(opt.schedule);
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg_);
-  RayFusionLoss loss(planes, LossWeights::FromConfig(cfg_));
+  RayFusionLoss loss(planes, ReadOptions<LossWeights>(cfg_));
   ClipStepOptions clip_options = opt.clip_step;
   clip_options.has_refinement = has_refinement;
 
@@ -276,7 +281,7 @@ TrainSummary Trainer::Run() {
                {"val", val_data ? val_data->Notes() : std::vector<std::string>{}}});
   // Same starting weights everywhere (the seed already gives them; this makes it a guarantee).
   dist.BroadcastParameters(*model);
-  const bool sync_batchnorm = dist.world_size() > 1 && cfg_.GetBool("train.distributed.sync_batchnorm");
+  const bool sync_batchnorm = dist.world_size() > 1 && ReadOptions<DistributedOptions>(cfg_).sync_batchnorm;
   std::optional<ScopedBatchNormReducer> batchnorm_scope;
   if (sync_batchnorm) batchnorm_scope.emplace(dist.MakeBatchNormReducer());
 

@@ -20,6 +20,7 @@
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
+#include "train/config_tree.h"
 #include "train/launcher.h"
 
 namespace rayfusion {
@@ -115,7 +116,7 @@ class TrainCommandTest : public ::testing::Test {
   }
 
   static std::vector<torch::Tensor> Weights(const fs::path& checkpoint) {
-    const Config cfg = Config::Load("", Overrides({}));
+    const Config cfg = LoadConfig("", Overrides({}));
     DepthVideoModel model = BuildModel(cfg);
     LoadCheckpoint(checkpoint.string(), *model, nullptr, false);
     std::vector<torch::Tensor> w;
@@ -176,7 +177,7 @@ TEST_F(TrainCommandTest, TwoRanksMatchOneProcessOnTheCombinedBatch) {
   // Adam's first steps move every weight by about +-lr whatever the gradient's size, so a weight whose
   // gradient is at float-noise level may step either way: compare the L2 norm of the difference with
   // that of the training's change (and the buffers, BatchNorm statistics, element-wise).
-  const Config cfg = Config::Load("", Overrides({}));
+  const Config cfg = LoadConfig("", Overrides({}));
   torch::manual_seed(static_cast<uint64_t>(cfg.GetInt("system.seed")));
   DepthVideoModel initial = BuildModel(cfg);
   const auto ws = Weights(dir / "single" / "checkpoints" / "last.pt");

@@ -5,6 +5,7 @@
 
 #include "core/file_util.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -14,7 +15,7 @@ using testing::TempDir;
 using testing::WriteFile;
 
 TEST(Config, DefaultsHaveDocsAndValidValues) {
-  const Config cfg = Config::Defaults();
+  const Config cfg = DefaultConfig();
   EXPECT_EQ(cfg.GetInt("model.num_planes"), 16);
   EXPECT_DOUBLE_EQ(cfg.GetDouble("train.lr"), 1e-3);
   for (const auto& [key, e] : cfg.Entries()) EXPECT_FALSE(e.doc.empty()) << key << " has no doc";
@@ -23,7 +24,7 @@ TEST(Config, DefaultsHaveDocsAndValidValues) {
 TEST(Config, FileOverridesDefaultsAndCommandLineOverridesFile) {
   TempDir dir;
   WriteFile(dir / "a.yaml", "model:\n  num_planes: 32\n  depth_max_m: 6\ntrain:\n  lr_milestones: [1, 2]\n");
-  Config cfg = Config::Load((dir / "a.yaml").string(), {"model.num_planes=8", "data.name=void"});
+  Config cfg = LoadConfig((dir / "a.yaml").string(), {"model.num_planes=8", "data.name=void"});
   EXPECT_EQ(cfg.GetInt("model.num_planes"), 8);
   EXPECT_DOUBLE_EQ(cfg.GetDouble("model.depth_max_m"), 6.0);  // an int literal is accepted for a number
   EXPECT_EQ(cfg.GetIntList("train.lr_milestones"), (std::vector<int64_t>{1, 2}));
@@ -37,7 +38,7 @@ TEST(Config, BaseInheritanceChainsRelativeToTheFile) {
   WriteFile(dir / "base.yaml", "model:\n  num_planes: 24\n  depth_max_m: 5.0\n");
   WriteFile(dir / "sub" / "mid.yaml", "_base_: ../base.yaml\nmodel:\n  depth_max_m: 7.0\n");
   WriteFile(dir / "sub" / "top.yaml", "_base_: mid.yaml\ntrain:\n  lr: 0.01\n");
-  const Config cfg = Config::Load((dir / "sub" / "top.yaml").string());
+  const Config cfg = LoadConfig((dir / "sub" / "top.yaml").string());
   EXPECT_EQ(cfg.GetInt("model.num_planes"), 24);
   EXPECT_DOUBLE_EQ(cfg.GetDouble("model.depth_max_m"), 7.0);
   EXPECT_DOUBLE_EQ(cfg.GetDouble("train.lr"), 0.01);
@@ -48,12 +49,12 @@ TEST(Config, BaseCycleIsAnError) {
   TempDir dir;
   WriteFile(dir / "a.yaml", "_base_: b.yaml\n");
   WriteFile(dir / "b.yaml", "_base_: a.yaml\n");
-  EXPECT_THROW(Config::Load((dir / "a.yaml").string()), ConfigError);
+  EXPECT_THROW(LoadConfig((dir / "a.yaml").string()), ConfigError);
 }
 
 TEST(Config, RenamedKeysStillLoadUnderTheirNewNames) {
   // What a checkpoint written before the rename embeds.
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.MergeYamlText("eval:\n  tsdf:\n    enabled: true\n    voxel_size_m: 0.02\ntrain:\n  dist:\n    timeout_s: 9\n",
                     "old checkpoint");
   EXPECT_TRUE(cfg.GetBool("eval.reconstruction.enabled"));
@@ -62,7 +63,7 @@ TEST(Config, RenamedKeysStillLoadUnderTheirNewNames) {
   cfg.MergeOverrides({"eval.tsdf.truncation_m=0.2"});
   EXPECT_DOUBLE_EQ(cfg.GetDouble("eval.reconstruction.truncation_m"), 0.2);
   // Every new name is declared, no old name is (else the rename would never apply).
-  const Config defaults = Config::Defaults();
+  const Config defaults = DefaultConfig();
   for (const auto& [old_key, new_key] : RenamedConfigKeys()) {
     EXPECT_TRUE(defaults.Has(new_key)) << new_key;
     EXPECT_FALSE(defaults.Has(old_key)) << old_key;
@@ -72,33 +73,33 @@ TEST(Config, RenamedKeysStillLoadUnderTheirNewNames) {
 TEST(Config, UnknownKeyNamesKeyAndFile) {
   TempDir dir;
   WriteFile(dir / "typo.yaml", "model:\n  num_plane: 32\n");
-  const std::string msg = testing::ErrorMessageOf([&] { Config::Load((dir / "typo.yaml").string()); });
+  const std::string msg = testing::ErrorMessageOf([&] { LoadConfig((dir / "typo.yaml").string()); });
   EXPECT_NE(msg.find("model.num_plane"), std::string::npos) << msg;
   EXPECT_NE(msg.find("typo.yaml"), std::string::npos) << msg;
   EXPECT_NE(msg.find("model.num_planes"), std::string::npos) << "suggestion missing: " << msg;
-  const std::string cli = testing::ErrorMessageOf([&] { Config::Load("", {"modle.num_planes=3"}); });
+  const std::string cli = testing::ErrorMessageOf([&] { LoadConfig("", {"modle.num_planes=3"}); });
   EXPECT_NE(cli.find("modle.num_planes"), std::string::npos) << cli;
   EXPECT_NE(cli.find("command line"), std::string::npos) << cli;
 }
 
 TEST(Config, WrongTypesAndRangesAreErrors) {
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model.num_planes=abc"}); }).find("integer"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model.num_planes=2.5"}); }).find("integer"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model.num_planes=1"}); }).find("out of range"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"train.lr_milestones=3"}); }).find("list"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"data.augment.hflip=maybe"}); }).find("true/false"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"system.device=tpu"}); }).find("not one of"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"train.lr=.nan"}); }).find("finite"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"novalue"}); }).find("key.sub=value"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"model.num_planes=abc"}); }).find("integer"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"model.num_planes=2.5"}); }).find("integer"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"model.num_planes=1"}); }).find("out of range"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"train.lr_milestones=3"}); }).find("list"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"data.augment.hflip=maybe"}); }).find("true/false"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"system.device=tpu"}); }).find("not one of"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"train.lr=.nan"}); }).find("finite"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"novalue"}); }).find("key.sub=value"), std::string::npos);
   // A section given a scalar is a type error on the first leaf it would hide: the key is unknown.
-  EXPECT_NE(testing::ErrorMessageOf([] { Config::Load("", {"model=3"}); }).find("unknown config key 'model'"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([] { LoadConfig("", {"model=3"}); }).find("unknown config key 'model'"), std::string::npos);
 }
 
 TEST(Config, InvalidYamlNamesTheFile) {
   TempDir dir;
   WriteFile(dir / "bad.yaml", "model: [unclosed\n");
-  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "bad.yaml").string()); }).find("bad.yaml"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "missing.yaml").string()); }).find("does not exist"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { LoadConfig((dir / "bad.yaml").string()); }).find("bad.yaml"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { LoadConfig((dir / "missing.yaml").string()); }).find("does not exist"), std::string::npos);
 }
 
 TEST(Config, BadBaseEntriesAndKeysAreConfigErrorsNamingTheFile) {
@@ -109,31 +110,31 @@ TEST(Config, BadBaseEntriesAndKeysAreConfigErrorsNamingTheFile) {
     SCOPED_TRACE(base);
     WriteFile(dir / "run.yaml", std::string("_base_: ") + base + "\n");
     try {
-      Config::Load((dir / "run.yaml").string());
+      LoadConfig((dir / "run.yaml").string());
       ADD_FAILURE() << "accepted";
     } catch (const Error& e) {  // a ConfigError is a rayfusion::Error
       EXPECT_NE(std::string(e.what()).find((dir / "run.yaml").string()), std::string::npos) << e.what();
     }
   }
   WriteFile(dir / "run.yaml", "? [a, b]\n: 1\n");
-  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "run.yaml").string()); }).find("run.yaml"), std::string::npos);
-  EXPECT_NE(testing::ErrorMessageOf([&] { Config::Load((dir / "folder").string()); }).find("is not a file"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { LoadConfig((dir / "run.yaml").string()); }).find("run.yaml"), std::string::npos);
+  EXPECT_NE(testing::ErrorMessageOf([&] { LoadConfig((dir / "folder").string()); }).find("is not a file"), std::string::npos);
   WriteFile(dir / "run.yaml", "_base_: base.yaml\n");
-  EXPECT_EQ(Config::Load((dir / "run.yaml").string()).GetInt("model.num_planes"), 8);
+  EXPECT_EQ(LoadConfig((dir / "run.yaml").string()).GetInt("model.num_planes"), 8);
 }
 
 TEST(Config, SavedYamlReloadsToTheSameValues) {
   TempDir dir;
-  Config cfg = Config::Load("", {"model.num_planes=32", "train.lr_milestones=[3, 4]", "data.root=/tmp/x y",
+  Config cfg = LoadConfig("", {"model.num_planes=32", "train.lr_milestones=[3, 4]", "data.root=/tmp/x y",
                                  "train.lr=0.5", "data.kitti.cameras=[image_02]"});
   cfg.Save((dir / "resolved.yaml").string());
-  const Config again = Config::Load((dir / "resolved.yaml").string());
+  const Config again = LoadConfig((dir / "resolved.yaml").string());
   EXPECT_EQ(again.ToJson(), cfg.ToJson());
   EXPECT_NE(ReadTextFile(dir / "resolved.yaml").find("# D, depth hypothesis planes"), std::string::npos);
 }
 
 TEST(Config, JsonIsNested) {
-  const Config cfg = Config::Load("", {"model.num_planes=32"});
+  const Config cfg = LoadConfig("", {"model.num_planes=32"});
   EXPECT_NE(cfg.ToJson(-1).find("\"num_planes\":32"), std::string::npos);
 }
 
@@ -141,10 +142,10 @@ TEST(Config, ShippedConfigsLoad) {
   for (const char* name : {"scannet", "void", "kitti", "synthetic"}) {
     const auto path = testing::SourceDir() / "configs" / (std::string(name) + ".yaml");
     SCOPED_TRACE(path.string());
-    const Config cfg = Config::Load(path.string());
+    const Config cfg = LoadConfig(path.string());
     EXPECT_EQ(cfg.GetInt("model.num_planes"), 16);
   }
-  const Config kitti = Config::Load((testing::SourceDir() / "configs" / "kitti.yaml").string());
+  const Config kitti = LoadConfig((testing::SourceDir() / "configs" / "kitti.yaml").string());
   EXPECT_DOUBLE_EQ(kitti.GetDouble("model.depth_max_m"), 90.0);
   EXPECT_EQ(kitti.GetInt("data.augment.crop_width"), 1216);
 }

@@ -2,9 +2,11 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "geometry/projection.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -144,7 +146,7 @@ TEST_F(ClipDatasetTest, CropLargerThanTheImageIsAnErrorNamingSizes) {
 }
 
 TEST_F(ClipDatasetTest, EvalFramesAreUnaugmentedWithEvalSparsity) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.eval_sparse.policy", std::string("random_points"));
   cfg.Set("data.eval_sparse.num_points", int64_t{50});
   const SparseSampler eval(SparseSamplerOptions::FromConfig(cfg, true));
@@ -200,13 +202,13 @@ TEST(KeepShareOfValidPixels, KeepsTheShareAndNeverEmptiesAFrame) {
 }
 
 TEST(ClipOptions, FromConfig) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.clip.length", int64_t{5});
   cfg.Set("data.augment.crop_height", int64_t{32});
   cfg.Set("data.augment.crop_width", int64_t{40});
   cfg.Set("data.augment.hflip", false);
   cfg.Set("data.augment.fused_sparse_drop", 0.5);
-  const ClipOptions o = ClipOptions::FromConfig(cfg);
+  const ClipOptions o = ReadOptions<ClipOptions>(cfg);
   EXPECT_DOUBLE_EQ(o.fused_sparse_drop, 0.5);
   EXPECT_DOUBLE_EQ(o.fused_sparse_keep, 0.2);
   EXPECT_EQ(o.length, 5);

@@ -10,9 +10,11 @@
 #include <utility>
 
 #include "core/config.h"
+#include "core/option_binder.h"
 #include "geometry/projection.h"
 #include "support/reader_test_util.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -250,21 +252,21 @@ TEST(ResizedDataset, FactorPerFrameSizeTargetSizeAndNotes) {
 }
 
 TEST(ResizeOptions, FromConfigAndBadCombinationsNameTheKeys) {
-  Config cfg = Config::Defaults();
-  EXPECT_FALSE(ResizeOptions::FromConfig(cfg).enabled());
+  Config cfg = DefaultConfig();
+  EXPECT_FALSE(ReadOptions<ResizeOptions>(cfg).enabled());
   cfg.Set("data.resize.factor", 0.5);
-  EXPECT_TRUE(ResizeOptions::FromConfig(cfg).enabled());
-  EXPECT_EQ(ResizeOptions::FromConfig(cfg).OutputSize({540, 360}), cv::Size(270, 180));
-  EXPECT_EQ(ResizeOptions::FromConfig(cfg).OutputSize({5, 3}), cv::Size(3, 2)) << "round half away from zero";
+  EXPECT_TRUE(ReadOptions<ResizeOptions>(cfg).enabled());
+  EXPECT_EQ(ReadOptions<ResizeOptions>(cfg).OutputSize({540, 360}), cv::Size(270, 180));
+  EXPECT_EQ(ReadOptions<ResizeOptions>(cfg).OutputSize({5, 3}), cv::Size(3, 2)) << "round half away from zero";
 
   // A factor and a target size together.
   cfg.Set("data.resize.height", int64_t{240});
   cfg.Set("data.resize.width", int64_t{320});
-  ExpectErrorContaining([&] { ResizeOptions::FromConfig(cfg); }, {"data.resize.factor", "data.resize.width"});
+  ExpectErrorContaining([&] { ReadOptions<ResizeOptions>(cfg); }, {"data.resize.factor", "data.resize.width"});
   // Only one of height / width.
-  Config one = Config::Defaults();
+  Config one = DefaultConfig();
   one.Set("data.resize.height", int64_t{240});
-  ExpectErrorContaining([&] { ResizeOptions::FromConfig(one); }, {"data.resize.height=240", "data.resize.width"});
+  ExpectErrorContaining([&] { ReadOptions<ResizeOptions>(one); }, {"data.resize.height=240", "data.resize.width"});
   ExpectErrorContaining([&] { BuildDataset(one, Split::kTrain); }, {"data.resize.height", "data.resize.width"});
   // A factor that leaves no pixel.
   ResizeOptions tiny;
@@ -278,7 +280,7 @@ TEST(ResizeOptions, FromConfigAndBadCombinationsNameTheKeys) {
 // The real HoloLens sample (ScanNet layout, 540x360) through BuildDataset, as every command reads it.
 TEST(ResizedDataset, RealScanNetSampleAtHalfSize) {
   RAYFUSION_REQUIRE_SHARED_DATA();
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.name", std::string("scannet"));
   cfg.Set("data.root", (testing::SharedDataDir() / "scannet").string());
   cfg.Set("data.max_frames_per_sequence", int64_t{2});

@@ -6,8 +6,10 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -150,12 +152,12 @@ TEST_F(PrefetchLoaderTest, DestructionMidEpochJoinsCleanly) {
 }
 
 TEST(PrefetchLoaderOptions, FromConfig) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.loader.num_workers", int64_t{3});
   cfg.Set("data.loader.prefetch", int64_t{7});
   cfg.Set("train.batch_size", int64_t{6});
   cfg.Set("system.seed", int64_t{42});
-  const PrefetchLoaderOptions o = PrefetchLoaderOptions::FromConfig(cfg);
+  const PrefetchLoaderOptions o = ReadOptions<PrefetchLoaderOptions>(cfg);
   EXPECT_EQ(o.num_workers, 3);
   EXPECT_EQ(o.prefetch_batches, 7);
   EXPECT_EQ(o.batch_size, 6);

@@ -7,6 +7,7 @@
 #include "core/config.h"
 #include "data/indexed_dataset.h"
 #include "support/reader_test_util.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -146,7 +147,7 @@ TEST(ReadValidityMask, AcceptsVoidEncoding) {
 }
 
 TEST(SelectFrames, StepSkipAndCap) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.frame_step", int64_t{2});
   cfg.Set("data.max_frames_per_sequence", int64_t{3});
   ReaderOptions opt = ReaderOptions::FromConfig(cfg, Split::kTrain);
@@ -168,7 +169,7 @@ TEST(SelectFrames, StepSkipAndCap) {
 }
 
 TEST(SelectFrames, NoteListsAFewReasonsAndCountsTheRest) {
-  const ReaderOptions opt = ReaderOptions::FromConfig(Config::Defaults(), Split::kTrain);
+  const ReaderOptions opt = ReaderOptions::FromConfig(DefaultConfig(), Split::kTrain);
   const FrameSelection sel = SelectFrames(10, opt, [](int64_t i) { return i < 6 ? StrCat("f", i, " missing") : std::string(); });
   EXPECT_EQ(sel.kept.size(), 4u);
   EXPECT_EQ(sel.num_skipped, 6);
@@ -207,7 +208,7 @@ TEST(ReaderIo, UnionOfStemsAndPerFrameFileReasons) {
 }
 
 TEST(SelectFrames, PerSplitFrameRangeHoldsOutTheRestOfARecording) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.train_frames", std::vector<int64_t>{0, 6});
   cfg.Set("data.test_frames", std::vector<int64_t>{6, 0});
   cfg.Set("data.frame_step", int64_t{2});

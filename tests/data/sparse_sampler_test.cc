@@ -7,6 +7,7 @@
 #include "core/error.h"
 #include "data/synthetic_generator.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -176,7 +177,7 @@ TEST(SparseSampler, GtPoliciesNeedGroundTruth) {
 }
 
 TEST(SparseSampler, EvalOptionsMayDifferFromTraining) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.sparse.policy", std::string("random_points"));
   cfg.Set("data.sparse.num_points", int64_t{500});
   cfg.Set("data.eval_sparse.num_points", int64_t{200});

@@ -7,9 +7,11 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
+#include "core/option_binder.h"
 #include "geometry/projection.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -172,14 +174,14 @@ TEST(SyntheticGenerator, DepthAndPosesAreGeometricallyExact) {
 }
 
 TEST(SyntheticOptions, FromConfigAndBadRoomRange) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("synthetic.width", int64_t{64});
   cfg.Set("synthetic.seed", int64_t{12});
-  const SyntheticOptions o = SyntheticOptions::FromConfig(cfg);
+  const SyntheticOptions o = ReadOptions<SyntheticOptions>(cfg);
   EXPECT_EQ(o.width_px, 64);
   EXPECT_EQ(o.seed, 12u);
   cfg.Set("synthetic.room_min_m", 7.0);
-  EXPECT_THROW(SyntheticOptions::FromConfig(cfg), Error);
+  EXPECT_THROW(ReadOptions<SyntheticOptions>(cfg), Error);
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 #include "core/config.h"
 #include "support/reader_test_util.h"
 #include "support/rgbd_benchmark_test_util.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -357,7 +358,7 @@ TEST(TumReader, BadInputIsAnErrorNamingTheFileAndLine) {
   ExpectErrorContaining([&] { data->LoadFrame(0, 9); }, {"out of range"});
   // A K file that is not a 3x3 matrix.
   testing::WriteFile(dir / "K.txt", "52 0 31.5 0 51.5 23.5\n");
-  Config bad_k = Config::Defaults();
+  Config bad_k = DefaultConfig();
   bad_k.Set("data.name", std::string("tum"));
   bad_k.Set("data.root", dir.path().string());
   bad_k.Set("data.tum.k_file", (dir / "K.txt").string());

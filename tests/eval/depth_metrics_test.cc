@@ -6,6 +6,8 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -61,10 +63,10 @@ TEST(DepthMetrics, ZeroPredictionIsFiniteAndNaNIsAnError) {
 }
 
 TEST(MetricOptions, AutoUnitsFollowTheDataset) {
-  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=void"})).units, "mm");
-  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=kitti"})).units, "mm");
-  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=scannet"})).units, "m");
-  EXPECT_EQ(MetricOptions::FromConfig(Config::Load("", {"data.name=void", "eval.units=m"})).units, "m");
+  EXPECT_EQ(ReadOptions<MetricOptions>(LoadConfig("", {"data.name=void"})).units, "mm");
+  EXPECT_EQ(ReadOptions<MetricOptions>(LoadConfig("", {"data.name=kitti"})).units, "mm");
+  EXPECT_EQ(ReadOptions<MetricOptions>(LoadConfig("", {"data.name=scannet"})).units, "m");
+  EXPECT_EQ(ReadOptions<MetricOptions>(LoadConfig("", {"data.name=void", "eval.units=m"})).units, "m");
 }
 
 }  // namespace

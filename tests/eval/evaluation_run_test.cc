@@ -8,6 +8,7 @@
 #include "models/model_registry.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -21,7 +22,7 @@ struct EvalFolderSetup {
     std::vector<std::string> overrides = {"data.root=" + (dir / "data").string(), "data.sparse.num_points=40",
                                           "model.spn.iterations=2"};
     overrides.insert(overrides.end(), more.begin(), more.end());
-    return Config::Load((testing::SourceDir() / "configs" / "synthetic.yaml").string(), overrides);
+    return LoadConfig((testing::SourceDir() / "configs" / "synthetic.yaml").string(), overrides);
   }
   testing::TempDir dir;
 };

@@ -10,6 +10,7 @@
 #include "models/model_registry.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -19,7 +20,7 @@ namespace fs = std::filesystem;
 TEST(InferenceRun, WritesDepthPngsColourAndErrorMapsAndASummaryWithTheMetricsAgainstGt) {
   testing::TempDir dir;
   GenerateSyntheticDataset(testing::TinySyntheticOptions(0, 0, 2, 2), dir / "data");
-  const Config cfg = Config::Load((testing::SourceDir() / "configs" / "synthetic.yaml").string(),
+  const Config cfg = LoadConfig((testing::SourceDir() / "configs" / "synthetic.yaml").string(),
                                   {"data.root=" + (dir / "data").string(), "data.sparse.num_points=40",
                                    "model.spn.iterations=2"});
   torch::manual_seed(0);

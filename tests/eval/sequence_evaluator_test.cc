@@ -3,11 +3,13 @@
 #include <gtest/gtest.h>
 
 #include "core/config.h"
+#include "core/option_binder.h"
 #include "data/sparse_sampler.h"
 #include "models/model_registry.h"
 #include "support/fusion_gate_test_util.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -26,7 +28,7 @@ struct EvaluationSetup {
     return EvaluateModel(*model, *dataset, sampler, options);
   }
   testing::TempDir dir;
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   std::unique_ptr<SequenceDataset> dataset;
   DepthVideoModel model{nullptr};
   SparseSampler sampler{SparseSamplerOptions::FromConfig(cfg, true)};
@@ -49,7 +51,7 @@ TEST(SequenceEvaluator, StepInputSharesTheBatchTensors) {
 
 TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
   EvaluationSetup s(3);
-  EvaluationOptions options = EvaluationOptions::FromConfig(s.cfg);
+  EvaluationOptions options = ReadOptions<EvaluationOptions>(s.cfg);
   const EvaluationResult refined = s.Run(options);
   options.coarse_output = true;
   const EvaluationResult coarse = s.Run(options);
@@ -59,12 +61,12 @@ TEST(SequenceEvaluator, CoarseOutputScoresTheRegressionBeforeRefinement) {
   // The refinement re-imposes the exact sparse samples: on the same frames it can only be closer to the GT.
   EXPECT_LT(refined.mean.mae, coarse.mean.mae);
   s.cfg.Set("eval.output", std::string("coarse"));
-  EXPECT_TRUE(EvaluationOptions::FromConfig(s.cfg).coarse_output);
+  EXPECT_TRUE(ReadOptions<EvaluationOptions>(s.cfg).coarse_output);
 }
 
 TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
   EvaluationSetup s(7);
-  EvaluationOptions options = EvaluationOptions::FromConfig(s.cfg);
+  EvaluationOptions options = ReadOptions<EvaluationOptions>(s.cfg);
   const EvaluationResult recurrent = s.Run(options);
   options.single_view = true;
   const EvaluationResult single = s.Run(options);
@@ -86,7 +88,7 @@ TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
   }
   EXPECT_NE(reset.per_frame[3].metrics.mae, recurrent.per_frame[3].metrics.mae) << "frame 3 lost its state";
   s.cfg.Set("eval.state_reset_every", int64_t{5});
-  EXPECT_EQ(EvaluationOptions::FromConfig(s.cfg).state_reset_every, 5);
+  EXPECT_EQ(ReadOptions<EvaluationOptions>(s.cfg).state_reset_every, 5);
 }
 
 }  // namespace

@@ -17,6 +17,7 @@
 #include "models/model_registry.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
+#include "train/config_tree.h"
 
 namespace rayfusion::fuzz {
 namespace {
@@ -44,7 +45,7 @@ Saved MakeModel(const std::string& variant, std::vector<std::string> extra = {})
   std::vector<std::string> overrides = kModelOverrides;
   overrides.push_back("model.name=" + variant);
   overrides.insert(overrides.end(), extra.begin(), extra.end());
-  Saved s{Config::Load("", overrides), nullptr};
+  Saved s{LoadConfig("", overrides), nullptr};
   torch::manual_seed(3);
   s.model = BuildModel(s.cfg);
   return s;

@@ -12,6 +12,7 @@
 #include "core/error.h"
 #include "fuzz_harness.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion::fuzz {
 namespace {
@@ -192,12 +193,12 @@ TEST(ConfigFuzz, EveryMutationLoadsOrIsAnErrorNamingTheFile) {
   fs::create_directories(pristine);
   WriteBytes(pristine / "base.yaml", kBase);
   WriteBytes(pristine / "run.yaml", kRun);
-  const std::string full = Config::Defaults().ToYaml(true);
+  const std::string full = DefaultConfig().ToYaml(true);
   WriteBytes(pristine / "full.yaml", full);
   WriteBytes(pristine / "binary.yaml", std::string("\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe", 18));
   // The pristine files load.
-  ASSERT_NO_THROW(Config::Load((pristine / "run.yaml").string()));
-  ASSERT_NO_THROW(Config::Load((pristine / "full.yaml").string()));
+  ASSERT_NO_THROW(LoadConfig((pristine / "run.yaml").string()));
+  ASSERT_NO_THROW(LoadConfig((pristine / "full.yaml").string()));
 
   const ConfigCases made = MakeConfigCases(full);
   const fs::path root = dir / "case";
@@ -218,7 +219,7 @@ TEST(ConfigFuzz, EveryMutationLoadsOrIsAnErrorNamingTheFile) {
       ResetCopy(pristine, root);
       c.apply(root);
       const Result r = RunInProcess(c, root, [&] {
-        Config::Load(load_path(c));
+        LoadConfig(load_path(c));
         return std::vector<std::string>{};
       });
       tally.Add(c, r);

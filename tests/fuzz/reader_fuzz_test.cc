@@ -15,6 +15,7 @@
 #include "fuzz_datasets.h"
 #include "fuzz_harness.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion::fuzz {
 namespace {
@@ -55,7 +56,7 @@ void FuzzReader(const FuzzDataset& d, uint64_t seed, size_t child_samples, int64
   const auto start = std::chrono::steady_clock::now();
   testing::TempDir work;
   const fs::path root = work / "case";
-  const Config cfg = Config::Load("", Overrides(d, root));
+  const Config cfg = LoadConfig("", Overrides(d, root));
 
   // The unmutated dataset reads without a word about any of its files: the mutations cause what follows.
   ResetCopy(d.pristine, root);

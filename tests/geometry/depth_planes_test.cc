@@ -5,6 +5,7 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -49,7 +50,7 @@ TEST(DepthPlanes, InvalidRangesAreErrors) {
 }
 
 TEST(DepthPlanes, FromConfig) {
-  const Config cfg = Config::Load("", {"model.num_planes=32", "model.depth_max_m=6"});
+  const Config cfg = LoadConfig("", {"model.num_planes=32", "model.depth_max_m=6"});
   const DepthPlanes p = DepthPlanes::FromConfig(cfg);
   EXPECT_EQ(p.size(), 32);
   EXPECT_NEAR(p.Depth(31), 6.0, 1e-12);

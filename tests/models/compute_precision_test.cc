@@ -7,6 +7,7 @@
 #include "core/system_info.h"
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -117,7 +118,7 @@ TEST(ComputePrecision, Bf16ConvolutionsAreCloseInFp32OutWithFp32Gradients) {
 // same weights and inputs (the accuracy cost after training is measured in the README).
 TEST(ComputePrecision, ModelTrainingStepInBf16IsFiniteAndCloseToFp32) {
   SKIP_WITHOUT_BF16();
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   const DepthVideoModel model = BuildModel(cfg);
   model->train();
   torch::manual_seed(3);
@@ -159,7 +160,7 @@ TEST(ComputePrecision, ModelTrainingStepInBf16IsFiniteAndCloseToFp32) {
 TEST(ComputePrecision, BuildModelAppliesSystemPrecision) {
   SKIP_WITHOUT_BF16();
   ComputePrecisionGuard restore(ComputePrecision::kFp32);
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("system.precision", std::string("bf16"));
   (void)BuildModel(cfg);
   EXPECT_EQ(GetComputePrecision(), ComputePrecision::kBf16);

@@ -4,6 +4,8 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -39,10 +41,10 @@ TEST(SparseVolume, UnshufflePutsEachBlockPixelInItsOwnChannel) {
 }
 
 TEST(CostVolumeBuilder, ShapesForBothSparseModes) {
-  const Config cfg = Config::Defaults();
+  const Config cfg = DefaultConfig();
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg);
   for (const std::string mode : {"unshuffle", "pool"}) {
-    CostVolumeOptions options = CostVolumeOptions::FromConfig(cfg);
+    CostVolumeOptions options = ReadOptions<CostVolumeOptions>(cfg);
     options.sparse_downsample = mode;
     CostVolumeBuilder builder(options, planes);
     const torch::Tensor v = builder->forward(torch::rand({2, 3, 32, 48}), torch::rand({2, 1, 32, 48}) * 5);
@@ -52,9 +54,9 @@ TEST(CostVolumeBuilder, ShapesForBothSparseModes) {
 }
 
 TEST(CostVolumeBuilder, PlaneDepthChannelTellsTheUNetWhichPlaneAVoxelIsOn) {
-  const Config cfg = Config::Defaults();
+  const Config cfg = DefaultConfig();
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg);
-  CostVolumeOptions options = CostVolumeOptions::FromConfig(cfg);
+  CostVolumeOptions options = ReadOptions<CostVolumeOptions>(cfg);
   auto first_conv_inputs = [](CostVolumeBuilder& b) {
     for (const auto& p : b->named_parameters())
       if (p.key().rfind("unet.", 0) == 0 && p.value().dim() == 5) return p.value().size(1);
@@ -83,9 +85,9 @@ TEST(CostVolumeBuilder, PlaneDepthChannelTellsTheUNetWhichPlaneAVoxelIsOn) {
     if (with_channel) EXPECT_GT(difference, 1e-4);
     else EXPECT_EQ(difference, 0.0f);
   }
-  Config c = Config::Defaults();
+  Config c = DefaultConfig();
   c.Set("model.cost_volume.plane_depth_channel", true);
-  EXPECT_TRUE(CostVolumeOptions::FromConfig(c).plane_depth_channel);
+  EXPECT_TRUE(ReadOptions<CostVolumeOptions>(c).plane_depth_channel);
 }
 
 }  // namespace

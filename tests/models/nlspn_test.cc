@@ -86,6 +86,7 @@ TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
   for (int iterations : {1, 3, 18})
   for (bool reset : {false, true}) {
     NLSPNOptions o;
+    o.channels = 40;  // the width these random weights were drawn for (the default became the config's 52)
     o.reset_sparse = reset;
     o.iterations = iterations;
     NLSPN spn(o);

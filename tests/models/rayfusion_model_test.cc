@@ -6,6 +6,7 @@
 #include "core/error.h"
 #include "models/model_registry.h"
 #include "support/fusion_gate_test_util.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -33,7 +34,7 @@ void CopyWeights(const DepthVideoModel& from, const DepthVideoModel& to) {
 }
 
 DepthVideoModel Build(const std::string& name, std::vector<std::string> overrides = {}) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("model.name", name);
   cfg.MergeOverrides(overrides);
   return BuildModel(cfg);

@@ -12,6 +12,7 @@
 #include "models/rayfusion_model.h"
 #include "support/fusion_gate_test_util.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -34,7 +35,7 @@ StepInput MakeFrame(int64_t t) {
 }
 
 std::shared_ptr<RayFusionModelImpl> Build(const std::string& name) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("model.name", name);
   cfg.MergeOverrides({"model.depth_max_m=8", "model.spn.iterations=2"});
   torch::manual_seed(7);

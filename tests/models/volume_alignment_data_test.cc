@@ -11,6 +11,7 @@
 #include "models/volume_alignment.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -89,7 +90,7 @@ TEST(VolumeAlignmentOnData, PreviousGroundTruthLandsOnTheCurrentGroundTruth) {
 // convention or K were off, the previous volume would land beside the truth and fusion could not pay.
 TEST(VolumeAlignmentOnData, RealWalkPreviousGroundTruthLandsOnTheCurrentGroundTruth) {
   RAYFUSION_REQUIRE_SHARED_DATA();
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.name", std::string("scannet"));
   cfg.Set("data.root", (testing::SharedDataDir() / "scannet").string());
   cfg.Set("data.resize.factor", 0.5);

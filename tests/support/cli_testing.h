@@ -19,6 +19,7 @@
 #include "geometry/intrinsics.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 #include "train/trainer.h"
 
 namespace rayfusion::testing {
@@ -91,7 +92,7 @@ struct TinyRun {
 inline TinyRun TrainTinyRun(const std::filesystem::path& dir, int frames = 3) {
   SyntheticOptions o = testing::TinySyntheticOptions(1, 0, 0, frames);
   GenerateSyntheticDataset(o, dir / "synthetic");
-  const Config cfg = Config::Load("", {"data.root=" + (dir / "synthetic").string(), "data.train_split=scannetv2_train.txt",
+  const Config cfg = LoadConfig("", {"data.root=" + (dir / "synthetic").string(), "data.train_split=scannetv2_train.txt",
                                        "data.val_split=none.txt", "data.sparse.num_points=30", "data.clip.length=2",
                                        "train.batch_size=1", "train.max_steps=1", "train.val_every_steps=0",
                                        "model.spn.iterations=2", "model.depth_max_m=8", "system.log_level=warn"});

@@ -9,12 +9,13 @@
 #include "core/config.h"
 #include "data/sequence_dataset.h"
 #include "data/synthetic_generator.h"
+#include "train/config_tree.h"
 
 namespace rayfusion::testing {
 
 // The generator's output at `root`, read by the project's scannet reader (data.name=scannet), one split.
 inline std::unique_ptr<SequenceDataset> OpenGenerated(const std::filesystem::path& root, Split split = Split::kTrain) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.name", std::string("scannet"));
   cfg.Set("data.root", root.string());
   cfg.Set("data.train_split", std::string("scannetv2_train.txt"));

@@ -18,6 +18,7 @@
 #include "core/error.h"
 #include "geometry/pose.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 
 namespace rayfusion::testing {
 
@@ -25,7 +26,7 @@ namespace fs = std::filesystem;
 
 // The default config reading dataset `name` (data.name) from `root` (data.root).
 inline Config ReaderConfig(const std::string& name, const fs::path& root) {
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("data.name", name);
   cfg.Set("data.root", root.string());
   return cfg;

@@ -8,6 +8,7 @@
 #include "models/model_registry.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -16,7 +17,7 @@ namespace {
 // (two differently seeded models).
 struct CheckpointSetup {
   CheckpointSetup() {
-    cfg = Config::Load("", {"model.spn.iterations=2", "model.depth_max_m=8"});
+    cfg = LoadConfig("", {"model.spn.iterations=2", "model.depth_max_m=8"});
     torch::manual_seed(1);
     trained = BuildModel(cfg);
     torch::manual_seed(2);
@@ -25,7 +26,7 @@ struct CheckpointSetup {
   }
   testing::TempDir dir;
   std::string path = (dir / "last.pt").string();
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   DepthVideoModel trained{nullptr}, averaged{nullptr};
 };
 
@@ -52,7 +53,7 @@ TEST(CheckpointModel, TheConfigIsTheCheckpointsOwnUnlessAFileIsGivenWhoseModelKe
   EXPECT_NO_THROW(LoadModelFromCheckpoint(ResolveConfigWithCheckpoint((s.dir / "run.yaml").string(), {}, s.path), s.path))
       << "a config file of another network (other modules) still loads the checkpoint";
   EXPECT_DOUBLE_EQ(ResolveConfigWithCheckpoint("", {}, "").GetDouble("model.depth_max_m"),
-                   Config::Defaults().GetDouble("model.depth_max_m"))
+                   DefaultConfig().GetDouble("model.depth_max_m"))
       << "no checkpoint: the defaults";
 
   const std::string bad = testing::ErrorMessageOf(
@@ -64,7 +65,7 @@ TEST(CheckpointModel, TheConfigIsTheCheckpointsOwnUnlessAFileIsGivenWhoseModelKe
 
 TEST(CheckpointModel, ACheckpointWrittenBeforeTheGatedFusionLoadsAsTheNetworkItWas) {
   testing::TempDir dir;
-  const Config cfg = Config::Load("", {"model.spn.iterations=2", "model.fusion.gated=false",
+  const Config cfg = LoadConfig("", {"model.spn.iterations=2", "model.fusion.gated=false",
                                        "model.fusion.previous_residual=false"});
   const DepthVideoModel model = BuildModel(cfg);
   // Its embedded config as written then: without the two keys.
@@ -76,7 +77,7 @@ TEST(CheckpointModel, ACheckpointWrittenBeforeTheGatedFusionLoadsAsTheNetworkItW
   ASSERT_EQ(yaml.find("gated"), std::string::npos);
   const std::string path = (dir / "old.pt").string();
   SaveCheckpoint(path, *model, model->Name(), nullptr, {}, yaml);
-  ASSERT_TRUE(Config::Defaults().GetBool("model.fusion.gated")) << "today's default differs from the old network";
+  ASSERT_TRUE(DefaultConfig().GetBool("model.fusion.gated")) << "today's default differs from the old network";
 
   const Config own = ResolveConfigWithCheckpoint("", {}, path);
   EXPECT_FALSE(own.GetBool("model.fusion.gated"));

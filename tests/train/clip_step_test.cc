@@ -4,7 +4,9 @@
 
 #include "core/config.h"
 #include "core/error.h"
+#include "core/option_binder.h"
 #include "models/model_registry.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -35,7 +37,7 @@ struct Gradients {
 class ClipStepTest : public ::testing::Test {
  protected:
   void Build(std::vector<std::string> overrides) {
-    Config cfg = Config::Defaults();
+    Config cfg = DefaultConfig();
     overrides.push_back("model.spn.iterations=2");
     overrides.push_back("model.depth_max_m=6");
     cfg.MergeOverrides(overrides);
@@ -43,7 +45,7 @@ class ClipStepTest : public ::testing::Test {
     model_ = BuildModel(cfg);
     model_->train();
     planes_ = std::make_unique<DepthPlanes>(DepthPlanes::FromConfig(cfg));
-    loss_ = RayFusionLoss(*planes_, LossWeights::FromConfig(cfg));
+    loss_ = RayFusionLoss(*planes_, ReadOptions<LossWeights>(cfg));
     torch::NoGradGuard no_grad;
     for (const auto& b : model_->buffers()) initial_buffers_.push_back(b.clone());
   }
@@ -146,10 +148,10 @@ TEST(ClipStep, ParsesTheRecomputeModesAndRefusesEmptyClips) {
   EXPECT_EQ(ParseRecompute("none"), Recompute::kNone);
   EXPECT_EQ(ParseRecompute("frame"), Recompute::kFrame);
   EXPECT_THROW(ParseRecompute("layer"), Error);
-  Config cfg = Config::Defaults();
+  Config cfg = DefaultConfig();
   cfg.Set("model.spn.iterations", int64_t{2});
   DepthVideoModel model = BuildModel(cfg);
-  RayFusionLoss loss(DepthPlanes::FromConfig(cfg), LossWeights::FromConfig(cfg));
+  RayFusionLoss loss(DepthPlanes::FromConfig(cfg), ReadOptions<LossWeights>(cfg));
   const DepthPlanes planes = DepthPlanes::FromConfig(cfg);
   EXPECT_THROW(ForwardBackwardClip(*model, *loss, planes, {}, {}, ClipStepOptions{}), Error);
 }

@@ -12,6 +12,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "support/testing.h"
+#include "train/config_tree.h"
 #include "train/launcher.h"
 
 namespace rayfusion {
@@ -42,7 +43,7 @@ class ScopedEnv {
 };
 
 TEST(DistributedOptions, ReadsTheTorchrunVariablesAndNamesTheOneThatIsWrong) {
-  const Config cfg = Config::Load("", {"train.distributed.timeout_s=7"});
+  const Config cfg = LoadConfig("", {"train.distributed.timeout_s=7"});
   {
     ScopedEnv env({{"WORLD_SIZE", nullptr}, {"RANK", nullptr}});
     const DistributedOptions o = DistributedOptions::FromEnvironment(cfg);

@@ -16,6 +16,7 @@
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
+#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -52,7 +53,7 @@ class TrainerTest : public ::testing::Test {
                                           "train.checkpoint_every_steps=2",
                                           "system.log_level=warn"};
     overrides.insert(overrides.end(), extra.begin(), extra.end());
-    Config cfg = Config::Load("", overrides);
+    Config cfg = LoadConfig("", overrides);
     return cfg;
   }
 
