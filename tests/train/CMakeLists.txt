@@ -7,3 +7,4 @@ rayfusion_add_test(train_weight_average_test SRCS weight_average_test.cc DEPS ra
 rayfusion_add_test(train_checkpoint_model_test SRCS checkpoint_model_test.cc DEPS rayfusion_train)
 rayfusion_add_test(train_clip_step_test SRCS clip_step_test.cc DEPS rayfusion_train)
 rayfusion_add_test(train_loop_test SRCS train_loop_test.cc DEPS rayfusion_train)
+rayfusion_add_test(train_config_tree_test SRCS config_tree_test.cc DEPS rayfusion_train rayfusion_data)
