@@ -1,5 +1,6 @@
-# Settings shared by every dataset config. Defaults for all keys live in src/core/config_defaults.cc
-# (`rayfusion info --all-keys` lists them with units); only what differs from them belongs here.
+# Settings shared by every dataset config. Defaults for all keys live in the options structs' bindings
+# (src/core/option_binder.h; `rayfusion info --all-keys` lists them with units); only what differs from them
+# belongs here.
 model:
   name: rayfusion
   num_planes: 16          # paper: D = 16

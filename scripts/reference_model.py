@@ -1,8 +1,8 @@
 #!/usr/bin/python3
 """Eager PyTorch reference of the RayFusion network, for the speed comparison of the benchmark.
 
-The same network as the C++ model in src/models/ (same layers, shapes, defaults of
-src/core/config_defaults.cc and exactly the same parameter count per variant), written the plain way a
+The same network as the C++ model in src/models/ (same layers, shapes, defaults of its options structs,
+`rayfusion info --all-keys`, and exactly the same parameter count per variant), written the plain way a
 Python researcher would: nn.Conv3d (1,3,3)/(3,1,1) + nn.BatchNorm3d + ELU on NCDHW tensors, max_pool3d /
 interpolate / cat for the U-Net, grid_sample for alignment and the NLSPN taps, per-ray attention with
 matmul + softmax on (B, rays, heads, D, dh) (RayAttentionImpl's torch-op branch, not the C++ CPU kernels),
