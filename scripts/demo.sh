@@ -5,7 +5,7 @@
 # nearest-neighbour fill, IP-Basic interpolation, RayFusion single-view, RayFusion with fusion.
 #
 #   scripts/demo.sh            about 10 minutes of training
-#   scripts/demo.sh --quick    about 2 minutes of training
+#   scripts/demo.sh --quick    about 2 minutes of training: a smoke run (too few steps to beat nearest fill)
 #   scripts/demo.sh --retrain  discard a previous demo run and train again
 #   scripts/demo.sh --real     the same on the real HoloLens 2 walk in ../shared/data (configs/hololens.yaml, the
 #                              real-data recipe): trains 30 minutes on frames 0-139 at 270x180, evaluates on the
