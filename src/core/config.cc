@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "core/config_source.h"
 #include "core/file_util.h"
 #include "core/renamed_config_keys.h"
 
@@ -337,11 +338,11 @@ void Config::MergeOverride(const std::string& assignment) {
   try {
     node = YAML::Load(text);
   } catch (const YAML::Exception& ex) {
-    throw ConfigError(Where(key, "command line") + ": cannot parse '" + text + "': " + ex.what());
+    throw ConfigError(Where(key, kCommandLineSource) + ": cannot parse '" + text + "': " + ex.what());
   }
   // An empty right-hand side means the empty string (or empty list).
   if (text.empty()) node = YAML::Node(std::string());
-  SetFromYaml(key, &node, "command line");
+  SetFromYaml(key, &node, kCommandLineSource);
 }
 
 void Config::MergeOverrides(const std::vector<std::string>& assignments) {

@@ -4,6 +4,7 @@
 
 #include <chrono>
 
+#include "core/config_source.h"
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "core/renamed_config_keys.h"
@@ -54,7 +55,7 @@ Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vect
     for (const auto& [key, entry] : trained.Entries()) {
       if (key.rfind("model.", 0) != 0) continue;
       const ConfigEntry& current = cfg.Entry(key);
-      if (current.source == "command line" || current.value == entry.value) continue;
+      if (current.source == kCommandLineSource || current.value == entry.value) continue;
       spdlog::info("{}: {} = {} as trained ({} says {})", source, key, trained.ToYamlValue(key), current.source,
                    cfg.ToYamlValue(key));
       cfg.Set(key, entry.value, source + " (embedded config)");
