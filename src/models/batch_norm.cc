@@ -19,6 +19,24 @@ std::vector<int64_t> ReduceDims(const torch::Tensor& x) {
   return dims;
 }
 
+// Torch's update of the running statistics from a training batch of `count` values per channel with mean
+// `batch_mean` and biased variance `batch_var`: the running variance takes the unbiased one; momentum < 0 =
+// cumulative average (1 / num_batches_tracked, counted here). Undefined buffers: nothing is kept.
+void UpdateRunningStatistics(torch::Tensor& running_mean, torch::Tensor& running_var, torch::Tensor& num_batches_tracked,
+                             double momentum, const torch::Tensor& batch_mean, const torch::Tensor& batch_var,
+                             double count) {
+  if (!running_mean.defined() || !running_var.defined()) return;
+  torch::NoGradGuard no_grad;
+  double factor = momentum;
+  if (num_batches_tracked.defined()) {
+    num_batches_tracked += 1;
+    if (momentum < 0) factor = 1.0 / num_batches_tracked.item<double>();
+  }
+  if (factor < 0) factor = 0.0;  // no momentum and no counter: torch leaves the stats unchanged too
+  running_mean.mul_(1 - factor).add_(batch_mean.to(running_mean.scalar_type()), factor);
+  running_var.mul_(1 - factor).add_((batch_var * (count / (count - 1))).to(running_var.scalar_type()), factor);
+}
+
 // C -> 1 x C x 1 x ... for broadcasting against x.
 torch::Tensor PerChannel(const torch::Tensor& v, const torch::Tensor& x) {
   std::vector<int64_t> shape(x.dim(), 1);
@@ -127,17 +145,7 @@ torch::Tensor SyncBatchNormForward(const torch::Tensor& x, const torch::Tensor& 
     mean = mean_global.to(x.scalar_type());
     invstd = (var + eps).rsqrt().to(x.scalar_type());
 
-    if (running_mean.defined() && running_var.defined()) {
-      double factor = momentum;
-      if (num_batches_tracked.defined()) {
-        num_batches_tracked += 1;
-        if (momentum < 0) factor = 1.0 / num_batches_tracked.item<double>();
-      }
-      if (factor < 0) factor = 0.0;  // no momentum and no counter: torch leaves the stats unchanged too
-      // Like torch: the running variance is the unbiased one of the (global) batch.
-      running_mean.mul_(1 - factor).add_(mean_global.to(running_mean.scalar_type()), factor);
-      running_var.mul_(1 - factor).add_((var * (count / (count - 1))).to(running_var.scalar_type()), factor);
-    }
+    UpdateRunningStatistics(running_mean, running_var, num_batches_tracked, momentum, mean_global, var, count);
   }
   return SyncBatchNormFunction::apply(x, weight, bias, mean, invstd, count, &reducer);
 }
@@ -183,13 +191,10 @@ void SyncBatchNormNdImpl<SpatialDims>::pretty_print(std::ostream& stream) const 
 torch::Tensor BatchNormActivation(const torch::Tensor& x, SyncBatchNorm2dImpl& bn, NormActivation activation) {
   if (bn.is_training() && !ActiveBatchNormReducer() && torch::GradMode::is_enabled() && UseCpuTrainingKernel(x) &&
       bn.momentum >= 0 && x.dim() == 4 && x.is_contiguous(at::MemoryFormat::ChannelsLast) && x.numel() > x.size(1)) {
-    bn.num_batches_tracked += 1;
     torch::Tensor mean, var;
     const torch::Tensor y = BatchNormActivationWithGrad(x, bn.weight, bn.bias, bn.eps, activation, &mean, &var);
-    torch::NoGradGuard no_grad;
-    const double n = static_cast<double>(x.numel() / x.size(1));
-    bn.running_mean.mul_(1 - bn.momentum).add_(mean, bn.momentum);
-    bn.running_var.mul_(1 - bn.momentum).add_(var * (n / (n - 1)), bn.momentum);  // unbiased, as torch
+    UpdateRunningStatistics(bn.running_mean, bn.running_var, bn.num_batches_tracked, bn.momentum, mean, var,
+                            static_cast<double>(x.numel() / x.size(1)));
     return y;
   }
   torch::Tensor y = bn.forward(x);

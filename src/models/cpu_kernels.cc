@@ -641,6 +641,19 @@ int64_t NearestSource(int64_t i, int64_t in, int64_t out) {
   return std::min(static_cast<int64_t>(__builtin_floorf(static_cast<float>(i) * scale)), in - 1);
 }
 
+// ELU (alpha 1) of z, vectorisable (ExpNonPositive).
+inline __attribute__((always_inline)) float Elu(float z) {
+  const float e = ExpNonPositive(z < 0.0f ? z : 0.0f) - 1.0f;
+  return z > 0.0f ? z : e;
+}
+
+// The gradient through the activation (ELU alpha 1 or ReLU) for the output gradient g, read off the
+// activation's output y: 1 where y > 0, else y + 1 (ELU) or 0 (ReLU).
+template <bool kElu>
+inline __attribute__((always_inline)) float ActivationGrad(float g, float y) {
+  return y > 0.0f ? g : (kElu ? g * (y + 1.0f) : 0.0f);
+}
+
 // Per-channel sums over pixels [begin, end) of a pixels x C row-major map (channels-last), for
 // BatchNormActivation: of (x - shift) and its square (forward), or of g' and g' * (x - shift) with
 // g' = grad_y times the activation's derivative read off y (backward, grad_y non-null). Float partial sums
@@ -660,7 +673,7 @@ RAYFUSION_CPU_CLONES void ChannelSums(const float* x, const float* grad_y, const
         const float* gp = grad_y + p * C;
         const float* yp = y + p * C;
         for (int64_t c = 0; c < C; ++c) {
-          const float g = yp[c] > 0.0f ? gp[c] : (kElu ? gp[c] * (yp[c] + 1.0f) : 0.0f);
+          const float g = ActivationGrad<kElu>(gp[c], yp[c]);
           a[c] += g;
           b[c] += g * (xp[c] - shift[c]);
         }
@@ -688,12 +701,7 @@ RAYFUSION_CPU_CLONES void NormActivateRows(const float* x, const float* scale, c
     float* yp = y + p * C;
     for (int64_t c = 0; c < C; ++c) {
       const float z = xp[c] * scale[c] + offset[c];
-      if constexpr (kElu) {
-        const float e = ExpNonPositive(z < 0.0f ? z : 0.0f) - 1.0f;
-        yp[c] = z > 0.0f ? z : e;
-      } else {
-        yp[c] = z > 0.0f ? z : 0.0f;
-      }
+      yp[c] = kElu ? Elu(z) : (z > 0.0f ? z : 0.0f);
     }
   }
 }
@@ -710,7 +718,7 @@ RAYFUSION_CPU_CLONES void NormActivateBackwardRows(const float* x, const float* 
     const float* yp = y + p * C;
     float* op = grad_x + p * C;
     for (int64_t c = 0; c < C; ++c) {
-      const float g = yp[c] > 0.0f ? gp[c] : (kElu ? gp[c] * (yp[c] + 1.0f) : 0.0f);
+      const float g = ActivationGrad<kElu>(gp[c], yp[c]);
       op[c] = (g - mean_g[c] - (xp[c] - mean[c]) * k[c]) * gain[c];
     }
   }
@@ -737,15 +745,18 @@ torch::Tensor ParallelChannelSums(int64_t pixels, int64_t C, Fn&& fn) {
 }
 
 RAYFUSION_CPU_CLONES void EluRange(float* x, int64_t begin, int64_t end) {
-  for (int64_t i = begin; i < end; ++i) {
-    const float z = x[i];
-    const float e = ExpNonPositive(z < 0.0f ? z : 0.0f) - 1.0f;
-    x[i] = z > 0.0f ? z : e;
-  }
+  for (int64_t i = begin; i < end; ++i) x[i] = Elu(x[i]);
 }
 
 torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
   return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);
+}
+
+// NearestSource of every output index 0..out-1.
+std::vector<int64_t> NearestSources(int64_t in, int64_t out) {
+  std::vector<int64_t> sources(static_cast<size_t>(out));
+  for (int64_t i = 0; i < out; ++i) sources[static_cast<size_t>(i)] = NearestSource(i, in, out);
+  return sources;
 }
 
 }  // namespace
@@ -895,8 +906,7 @@ torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::
   const int64_t B = skip.size(0), Cs = skip.size(1), D = skip.size(2), h = skip.size(3), w = skip.size(4);
   const int64_t Cc = coarse.size(1), Dc = coarse.size(2), hc = coarse.size(3), wc = coarse.size(4), C = Cs + Cc;
   torch::Tensor out = torch::empty({B, C, D, h, w}, skip.options().memory_format(at::MemoryFormat::ChannelsLast3d));
-  std::vector<int64_t> source_x(static_cast<size_t>(w));
-  for (int64_t x = 0; x < w; ++x) source_x[static_cast<size_t>(x)] = NearestSource(x, wc, w);
+  const std::vector<int64_t> source_x = NearestSources(wc, w);
   const float* sp = skip.data_ptr<float>();
   const float* cp = coarse.data_ptr<float>();
   float* op = out.data_ptr<float>();
@@ -945,8 +955,7 @@ CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& gra
   std::vector<std::vector<int64_t>> fine_d(static_cast<size_t>(Dc)), fine_y(static_cast<size_t>(hc));
   for (int64_t d = 0; d < D; ++d) fine_d[static_cast<size_t>(NearestSource(d, Dc, D))].push_back(d);
   for (int64_t y = 0; y < h; ++y) fine_y[static_cast<size_t>(NearestSource(y, hc, h))].push_back(y);
-  std::vector<int64_t> source_x(static_cast<size_t>(w));
-  for (int64_t x = 0; x < w; ++x) source_x[static_cast<size_t>(x)] = NearestSource(x, wc, w);
+  const std::vector<int64_t> source_x = NearestSources(wc, w);
   // One task per coarse row (b, dc, yc): it alone writes that row, summing its fine rows in order.
   at::parallel_for(0, B * Dc * hc, 4, [&](int64_t begin, int64_t end) {
     for (int64_t crow = begin; crow < end; ++crow) {
