@@ -10,47 +10,14 @@
 #include <vector>
 
 #include "core/error.h"
+#include "models/cpu_kernel_math.h"
 
 namespace rayfusion {
 
 namespace {
 
-// Compiled three times (AVX-512, AVX2, baseline x86-64) and picked at load time for the CPU at hand, so
-// the loops below vectorise to the machine's width without building the project for one CPU.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define RAYFUSION_CPU_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
-#else
-#define RAYFUSION_CPU_CLONES
-#endif
-
-// exp(x) for x <= 0 to a few ulp, written so that GCC vectorises a loop of it (std::exp does not): Cody-Waite
-// reduction x = n ln2 + r, |r| <= ln2 / 2, a degree-6 polynomial for e^r, and 2^n through the exponent
-// bits. Arguments below -87 give ~1e-38 instead of denormals or 0 (only masked keys get there).
-// ExpReduced is the reduction and the polynomial, shared by the float and the vector ExpNonPositive:
-// returns e^r and sets n.
-template <typename T>
-inline __attribute__((always_inline)) T ExpReduced(T x, T& n) {
-  // Round to nearest by adding and removing 1.5 * 2^23 (vectorises; floorf does not without -ffast-math).
-  constexpr float kRound = 12582912.0f;
-  n = (x * 1.44269504088896341f + kRound) - kRound;
-  const T r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
-  T p = T{} + 1.9875691500e-4f;
-  p = p * r + 1.3981999507e-3f;
-  p = p * r + 8.3334519073e-3f;
-  p = p * r + 4.1665795894e-2f;
-  p = p * r + 1.6666665459e-1f;
-  p = p * r + 5.0000001201e-1f;
-  return p * r * r + r + 1.0f;
-}
-
-inline float ExpNonPositive(float x) {
-  float n;
-  const float p = ExpReduced(x < -87.0f ? -87.0f : x, n);
-  const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
-  float scale;
-  __builtin_memcpy(&scale, &bits, sizeof(scale));
-  return p * scale;
-}
+using cpu_math::ExpNonPositive;
+using cpu_math::ExpReduced;
 
 struct AttentionProblem {
   const float* q;

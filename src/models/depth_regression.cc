@@ -2,6 +2,8 @@
 
 #include "core/error.h"
 #include "models/compute_precision.h"
+#include "models/cpu_kernels.h"
+#include "models/full_resolution_kernels.h"
 
 namespace rayfusion {
 
@@ -27,9 +29,15 @@ DepthRegressionImpl::DepthRegressionImpl(int64_t channels, const DepthPlanes& pl
 DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& volume) {
   // NCDHW for the full 3x3x3 conv: LibTorch's Conv3d is fast in that layout (17 ms against 137 ms
   // channels-last at 384x512) and slow on a ChannelsLast3d input.
-  const torch::Tensor logits = ShufflePlaneLogits(PrecisionConv(conv, volume.contiguous()));
+  const torch::Tensor logits = PrecisionConv(conv, volume.contiguous());
   Output out;
-  out.probabilities = torch::softmax(logits, 1);
+  if (UseCpuInferenceKernel(logits)) {
+    PlaneSoftmax s = PlaneSoftmaxCpu(logits, planes_.DepthsTensor(logits.options()));
+    out.probabilities = std::move(s.probabilities);
+    out.depth_m = std::move(s.depth_m);
+    return out;
+  }
+  out.probabilities = torch::softmax(ShufflePlaneLogits(logits), 1);
   out.depth_m = ExpectedDepth(out.probabilities, planes_.DepthsTensor(volume.options()));
   return out;
 }

@@ -7,6 +7,7 @@
 #include "core/option_binder.h"
 #include "models/compute_precision.h"
 #include "models/cpu_kernels.h"
+#include "models/full_resolution_kernels.h"
 #include "models/kernel_autograd.h"
 
 namespace rayfusion {
@@ -35,15 +36,21 @@ void NLSPNOptions::Bind(OptionBinder& b) {
 torch::Tensor ClampToLocalSupport(const torch::Tensor& refined_m, const torch::Tensor& coarse_m,
                                   const torch::Tensor& sparse_depth_m, int64_t window_px) {
   RAYFUSION_CHECK(window_px > 0 && window_px % 2 == 1, "support window of ", window_px, " px: must be odd and > 0");
+  // The bounds carry no gradient, so the kernel serves training too.
+  const bool kernel = torch::GradMode::is_enabled() ? UseCpuTrainingKernel(coarse_m) : UseCpuInferenceKernel(coarse_m);
   torch::Tensor lower, upper;
-  {
+  if (kernel && sparse_depth_m.device().is_cpu()) {
+    torch::NoGradGuard no_grad;
+    LocalSupportBounds bounds = LocalSupportBoundsCpu(coarse_m.detach(), sparse_depth_m, window_px);
+    lower = std::move(bounds.lower_m);
+    upper = std::move(bounds.upper_m);
+  } else {
     torch::NoGradGuard no_grad;  // bounds only: the clamp guards, it teaches nothing
     const torch::Tensor coarse = coarse_m.detach();
     const torch::Tensor valid = sparse_depth_m > 0;
     const double inf = std::numeric_limits<double>::infinity();
     // The four window maxima (of D_t, the samples, and of their negatives for the minima) as the channels
-    // of one pooling, separably: a window x 1 then a 1 x window pass (max is exact either way). One
-    // 17 x 17 pooling per map cost ~8 ms at 176 x 256 (single-channel pools run on one core).
+    // of one pooling, separably: a window x 1 then a 1 x window pass (max is exact either way).
     const torch::Tensor maps = torch::cat({coarse, torch::where(valid, sparse_depth_m, -inf), -coarse,
                                            torch::where(valid, -sparse_depth_m, -inf)}, 1);
     const int64_t r = window_px / 2;
@@ -98,42 +105,55 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
     const torch::Tensor scale = depth_m.mean({1, 2, 3}, true).clamp_min(1e-6).detach();
     features = torch::cat({rgb, depth_m / scale, confidence, sparse_depth_m / scale}, 1);
   }
-  // In-place ReLUs: at full resolution each 52-channel map is ~40 MiB at 384 x 512.
+  // Channels-last: oneDNN runs these full-resolution convs in it directly; on NCHW it reorders every map
+  // to its blocked layout and back (384 x 512, fp32: the three convs 90 -> 57 ms forward). In-place ReLUs:
+  // each 52-channel map is ~40 MiB at 384 x 512. The output is read per channel below, hence NCHW again.
   const torch::Tensor out =
-      PrecisionConv(conv_out, PrecisionConv(conv2, PrecisionConv(conv1, features).relu_()).relu_());
-  const torch::Tensor offsets = out.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
-  const torch::Tensor raw_affinity = out.index({Slice(), Slice(16, 24)});
-
-  // Sampling grid of the 8 neighbours at their offsets: B x 8H x W x 2 (x, y normalised, align_corners).
-  static const int kDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
-  static const int kDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
-  const torch::Tensor base_y = torch::tensor(std::vector<float>(kDy, kDy + 8), opts).view({1, 8, 1, 1});
-  const torch::Tensor base_x = torch::tensor(std::vector<float>(kDx, kDx + 8), opts).view({1, 8, 1, 1});
-  const torch::Tensor ys = torch::arange(H, opts).view({1, 1, H, 1});
-  const torch::Tensor xs = torch::arange(W, opts).view({1, 1, 1, W});
-  const torch::Tensor pos_y = ys + base_y + offsets.select(2, 0);  // B x 8 x H x W
-  const torch::Tensor pos_x = xs + base_x + offsets.select(2, 1);
-  const double sx = 2.0 / static_cast<double>(std::max<int64_t>(W - 1, 1));
-  const double sy = 2.0 / static_cast<double>(std::max<int64_t>(H - 1, 1));
-  const torch::Tensor grid = torch::stack({pos_x * sx - 1.0, pos_y * sy - 1.0}, -1).view({B, 8 * H, W, 2});
-  // Outside the image the confidence is 0 (such a neighbour gets no weight) but the depth is the border's:
-  // zeros there would pull every border pixel towards 0 m over the iterations (near-zero depths that blow up
-  // iMAE / iRMSE) whenever an offset reaches past the edge.
+      PrecisionConv(conv_out, PrecisionConv(conv2, PrecisionConv(conv1, features.contiguous(at::MemoryFormat::ChannelsLast))
+                                                       .relu_())
+                                  .relu_())
+          .contiguous();
+  torch::Tensor affinity, centre, pos_x, pos_y, grid;
   auto options_with = [](auto padding) {
     return F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(padding).align_corners(true);
   };
-  const auto zeros_outside = options_with(torch::kZeros), border_outside = options_with(torch::kBorder);
   auto neighbours = [&](const torch::Tensor& image, const F::GridSampleFuncOptions& o) {  // B x 1 x H x W -> B x 8 x H x W
     return F::grid_sample(image, grid, o).view({B, 8, H, W});
   };
-
-  // TGASS.
-  torch::Tensor affinity = torch::tanh(raw_affinity) / (gamma * 8.0 + 1e-8);
-  affinity = affinity * neighbours(confidence, zeros_outside);
-  const torch::Tensor abs_sum = affinity.abs().sum(1, true).clamp_min(1.0);
-  affinity = affinity / abs_sum;
-  const torch::Tensor centre = 1.0 - affinity.sum(1, true);
-  last_affinity_ = torch::cat({affinity, centre}, 1).detach();
+  if (UseCpuInferenceKernel(depth_m)) {
+    NLSPNAffinities a = NLSPNAffinitiesCpu(out, confidence, gamma.item<double>());
+    affinity = a.weights.narrow(1, 0, 8);
+    centre = a.weights.narrow(1, 8, 1);
+    pos_x = std::move(a.pos_x);
+    pos_y = std::move(a.pos_y);
+    last_affinity_ = std::move(a.weights);
+  } else {
+    const torch::Tensor offsets = out.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
+    const torch::Tensor raw_affinity = out.index({Slice(), Slice(16, 24)});
+    // Sampling grid of the 8 neighbours at their offsets: B x 8H x W x 2 (x, y normalised, align_corners).
+    static const int kDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
+    static const int kDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
+    const torch::Tensor base_y = torch::tensor(std::vector<float>(kDy, kDy + 8), opts).view({1, 8, 1, 1});
+    const torch::Tensor base_x = torch::tensor(std::vector<float>(kDx, kDx + 8), opts).view({1, 8, 1, 1});
+    const torch::Tensor ys = torch::arange(H, opts).view({1, 1, H, 1});
+    const torch::Tensor xs = torch::arange(W, opts).view({1, 1, 1, W});
+    pos_y = ys + base_y + offsets.select(2, 0);  // B x 8 x H x W
+    pos_x = xs + base_x + offsets.select(2, 1);
+    const double sx = 2.0 / static_cast<double>(std::max<int64_t>(W - 1, 1));
+    const double sy = 2.0 / static_cast<double>(std::max<int64_t>(H - 1, 1));
+    grid = torch::stack({pos_x * sx - 1.0, pos_y * sy - 1.0}, -1).view({B, 8 * H, W, 2});
+    // TGASS. Outside the image the confidence is 0 (such a neighbour gets no weight).
+    affinity = torch::tanh(raw_affinity) / (gamma * 8.0 + 1e-8);
+    affinity = affinity * neighbours(confidence, options_with(torch::kZeros));
+    const torch::Tensor abs_sum = affinity.abs().sum(1, true).clamp_min(1.0);
+    affinity = affinity / abs_sum;
+    centre = 1.0 - affinity.sum(1, true);
+    last_affinity_ = torch::cat({affinity, centre}, 1).detach();
+  }
+  // Outside the image the propagated depth is the border's: zeros there would pull every border pixel
+  // towards 0 m over the iterations (near-zero depths that blow up iMAE / iRMSE) whenever an offset
+  // reaches past the edge.
+  const auto border_outside = options_with(torch::kBorder);
 
   torch::Tensor depth;
   if (UseCpuInferenceKernel(depth_m)) {

@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+
+#include "models/full_resolution_kernels.h"
+
 namespace rayfusion {
 namespace {
 
@@ -36,6 +40,30 @@ TEST(DepthRegression, ModuleOutputsDepthInRangeAndNormalisedProbabilities) {
   EXPECT_LT((out.probabilities.sum(1) - 1).abs().max().item<float>(), 1e-5);
   EXPECT_GE(out.depth_m.min().item<float>(), 0.5f);
   EXPECT_LE(out.depth_m.max().item<float>(), 6.0f);
+}
+
+// Inference runs the plane softmax kernel (full_resolution_kernels.h): the torch ops' probabilities and
+// depth, for two batches and D = 16 and 5 planes, and logits with a NaN keep it to that pixel.
+TEST(DepthRegression, InferenceKernelMatchesTheTorchOps) {
+  torch::manual_seed(4);
+  for (int64_t D : {16, 5}) {
+    const DepthPlanes planes(0.5, 6.0, D);
+    DepthRegression regression(8, planes);
+    const torch::Tensor volume = torch::randn({2, 8, D, 3, 5}) * 3;
+    const auto reference = regression->forward(volume);  // gradients on: the torch ops
+    ASSERT_TRUE(reference.probabilities.requires_grad());
+    torch::InferenceMode guard;
+    const auto fast = regression->forward(volume);
+    EXPECT_LT((fast.probabilities - reference.probabilities).abs().max().item<float>(), 1e-6f) << D;
+    EXPECT_LT((fast.depth_m - reference.depth_m).abs().max().item<float>(), 1e-5f) << D;
+  }
+  torch::Tensor logits = torch::randn({1, 16, 4, 2, 3});
+  logits[0][5][2][1][0] = std::numeric_limits<float>::quiet_NaN();  // sub-pixel (1, 1) of cell (1, 0)
+  const PlaneSoftmax s = PlaneSoftmaxCpu(logits, torch::linspace(1, 4, 4));
+  const torch::Tensor nan = s.depth_m.isnan();
+  EXPECT_EQ(nan.sum().item<int64_t>(), 1);
+  EXPECT_TRUE(nan[0][0][5][1].item<bool>());
+  EXPECT_EQ(s.probabilities.isnan().sum().item<int64_t>(), 4);
 }
 
 }  // namespace

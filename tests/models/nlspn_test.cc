@@ -69,9 +69,13 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
       CpuTrainingKernelsGuard torch_ops(false);
       reference = spn->forward(depth, conf, rgb, sparse);  // gradients on, training kernels off: torch ops
     }
+    const torch::Tensor reference_affinity = spn->last_affinity().clone();
     ASSERT_TRUE(reference.requires_grad());
     torch::InferenceMode guard;
     const torch::Tensor fast = spn->forward(depth, conf, rgb, sparse);
+    // The affinity kernel's weights (full_resolution_kernels.h), the centre's included.
+    ASSERT_EQ(spn->last_affinity().sizes(), reference_affinity.sizes());
+    EXPECT_LT((spn->last_affinity() - reference_affinity).abs().max().item<float>(), 1e-5f);
     // Relative: with these random weights 18 steps amplify the depth up to ~1000 m (the propagation is not
     // contractive), and float rounding grows with it (measured: 8e-4 m absolute at 1243 m).
     const float scale = 1.0f + reference.abs().max().item<float>();
@@ -218,6 +222,8 @@ TEST(ClampToLocalSupport, BoundsAreTheWindowExtremaOfTheCoarseDepthAndSamples) {
   const torch::Tensor sparse = torch::where(torch::rand({B, 1, H, W}) < 0.03, torch::rand({B, 1, H, W}) * 8 + 0.5,
                                             torch::zeros({B, 1, H, W}));
   const torch::Tensor wild = torch::rand({B, 1, H, W}) * 12 - 1;
+  for (bool kernel : {true, false}) {  // full_resolution_kernels.h's bounds, then the torch ops' pooling
+  CpuTrainingKernelsGuard path(kernel);
   const torch::Tensor out = ClampToLocalSupport(wild, coarse, sparse, window);
   const auto c = coarse.accessor<float, 4>(), s = sparse.accessor<float, 4>(), x = wild.accessor<float, 4>();
   const auto o = out.accessor<float, 4>();
@@ -235,9 +241,39 @@ TEST(ClampToLocalSupport, BoundsAreTheWindowExtremaOfTheCoarseDepthAndSamples) {
             }
           }
         }
-        ASSERT_FLOAT_EQ(o[b][0][y][u], std::min(hi, std::max(lo, x[b][0][y][u]))) << b << " " << y << " " << u;
+        ASSERT_FLOAT_EQ(o[b][0][y][u], std::min(hi, std::max(lo, x[b][0][y][u])))
+            << kernel << " " << b << " " << y << " " << u;
       }
     }
+  }
+  }
+}
+
+// The kernel's bounds as the pooling's, also where a window holds a NaN (it spreads over the window, as
+// max_pool2d's) and for a window wider than the image; the same without gradients (inference).
+TEST(ClampToLocalSupport, KernelBoundsMatchThePoolingIncludingNaN) {
+  torch::manual_seed(12);
+  const torch::Tensor coarse = torch::rand({1, 1, 9, 14}) * 3 + 1;
+  coarse[0][0][4][6] = std::numeric_limits<float>::quiet_NaN();
+  const torch::Tensor sparse =
+      torch::where(torch::rand({1, 1, 9, 14}) < 0.2, torch::rand({1, 1, 9, 14}) * 6, torch::zeros({1, 1, 9, 14}));
+  const torch::Tensor wild = torch::rand({1, 1, 9, 14}) * 10 - 2;
+  for (int64_t window : {1, 3, 5, 21}) {
+    torch::Tensor reference;
+    {
+      CpuTrainingKernelsGuard torch_ops(false);
+      reference = ClampToLocalSupport(wild, coarse, sparse, window);
+    }
+    const torch::Tensor kernel = ClampToLocalSupport(wild, coarse, sparse, window);
+    torch::Tensor inference;
+    {
+      torch::NoGradGuard no_grad;
+      inference = ClampToLocalSupport(wild, coarse, sparse, window);
+    }
+    ASSERT_GT(reference.isnan().sum().item<int64_t>(), 0) << window;
+    EXPECT_TRUE(torch::equal(kernel.isnan(), reference.isnan())) << window;
+    EXPECT_TRUE(torch::equal(torch::nan_to_num(kernel), torch::nan_to_num(reference))) << window;
+    EXPECT_TRUE(torch::equal(torch::nan_to_num(inference), torch::nan_to_num(reference))) << window;
   }
 }
 

@@ -1,0 +1,61 @@
+// What the CPU kernel files (cpu_kernels.cc, full_resolution_kernels.cc) share: the target-clones macro and
+// scalar math that GCC vectorises in a loop (std::exp and std::tanh do not vectorise). Internal to those
+// files' anonymous namespaces' loops.
+#pragma once
+
+#include <cstdint>
+
+// A kernel loop compiled three times (AVX-512, AVX2, baseline x86-64) and picked at load time for the CPU
+// at hand, so that it vectorises to the machine's width without building the project for one CPU.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define RAYFUSION_CPU_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define RAYFUSION_CPU_CLONES
+#endif
+
+namespace rayfusion {
+namespace cpu_math {
+
+// exp(x) for x <= 0 to a few ulp, written so that GCC vectorises a loop of it (std::exp does not): Cody-Waite
+// reduction x = n ln2 + r, |r| <= ln2 / 2, a degree-6 polynomial for e^r, and 2^n through the exponent
+// bits. Arguments below -87 give ~1e-38 instead of denormals or 0 (only masked keys get there).
+// ExpReduced is the reduction and the polynomial, shared by the float and the vector ExpNonPositive:
+// returns e^r and sets n.
+template <typename T>
+inline __attribute__((always_inline)) T ExpReduced(T x, T& n) {
+  // Round to nearest by adding and removing 1.5 * 2^23 (vectorises; floorf does not without -ffast-math).
+  constexpr float kRound = 12582912.0f;
+  n = (x * 1.44269504088896341f + kRound) - kRound;
+  const T r = (x - n * 0.693359375f) + n * 2.12194440e-4f;
+  T p = T{} + 1.9875691500e-4f;
+  p = p * r + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  return p * r * r + r + 1.0f;
+}
+
+inline __attribute__((always_inline)) float ExpNonPositive(float x) {
+  float n;
+  const float p = ExpReduced(x < -87.0f ? -87.0f : x, n);
+  const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
+  float scale;
+  __builtin_memcpy(&scale, &bits, sizeof(scale));
+  return p * scale;
+}
+
+// tanh(x) to a few ulp: (1 - e) / (1 + e) with e = exp(-2 |x|), the sign restored; below |x| = 1/16, where
+// 1 - e would cancel, the odd Taylor polynomial to x^7 (next term < 1e-12 relative). NaN stays NaN.
+inline __attribute__((always_inline)) float Tanh(float x) {
+  const float a = x < 0.0f ? -x : x;
+  const float e = ExpNonPositive(-2.0f * a);
+  const float large = (1.0f - e) / (1.0f + e);
+  const float a2 = a * a;
+  const float small = a * (1.0f + a2 * (-1.0f / 3.0f + a2 * (2.0f / 15.0f + a2 * (-17.0f / 315.0f))));
+  const float t = a < 0.0625f ? small : large;
+  return x < 0.0f ? -t : (x == x ? t : x);
+}
+
+}  // namespace cpu_math
+}  // namespace rayfusion

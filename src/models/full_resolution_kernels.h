@@ -1,0 +1,44 @@
+// CPU kernels for the per-pixel steps of a frame at full resolution, where LibTorch runs a chain of
+// elementwise ops, each one pass over the image (and single-channel ones on one core): the plane softmax
+// and expected depth of DepthRegression, NLSPN's affinities (TGASS) and the support window's bounds. Plain
+// CPU float tensors; the callers keep the torch ops for other devices, autograd and the tracer, and tests
+// check that both agree.
+#pragma once
+
+#include <torch/torch.h>
+
+namespace rayfusion {
+
+// The range of `coarse_m` and of the valid sparse samples (`sparse_depth_m` > 0) over the window_px x
+// window_px window (odd; clipped at the image border) around each pixel, all B x 1 x H x W: as
+// ClampToLocalSupport's max pooling (nlspn.h) in one pass, the window's maximum separably (a column pass
+// into a row buffer, then the row). A NaN in coarse_m propagates to the bounds of its windows, as
+// max_pool2d's does.
+struct LocalSupportBounds {
+  torch::Tensor lower_m, upper_m;
+};
+LocalSupportBounds LocalSupportBoundsCpu(const torch::Tensor& coarse_m, const torch::Tensor& sparse_depth_m,
+                                         int64_t window_px);
+
+// NLSPN's TGASS affinities and neighbour positions (NLSPNImpl::forward) from the conv output `guidance`
+// (B x 24 x H x W: channels 2k, 2k + 1 the offset (dy, dx) of neighbour k in pixels, 16 + k its raw
+// affinity), the confidence (B x 1 x H x W, sampled bilinearly at each neighbour with zeros outside the
+// image) and gamma: a_k = tanh(raw_k) / (8 gamma + 1e-8) * confidence(p_k), divided by max(1, sum |a_k|),
+// centre = 1 - sum a_k. Returns the weights as B x 9 x H x W (8 neighbours, then the centre) and the
+// neighbours' pixel coordinates pos_x, pos_y (B x 8 x H x W), without the sampling grid and the ~15 full-
+// resolution temporaries of the torch ops.
+struct NLSPNAffinities {
+  torch::Tensor weights, pos_x, pos_y;
+};
+NLSPNAffinities NLSPNAffinitiesCpu(const torch::Tensor& guidance, const torch::Tensor& confidence, double gamma);
+
+// DepthRegression's head after the 3x3x3 conv: the conv's logits (B x 16 x D x h x w, the 16 channels the
+// 4 x 4 sub-pixels of each quarter-resolution pixel, as ShufflePlaneLogits reads them) to the softmax over
+// the D planes per full-resolution pixel (B x D x 4h x 4w) and its expected depth (B x 1 x 4h x 4w) over
+// plane_depths_m (D), in one pass instead of a transpose, a pixel shuffle, the softmax and a weighted sum.
+struct PlaneSoftmax {
+  torch::Tensor probabilities, depth_m;
+};
+PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& logits, const torch::Tensor& plane_depths_m);
+
+}  // namespace rayfusion
