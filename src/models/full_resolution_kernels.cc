@@ -22,6 +22,9 @@ inline __attribute__((always_inline)) float MaxOrNan(float a, float b) { return 
 inline __attribute__((always_inline)) float MinOrNan(float a, float b) { return (b < a || b != b) ? b : a; }
 
 torch::Tensor ContiguousFloat(const torch::Tensor& t) { return t.to(torch::kFloat32).contiguous(); }
+torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
+  return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);
+}
 
 void CheckDepthMap(const char* what, const char* name, const torch::Tensor& t, const torch::Tensor& like) {
   RAYFUSION_CHECK(t.device().is_cpu() && t.dim() == 4 && t.size(1) == 1 && t.size(0) == like.size(0) &&
@@ -67,7 +70,7 @@ RAYFUSION_CPU_CLONES void SupportBoundRows(const float* coarse, const float* spa
 }
 
 struct AffinityProblem {
-  const float* guidance;    // B x 24 x H x W
+  const float* guidance;    // B x H x W x 24 (channels-last)
   const float* confidence;  // B x 1 x H x W
   float* weights;           // B x 9 x H x W
   float* pos_x;             // B x 8 x H x W
@@ -80,60 +83,156 @@ struct AffinityProblem {
 constexpr int kNeighbourDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
 constexpr int kNeighbourDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
 
-// Rows [begin, end) of the flattened B x H rows, one neighbour at a time along the row.
-RAYFUSION_CPU_CLONES void AffinityRows(const AffinityProblem& pr, int64_t begin, int64_t end) {
+// Bilinear sampling of `image` (H x W) at (px, py) with zeros outside, as grid_sample's (align_corners):
+// the value and, when d_px is given, its derivatives along x and y (each corner outside counts as 0).
+struct BilinearTap {
+  int64_t x0 = 0, y0 = 0;
+  float tx = 0.0f, ty = 0.0f;
+  bool any = false;  // some corner inside the image
+};
+inline BilinearTap LocateTap(float px, float py, int64_t H, int64_t W) {
+  BilinearTap t;
+  // A position far outside (or NaN) touches no corner.
+  if (!(px > -1.0f && px < static_cast<float>(W) && py > -1.0f && py < static_cast<float>(H))) return t;
+  const float fx = std::floor(px), fy = std::floor(py);
+  t.x0 = static_cast<int64_t>(fx);
+  t.y0 = static_cast<int64_t>(fy);
+  t.tx = px - fx;
+  t.ty = py - fy;
+  t.any = true;
+  return t;
+}
+// The four corner values (0 outside): v00 = (x0, y0), v01 = (x0 + 1, y0), v10 = (x0, y0 + 1), v11.
+inline void TapCorners(const BilinearTap& t, const float* image, int64_t H, int64_t W, float v[4]) {
+  const bool left = t.x0 >= 0, right = t.x0 + 1 < W, top = t.y0 >= 0, bottom = t.y0 + 1 < H;
+  const float* r0 = image + t.y0 * W;
+  const float* r1 = r0 + W;
+  v[0] = top && left ? r0[t.x0] : 0.0f;
+  v[1] = top && right ? r0[t.x0 + 1] : 0.0f;
+  v[2] = bottom && left ? r1[t.x0] : 0.0f;
+  v[3] = bottom && right ? r1[t.x0 + 1] : 0.0f;
+}
+// Adds g times each corner's weight to the corners inside the image.
+inline void ScatterTap(const BilinearTap& t, float g, float* image_grad, int64_t H, int64_t W) {
+  const bool left = t.x0 >= 0, right = t.x0 + 1 < W, top = t.y0 >= 0, bottom = t.y0 + 1 < H;
+  float* r0 = image_grad + t.y0 * W;
+  float* r1 = r0 + W;
+  if (top && left) r0[t.x0] += g * (1.0f - t.tx) * (1.0f - t.ty);
+  if (top && right) r0[t.x0 + 1] += g * t.tx * (1.0f - t.ty);
+  if (bottom && left) r1[t.x0] += g * (1.0f - t.tx) * t.ty;
+  if (bottom && right) r1[t.x0 + 1] += g * t.tx * t.ty;
+}
+
+// One pixel's TGASS forward: positions, sampled confidences c, tanh t and the unnormalised weights u.
+struct PixelAffinity {
+  float px[8], py[8], c[8], t[8], u[8];
+  BilinearTap tap[8];
+  float abs_sum = 0.0f;
+};
+inline void AffinityAt(const float* g, const float* conf, int64_t x, int64_t y, int64_t H, int64_t W, float inv_norm,
+                       PixelAffinity& a) {
+  a.abs_sum = 0.0f;
+  for (int k = 0; k < 8; ++k) {
+    a.py[k] = static_cast<float>(y + kNeighbourDy[k]) + g[2 * k];
+    a.px[k] = static_cast<float>(x + kNeighbourDx[k]) + g[2 * k + 1];
+    a.tap[k] = LocateTap(a.px[k], a.py[k], H, W);
+    float c = 0.0f;
+    if (a.tap[k].any) {
+      float v[4];
+      TapCorners(a.tap[k], conf, H, W, v);
+      const float tx = a.tap[k].tx, ty = a.tap[k].ty;
+      c = (1.0f - ty) * ((1.0f - tx) * v[0] + tx * v[1]) + ty * ((1.0f - tx) * v[2] + tx * v[3]);
+    }
+    a.c[k] = c;
+    a.t[k] = Tanh(g[16 + k]);
+    a.u[k] = a.t[k] * inv_norm * c;
+    a.abs_sum += a.u[k] < 0.0f ? -a.u[k] : a.u[k];
+  }
+}
+
+// Rows [begin, end) of the flattened B x H rows.
+void AffinityRows(const AffinityProblem& pr, int64_t begin, int64_t end) {
   const int64_t H = pr.H, W = pr.W, HW = H * W;
-  std::vector<float> abs_row(static_cast<size_t>(W)), sum_row(static_cast<size_t>(W));
-  float* __restrict__ abs_sum = abs_row.data();
-  float* __restrict__ sum = sum_row.data();
+  PixelAffinity a;
   for (int64_t row = begin; row < end; ++row) {
     const int64_t b = row / H, y = row % H;
-    const float* __restrict__ conf = pr.confidence + b * HW;
-    std::fill(abs_sum, abs_sum + W, 0.0f);
-    for (int k = 0; k < 8; ++k) {
-      const float* __restrict__ dy = pr.guidance + (b * 24 + 2 * k) * HW + y * W;
-      const float* __restrict__ dx = dy + HW;
-      const float* __restrict__ raw = pr.guidance + (b * 24 + 16 + k) * HW + y * W;
-      float* __restrict__ px_out = pr.pos_x + (b * 8 + k) * HW + y * W;
-      float* __restrict__ py_out = pr.pos_y + (b * 8 + k) * HW + y * W;
-      float* __restrict__ a_out = pr.weights + (b * 9 + k) * HW + y * W;
-      const float base_y = static_cast<float>(y + kNeighbourDy[k]);
-      for (int64_t x = 0; x < W; ++x) {
-        const float py = base_y + dy[x];
-        const float px = static_cast<float>(x + kNeighbourDx[k]) + dx[x];
-        px_out[x] = px;
-        py_out[x] = py;
-        // Bilinear with zeros outside the image; a position far outside (or NaN) reads 0.
-        float c = 0.0f;
-        if (px > -1.0f && px < static_cast<float>(W) && py > -1.0f && py < static_cast<float>(H)) {
-          const float fx = std::floor(px), fy = std::floor(py);
-          const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
-          const float tx = px - fx, ty = py - fy;
-          const bool left = x0 >= 0, right = x0 + 1 < W, top = y0 >= 0, bottom = y0 + 1 < H;
-          const float* r0 = conf + y0 * W;
-          const float* r1 = r0 + W;
-          if (top && left) c += (1.0f - tx) * (1.0f - ty) * r0[x0];
-          if (top && right) c += tx * (1.0f - ty) * r0[x0 + 1];
-          if (bottom && left) c += (1.0f - tx) * ty * r1[x0];
-          if (bottom && right) c += tx * ty * r1[x0 + 1];
-        }
-        const float a = Tanh(raw[x]) * pr.inv_norm * c;
-        a_out[x] = a;
-        abs_sum[x] += a < 0.0f ? -a : a;
+    const float* conf = pr.confidence + b * HW;
+    for (int64_t x = 0; x < W; ++x) {
+      const int64_t pixel = y * W + x;
+      AffinityAt(pr.guidance + (b * HW + pixel) * 24, conf, x, y, H, W, pr.inv_norm, a);
+      const float norm = a.abs_sum < 1.0f ? 1.0f : a.abs_sum;  // NaN stays NaN, as clamp_min's
+      float sum = 0.0f;
+      for (int k = 0; k < 8; ++k) {
+        const float w = a.u[k] / norm;
+        pr.weights[(b * 9 + k) * HW + pixel] = w;
+        pr.pos_x[(b * 8 + k) * HW + pixel] = a.px[k];
+        pr.pos_y[(b * 8 + k) * HW + pixel] = a.py[k];
+        sum += w;
       }
+      pr.weights[(b * 9 + 8) * HW + pixel] = 1.0f - sum;
     }
-    std::fill(sum, sum + W, 0.0f);
-    for (int k = 0; k < 8; ++k) {
-      float* __restrict__ a = pr.weights + (b * 9 + k) * HW + y * W;
-      for (int64_t x = 0; x < W; ++x) {
-        const float norm = abs_sum[x] < 1.0f ? 1.0f : abs_sum[x];  // NaN stays NaN, as clamp_min's
-        a[x] /= norm;
-        sum[x] += a[x];
-      }
-    }
-    float* __restrict__ centre = pr.weights + (b * 9 + 8) * HW + y * W;
-    for (int64_t x = 0; x < W; ++x) centre[x] = 1.0f - sum[x];
   }
+}
+
+struct AffinityGradProblem {
+  AffinityProblem fwd;      // weights / pos unused
+  const float* grad_weights;  // B x 9 x H x W, or null
+  const float* grad_pos_x;    // B x 8 x H x W, or null
+  const float* grad_pos_y;
+  float* grad_guidance;       // B x H x W x 24 (channels-last)
+};
+
+// Backward of AffinityRows for rows [begin, end), recomputing each pixel's forward: the guidance gradient
+// in place, the confidence's (its taps land on arbitrary pixels) into `grad_confidence` (one buffer per
+// thread) and the gradient of 1 / (8 gamma + 1e-8)'s denominator, summed into *grad_denominator.
+void AffinityRowsBackward(const AffinityGradProblem& g, float* grad_confidence, double* grad_denominator,
+                          int64_t begin, int64_t end) {
+  const AffinityProblem& pr = g.fwd;
+  const int64_t H = pr.H, W = pr.W, HW = H * W;
+  PixelAffinity a;
+  double g_denominator = 0.0;
+  for (int64_t row = begin; row < end; ++row) {
+    const int64_t b = row / H, y = row % H;
+    const float* conf = pr.confidence + b * HW;
+    float* conf_grad = grad_confidence + b * HW;
+    for (int64_t x = 0; x < W; ++x) {
+      const int64_t pixel = y * W + x;
+      const float* guide = pr.guidance + (b * HW + pixel) * 24;
+      float* guide_grad = g.grad_guidance + (b * HW + pixel) * 24;
+      AffinityAt(guide, conf, x, y, H, W, pr.inv_norm, a);
+      // centre = 1 - sum_k w_k: each weight's gradient less the centre's.
+      float gw[8];
+      const float g_centre = g.grad_weights ? g.grad_weights[(b * 9 + 8) * HW + pixel] : 0.0f;
+      for (int k = 0; k < 8; ++k) gw[k] = (g.grad_weights ? g.grad_weights[(b * 9 + k) * HW + pixel] : 0.0f) - g_centre;
+      // w_k = u_k / n, n = max(sum |u|, 1) (clamp_min passes the gradient at sum |u| = 1 too).
+      const bool normalised = a.abs_sum >= 1.0f;
+      const float n = normalised ? a.abs_sum : 1.0f;
+      float dot = 0.0f;
+      for (int k = 0; k < 8; ++k) dot += gw[k] * a.u[k];
+      for (int k = 0; k < 8; ++k) {
+        const float sign = a.u[k] > 0.0f ? 1.0f : (a.u[k] < 0.0f ? -1.0f : 0.0f);
+        const float g_u = gw[k] / n - (normalised ? sign * dot / (n * n) : 0.0f);
+        // u = (t / denominator) * c.
+        const float g_q = g_u * a.c[k];
+        guide_grad[16 + k] = g_q * pr.inv_norm * (1.0f - a.t[k] * a.t[k]);
+        g_denominator -= static_cast<double>(g_q) * a.t[k] * pr.inv_norm * pr.inv_norm;
+        const float g_c = g_u * a.t[k] * pr.inv_norm;
+        float g_px = g.grad_pos_x ? g.grad_pos_x[(b * 8 + k) * HW + pixel] : 0.0f;
+        float g_py = g.grad_pos_y ? g.grad_pos_y[(b * 8 + k) * HW + pixel] : 0.0f;
+        if (a.tap[k].any && g_c != 0.0f) {
+          float v[4];
+          TapCorners(a.tap[k], conf, H, W, v);
+          const float tx = a.tap[k].tx, ty = a.tap[k].ty;
+          g_px += g_c * ((1.0f - ty) * (v[1] - v[0]) + ty * (v[3] - v[2]));
+          g_py += g_c * ((1.0f - tx) * (v[2] - v[0]) + tx * (v[3] - v[1]));
+          ScatterTap(a.tap[k], g_c, conf_grad, H, W);
+        }
+        guide_grad[2 * k] = g_py;
+        guide_grad[2 * k + 1] = g_px;
+      }
+    }
+  }
+  *grad_denominator += g_denominator;
 }
 
 struct PlaneSoftmaxProblem {
@@ -210,23 +309,74 @@ LocalSupportBounds LocalSupportBoundsCpu(const torch::Tensor& coarse_m, const to
   return bounds;
 }
 
+namespace {
+
+void CheckGuidance(const char* what, const torch::Tensor& guidance, const torch::Tensor& confidence) {
+  RAYFUSION_CHECK(guidance.device().is_cpu() && guidance.dim() == 4 && guidance.size(1) == 24,
+                  what, ": guidance must be a CPU B x 24 x H x W map, got ", guidance.sizes());
+  CheckDepthMap(what, "confidence", confidence, guidance);
+}
+
+// As the torch ops: gamma * 8 + 1e-8 in float, then divided by.
+float AffinityDenominator(double gamma) { return static_cast<float>(gamma) * 8.0f + 1e-8f; }
+
+}  // namespace
+
 NLSPNAffinities NLSPNAffinitiesCpu(const torch::Tensor& guidance_in, const torch::Tensor& confidence_in, double gamma) {
-  RAYFUSION_CHECK(guidance_in.device().is_cpu() && guidance_in.dim() == 4 && guidance_in.size(1) == 24,
-                  "NLSPN affinity kernel: guidance must be a CPU B x 24 x H x W map, got ", guidance_in.sizes());
-  CheckDepthMap("NLSPN affinity kernel", "confidence", confidence_in, guidance_in);
+  CheckGuidance("NLSPN affinity kernel", guidance_in, confidence_in);
   const std::vector<c10::IValue> profiled_inputs = {guidance_in};
   RECORD_FUNCTION("rayfusion::nlspn_affinities", profiled_inputs);
-  const torch::Tensor guidance = ContiguousFloat(guidance_in), confidence = ContiguousFloat(confidence_in);
+  const torch::Tensor guidance = ChannelsLastFloat(guidance_in), confidence = ContiguousFloat(confidence_in);
   const int64_t B = guidance.size(0), H = guidance.size(2), W = guidance.size(3);
-  const auto options = guidance.options();
+  const auto options = guidance.options().memory_format(at::MemoryFormat::Contiguous);
   NLSPNAffinities out{torch::empty({B, 9, H, W}, options), torch::empty({B, 8, H, W}, options),
                       torch::empty({B, 8, H, W}, options)};
-  // As the torch ops: gamma * 8 + 1e-8 in float, then divided by.
-  const float norm = static_cast<float>(gamma) * 8.0f + 1e-8f;
   const AffinityProblem problem{guidance.data_ptr<float>(), confidence.data_ptr<float>(), out.weights.data_ptr<float>(),
-                                out.pos_x.data_ptr<float>(), out.pos_y.data_ptr<float>(), H, W, 1.0f / norm};
+                                out.pos_x.data_ptr<float>(), out.pos_y.data_ptr<float>(), H, W,
+                                1.0f / AffinityDenominator(gamma)};
   at::parallel_for(0, B * H, 4, [&](int64_t begin, int64_t end) { AffinityRows(problem, begin, end); });
   return out;
+}
+
+NLSPNAffinityGrads NLSPNAffinitiesBackwardCpu(const torch::Tensor& guidance_in, const torch::Tensor& confidence_in,
+                                              double gamma, const torch::Tensor& grad_weights_in,
+                                              const torch::Tensor& grad_pos_x_in, const torch::Tensor& grad_pos_y_in) {
+  CheckGuidance("NLSPN affinity backward kernel", guidance_in, confidence_in);
+  const std::vector<c10::IValue> profiled_inputs = {guidance_in};
+  RECORD_FUNCTION("rayfusion::nlspn_affinities_backward", profiled_inputs);
+  const torch::Tensor guidance = ChannelsLastFloat(guidance_in), confidence = ContiguousFloat(confidence_in);
+  const int64_t B = guidance.size(0), H = guidance.size(2), W = guidance.size(3), N = B * H * W;
+  auto optional = [&](const torch::Tensor& t, int64_t channels, const char* name) {
+    if (!t.defined()) return t;
+    RAYFUSION_CHECK(t.dim() == 4 && t.size(0) == B && t.size(1) == channels && t.size(2) == H && t.size(3) == W,
+                    "NLSPN affinity backward kernel: ", name, " gradient must be ", B, " x ", channels, " x ", H, " x ",
+                    W, ", got ", t.sizes());
+    return ContiguousFloat(t);
+  };
+  const torch::Tensor grad_weights = optional(grad_weights_in, 9, "weights");
+  const torch::Tensor grad_pos_x = optional(grad_pos_x_in, 8, "pos_x"), grad_pos_y = optional(grad_pos_y_in, 8, "pos_y");
+  NLSPNAffinityGrads grads;
+  grads.guidance = torch::empty_like(guidance);  // channels-last, as guidance
+  const int threads = std::max(1, at::get_num_threads());
+  torch::Tensor conf_grads = torch::zeros({threads, N}, confidence.options());
+  std::vector<double> denominator_grads(static_cast<size_t>(threads), 0.0);
+  const float inv_norm = 1.0f / AffinityDenominator(gamma);
+  const AffinityGradProblem problem{
+      {guidance.data_ptr<float>(), confidence.data_ptr<float>(), nullptr, nullptr, nullptr, H, W, inv_norm},
+      grad_weights.defined() ? grad_weights.data_ptr<float>() : nullptr,
+      grad_pos_x.defined() ? grad_pos_x.data_ptr<float>() : nullptr,
+      grad_pos_y.defined() ? grad_pos_y.data_ptr<float>() : nullptr, grads.guidance.data_ptr<float>()};
+  float* cg = conf_grads.data_ptr<float>();
+  at::parallel_for(0, B * H, 4, [&](int64_t begin, int64_t end) {
+    const int tid = at::get_thread_num();
+    RAYFUSION_CHECK(tid >= 0 && tid < threads, "NLSPN affinity backward kernel: thread ", tid, " of ", threads);
+    AffinityRowsBackward(problem, cg + tid * N, &denominator_grads[static_cast<size_t>(tid)], begin, end);
+  });
+  grads.confidence = conf_grads.sum(0).view({B, 1, H, W});
+  double denominator = 0.0;
+  for (double d : denominator_grads) denominator += d;
+  grads.gamma = 8.0 * denominator;  // d(8 gamma + 1e-8) / d gamma
+  return grads;
 }
 
 PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& logits_in, const torch::Tensor& plane_depths_m) {

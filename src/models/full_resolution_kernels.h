@@ -21,16 +21,26 @@ LocalSupportBounds LocalSupportBoundsCpu(const torch::Tensor& coarse_m, const to
                                          int64_t window_px);
 
 // NLSPN's TGASS affinities and neighbour positions (NLSPNImpl::forward) from the conv output `guidance`
-// (B x 24 x H x W: channels 2k, 2k + 1 the offset (dy, dx) of neighbour k in pixels, 16 + k its raw
-// affinity), the confidence (B x 1 x H x W, sampled bilinearly at each neighbour with zeros outside the
-// image) and gamma: a_k = tanh(raw_k) / (8 gamma + 1e-8) * confidence(p_k), divided by max(1, sum |a_k|),
-// centre = 1 - sum a_k. Returns the weights as B x 9 x H x W (8 neighbours, then the centre) and the
-// neighbours' pixel coordinates pos_x, pos_y (B x 8 x H x W), without the sampling grid and the ~15 full-
-// resolution temporaries of the torch ops.
+// (B x 24 x H x W, any layout, read channels-last as the convs write it: channels 2k, 2k + 1 the offset
+// (dy, dx) of neighbour k in pixels, 16 + k its raw affinity), the confidence (B x 1 x H x W, sampled
+// bilinearly at each neighbour with zeros outside the image) and gamma: a_k = tanh(raw_k) / (8 gamma +
+// 1e-8) * confidence(p_k), divided by max(1, sum |a_k|), centre = 1 - sum a_k. Returns the weights as
+// B x 9 x H x W (8 neighbours, then the centre) and the neighbours' pixel coordinates pos_x, pos_y
+// (B x 8 x H x W), without the sampling grid and the ~15 full-resolution temporaries of the torch ops.
 struct NLSPNAffinities {
   torch::Tensor weights, pos_x, pos_y;
 };
 NLSPNAffinities NLSPNAffinitiesCpu(const torch::Tensor& guidance, const torch::Tensor& confidence, double gamma);
+// Gradients of NLSPNAffinitiesCpu's outputs for their gradients (each may be undefined = 0), recomputing
+// the forward per pixel: of the guidance (channels-last), the confidence and gamma. As the torch ops'
+// (grid_sample's zero-padding derivative, abs' sign(0) = 0, clamp_min's gradient at sum |a| = 1).
+struct NLSPNAffinityGrads {
+  torch::Tensor guidance, confidence;
+  double gamma = 0.0;
+};
+NLSPNAffinityGrads NLSPNAffinitiesBackwardCpu(const torch::Tensor& guidance, const torch::Tensor& confidence,
+                                              double gamma, const torch::Tensor& grad_weights,
+                                              const torch::Tensor& grad_pos_x, const torch::Tensor& grad_pos_y);
 
 // DepthRegression's head after the 3x3x3 conv: the conv's logits (B x 16 x D x h x w, the 16 channels the
 // 4 x 4 sub-pixels of each quarter-resolution pixel, as ShufflePlaneLogits reads them) to the softmax over

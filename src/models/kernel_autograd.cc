@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "models/cpu_kernels.h"
+#include "models/full_resolution_kernels.h"
 
 namespace rayfusion {
 
@@ -123,6 +124,25 @@ class NLSPNPropagateFunction : public torch::autograd::Function<NLSPNPropagateFu
   }
 };
 
+class NLSPNAffinityFunction : public torch::autograd::Function<NLSPNAffinityFunction> {
+ public:
+  static tensor_list forward(AutogradContext* ctx, const torch::Tensor& guidance, const torch::Tensor& confidence,
+                             const torch::Tensor& gamma) {
+    const double g = gamma.item<double>();
+    NLSPNAffinities a = NLSPNAffinitiesCpu(guidance, confidence, g);
+    // The inputs only (24 + 1 maps): the backward recomputes each pixel's taps and tanh.
+    ctx->save_for_backward({guidance, confidence, gamma});
+    return {a.weights, a.pos_x, a.pos_y};
+  }
+
+  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    const NLSPNAffinityGrads g = NLSPNAffinitiesBackwardCpu(saved[0], saved[1], saved[2].item<double>(),
+                                                            grad_outputs[0], grad_outputs[1], grad_outputs[2]);
+    return {g.guidance, g.confidence, torch::full_like(saved[2], g.gamma)};
+  }
+};
+
 // Function::apply needs defined tensors: an empty one stands for "none".
 torch::Tensor OrEmpty(const torch::Tensor& t, const torch::TensorOptions& options) {
   return t.defined() ? t : torch::empty({0}, options);
@@ -159,6 +179,12 @@ torch::Tensor BatchNormActivationWithGrad(const torch::Tensor& x, const torch::T
   RAYFUSION_CHECK(batch_mean != nullptr && batch_var != nullptr, "BatchNorm with gradient: no place for the statistics");
   return BatchNormActivationFunction::apply(x, weight, bias, eps, static_cast<int64_t>(activation), batch_mean,
                                             batch_var);
+}
+
+NLSPNAffinities NLSPNAffinitiesWithGrad(const torch::Tensor& guidance, const torch::Tensor& confidence,
+                                        const torch::Tensor& gamma) {
+  const tensor_list out = NLSPNAffinityFunction::apply(guidance, confidence, gamma);
+  return {out[0], out[1], out[2]};
 }
 
 torch::Tensor NLSPNPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,

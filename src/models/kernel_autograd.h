@@ -9,6 +9,7 @@
 #include <torch/torch.h>
 
 #include "models/cpu_kernels.h"  // NormActivation
+#include "models/full_resolution_kernels.h"  // NLSPNAffinities
 
 namespace rayfusion {
 
@@ -51,6 +52,11 @@ torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch
 torch::Tensor BatchNormActivationWithGrad(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
                                           double eps, NormActivation activation, torch::Tensor* batch_mean,
                                           torch::Tensor* batch_var);
+
+// NLSPNAffinitiesCpu (full_resolution_kernels.h) with its gradient for the guidance, the confidence and
+// gamma (a 1-element tensor).
+NLSPNAffinities NLSPNAffinitiesWithGrad(const torch::Tensor& guidance, const torch::Tensor& confidence,
+                                        const torch::Tensor& gamma);
 
 // NLSPNPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
 // initial depth, affinity, centre and neighbour positions.

@@ -106,13 +106,11 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
     features = torch::cat({rgb, depth_m / scale, confidence, sparse_depth_m / scale}, 1);
   }
   // Channels-last: oneDNN runs these full-resolution convs in it directly; on NCHW it reorders every map
-  // to its blocked layout and back (384 x 512, fp32: the three convs 90 -> 57 ms forward). In-place ReLUs:
-  // each 52-channel map is ~40 MiB at 384 x 512. The output is read per channel below, hence NCHW again.
-  const torch::Tensor out =
-      PrecisionConv(conv_out, PrecisionConv(conv2, PrecisionConv(conv1, features.contiguous(at::MemoryFormat::ChannelsLast))
-                                                       .relu_())
-                                  .relu_())
-          .contiguous();
+  // to its blocked layout and back (384 x 512, fp32: the three convs 90 -> 57 ms forward), and the
+  // affinity kernels read the output so. In-place ReLUs: each 52-channel map is ~40 MiB at 384 x 512.
+  const torch::Tensor out = PrecisionConv(
+      conv_out,
+      PrecisionConv(conv2, PrecisionConv(conv1, features.contiguous(at::MemoryFormat::ChannelsLast)).relu_()).relu_());
   torch::Tensor affinity, centre, pos_x, pos_y, grid;
   auto options_with = [](auto padding) {
     return F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(padding).align_corners(true);
@@ -120,16 +118,18 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   auto neighbours = [&](const torch::Tensor& image, const F::GridSampleFuncOptions& o) {  // B x 1 x H x W -> B x 8 x H x W
     return F::grid_sample(image, grid, o).view({B, 8, H, W});
   };
-  if (UseCpuInferenceKernel(depth_m)) {
-    NLSPNAffinities a = NLSPNAffinitiesCpu(out, confidence, gamma.item<double>());
+  if (UseCpuInferenceKernel(depth_m) || UseCpuTrainingKernel(depth_m)) {
+    NLSPNAffinities a = UseCpuInferenceKernel(depth_m) ? NLSPNAffinitiesCpu(out, confidence, gamma.item<double>())
+                                                       : NLSPNAffinitiesWithGrad(out, confidence, gamma);
     affinity = a.weights.narrow(1, 0, 8);
     centre = a.weights.narrow(1, 8, 1);
     pos_x = std::move(a.pos_x);
     pos_y = std::move(a.pos_y);
-    last_affinity_ = std::move(a.weights);
+    last_affinity_ = a.weights.detach();
   } else {
-    const torch::Tensor offsets = out.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
-    const torch::Tensor raw_affinity = out.index({Slice(), Slice(16, 24)});
+    const torch::Tensor guidance = out.contiguous();  // NCHW: read per channel
+    const torch::Tensor offsets = guidance.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
+    const torch::Tensor raw_affinity = guidance.index({Slice(), Slice(16, 24)});
     // Sampling grid of the 8 neighbours at their offsets: B x 8H x W x 2 (x, y normalised, align_corners).
     static const int kDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
     static const int kDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};

@@ -83,8 +83,10 @@ struct OpProfileCallbacks {
     OpStats& s = t_profile->ops_[ctx->name];
     ++s.calls;
     s.self_ms += elapsed - ctx->child_ms;
-    t_profile->calls_.push_back({ctx->name, ctx->parent ? ctx->parent->name : std::string(), ctx->input_sizes,
-                                 elapsed - ctx->child_ms});
+    std::string callers;  // outermost first: "aten::contiguous > aten::clone"
+    for (const CallContext* c = ctx->parent; c != nullptr; c = c->parent)
+      callers = callers.empty() ? c->name : c->name + " > " + callers;
+    t_profile->calls_.push_back({ctx->name, std::move(callers), ctx->input_sizes, elapsed - ctx->child_ms});
     if (Counted(ctx->name)) {
       std::vector<int64_t> out;
       const auto& outputs = fn.outputs();

@@ -16,7 +16,9 @@ namespace rayfusion {
 // One call of an op: its own time and the sizes of its tensor inputs (non-tensor inputs empty).
 struct OpCall {
   std::string name;
-  std::string caller;  // the op it ran inside ("" at the top level), e.g. aten::contiguous for aten::copy_
+  // The ops it ran inside, outermost first ("" at the top level), e.g. "aten::contiguous > aten::clone" for
+  // aten::copy_, or the autograd node in backward ("ConvolutionBackward0 > aten::convolution_backward").
+  std::string caller;
   std::vector<std::vector<int64_t>> input_sizes;
   double self_ms = 0.0;
 };

@@ -87,8 +87,14 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
 // for every parameter (offsets, affinities, gamma) and for the input depth and confidence.
 TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
   torch::manual_seed(11);
+  // gamma: random (the 0.1 x randn below), 0.02 (sum |a| > 1 at every pixel: the normalised branch, where
+  // gamma's true gradient is 0) and 20 (sum |a| < 1: the weights stay tanh / (8 gamma) times the confidence).
+  for (double gamma : {0.0, 0.02, 20.0})
   for (int iterations : {1, 3, 18})
   for (bool reset : {false, true}) {
+    // Fixed gammas over one step: with all |a| normalised, 18 steps of these random affinities amplify
+    // float rounding past the tolerance (measured: 2e-6 after 1 step, 2e-4 after 12) in either path.
+    if (gamma != 0.0 && iterations != 1) continue;
     NLSPNOptions o;
     o.channels = 40;  // the width these random weights were drawn for (the default became the config's 52)
     o.reset_sparse = reset;
@@ -97,6 +103,7 @@ TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
     {
       torch::NoGradGuard no_grad;
       for (auto& p : spn->parameters()) p.copy_(torch::randn_like(p) * 0.1);  // offsets of a pixel or so
+      if (gamma != 0.0) spn->named_parameters()["gamma"].fill_(gamma);
     }
     const torch::Tensor depth0 = torch::rand({2, 1, 13, 18}) * 5 + 0.5;
     const torch::Tensor sparse = torch::where(torch::rand({2, 1, 13, 18}) < 0.1, torch::rand({2, 1, 13, 18}) * 5 + 0.5,
@@ -119,7 +126,7 @@ TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
       const double scale = 1.0 + reference[i].abs().max().item<double>();
       EXPECT_LT((kernel[i] - reference[i]).abs().max().item<double>(), 2e-4 * scale)
           << "tensor " << i << " (0 output, 1 depth grad, 2 confidence grad, then parameters), reset " << reset
-          << ", " << iterations << " iterations";
+          << ", " << iterations << " iterations, gamma " << gamma;
     }
     EXPECT_GT(reference[1].abs().max().item<double>(), 1e-3);  // gradients that are compared are not zero
   }
