@@ -35,6 +35,7 @@ DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& vo
     PlaneSoftmax s = PlaneSoftmaxCpu(logits, planes_.DepthsTensor(logits.options()));
     out.probabilities = std::move(s.probabilities);
     out.depth_m = std::move(s.depth_m);
+    out.max_probability = std::move(s.max_probability);
     return out;
   }
   out.probabilities = torch::softmax(ShufflePlaneLogits(logits), 1);

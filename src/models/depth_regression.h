@@ -21,6 +21,7 @@ class DepthRegressionImpl : public torch::nn::Module {
   struct Output {
     torch::Tensor depth_m;        // B x 1 x H x W
     torch::Tensor probabilities;  // B x D x H x W
+    torch::Tensor max_probability;  // B x 1 x H x W, max_i P(i), where the inference kernel gave it (else undefined)
   };
   // volume: B x C x D x h x w -> depth and probabilities at 4h x 4w.
   Output forward(const torch::Tensor& volume);

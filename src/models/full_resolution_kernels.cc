@@ -4,6 +4,7 @@
 #include <ATen/record_function.h>
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <vector>
 
@@ -240,6 +241,7 @@ struct PlaneSoftmaxProblem {
   const float* planes;  // D
   float* probabilities;  // B x D x 4h x 4w
   float* depth;          // B x 1 x 4h x 4w
+  float* max_probability;  // B x 1 x 4h x 4w
   int64_t D, h, w;
 };
 
@@ -272,7 +274,9 @@ RAYFUSION_CPU_CLONES void PlaneSoftmaxRows(const PlaneSoftmaxProblem& pr, int64_
         sum[X] += s[X];
       }
     }
-    for (int64_t X = 0; X < W; ++X) sum[X] = 1.0f / sum[X];
+    // The largest logit's exp is exactly 1: its probability, the maximum, is 1 / sum.
+    float* __restrict__ max_p = pr.max_probability + b * H * W + Y * W;
+    for (int64_t X = 0; X < W; ++X) max_p[X] = sum[X] = 1.0f / sum[X];
     float* __restrict__ depth = pr.depth + b * H * W + Y * W;
     std::fill(depth, depth + W, 0.0f);
     for (int64_t d = 0; d < D; ++d) {
@@ -390,11 +394,48 @@ PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& logits_in, const torch::Tensor
   const torch::Tensor planes = ContiguousFloat(plane_depths_m.cpu()).view({-1});
   const int64_t B = logits.size(0), D = logits.size(2), h = logits.size(3), w = logits.size(4);
   const auto options = logits.options();
-  PlaneSoftmax out{torch::empty({B, D, 4 * h, 4 * w}, options), torch::empty({B, 1, 4 * h, 4 * w}, options)};
-  const PlaneSoftmaxProblem problem{logits.data_ptr<float>(), planes.data_ptr<float>(),
-                                    out.probabilities.data_ptr<float>(), out.depth_m.data_ptr<float>(), D, h, w};
+  PlaneSoftmax out{torch::empty({B, D, 4 * h, 4 * w}, options), torch::empty({B, 1, 4 * h, 4 * w}, options),
+                   torch::empty({B, 1, 4 * h, 4 * w}, options)};
+  const PlaneSoftmaxProblem problem{logits.data_ptr<float>(),        planes.data_ptr<float>(),
+                                    out.probabilities.data_ptr<float>(), out.depth_m.data_ptr<float>(),
+                                    out.max_probability.data_ptr<float>(), D, h, w};
   at::parallel_for(0, B * 4 * h, 8, [&](int64_t begin, int64_t end) { PlaneSoftmaxRows(problem, begin, end); });
   return out;
+}
+
+torch::Tensor SparseVolumeUnshuffleCpu(const torch::Tensor& sparse_depth_m, double depth_min_m, double step_m,
+                                       int64_t num_planes) {
+  RAYFUSION_CHECK(sparse_depth_m.device().is_cpu() && sparse_depth_m.dim() == 4 && sparse_depth_m.size(1) == 1 &&
+                      sparse_depth_m.size(2) % 4 == 0 && sparse_depth_m.size(3) % 4 == 0 && num_planes > 0,
+                  "sparse volume kernel: expected a CPU B x 1 x H x W map with H and W multiples of 4, got ",
+                  sparse_depth_m.sizes());
+  const std::vector<c10::IValue> profiled_inputs = {sparse_depth_m};
+  RECORD_FUNCTION("rayfusion::sparse_volume_unshuffle", profiled_inputs);
+  const torch::Tensor sparse = ContiguousFloat(sparse_depth_m);
+  const int64_t B = sparse.size(0), H = sparse.size(2), W = sparse.size(3), h = H / 4, w = W / 4, D = num_planes;
+  torch::Tensor volume = torch::zeros({B, 32, D, h, w}, sparse.options());
+  const float* s = sparse.data_ptr<float>();
+  float* v = volume.data_ptr<float>();
+  // As the torch ops, in float: (depth - d_min) / step, rounded half to even, clamped to the planes.
+  const float d_min = static_cast<float>(depth_min_m), step = static_cast<float>(step_m);
+  const float last = static_cast<float>(D - 1);
+  at::parallel_for(0, B * H, 16, [&](int64_t begin, int64_t end) {
+    for (int64_t row = begin; row < end; ++row) {
+      const int64_t b = row / H, Y = row % H;
+      for (int64_t X = 0; X < W; ++X) {
+        const float depth = s[row * W + X];
+        if (!(depth > 0.0f)) continue;
+        const float coordinate = (depth - d_min) / step;
+        const float index = std::min(std::max(std::nearbyint(coordinate), 0.0f), last);
+        const float residual = std::min(std::max(coordinate - index, -0.5f), 0.5f);
+        const int64_t k = (Y % 4) * 4 + X % 4, d = static_cast<int64_t>(index);
+        const int64_t cell = (d * h + Y / 4) * w + X / 4;
+        v[(b * 32 + k) * D * h * w + cell] = 1.0f;
+        v[(b * 32 + 16 + k) * D * h * w + cell] = residual;
+      }
+    }
+  });
+  return volume;
 }
 
 }  // namespace rayfusion

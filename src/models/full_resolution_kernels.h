@@ -45,10 +45,20 @@ NLSPNAffinityGrads NLSPNAffinitiesBackwardCpu(const torch::Tensor& guidance, con
 // DepthRegression's head after the 3x3x3 conv: the conv's logits (B x 16 x D x h x w, the 16 channels the
 // 4 x 4 sub-pixels of each quarter-resolution pixel, as ShufflePlaneLogits reads them) to the softmax over
 // the D planes per full-resolution pixel (B x D x 4h x 4w) and its expected depth (B x 1 x 4h x 4w) over
-// plane_depths_m (D), in one pass instead of a transpose, a pixel shuffle, the softmax and a weighted sum.
+// plane_depths_m (D), in one pass instead of a transpose, a pixel shuffle, the softmax and a weighted sum;
+// also max_i P(i) (B x 1 x 4h x 4w: the reciprocal of the softmax's sum, free here).
 struct PlaneSoftmax {
-  torch::Tensor probabilities, depth_m;
+  torch::Tensor probabilities, depth_m, max_probability;
 };
 PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& logits, const torch::Tensor& plane_depths_m);
+
+// The cost volume's sparse part (SparseVolumeQuarter, cost_volume_builder.h, "unshuffle"): from the sparse
+// depth (B x 1 x H x W, H and W multiples of 4, 0 = no sample) the B x 32 x D x H/4 x W/4 volume whose
+// channel k < 16 is the occupancy of sub-pixel k = 4 row + col of each 4 x 4 block on the plane nearest to
+// its sample and channel 16 + k the sample's offset from that plane in plane steps (in [-0.5, 0.5]), all
+// else 0: one write per sample instead of two full-resolution D-plane maps, their unshuffles and the
+// concatenation. Planes at depth_min_m + i step_m, i < num_planes.
+torch::Tensor SparseVolumeUnshuffleCpu(const torch::Tensor& sparse_depth_m, double depth_min_m, double step_m,
+                                       int64_t num_planes);
 
 }  // namespace rayfusion

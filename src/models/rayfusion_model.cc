@@ -145,7 +145,9 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   StepOutput out;
   out.coarse_depth_m = regressed.depth_m;
   out.probabilities = regressed.probabilities;
-  out.confidence = PlaneConfidence(regressed.probabilities, regressed.depth_m, planes_, options_.spn.confidence);
+  out.confidence = options_.spn.confidence == "max_prob" && regressed.max_probability.defined()
+                       ? regressed.max_probability
+                       : PlaneConfidence(regressed.probabilities, regressed.depth_m, planes_, options_.spn.confidence);
   LapStage("regression");
   out.depth_m = regressed.depth_m;
   if (!spn.is_empty()) {

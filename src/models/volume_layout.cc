@@ -35,8 +35,12 @@ torch::Tensor FromPlaneView(const torch::Tensor& planes, int64_t batch) {
 
 torch::Tensor RayView(const torch::Tensor& volume) {
   const torch::Tensor v = ToChannelsLast3d(volume);
-  // h and w merge (stride of h = w * stride of w): B x C x D x (h w) with NHWC strides.
-  return v.reshape({v.size(0), v.size(1), v.size(2), v.size(3) * v.size(4)});
+  const int64_t B = v.size(0), C = v.size(1), D = v.size(2), P = v.size(3) * v.size(4);
+  // h and w merge (stride of h = w * stride of w): B x C x D x (h w) with NHWC strides. Through the
+  // token order and back rather than one reshape: for B = 1 that reshape left the batch a stride of C,
+  // and LibTorch's suggest_memory_format() (which checks every stride) then called the view NCHW, so a
+  // conv with an ambiguous 1x1 weight copied it to NCHW and ran there (12 ms per 384 x 512 frame).
+  return v.permute({0, 2, 3, 4, 1}).reshape({B, D, P, C}).permute({0, 3, 1, 2});
 }
 
 torch::Tensor FromRayView(const torch::Tensor& rays, int64_t h, int64_t w) {

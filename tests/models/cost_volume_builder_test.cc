@@ -2,9 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
+#include "models/kernel_autograd.h"
 #include "train/config_tree.h"
 
 namespace rayfusion {
@@ -38,6 +41,37 @@ TEST(SparseVolume, UnshufflePutsEachBlockPixelInItsOwnChannel) {
   ASSERT_EQ(p.sizes(), (std::vector<int64_t>{1, 2, 16, 2, 3}));
   EXPECT_EQ(p[0][0][7][1][1].item<float>(), 1.0f);
   EXPECT_THROW(SparseVolumeQuarter(torch::zeros({1, 1, 6, 8}), planes, "unshuffle"), Error);
+}
+
+// The sparse volume kernel (full_resolution_kernels.h, used with or without gradients) against the torch
+// ops, for two batches, samples below d_min and beyond d_max, and NaN / negative entries (no sample).
+TEST(SparseVolume, KernelMatchesTheTorchOps) {
+  torch::manual_seed(3);
+  const DepthPlanes planes(0.5, 8.0, 16);
+  torch::Tensor sparse = torch::where(torch::rand({2, 1, 24, 20}) < 0.1, torch::rand({2, 1, 24, 20}) * 10,
+                                      torch::zeros({2, 1, 24, 20}));
+  sparse[0][0][0][0] = 0.1;    // below d_min: plane 0
+  sparse[1][0][23][19] = 30.0;  // beyond d_max: plane 15, residual 0.5
+  sparse[1][0][4][4] = std::numeric_limits<float>::quiet_NaN();
+  sparse[1][0][4][5] = -2.0;
+  torch::Tensor reference;
+  {
+    CpuTrainingKernelsGuard torch_ops(false);  // gradients on, kernels off: the torch ops
+    // (The torch ops turn a NaN sample into NaN residuals on every plane, 0 * NaN; the kernel skips it.)
+    reference = SparseVolumeQuarter(torch::nan_to_num(sparse, 0.0), planes, "unshuffle");
+  }
+  torch::Tensor kernel, inference;
+  kernel = SparseVolumeQuarter(sparse, planes, "unshuffle");
+  {
+    torch::NoGradGuard no_grad;
+    inference = SparseVolumeQuarter(sparse, planes, "unshuffle");
+  }
+  ASSERT_EQ(kernel.sizes(), reference.sizes());
+  EXPECT_EQ(reference.narrow(1, 0, 16).sum().item<float>(), static_cast<float>((sparse > 0).sum().item<int64_t>()));
+  EXPECT_TRUE(torch::equal(kernel.narrow(1, 0, 16), reference.narrow(1, 0, 16)));
+  EXPECT_LT((kernel - reference).abs().max().item<float>(), 1e-6f);
+  EXPECT_TRUE(torch::equal(inference, kernel));
+  EXPECT_FLOAT_EQ(kernel[1][16 + 15][15][5][4].item<float>(), 0.5f);
 }
 
 TEST(CostVolumeBuilder, ShapesForBothSparseModes) {

@@ -56,6 +56,8 @@ TEST(DepthRegression, InferenceKernelMatchesTheTorchOps) {
     const auto fast = regression->forward(volume);
     EXPECT_LT((fast.probabilities - reference.probabilities).abs().max().item<float>(), 1e-6f) << D;
     EXPECT_LT((fast.depth_m - reference.depth_m).abs().max().item<float>(), 1e-5f) << D;
+    EXPECT_FALSE(reference.max_probability.defined());
+    EXPECT_TRUE(torch::equal(fast.max_probability, std::get<0>(fast.probabilities.max(1, true)))) << D;
   }
   torch::Tensor logits = torch::randn({1, 16, 4, 2, 3});
   logits[0][5][2][1][0] = std::numeric_limits<float>::quiet_NaN();  // sub-pixel (1, 1) of cell (1, 0)

@@ -32,6 +32,17 @@ TEST(VolumeLayout, ViewsAreZeroCopyAndRoundTrip) {
   EXPECT_THROW(PlaneView(torch::randn({2, 3, 4})), Error);
 }
 
+// For a batch of one too, the 2D views look channels-last to LibTorch (suggest_memory_format checks every
+// stride, the size-1 batch's included): a conv would otherwise copy its input to NCHW first.
+TEST(VolumeLayout, ViewsOfABatchOfOneSuggestChannelsLast) {
+  const torch::Tensor v = ToChannelsLast3d(torch::randn({1, 5, 3, 4, 6}));
+  const torch::Tensor planes = PlaneView(v);
+  for (const torch::Tensor& view : {planes, RayView(v), RayView(FromPlaneView(planes, 1)), RayView(FromPlaneView(planes.clone(), 1))}) {
+    EXPECT_EQ(view.suggest_memory_format(), at::MemoryFormat::ChannelsLast) << view.sizes() << " " << view.strides();
+  }
+  EXPECT_TRUE(IsChannelsLast3d(FromRayView(RayView(v), 4, 6)));
+}
+
 TEST(VolumeLayout, PoolUpsampleCatAndPointwiseConvMatchTheNcdhwOps) {
   torch::manual_seed(1);
   for (const auto& size : {std::vector<int64_t>{2, 3, 8, 6, 10}, std::vector<int64_t>{1, 4, 5, 7, 9}}) {
