@@ -4,8 +4,11 @@
 #include "models/compute_precision.h"
 #include "models/cpu_kernels.h"
 #include "models/full_resolution_kernels.h"
+#include "models/volume_layout.h"
 
 namespace rayfusion {
+
+namespace F = torch::nn::functional;
 
 torch::Tensor ExpectedDepth(const torch::Tensor& probabilities, const torch::Tensor& plane_depths_m) {
   RAYFUSION_CHECK(probabilities.dim() == 4 && probabilities.size(1) == plane_depths_m.numel(),
@@ -27,18 +30,23 @@ DepthRegressionImpl::DepthRegressionImpl(int64_t channels, const DepthPlanes& pl
 }
 
 DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& volume) {
-  // NCDHW for the full 3x3x3 conv: LibTorch's Conv3d is fast in that layout (17 ms against 137 ms
-  // channels-last at 384x512) and slow on a ChannelsLast3d input.
-  const torch::Tensor logits = PrecisionConv(conv, volume.contiguous());
   Output out;
-  if (UseCpuInferenceKernel(logits)) {
-    PlaneSoftmax s = PlaneSoftmaxCpu(logits, planes_.DepthsTensor(logits.options()));
+  if (UseCpuInferenceKernel(volume)) {
+    // The 3D conv as one conv2d of the planes (full_resolution_kernels.h): kernel depth j's 16 x C x 3 x 3
+    // slice as output channels 16 j .. 16 j + 15.
+    const torch::Tensor w = conv->weight;
+    const torch::Tensor plane_weight =
+        w.permute({2, 0, 1, 3, 4}).reshape({3 * w.size(0), w.size(1), 3, 3}).contiguous(at::MemoryFormat::ChannelsLast);
+    const torch::Tensor taps = PrecisionConv2d(PlaneView(volume), plane_weight, F::Conv2dFuncOptions().padding(1));
+    PlaneSoftmax s = PlaneSoftmaxCpu(taps, volume.size(0), planes_.DepthsTensor(volume.options()));
     out.probabilities = std::move(s.probabilities);
     out.depth_m = std::move(s.depth_m);
     out.max_probability = std::move(s.max_probability);
     return out;
   }
-  out.probabilities = torch::softmax(ShufflePlaneLogits(logits), 1);
+  // NCDHW for the full 3x3x3 conv: LibTorch's Conv3d is fast in that layout (17 ms against 137 ms
+  // channels-last at 384x512) and slow on a ChannelsLast3d input.
+  out.probabilities = torch::softmax(ShufflePlaneLogits(PrecisionConv(conv, volume.contiguous())), 1);
   out.depth_m = ExpectedDepth(out.probabilities, planes_.DepthsTensor(volume.options()));
   return out;
 }

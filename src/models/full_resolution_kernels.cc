@@ -237,7 +237,7 @@ void AffinityRowsBackward(const AffinityGradProblem& g, float* grad_confidence, 
 }
 
 struct PlaneSoftmaxProblem {
-  const float* logits;  // B x 16 x D x h x w
+  const float* taps;    // B D x h x w x 48 (channels-last)
   const float* planes;  // D
   float* probabilities;  // B x D x 4h x 4w
   float* depth;          // B x 1 x 4h x 4w
@@ -255,12 +255,21 @@ RAYFUSION_CPU_CLONES void PlaneSoftmaxRows(const PlaneSoftmaxProblem& pr, int64_
   float* __restrict__ sum = sum_row.data();
   for (int64_t row = begin; row < end; ++row) {
     const int64_t b = row / H, Y = row % H, y = Y / 4, i = Y % 4;
-    // Sub-pixel (i, j) of quarter pixel (y, x) is logit channel 4 i + j (ShufflePlaneLogits).
+    // Sub-pixel (i, j) of quarter pixel (y, x) is logit 4 i + j (ShufflePlaneLogits); its three depth taps
+    // come from planes d - 1, d and d + 1.
     for (int64_t d = 0; d < D; ++d) {
+      const float* here = pr.taps + ((b * D + d) * h + y) * w * 48;
+      const float* before = d > 0 ? here - h * w * 48 : nullptr;
+      const float* after = d + 1 < D ? here + h * w * 48 : nullptr;
       for (int64_t j = 0; j < 4; ++j) {
-        const float* __restrict__ src = pr.logits + (((b * 16 + 4 * i + j) * D + d) * h + y) * w;
+        const int64_t s = 4 * i + j;
         float* __restrict__ dst = scores + d * W + j;
-        for (int64_t x = 0; x < w; ++x) dst[4 * x] = src[x];
+        for (int64_t x = 0; x < w; ++x) {
+          float v = here[x * 48 + 16 + s];
+          if (before) v += before[x * 48 + s];
+          if (after) v += after[x * 48 + 32 + s];
+          dst[4 * x] = v;
+        }
       }
     }
     std::copy(scores, scores + W, mx);
@@ -383,22 +392,28 @@ NLSPNAffinityGrads NLSPNAffinitiesBackwardCpu(const torch::Tensor& guidance_in, 
   return grads;
 }
 
-PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& logits_in, const torch::Tensor& plane_depths_m) {
-  RAYFUSION_CHECK(logits_in.device().is_cpu() && logits_in.dim() == 5 && logits_in.size(1) == 16 &&
-                      logits_in.size(2) == plane_depths_m.numel(),
-                  "plane softmax kernel: logits must be a CPU B x 16 x D x h x w volume with D = ",
-                  plane_depths_m.numel(), ", got ", logits_in.sizes());
-  const std::vector<c10::IValue> profiled_inputs = {logits_in};
+PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& taps_in, int64_t batch, const torch::Tensor& plane_depths_m) {
+  const int64_t D = plane_depths_m.numel();
+  RAYFUSION_CHECK(taps_in.device().is_cpu() && taps_in.dim() == 4 && taps_in.size(1) == 48 && batch > 0 && D > 0 &&
+                      taps_in.size(0) == batch * D,
+                  "plane softmax kernel: taps must be a CPU (", batch, " x ", D, ") x 48 x h x w map, got ",
+                  taps_in.sizes());
+  const std::vector<c10::IValue> profiled_inputs = {taps_in};
   RECORD_FUNCTION("rayfusion::plane_softmax", profiled_inputs);
-  const torch::Tensor logits = ContiguousFloat(logits_in);
+  const torch::Tensor taps = ChannelsLastFloat(taps_in);
   const torch::Tensor planes = ContiguousFloat(plane_depths_m.cpu()).view({-1});
-  const int64_t B = logits.size(0), D = logits.size(2), h = logits.size(3), w = logits.size(4);
-  const auto options = logits.options();
+  const int64_t B = batch, h = taps.size(2), w = taps.size(3);
+  const auto options = taps.options().memory_format(at::MemoryFormat::Contiguous);
   PlaneSoftmax out{torch::empty({B, D, 4 * h, 4 * w}, options), torch::empty({B, 1, 4 * h, 4 * w}, options),
                    torch::empty({B, 1, 4 * h, 4 * w}, options)};
-  const PlaneSoftmaxProblem problem{logits.data_ptr<float>(),        planes.data_ptr<float>(),
-                                    out.probabilities.data_ptr<float>(), out.depth_m.data_ptr<float>(),
-                                    out.max_probability.data_ptr<float>(), D, h, w};
+  const PlaneSoftmaxProblem problem{taps.data_ptr<float>(),
+                                    planes.data_ptr<float>(),
+                                    out.probabilities.data_ptr<float>(),
+                                    out.depth_m.data_ptr<float>(),
+                                    out.max_probability.data_ptr<float>(),
+                                    D,
+                                    h,
+                                    w};
   at::parallel_for(0, B * 4 * h, 8, [&](int64_t begin, int64_t end) { PlaneSoftmaxRows(problem, begin, end); });
   return out;
 }

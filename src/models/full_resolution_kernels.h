@@ -42,15 +42,19 @@ NLSPNAffinityGrads NLSPNAffinitiesBackwardCpu(const torch::Tensor& guidance, con
                                               double gamma, const torch::Tensor& grad_weights,
                                               const torch::Tensor& grad_pos_x, const torch::Tensor& grad_pos_y);
 
-// DepthRegression's head after the 3x3x3 conv: the conv's logits (B x 16 x D x h x w, the 16 channels the
-// 4 x 4 sub-pixels of each quarter-resolution pixel, as ShufflePlaneLogits reads them) to the softmax over
-// the D planes per full-resolution pixel (B x D x 4h x 4w) and its expected depth (B x 1 x 4h x 4w) over
-// plane_depths_m (D), in one pass instead of a transpose, a pixel shuffle, the softmax and a weighted sum;
-// also max_i P(i) (B x 1 x 4h x 4w: the reciprocal of the softmax's sum, free here).
+// DepthRegression's head at inference, from its 3 x 3 x 3 conv run as one 3 x 3 conv2d over the D planes
+// whose 48 output channels are the conv's three depth taps of the 16 logits (`plane_taps`, B D x 48 x h x
+// w, plane-major as PlaneView, any layout, read channels-last; block j = depth index j of the kernel):
+// logits(d) = taps(d - 1)[0:16] + taps(d)[16:32] + taps(d + 1)[32:48], zero past the first and last
+// plane, the 16 logits the 4 x 4 sub-pixels of each quarter-resolution pixel as ShufflePlaneLogits reads
+// them. Returns the softmax over the D planes per full-resolution pixel (B x D x 4h x 4w) and its
+// expected depth (B x 1 x 4h x 4w) over plane_depths_m (D), in one pass instead of a transpose, a pixel
+// shuffle, the softmax and a weighted sum; also max_i P(i) (B x 1 x 4h x 4w: the reciprocal of the
+// softmax's sum, free here). The conv2d skips the NCDHW copy the 3D conv needs (384 x 512: 28 -> 14 ms).
 struct PlaneSoftmax {
   torch::Tensor probabilities, depth_m, max_probability;
 };
-PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& logits, const torch::Tensor& plane_depths_m);
+PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& plane_taps, int64_t batch, const torch::Tensor& plane_depths_m);
 
 // The cost volume's sparse part (SparseVolumeQuarter, cost_volume_builder.h, "unshuffle"): from the sparse
 // depth (B x 1 x H x W, H and W multiples of 4, 0 = no sample) the B x 32 x D x H/4 x W/4 volume whose

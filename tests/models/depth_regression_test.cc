@@ -4,6 +4,7 @@
 
 #include <limits>
 
+#include "core/error.h"
 #include "models/full_resolution_kernels.h"
 
 namespace rayfusion {
@@ -59,13 +60,16 @@ TEST(DepthRegression, InferenceKernelMatchesTheTorchOps) {
     EXPECT_FALSE(reference.max_probability.defined());
     EXPECT_TRUE(torch::equal(fast.max_probability, std::get<0>(fast.probabilities.max(1, true)))) << D;
   }
-  torch::Tensor logits = torch::randn({1, 16, 4, 2, 3});
-  logits[0][5][2][1][0] = std::numeric_limits<float>::quiet_NaN();  // sub-pixel (1, 1) of cell (1, 0)
-  const PlaneSoftmax s = PlaneSoftmaxCpu(logits, torch::linspace(1, 4, 4));
+  // Taps of B D = 4 planes (batch 1), 48 channels, 2 x 3 cells; a NaN tap poisons its pixel on the planes
+  // that read it: sub-pixel 5, the plane-2 centre tap (channel 16 + 5) of cell (1, 0).
+  torch::Tensor taps = torch::randn({4, 48, 2, 3});
+  taps[2][16 + 5][1][0] = std::numeric_limits<float>::quiet_NaN();
+  const PlaneSoftmax s = PlaneSoftmaxCpu(taps, 1, torch::linspace(1, 4, 4));
   const torch::Tensor nan = s.depth_m.isnan();
   EXPECT_EQ(nan.sum().item<int64_t>(), 1);
   EXPECT_TRUE(nan[0][0][5][1].item<bool>());
   EXPECT_EQ(s.probabilities.isnan().sum().item<int64_t>(), 4);
+  EXPECT_THROW(PlaneSoftmaxCpu(taps, 3, torch::linspace(1, 4, 4)), Error);
 }
 
 }  // namespace
