@@ -84,25 +84,13 @@ struct AffinityProblem {
 constexpr int kNeighbourDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
 constexpr int kNeighbourDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
 
-// Bilinear sampling of `image` (H x W) at (px, py) with zeros outside, as grid_sample's (align_corners):
-// the value and, when d_px is given, its derivatives along x and y (each corner outside counts as 0).
+// A bilinear tap of an H x W image with zeros outside, as grid_sample's (align_corners): its top-left
+// corner and fractions.
 struct BilinearTap {
   int64_t x0 = 0, y0 = 0;
   float tx = 0.0f, ty = 0.0f;
   bool any = false;  // some corner inside the image
 };
-inline BilinearTap LocateTap(float px, float py, int64_t H, int64_t W) {
-  BilinearTap t;
-  // A position far outside (or NaN) touches no corner.
-  if (!(px > -1.0f && px < static_cast<float>(W) && py > -1.0f && py < static_cast<float>(H))) return t;
-  const float fx = std::floor(px), fy = std::floor(py);
-  t.x0 = static_cast<int64_t>(fx);
-  t.y0 = static_cast<int64_t>(fy);
-  t.tx = px - fx;
-  t.ty = py - fy;
-  t.any = true;
-  return t;
-}
 // The four corner values (0 outside): v00 = (x0, y0), v01 = (x0 + 1, y0), v10 = (x0, y0 + 1), v11.
 inline void TapCorners(const BilinearTap& t, const float* image, int64_t H, int64_t W, float v[4]) {
   const bool left = t.x0 >= 0, right = t.x0 + 1 < W, top = t.y0 >= 0, bottom = t.y0 + 1 < H;
@@ -126,33 +114,47 @@ inline void ScatterTap(const BilinearTap& t, float g, float* image_grad, int64_t
 
 // One pixel's TGASS forward: positions, sampled confidences c, tanh t and the unnormalised weights u.
 struct PixelAffinity {
-  float px[8], py[8], c[8], t[8], u[8];
+  float px[8], py[8], fx[8], fy[8], c[8], t[8], u[8];
   BilinearTap tap[8];
   float abs_sum = 0.0f;
 };
-inline void AffinityAt(const float* g, const float* conf, int64_t x, int64_t y, int64_t H, int64_t W, float inv_norm,
-                       PixelAffinity& a) {
-  a.abs_sum = 0.0f;
+// Three loops over the 8 neighbours, so that the first and last vectorise (8 lanes) and only the
+// confidence's gathers stay scalar.
+inline __attribute__((always_inline)) void AffinityAt(const float* g, const float* conf, int64_t x, int64_t y,
+                                                      int64_t H, int64_t W, float inv_norm, PixelAffinity& a) {
   for (int k = 0; k < 8; ++k) {
     a.py[k] = static_cast<float>(y + kNeighbourDy[k]) + g[2 * k];
     a.px[k] = static_cast<float>(x + kNeighbourDx[k]) + g[2 * k + 1];
-    a.tap[k] = LocateTap(a.px[k], a.py[k], H, W);
+    a.fx[k] = std::floor(a.px[k]);
+    a.fy[k] = std::floor(a.py[k]);
+    a.t[k] = Tanh(g[16 + k]);
+  }
+  for (int k = 0; k < 8; ++k) {
+    BilinearTap& tap = a.tap[k];
+    // A position far outside (or NaN) touches no corner.
+    tap.any = a.px[k] > -1.0f && a.px[k] < static_cast<float>(W) && a.py[k] > -1.0f && a.py[k] < static_cast<float>(H);
     float c = 0.0f;
-    if (a.tap[k].any) {
+    if (tap.any) {
+      tap.x0 = static_cast<int64_t>(a.fx[k]);
+      tap.y0 = static_cast<int64_t>(a.fy[k]);
+      tap.tx = a.px[k] - a.fx[k];
+      tap.ty = a.py[k] - a.fy[k];
       float v[4];
-      TapCorners(a.tap[k], conf, H, W, v);
-      const float tx = a.tap[k].tx, ty = a.tap[k].ty;
-      c = (1.0f - ty) * ((1.0f - tx) * v[0] + tx * v[1]) + ty * ((1.0f - tx) * v[2] + tx * v[3]);
+      TapCorners(tap, conf, H, W, v);
+      c = (1.0f - tap.ty) * ((1.0f - tap.tx) * v[0] + tap.tx * v[1]) + tap.ty * ((1.0f - tap.tx) * v[2] + tap.tx * v[3]);
     }
     a.c[k] = c;
-    a.t[k] = Tanh(g[16 + k]);
-    a.u[k] = a.t[k] * inv_norm * c;
-    a.abs_sum += a.u[k] < 0.0f ? -a.u[k] : a.u[k];
   }
+  float abs_sum = 0.0f;
+  for (int k = 0; k < 8; ++k) {
+    a.u[k] = a.t[k] * inv_norm * a.c[k];
+    abs_sum += a.u[k] < 0.0f ? -a.u[k] : a.u[k];
+  }
+  a.abs_sum = abs_sum;
 }
 
 // Rows [begin, end) of the flattened B x H rows.
-void AffinityRows(const AffinityProblem& pr, int64_t begin, int64_t end) {
+RAYFUSION_CPU_CLONES void AffinityRows(const AffinityProblem& pr, int64_t begin, int64_t end) {
   const int64_t H = pr.H, W = pr.W, HW = H * W;
   PixelAffinity a;
   for (int64_t row = begin; row < end; ++row) {
@@ -186,7 +188,7 @@ struct AffinityGradProblem {
 // Backward of AffinityRows for rows [begin, end), recomputing each pixel's forward: the guidance gradient
 // in place, the confidence's (its taps land on arbitrary pixels) into `grad_confidence` (one buffer per
 // thread) and the gradient of 1 / (8 gamma + 1e-8)'s denominator, summed into *grad_denominator.
-void AffinityRowsBackward(const AffinityGradProblem& g, float* grad_confidence, double* grad_denominator,
+RAYFUSION_CPU_CLONES void AffinityRowsBackward(const AffinityGradProblem& g, float* grad_confidence, double* grad_denominator,
                           int64_t begin, int64_t end) {
   const AffinityProblem& pr = g.fwd;
   const int64_t H = pr.H, W = pr.W, HW = H * W;
