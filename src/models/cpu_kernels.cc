@@ -711,6 +711,42 @@ torch::Tensor ParallelChannelSums(int64_t pixels, int64_t C, Fn&& fn) {
   return total;
 }
 
+// LayerNorm of x + r (r may be null) over rows of C = 16 n channels (n <= 4), tokens [begin, end): each
+// token's channels in n vectors, the mean and variance from two passes over registers.
+RAYFUSION_CPU_CLONES void AddLayerNormRows(const float* x, const float* r, const float* weight, const float* bias,
+                                           float eps, int64_t C, float* out, int64_t begin, int64_t end) {
+  const int64_t n = C / kRayLanes;
+  VecF w[4], b[4];
+  for (int64_t i = 0; i < n; ++i) {
+    w[i] = LoadVec(weight + i * kRayLanes);
+    b[i] = LoadVec(bias + i * kRayLanes);
+  }
+  const float inv_c = 1.0f / static_cast<float>(C);
+  for (int64_t t = begin; t < end; ++t) {
+    VecF v[4], sum = VecF{};
+    for (int64_t i = 0; i < n; ++i) {
+      v[i] = LoadVec(x + t * C + i * kRayLanes);
+      if (r) v[i] += LoadVec(r + t * C + i * kRayLanes);
+      sum += v[i];
+    }
+    float mean = 0.0f;
+    for (int l = 0; l < kRayLanes; ++l) mean += sum[l];
+    mean *= inv_c;
+    VecF sq = VecF{};
+    for (int64_t i = 0; i < n; ++i) {
+      v[i] -= mean;
+      sq += v[i] * v[i];
+    }
+    float var = 0.0f;
+    for (int l = 0; l < kRayLanes; ++l) var += sq[l];
+    const float inv_std = 1.0f / std::sqrt(var * inv_c + eps);
+    for (int64_t i = 0; i < n; ++i) {
+      const VecF y = v[i] * inv_std * w[i] + b[i];
+      __builtin_memcpy(out + t * C + i * kRayLanes, &y, sizeof(y));
+    }
+  }
+}
+
 RAYFUSION_CPU_CLONES void EluRange(float* x, int64_t begin, int64_t end) {
   for (int64_t i = begin; i < end; ++i) x[i] = Elu(x[i]);
 }
@@ -1113,6 +1149,30 @@ BatchNormActivationGrads BatchNormActivationBackwardCpu(const torch::Tensor& gra
     }
   });
   return {grad_x, grad_weight, grad_bias};
+}
+
+torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
+                              const torch::Tensor& bias, double eps) {
+  const int64_t C = x.size(-1);
+  const bool fits = x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && C % kRayLanes == 0 &&
+                    C <= 4 * kRayLanes && weight.defined() && bias.defined() && weight.numel() == C &&
+                    bias.numel() == C && (!residual.defined() || residual.sizes() == x.sizes());
+  if (!fits) {
+    const torch::Tensor sum = residual.defined() ? x + residual : x;
+    return torch::layer_norm(sum, {C}, weight, bias, eps);
+  }
+  const std::vector<c10::IValue> profiled_inputs = {x};
+  RECORD_FUNCTION("rayfusion::add_layer_norm", profiled_inputs);
+  const torch::Tensor xc = x.contiguous(), rc = residual.defined() ? residual.to(torch::kFloat32).contiguous() : residual;
+  const torch::Tensor w = weight.to(torch::kFloat32).contiguous(), b = bias.to(torch::kFloat32).contiguous();
+  torch::Tensor out = torch::empty_like(xc, at::MemoryFormat::Contiguous);
+  const float* xp = xc.data_ptr<float>();
+  const float* rp = rc.defined() ? rc.data_ptr<float>() : nullptr;
+  float* op = out.data_ptr<float>();
+  at::parallel_for(0, xc.numel() / C, 1024, [&](int64_t begin, int64_t end) {
+    AddLayerNormRows(xp, rp, w.data_ptr<float>(), b.data_ptr<float>(), static_cast<float>(eps), C, op, begin, end);
+  });
+  return out;
 }
 
 torch::Tensor& EluInPlaceCpu(torch::Tensor& t) {

@@ -83,6 +83,13 @@ struct CatUpsampledNearestGrads {
 CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& grad_out, int64_t skip_channels,
                                                         at::IntArrayRef coarse_sizes);
 
+// LayerNorm over the last dim C of x + residual (residual undefined = x alone), with the affine weight and
+// bias (C): the fusion's "norm(x + sublayer(x))" in one pass for C a multiple of 16 up to 64 (the torch ops
+// otherwise, as for other devices and dtypes). LibTorch's LayerNorm ran 32-channel rows at ~6 GB/s (7.8 ms
+// per 384 x 512 volume of tokens) plus the add's own pass. For inference (no autograd record).
+torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
+                              const torch::Tensor& bias, double eps);
+
 // ELU (alpha 1) in place on a float CPU tensor whose elements are dense in memory (any memory format),
 // vectorised with the attention's exp; other tensors get torch::elu_. For inference (no autograd record).
 torch::Tensor& EluInPlaceCpu(torch::Tensor& t);

@@ -12,6 +12,20 @@ namespace F = torch::nn::functional;
 
 namespace {
 constexpr int64_t kFfnPlanesPerChunk = 4;  // planes per feed-forward pass at inference
+
+// norm(x + sublayer): one pass at inference (cpu_kernels.h), the torch ops otherwise.
+torch::Tensor AddNorm(torch::nn::LayerNormImpl& norm, const torch::Tensor& x, const torch::Tensor& sublayer) {
+  if (UseCpuInferenceKernel(x) && norm.options.normalized_shape().size() == 1 && norm.options.elementwise_affine())
+    return AddLayerNormCpu(x, sublayer, norm.weight, norm.bias, norm.options.eps());
+  return norm.forward(x + sublayer);
+}
+
+// The FFN's ELU: in place at inference; out of place in training, where ELU in place on the token view of
+// the linear's output made autograd copy the whole hidden volume back in backward (CopySlices).
+torch::Tensor FfnActivation(torch::Tensor hidden) {
+  if (UseCpuInferenceKernel(hidden)) return EluInPlaceCpu(hidden);
+  return torch::GradMode::is_enabled() ? F::elu(hidden) : F::elu(hidden, F::ELUFuncOptions().inplace(true));
+}
 }  // namespace
 
 void RayFusionOptions::Bind(OptionBinder& b) {
@@ -64,12 +78,12 @@ torch::Tensor RayFusionImpl::FuseRays(torch::Tensor current_tokens, torch::Tenso
   // Each tensor is released once used (.reset()): at inference this keeps about four volumes fewer alive.
   torch::Tensor cur = current_tokens + pe;
   current_tokens.reset();
-  torch::Tensor fused = norm_self->forward(cur + self_attention->forward(cur, cur, cur));
+  torch::Tensor fused = AddNorm(*norm_self, cur, self_attention->forward(cur, cur, cur));
   cur.reset();
   if (previous_tokens.defined()) {
     torch::Tensor prev = previous_tokens + pe;
     previous_tokens.reset();
-    torch::Tensor sa_prev = norm_previous->forward(prev + previous_self_attention->forward(prev, prev, prev));
+    torch::Tensor sa_prev = AddNorm(*norm_previous, prev, previous_self_attention->forward(prev, prev, prev));
     prev.reset();
     torch::Tensor ray_has_previous;  // B x 1 x P bool
     torch::Tensor keys = key_mask;
@@ -87,13 +101,13 @@ torch::Tensor RayFusionImpl::FuseRays(torch::Tensor current_tokens, torch::Tenso
     }
     sa_prev.reset();
     torch::Tensor ca = cross_gate.defined() ? fused + update * cross_gate.to(update.scalar_type()).view({1, 1, 1, C})
-                                            : norm_cross->forward(fused + update);
+                                            : AddNorm(*norm_cross, fused, update);
     update.reset();
     fused = ray_has_previous.defined() ? torch::where(ray_has_previous.unsqueeze(3), ca, fused) : ca;
   }
   if (!ffn1.is_empty()) {
     auto ffn = [&](const torch::Tensor& x) {
-      return norm_ffn->forward(x + TokenLinear(F::elu(TokenLinear(x, ffn1), F::ELUFuncOptions().inplace(true)), ffn2));
+      return AddNorm(*norm_ffn, x, TokenLinear(FfnActivation(TokenLinear(x, ffn1)), ffn2));
     };
     if (UseCpuInferenceKernel(fused) && D > kFfnPlanesPerChunk) {
       // Inference: a few planes at a time, written back in place. The hidden B x D x P x ffn_channels tensor

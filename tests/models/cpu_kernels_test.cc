@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include "core/error.h"
 #include "models/kernel_autograd.h"
 #include "models/ray_attention.h"
@@ -119,6 +121,28 @@ TEST(VolumeSamplingKernel, AlignmentGivesTheSameVolumeOnBothPaths) {
   EXPECT_TRUE(fast.mask.equal(reference.mask));
   EXPECT_GT(reference.mask.sum().item<float>(), 100.0f);
   EXPECT_LT((fast.volume - reference.volume).abs().max().item<float>(), 1e-4);
+}
+
+// The add + LayerNorm kernel against torch::layer_norm of the sum: C = 16, 32 and 64 (the kernel), 20 (the
+// torch fallback), with and without a residual, on a strided input, and a NaN kept to its row.
+TEST(AddLayerNormKernel, MatchesTheTorchOps) {
+  torch::manual_seed(8);
+  for (int64_t C : {16, 32, 64, 20}) {
+    const torch::Tensor x = torch::randn({2, 5, 7, C}) * 3 + 1, r = torch::randn({2, 5, 7, C});
+    const torch::Tensor w = torch::randn({C}), b = torch::randn({C});
+    const torch::Tensor expected = torch::layer_norm(x + r, {C}, w, b, 1e-5);
+    EXPECT_LT((AddLayerNormCpu(x, r, w, b, 1e-5) - expected).abs().max().item<float>(), 1e-5f) << C;
+    EXPECT_LT((AddLayerNormCpu(x, torch::Tensor(), w, b, 1e-5) - torch::layer_norm(x, {C}, w, b, 1e-5))
+                  .abs().max().item<float>(), 1e-5f) << C;
+    const torch::Tensor strided = x.transpose(1, 2);
+    EXPECT_LT((AddLayerNormCpu(strided, r.transpose(1, 2), w, b, 1e-5) - expected.transpose(1, 2))
+                  .abs().max().item<float>(), 1e-5f) << C;
+  }
+  torch::Tensor x = torch::randn({3, 32});
+  x[1][4] = std::numeric_limits<float>::quiet_NaN();
+  const torch::Tensor y = AddLayerNormCpu(x, torch::Tensor(), torch::ones({32}), torch::zeros({32}), 1e-5);
+  EXPECT_TRUE(y[1].isnan().all().item<bool>());
+  EXPECT_FALSE(y[0].isnan().any().item<bool>() || y[2].isnan().any().item<bool>());
 }
 
 }  // namespace
