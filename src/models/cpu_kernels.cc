@@ -747,6 +747,30 @@ RAYFUSION_CPU_CLONES void AddLayerNormRows(const float* x, const float* r, const
   }
 }
 
+// Output voxels [begin, end) of the flattened B x D2 x h2 x w2 voxels of MaxPoolVolume2Cpu: the channel-wise
+// max of the (up to) 2 x 2 x 2 input voxels, C contiguous floats each (channels-last); NaN wins, as in
+// max_pool2d.
+RAYFUSION_CPU_CLONES void MaxPoolVoxels(const float* in, float* out, int64_t C, int64_t D, int64_t h, int64_t w,
+                                        int64_t begin, int64_t end) {
+  const int64_t D2 = (D + 1) / 2, h2 = (h + 1) / 2, w2 = (w + 1) / 2;
+  for (int64_t o = begin; o < end; ++o) {
+    const int64_t x2 = o % w2, y2 = (o / w2) % h2, d2 = (o / (w2 * h2)) % D2, b = o / (w2 * h2 * D2);
+    float* __restrict__ dst = out + o * C;
+    bool first = true;
+    for (int64_t d = 2 * d2; d < std::min(2 * d2 + 2, D); ++d)
+      for (int64_t y = 2 * y2; y < std::min(2 * y2 + 2, h); ++y)
+        for (int64_t x = 2 * x2; x < std::min(2 * x2 + 2, w); ++x) {
+          const float* __restrict__ src = in + (((b * D + d) * h + y) * w + x) * C;
+          if (first) {
+            for (int64_t c = 0; c < C; ++c) dst[c] = src[c];
+            first = false;
+          } else {
+            for (int64_t c = 0; c < C; ++c) dst[c] = (src[c] > dst[c] || src[c] != src[c]) ? src[c] : dst[c];
+          }
+        }
+  }
+}
+
 RAYFUSION_CPU_CLONES void EluRange(float* x, int64_t begin, int64_t end) {
   for (int64_t i = begin; i < end; ++i) x[i] = Elu(x[i]);
 }
@@ -1171,6 +1195,23 @@ torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& resid
   float* op = out.data_ptr<float>();
   at::parallel_for(0, xc.numel() / C, 1024, [&](int64_t begin, int64_t end) {
     AddLayerNormRows(xp, rp, w.data_ptr<float>(), b.data_ptr<float>(), static_cast<float>(eps), C, op, begin, end);
+  });
+  return out;
+}
+
+torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume) {
+  RAYFUSION_CHECK(volume.dim() == 5 && volume.device().is_cpu(), "volume max-pool kernel: expected a CPU B x C x D x h x w "
+                  "volume, got ", volume.sizes());
+  const std::vector<c10::IValue> profiled_inputs = {volume};
+  RECORD_FUNCTION("rayfusion::max_pool_volume2", profiled_inputs);
+  const torch::Tensor v = volume.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast3d);
+  const int64_t B = v.size(0), C = v.size(1), D = v.size(2), h = v.size(3), w = v.size(4);
+  torch::Tensor out = torch::empty({B, C, (D + 1) / 2, (h + 1) / 2, (w + 1) / 2},
+                                   v.options().memory_format(at::MemoryFormat::ChannelsLast3d));
+  const float* in = v.data_ptr<float>();
+  float* o = out.data_ptr<float>();
+  at::parallel_for(0, out.numel() / C, 256, [&](int64_t begin, int64_t end) {
+    MaxPoolVoxels(in, o, C, D, h, w, begin, end);
   });
   return out;
 }

@@ -90,6 +90,12 @@ CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& gra
 torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
                               const torch::Tensor& bias, double eps);
 
+// MaxPoolVolume2 (volume_layout.h) of a float CPU volume in one pass over its channels-last voxels:
+// B x C x ceil(D/2) x ceil(h/2) x ceil(w/2), ChannelsLast3d; NaN propagates as in max_pool2d. The two
+// poolings of the torch ops (the depth one on a ray view, which LibTorch copies first) took ~8 ms per
+// 384 x 512 frame. For inference (no indices, no autograd record).
+torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume);
+
 // ELU (alpha 1) in place on a float CPU tensor whose elements are dense in memory (any memory format),
 // vectorised with the attention's exp; other tensors get torch::elu_. For inference (no autograd record).
 torch::Tensor& EluInPlaceCpu(torch::Tensor& t);

@@ -50,6 +50,12 @@ TEST(VolumeLayout, PoolUpsampleCatAndPointwiseConvMatchTheNcdhwOps) {
     const torch::Tensor pooled = MaxPoolVolume2(ToChannelsLast3d(x));
     EXPECT_TRUE(pooled.equal(F::max_pool3d(x, F::MaxPool3dFuncOptions(2).ceil_mode(true))));
     EXPECT_TRUE(IsChannelsLast3d(pooled));
+    {
+      torch::NoGradGuard no_grad;  // the inference kernel (cpu_kernels.h), odd sizes included
+      const torch::Tensor kernel = MaxPoolVolume2(ToChannelsLast3d(x));
+      EXPECT_TRUE(kernel.equal(pooled));
+      EXPECT_TRUE(IsChannelsLast3d(kernel));
+    }
     const std::vector<int64_t> up_size = {size[2] + 3, size[3] * 2 - 1, size[4] + 1};
     const torch::Tensor up = UpsampleNearestVolume(ToChannelsLast3d(x), up_size);
     EXPECT_TRUE(up.equal(F::interpolate(x, F::InterpolateFuncOptions().size(up_size).mode(torch::kNearest))));
