@@ -20,12 +20,6 @@ torch::Tensor AddNorm(torch::nn::LayerNormImpl& norm, const torch::Tensor& x, co
   return norm.forward(x + sublayer);
 }
 
-// The FFN's ELU: in place at inference; out of place in training, where ELU in place on the token view of
-// the linear's output made autograd copy the whole hidden volume back in backward (CopySlices).
-torch::Tensor FfnActivation(torch::Tensor hidden) {
-  if (UseCpuInferenceKernel(hidden)) return EluInPlaceCpu(hidden);
-  return torch::GradMode::is_enabled() ? F::elu(hidden) : F::elu(hidden, F::ELUFuncOptions().inplace(true));
-}
 }  // namespace
 
 void RayFusionOptions::Bind(OptionBinder& b) {
@@ -107,7 +101,7 @@ torch::Tensor RayFusionImpl::FuseRays(torch::Tensor current_tokens, torch::Tenso
   }
   if (!ffn1.is_empty()) {
     auto ffn = [&](const torch::Tensor& x) {
-      return AddNorm(*norm_ffn, x, TokenLinear(FfnActivation(TokenLinear(x, ffn1)), ffn2));
+      return AddNorm(*norm_ffn, x, TokenLinear(TokenLinear(x, ffn1, /*elu=*/true), ffn2));
     };
     if (UseCpuInferenceKernel(fused) && D > kFfnPlanesPerChunk) {
       // Inference: a few planes at a time, written back in place. The hidden B x D x P x ffn_channels tensor

@@ -121,12 +121,16 @@ torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& 
   return FromRayView(out, volume.size(3), volume.size(4));
 }
 
-torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& linear) {
+torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& linear, bool elu) {
   RAYFUSION_CHECK(tokens.dim() == 4 && tokens.size(3) == linear->weight.size(1), "token linear: expected B x D x P x ",
                   linear->weight.size(1), " tokens, got ", tokens.sizes());
   const torch::Tensor image = tokens.contiguous().permute({0, 3, 1, 2});  // B x C x D x P, NHWC strides
   const torch::Tensor weight = linear->weight.view({linear->weight.size(0), linear->weight.size(1), 1, 1});
-  return PrecisionConv2d(image, weight, F::Conv2dFuncOptions().bias(linear->bias)).permute({0, 2, 3, 1}).contiguous();
+  torch::Tensor out = PrecisionConv2d(image, weight, F::Conv2dFuncOptions().bias(linear->bias));
+  // In place on the conv's own output, not on the token view below: autograd copies a view's whole base
+  // back for an in-place op on it (CopySlices), and a fresh output would cost its allocation.
+  if (elu) out = UseCpuInferenceKernel(out) ? EluInPlaceCpu(out) : torch::elu_(out);
+  return out.permute({0, 2, 3, 1}).contiguous();
 }
 
 }  // namespace rayfusion

@@ -48,7 +48,7 @@ torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& 
 // linear(tokens) over the last dim of contiguous B x D x P x C tokens, run as a 1x1 channels-last
 // convolution on the B x C x D x P view: oneDNN's 1x1 conv does this (B D P) x C_in x C_out product
 // ~4x faster than the BLAS GEMM behind torch::nn::Linear for these skinny shapes (C = 32..128).
-// Returns contiguous B x D x P x C_out.
-torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& linear);
+// Returns contiguous B x D x P x C_out; with `elu`, ELU (alpha 1) of it (the fusion FFN's hidden layer).
+torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& linear, bool elu = false);
 
 }  // namespace rayfusion
