@@ -5,6 +5,9 @@
 #include <torch/csrc/jit/frontend/tracer.h>
 
 #include <algorithm>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 #include <array>
 #include <cmath>
 #include <vector>
@@ -499,33 +502,96 @@ struct PropagationProblem {
   int64_t H, W;
 };
 
-// One propagation step for the image rows [begin, end) of the flattened B x H rows: dst from src.
-RAYFUSION_CPU_CLONES void PropagateRows(const PropagationProblem& pr, const float* src, float* dst, int64_t begin,
-                                        int64_t end) {
-  const int64_t H = pr.H, W = pr.W;
+// acc[x] += affinity[x] * bilinear(image at (pos_x[x], pos_y[x]), border padding) for x in [begin, W): one
+// neighbour of one row of PropagateRows. The coordinate is clamped into the image, then sampled; a NaN
+// position lands on pixel 0 (max(NaN, 0) = 0 here, as MAXPS gives its second operand), never outside.
+inline __attribute__((always_inline)) void PropagateNeighbourScalar(const float* pos_x, const float* pos_y,
+                                                                    const float* affinity, const float* image,
+                                                                    float* acc, int64_t begin, int64_t H, int64_t W) {
   const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
+  for (int64_t x = begin; x < W; ++x) {
+    const float sx = pos_x[x], sy = pos_y[x];
+    const float px_low = sx > 0.0f ? sx : 0.0f, py_low = sy > 0.0f ? sy : 0.0f;
+    const float px = px_low < x_max ? px_low : x_max, py = py_low < y_max ? py_low : y_max;
+    const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
+    const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
+    const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
+    const float top = (1.0f - tx) * image[y0 * W + x0] + tx * image[y0 * W + x1];
+    const float bottom = (1.0f - tx) * image[y1 * W + x0] + tx * image[y1 * W + x1];
+    acc[x] += affinity[x] * ((1.0f - ty) * top + ty * bottom);
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+// The same, 16 pixels at a time with AVX-512 gathers (GCC does not vectorise the gathers by itself): the
+// 18 steps at 384 x 512 took ~100 ms as the scalar loop.
+__attribute__((target("avx512f"))) void PropagateNeighbourAvx512(const float* pos_x, const float* pos_y,
+                                                                 const float* affinity, const float* image, float* acc,
+                                                                 int64_t H, int64_t W) {
+  const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.0f);
+  const __m512 x_max = _mm512_set1_ps(static_cast<float>(W - 1)), y_max = _mm512_set1_ps(static_cast<float>(H - 1));
+  const __m512i last_x = _mm512_set1_epi32(static_cast<int32_t>(W - 1));
+  const __m512i last_y = _mm512_set1_epi32(static_cast<int32_t>(H - 1));
+  const __m512i width = _mm512_set1_epi32(static_cast<int32_t>(W)), one_i = _mm512_set1_epi32(1);
+  int64_t x = 0;
+  for (; x + 16 <= W; x += 16) {
+    const __m512 px = _mm512_min_ps(_mm512_max_ps(_mm512_loadu_ps(pos_x + x), zero), x_max);
+    const __m512 py = _mm512_min_ps(_mm512_max_ps(_mm512_loadu_ps(pos_y + x), zero), y_max);
+    const __m512i x0 = _mm512_cvttps_epi32(px), y0 = _mm512_cvttps_epi32(py);
+    const __m512i x1 = _mm512_min_epi32(_mm512_add_epi32(x0, one_i), last_x);
+    const __m512i r0 = _mm512_mullo_epi32(y0, width);
+    const __m512i r1 = _mm512_mullo_epi32(_mm512_min_epi32(_mm512_add_epi32(y0, one_i), last_y), width);
+    const __m512 tx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(x0)), ty = _mm512_sub_ps(py, _mm512_cvtepi32_ps(y0));
+    const __m512 v00 = _mm512_i32gather_ps(_mm512_add_epi32(r0, x0), image, 4);
+    const __m512 v01 = _mm512_i32gather_ps(_mm512_add_epi32(r0, x1), image, 4);
+    const __m512 v10 = _mm512_i32gather_ps(_mm512_add_epi32(r1, x0), image, 4);
+    const __m512 v11 = _mm512_i32gather_ps(_mm512_add_epi32(r1, x1), image, 4);
+    const __m512 sx = _mm512_sub_ps(one, tx);
+    const __m512 top = _mm512_fmadd_ps(tx, v01, _mm512_mul_ps(sx, v00));
+    const __m512 bottom = _mm512_fmadd_ps(tx, v11, _mm512_mul_ps(sx, v10));
+    const __m512 v = _mm512_fmadd_ps(ty, bottom, _mm512_mul_ps(_mm512_sub_ps(one, ty), top));
+    _mm512_storeu_ps(acc + x, _mm512_fmadd_ps(_mm512_loadu_ps(affinity + x), v, _mm512_loadu_ps(acc + x)));
+  }
+  PropagateNeighbourScalar(pos_x, pos_y, affinity, image, acc, x, H, W);
+}
+#endif
+
+bool HasAvx512() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  static const bool has = __builtin_cpu_supports("avx512f");
+  return has;
+#else
+  return false;
+#endif
+}
+
+// One propagation step for the image rows [begin, end) of the flattened B x H rows: dst from src, one
+// neighbour at a time along the row.
+void PropagateRows(const PropagationProblem& pr, const float* src, float* dst, int64_t begin, int64_t end) {
+  const int64_t H = pr.H, W = pr.W;
+  // 32-bit gather offsets.
+  const bool avx512 = HasAvx512() && H * W < (int64_t{1} << 31);
+  std::vector<float> acc_row(static_cast<size_t>(W));
+  float* __restrict__ acc = acc_row.data();
   for (int64_t row = begin; row < end; ++row) {
     const int64_t b = row / H, y = row % H;
-    const float* image = src + b * H * W;
-    for (int64_t x = 0; x < W; ++x) {
-      const int64_t idx = row * W + x;
-      float acc = pr.centre[idx] * src[idx];
-      for (int64_t k = 0; k < 8; ++k) {
-        const int64_t kidx = ((b * 8 + k) * H + y) * W + x;
-        // Border padding: the coordinate is clamped into the image, then sampled bilinearly.
-        // (Written so that a NaN position lands on the image too, never outside it.)
-        const float sx = pr.pos_x[kidx], sy = pr.pos_y[kidx];
-        const float px = sx <= x_max ? (sx >= 0.0f ? sx : 0.0f) : x_max;
-        const float py = sy <= y_max ? (sy >= 0.0f ? sy : 0.0f) : y_max;
-        const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
-        const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
-        const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
-        const float top = (1.0f - tx) * image[y0 * W + x0] + tx * image[y0 * W + x1];
-        const float bottom = (1.0f - tx) * image[y1 * W + x0] + tx * image[y1 * W + x1];
-        acc += pr.affinity[kidx] * ((1.0f - ty) * top + ty * bottom);
+    const float* __restrict__ image = src + b * H * W;
+    const float* __restrict__ own = src + row * W;
+    const float* __restrict__ centre = pr.centre + row * W;
+    for (int64_t x = 0; x < W; ++x) acc[x] = centre[x] * own[x];
+    for (int64_t k = 0; k < 8; ++k) {
+      const int64_t off = ((b * 8 + k) * H + y) * W;
+#if defined(__x86_64__) && defined(__GNUC__)
+      if (avx512) {
+        PropagateNeighbourAvx512(pr.pos_x + off, pr.pos_y + off, pr.affinity + off, image, acc, H, W);
+        continue;
       }
-      dst[idx] = (pr.sparse && pr.sparse[idx] > 0.0f) ? pr.sparse[idx] : acc;
+#endif
+      PropagateNeighbourScalar(pr.pos_x + off, pr.pos_y + off, pr.affinity + off, image, acc, 0, H, W);
     }
+    float* __restrict__ out = dst + row * W;
+    const float* __restrict__ sparse = pr.sparse ? pr.sparse + row * W : nullptr;
+    for (int64_t x = 0; x < W; ++x) out[x] = (sparse && sparse[x] > 0.0f) ? sparse[x] : acc[x];
   }
 }
 
@@ -1022,6 +1088,8 @@ torch::Tensor NLSPNPropagateCpu(const torch::Tensor& depth_m, const torch::Tenso
                                 const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
                                 int64_t iterations, torch::Tensor* iterates) {
   CheckPropagationShapes("NLSPN kernel", depth_m, affinity, centre, pos_x, pos_y, sparse_depth_m);
+  const std::vector<c10::IValue> profiled_inputs = {affinity};
+  RECORD_FUNCTION("rayfusion::nlspn_propagate", profiled_inputs);
   const int64_t B = depth_m.size(0), H = depth_m.size(2), W = depth_m.size(3);
   const torch::Tensor a = affinity.contiguous(), c = centre.contiguous(), px = pos_x.contiguous(), py = pos_y.contiguous();
   const torch::Tensor sparse = sparse_depth_m.defined() ? sparse_depth_m.contiguous() : torch::Tensor();
