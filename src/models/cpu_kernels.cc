@@ -610,17 +610,116 @@ struct PropagationGradProblem {
   float* grad_pos_y;
 };
 
+// One neighbour of one row of PropagateRowsBackward, pixels [begin, W). Clamped as the forward
+// (PropagateNeighbourScalar); a clamped coordinate passes no position gradient.
+struct NeighbourGradRow {
+  const float* pos_x;
+  const float* pos_y;
+  const float* affinity;
+  const float* gu;     // the row's step-output gradient (0 at reset pixels: skipped)
+  const float* image;  // the step's input, H x W
+  float* ga_out;       // accumulated gradients of the affinity and the position
+  float* gpx;
+  float* gpy;
+  float* image_grad;  // H x W, this thread's scatter buffer
+};
+
+inline __attribute__((always_inline)) void PropagateNeighbourBackwardScalar(const NeighbourGradRow& r, int64_t begin,
+                                                                            int64_t H, int64_t W) {
+  const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
+  for (int64_t x = begin; x < W; ++x) {
+    const float gu = r.gu[x];
+    if (gu == 0.0f) continue;
+    const float sx = r.pos_x[x], sy = r.pos_y[x];
+    const bool inside_x = sx >= 0.0f && sx <= x_max, inside_y = sy >= 0.0f && sy <= y_max;
+    const float px_low = sx > 0.0f ? sx : 0.0f, py_low = sy > 0.0f ? sy : 0.0f;
+    const float px = px_low < x_max ? px_low : x_max, py = py_low < y_max ? py_low : y_max;
+    const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
+    const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
+    const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
+    const float i00 = r.image[y0 * W + x0], i01 = r.image[y0 * W + x1], i10 = r.image[y1 * W + x0],
+                i11 = r.image[y1 * W + x1];
+    const float top = (1.0f - tx) * i00 + tx * i01, bottom = (1.0f - tx) * i10 + tx * i11;
+    const float ga = gu * r.affinity[x];
+    r.ga_out[x] += gu * ((1.0f - ty) * top + ty * bottom);
+    if (inside_x) r.gpx[x] += ga * ((1.0f - ty) * (i01 - i00) + ty * (i11 - i10));
+    if (inside_y) r.gpy[x] += ga * (bottom - top);
+    r.image_grad[y0 * W + x0] += ga * (1.0f - tx) * (1.0f - ty);
+    r.image_grad[y0 * W + x1] += ga * tx * (1.0f - ty);
+    r.image_grad[y1 * W + x0] += ga * (1.0f - tx) * ty;
+    r.image_grad[y1 * W + x1] += ga * tx * ty;
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+// The same, 16 pixels at a time with AVX-512 gathers; only the scatter into image_grad (whose taps of
+// neighbouring pixels collide) stays scalar, lane by lane in the scalar loop's order.
+__attribute__((target("avx512f"))) void PropagateNeighbourBackwardAvx512(const NeighbourGradRow& r, int64_t H,
+                                                                         int64_t W) {
+  const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.0f);
+  const __m512 x_max = _mm512_set1_ps(static_cast<float>(W - 1)), y_max = _mm512_set1_ps(static_cast<float>(H - 1));
+  const __m512i last_x = _mm512_set1_epi32(static_cast<int32_t>(W - 1));
+  const __m512i last_y = _mm512_set1_epi32(static_cast<int32_t>(H - 1));
+  const __m512i width = _mm512_set1_epi32(static_cast<int32_t>(W)), one_i = _mm512_set1_epi32(1);
+  alignas(64) int32_t index[4][16];
+  alignas(64) float value[4][16];
+  int64_t x = 0;
+  for (; x + 16 <= W; x += 16) {
+    const __m512 gu = _mm512_loadu_ps(r.gu + x);
+    const __mmask16 live = _mm512_cmp_ps_mask(gu, zero, _CMP_NEQ_UQ);
+    if (live == 0) continue;
+    const __m512 sx = _mm512_loadu_ps(r.pos_x + x), sy = _mm512_loadu_ps(r.pos_y + x);
+    const __mmask16 inside_x = _mm512_cmp_ps_mask(sx, zero, _CMP_GE_OQ) & _mm512_cmp_ps_mask(sx, x_max, _CMP_LE_OQ);
+    const __mmask16 inside_y = _mm512_cmp_ps_mask(sy, zero, _CMP_GE_OQ) & _mm512_cmp_ps_mask(sy, y_max, _CMP_LE_OQ);
+    const __m512 px = _mm512_min_ps(_mm512_max_ps(sx, zero), x_max);
+    const __m512 py = _mm512_min_ps(_mm512_max_ps(sy, zero), y_max);
+    const __m512i x0 = _mm512_cvttps_epi32(px), y0 = _mm512_cvttps_epi32(py);
+    const __m512i x1 = _mm512_min_epi32(_mm512_add_epi32(x0, one_i), last_x);
+    const __m512i r0 = _mm512_mullo_epi32(y0, width);
+    const __m512i r1 = _mm512_mullo_epi32(_mm512_min_epi32(_mm512_add_epi32(y0, one_i), last_y), width);
+    const __m512 tx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(x0)), ty = _mm512_sub_ps(py, _mm512_cvtepi32_ps(y0));
+    const __m512 ux = _mm512_sub_ps(one, tx), uy = _mm512_sub_ps(one, ty);
+    const __m512i i00 = _mm512_add_epi32(r0, x0), i01 = _mm512_add_epi32(r0, x1);
+    const __m512i i10 = _mm512_add_epi32(r1, x0), i11 = _mm512_add_epi32(r1, x1);
+    const __m512 v00 = _mm512_i32gather_ps(i00, r.image, 4), v01 = _mm512_i32gather_ps(i01, r.image, 4);
+    const __m512 v10 = _mm512_i32gather_ps(i10, r.image, 4), v11 = _mm512_i32gather_ps(i11, r.image, 4);
+    const __m512 top = _mm512_add_ps(_mm512_mul_ps(ux, v00), _mm512_mul_ps(tx, v01));
+    const __m512 bottom = _mm512_add_ps(_mm512_mul_ps(ux, v10), _mm512_mul_ps(tx, v11));
+    const __m512 ga = _mm512_mul_ps(gu, _mm512_loadu_ps(r.affinity + x));
+    const __m512 sample = _mm512_add_ps(_mm512_mul_ps(uy, top), _mm512_mul_ps(ty, bottom));
+    const __m512 ga_old = _mm512_loadu_ps(r.ga_out + x);
+    _mm512_storeu_ps(r.ga_out + x, _mm512_mask_add_ps(ga_old, live, ga_old, _mm512_mul_ps(gu, sample)));
+    const __m512 slope_x = _mm512_add_ps(_mm512_mul_ps(uy, _mm512_sub_ps(v01, v00)), _mm512_mul_ps(ty, _mm512_sub_ps(v11, v10)));
+    const __m512 gpx_old = _mm512_loadu_ps(r.gpx + x), gpy_old = _mm512_loadu_ps(r.gpy + x);
+    _mm512_storeu_ps(r.gpx + x, _mm512_mask_add_ps(gpx_old, live & inside_x, gpx_old, _mm512_mul_ps(ga, slope_x)));
+    _mm512_storeu_ps(r.gpy + x, _mm512_mask_add_ps(gpy_old, live & inside_y, gpy_old,
+                                                   _mm512_mul_ps(ga, _mm512_sub_ps(bottom, top))));
+    _mm512_store_si512(index[0], i00);
+    _mm512_store_si512(index[1], i01);
+    _mm512_store_si512(index[2], i10);
+    _mm512_store_si512(index[3], i11);
+    _mm512_store_ps(value[0], _mm512_mul_ps(_mm512_mul_ps(ga, ux), uy));
+    _mm512_store_ps(value[1], _mm512_mul_ps(_mm512_mul_ps(ga, tx), uy));
+    _mm512_store_ps(value[2], _mm512_mul_ps(_mm512_mul_ps(ga, ux), ty));
+    _mm512_store_ps(value[3], _mm512_mul_ps(_mm512_mul_ps(ga, tx), ty));
+    for (int lane = 0; lane < 16; ++lane) {
+      if (!((live >> lane) & 1)) continue;
+      for (int c = 0; c < 4; ++c) r.image_grad[index[c][lane]] += value[c][lane];
+    }
+  }
+  PropagateNeighbourBackwardScalar(r, x, H, W);
+}
+#endif
+
 RAYFUSION_CPU_CLONES void PropagateRowsBackward(const PropagationGradProblem& g, const float* src, float* grad_src,
                                                 float* scatter, int64_t begin, int64_t end) {
   const PropagationProblem& pr = g.fwd;
   const int64_t H = pr.H, W = pr.W;
-  const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
+  const bool avx512 = HasAvx512() && H * W < (int64_t{1} << 31);  // 32-bit gather offsets
   std::vector<float> gu_row(static_cast<size_t>(W));
   float* __restrict__ gu = gu_row.data();
   for (int64_t row = begin; row < end; ++row) {
     const int64_t b = row / H, y = row % H;
-    const float* __restrict__ image = src + b * H * W;
-    float* __restrict__ image_grad = scatter + b * H * W;
     const float* __restrict__ go = g.grad_out + row * W;
     const float* __restrict__ own = src + row * W;
     const float* __restrict__ centre = pr.centre + row * W;
@@ -635,33 +734,16 @@ RAYFUSION_CPU_CLONES void PropagateRowsBackward(const PropagationGradProblem& g,
     // One neighbour at a time along the row: six contiguous streams per loop instead of 40 per pixel.
     for (int64_t k = 0; k < 8; ++k) {
       const int64_t off = ((b * 8 + k) * H + y) * W;
-      const float* __restrict__ pos_x = pr.pos_x + off;
-      const float* __restrict__ pos_y = pr.pos_y + off;
-      const float* __restrict__ affinity = pr.affinity + off;
-      float* __restrict__ ga_out = g.grad_affinity + off;
-      float* __restrict__ gpx = g.grad_pos_x + off;
-      float* __restrict__ gpy = g.grad_pos_y + off;
-      for (int64_t x = 0; x < W; ++x) {
-        if (gu[x] == 0.0f) continue;
-        const float sx = pos_x[x], sy = pos_y[x];
-        const bool inside_x = sx >= 0.0f && sx <= x_max, inside_y = sy >= 0.0f && sy <= y_max;
-        const float px = sx <= x_max ? (sx >= 0.0f ? sx : 0.0f) : x_max;
-        const float py = sy <= y_max ? (sy >= 0.0f ? sy : 0.0f) : y_max;
-        const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
-        const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
-        const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
-        const float i00 = image[y0 * W + x0], i01 = image[y0 * W + x1], i10 = image[y1 * W + x0],
-                    i11 = image[y1 * W + x1];
-        const float top = (1.0f - tx) * i00 + tx * i01, bottom = (1.0f - tx) * i10 + tx * i11;
-        const float ga = gu[x] * affinity[x];
-        ga_out[x] += gu[x] * ((1.0f - ty) * top + ty * bottom);
-        if (inside_x) gpx[x] += ga * ((1.0f - ty) * (i01 - i00) + ty * (i11 - i10));
-        if (inside_y) gpy[x] += ga * (bottom - top);
-        image_grad[y0 * W + x0] += ga * (1.0f - tx) * (1.0f - ty);
-        image_grad[y0 * W + x1] += ga * tx * (1.0f - ty);
-        image_grad[y1 * W + x0] += ga * (1.0f - tx) * ty;
-        image_grad[y1 * W + x1] += ga * tx * ty;
+      const NeighbourGradRow r{pr.pos_x + off,     pr.pos_y + off,       pr.affinity + off,
+                               gu,                 src + b * H * W,      g.grad_affinity + off,
+                               g.grad_pos_x + off, g.grad_pos_y + off,   scatter + b * H * W};
+#if defined(__x86_64__) && defined(__GNUC__)
+      if (avx512) {
+        PropagateNeighbourBackwardAvx512(r, H, W);
+        continue;
       }
+#endif
+      PropagateNeighbourBackwardScalar(r, 0, H, W);
     }
   }
 }
