@@ -523,33 +523,42 @@ inline __attribute__((always_inline)) void PropagateNeighbourScalar(const float*
 }
 
 #if defined(__x86_64__) && defined(__GNUC__)
-// The same, 16 pixels at a time with AVX-512 gathers (GCC does not vectorise the gathers by itself): the
-// 18 steps at 384 x 512 took ~100 ms as the scalar loop.
+// 16 bilinear taps with border padding, as PropagateNeighbourScalar clamps them (max(NaN, 0) = 0, as
+// MAXPS gives its second operand): the corners' offsets into the H x W image and the fractions.
+struct Taps16 {
+  __m512i i00, i01, i10, i11;
+  __m512 tx, ty;
+};
+__attribute__((target("avx512f"), always_inline)) inline Taps16 LocateTaps16(__m512 sx, __m512 sy, int64_t H,
+                                                                            int64_t W) {
+  const __m512 zero = _mm512_setzero_ps();
+  const __m512 px = _mm512_min_ps(_mm512_max_ps(sx, zero), _mm512_set1_ps(static_cast<float>(W - 1)));
+  const __m512 py = _mm512_min_ps(_mm512_max_ps(sy, zero), _mm512_set1_ps(static_cast<float>(H - 1)));
+  const __m512i one = _mm512_set1_epi32(1), width = _mm512_set1_epi32(static_cast<int32_t>(W));
+  const __m512i x0 = _mm512_cvttps_epi32(px), y0 = _mm512_cvttps_epi32(py);
+  const __m512i x1 = _mm512_min_epi32(_mm512_add_epi32(x0, one), _mm512_set1_epi32(static_cast<int32_t>(W - 1)));
+  const __m512i r0 = _mm512_mullo_epi32(y0, width);
+  const __m512i r1 = _mm512_mullo_epi32(
+      _mm512_min_epi32(_mm512_add_epi32(y0, one), _mm512_set1_epi32(static_cast<int32_t>(H - 1))), width);
+  return {_mm512_add_epi32(r0, x0), _mm512_add_epi32(r0, x1), _mm512_add_epi32(r1, x0), _mm512_add_epi32(r1, x1),
+          _mm512_sub_ps(px, _mm512_cvtepi32_ps(x0)), _mm512_sub_ps(py, _mm512_cvtepi32_ps(y0))};
+}
+
+// PropagateNeighbourScalar 16 pixels at a time with AVX-512 gathers (GCC does not vectorise the gathers
+// by itself): the 18 steps at 384 x 512 took ~100 ms as the scalar loop.
 __attribute__((target("avx512f"))) void PropagateNeighbourAvx512(const float* pos_x, const float* pos_y,
                                                                  const float* affinity, const float* image, float* acc,
                                                                  int64_t H, int64_t W) {
-  const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.0f);
-  const __m512 x_max = _mm512_set1_ps(static_cast<float>(W - 1)), y_max = _mm512_set1_ps(static_cast<float>(H - 1));
-  const __m512i last_x = _mm512_set1_epi32(static_cast<int32_t>(W - 1));
-  const __m512i last_y = _mm512_set1_epi32(static_cast<int32_t>(H - 1));
-  const __m512i width = _mm512_set1_epi32(static_cast<int32_t>(W)), one_i = _mm512_set1_epi32(1);
+  const __m512 one = _mm512_set1_ps(1.0f);
   int64_t x = 0;
   for (; x + 16 <= W; x += 16) {
-    const __m512 px = _mm512_min_ps(_mm512_max_ps(_mm512_loadu_ps(pos_x + x), zero), x_max);
-    const __m512 py = _mm512_min_ps(_mm512_max_ps(_mm512_loadu_ps(pos_y + x), zero), y_max);
-    const __m512i x0 = _mm512_cvttps_epi32(px), y0 = _mm512_cvttps_epi32(py);
-    const __m512i x1 = _mm512_min_epi32(_mm512_add_epi32(x0, one_i), last_x);
-    const __m512i r0 = _mm512_mullo_epi32(y0, width);
-    const __m512i r1 = _mm512_mullo_epi32(_mm512_min_epi32(_mm512_add_epi32(y0, one_i), last_y), width);
-    const __m512 tx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(x0)), ty = _mm512_sub_ps(py, _mm512_cvtepi32_ps(y0));
-    const __m512 v00 = _mm512_i32gather_ps(_mm512_add_epi32(r0, x0), image, 4);
-    const __m512 v01 = _mm512_i32gather_ps(_mm512_add_epi32(r0, x1), image, 4);
-    const __m512 v10 = _mm512_i32gather_ps(_mm512_add_epi32(r1, x0), image, 4);
-    const __m512 v11 = _mm512_i32gather_ps(_mm512_add_epi32(r1, x1), image, 4);
-    const __m512 sx = _mm512_sub_ps(one, tx);
-    const __m512 top = _mm512_fmadd_ps(tx, v01, _mm512_mul_ps(sx, v00));
-    const __m512 bottom = _mm512_fmadd_ps(tx, v11, _mm512_mul_ps(sx, v10));
-    const __m512 v = _mm512_fmadd_ps(ty, bottom, _mm512_mul_ps(_mm512_sub_ps(one, ty), top));
+    const Taps16 t = LocateTaps16(_mm512_loadu_ps(pos_x + x), _mm512_loadu_ps(pos_y + x), H, W);
+    const __m512 v00 = _mm512_i32gather_ps(t.i00, image, 4), v01 = _mm512_i32gather_ps(t.i01, image, 4);
+    const __m512 v10 = _mm512_i32gather_ps(t.i10, image, 4), v11 = _mm512_i32gather_ps(t.i11, image, 4);
+    const __m512 ux = _mm512_sub_ps(one, t.tx);
+    const __m512 top = _mm512_fmadd_ps(t.tx, v01, _mm512_mul_ps(ux, v00));
+    const __m512 bottom = _mm512_fmadd_ps(t.tx, v11, _mm512_mul_ps(ux, v10));
+    const __m512 v = _mm512_fmadd_ps(t.ty, bottom, _mm512_mul_ps(_mm512_sub_ps(one, t.ty), top));
     _mm512_storeu_ps(acc + x, _mm512_fmadd_ps(_mm512_loadu_ps(affinity + x), v, _mm512_loadu_ps(acc + x)));
   }
   PropagateNeighbourScalar(pos_x, pos_y, affinity, image, acc, x, H, W);
@@ -658,9 +667,6 @@ __attribute__((target("avx512f"))) void PropagateNeighbourBackwardAvx512(const N
                                                                          int64_t W) {
   const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.0f);
   const __m512 x_max = _mm512_set1_ps(static_cast<float>(W - 1)), y_max = _mm512_set1_ps(static_cast<float>(H - 1));
-  const __m512i last_x = _mm512_set1_epi32(static_cast<int32_t>(W - 1));
-  const __m512i last_y = _mm512_set1_epi32(static_cast<int32_t>(H - 1));
-  const __m512i width = _mm512_set1_epi32(static_cast<int32_t>(W)), one_i = _mm512_set1_epi32(1);
   alignas(64) int32_t index[4][16];
   alignas(64) float value[4][16];
   int64_t x = 0;
@@ -671,16 +677,10 @@ __attribute__((target("avx512f"))) void PropagateNeighbourBackwardAvx512(const N
     const __m512 sx = _mm512_loadu_ps(r.pos_x + x), sy = _mm512_loadu_ps(r.pos_y + x);
     const __mmask16 inside_x = _mm512_cmp_ps_mask(sx, zero, _CMP_GE_OQ) & _mm512_cmp_ps_mask(sx, x_max, _CMP_LE_OQ);
     const __mmask16 inside_y = _mm512_cmp_ps_mask(sy, zero, _CMP_GE_OQ) & _mm512_cmp_ps_mask(sy, y_max, _CMP_LE_OQ);
-    const __m512 px = _mm512_min_ps(_mm512_max_ps(sx, zero), x_max);
-    const __m512 py = _mm512_min_ps(_mm512_max_ps(sy, zero), y_max);
-    const __m512i x0 = _mm512_cvttps_epi32(px), y0 = _mm512_cvttps_epi32(py);
-    const __m512i x1 = _mm512_min_epi32(_mm512_add_epi32(x0, one_i), last_x);
-    const __m512i r0 = _mm512_mullo_epi32(y0, width);
-    const __m512i r1 = _mm512_mullo_epi32(_mm512_min_epi32(_mm512_add_epi32(y0, one_i), last_y), width);
-    const __m512 tx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(x0)), ty = _mm512_sub_ps(py, _mm512_cvtepi32_ps(y0));
+    const Taps16 t = LocateTaps16(sx, sy, H, W);
+    const __m512i i00 = t.i00, i01 = t.i01, i10 = t.i10, i11 = t.i11;
+    const __m512 tx = t.tx, ty = t.ty;
     const __m512 ux = _mm512_sub_ps(one, tx), uy = _mm512_sub_ps(one, ty);
-    const __m512i i00 = _mm512_add_epi32(r0, x0), i01 = _mm512_add_epi32(r0, x1);
-    const __m512i i10 = _mm512_add_epi32(r1, x0), i11 = _mm512_add_epi32(r1, x1);
     const __m512 v00 = _mm512_i32gather_ps(i00, r.image, 4), v01 = _mm512_i32gather_ps(i01, r.image, 4);
     const __m512 v10 = _mm512_i32gather_ps(i10, r.image, 4), v11 = _mm512_i32gather_ps(i11, r.image, 4);
     const __m512 top = _mm512_add_ps(_mm512_mul_ps(ux, v00), _mm512_mul_ps(tx, v01));
