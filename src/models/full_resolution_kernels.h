@@ -1,8 +1,9 @@
 // CPU kernels for the per-pixel steps of a frame at full resolution, where LibTorch runs a chain of
-// elementwise ops, each one pass over the image (and single-channel ones on one core): the plane softmax
-// and expected depth of DepthRegression, NLSPN's affinities (TGASS) and the support window's bounds. Plain
-// CPU float tensors; the callers keep the torch ops for other devices, autograd and the tracer, and tests
-// check that both agree.
+// elementwise ops, each one pass over the image (and single-channel ones on one core): the sparse part of
+// the cost volume, the plane softmax and expected depth of DepthRegression, NLSPN's affinities (TGASS,
+// with a backward kernel that kernel_autograd.h wraps) and the support window's bounds. Plain CPU float
+// tensors; the callers keep the torch ops for other devices and the tracer, and tests check that both
+// agree.
 #pragma once
 
 #include <torch/torch.h>
