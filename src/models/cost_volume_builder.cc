@@ -3,7 +3,6 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
-#include "models/cpu_kernels.h"
 #include "models/full_resolution_kernels.h"
 #include "models/kernel_autograd.h"
 #include "models/volume_layout.h"
@@ -53,13 +52,9 @@ torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const Dep
   RAYFUSION_CHECK(sparse_depth_m.size(2) % 4 == 0 && sparse_depth_m.size(3) % 4 == 0,
                   "sparse volume: H and W must be multiples of 4, got ", sparse_depth_m.size(2), " x ",
                   sparse_depth_m.size(3));
-  if (mode == "unshuffle") {
-    // The sparse depth is an input (no gradient): the kernel serves training too.
-    const bool kernel = torch::GradMode::is_enabled() ? UseCpuTrainingKernel(sparse_depth_m)
-                                                      : UseCpuInferenceKernel(sparse_depth_m);
-    if (kernel && !sparse_depth_m.requires_grad())
-      return SparseVolumeUnshuffleCpu(sparse_depth_m, planes.depth_min_m(), planes.step_m(), planes.size());
-  }
+  // The sparse depth is an input (no gradient): the kernel serves training too.
+  if (mode == "unshuffle" && UseCpuKernel(sparse_depth_m) && !sparse_depth_m.requires_grad())
+    return SparseVolumeUnshuffleCpu(sparse_depth_m, planes.depth_min_m(), planes.step_m(), planes.size());
   auto [occupancy, residual] = SparseOccupancyResidual(sparse_depth_m, planes);
   const int64_t B = occupancy.size(0), D = occupancy.size(1);
   const int64_t h = occupancy.size(2) / 4, w = occupancy.size(3) / 4;

@@ -1,7 +1,9 @@
-// What the CPU kernel files (cpu_kernels.cc, full_resolution_kernels.cc) share: the target-clones macro and
-// scalar math that GCC vectorises in a loop (std::exp and std::tanh do not vectorise). Internal to those
-// files' anonymous namespaces' loops.
+// What the CPU kernel files (cpu_kernels.cc, full_resolution_kernels.cc) share: the target-clones macro,
+// scalar math that GCC vectorises in a loop (std::exp and std::tanh do not vectorise) and the layout their
+// maps are read in. Internal to those files.
 #pragma once
+
+#include <torch/torch.h>
 
 #include <cstdint>
 
@@ -55,6 +57,11 @@ inline __attribute__((always_inline)) float Tanh(float x) {
   const float small = a * (1.0f + a2 * (-1.0f / 3.0f + a2 * (2.0f / 15.0f + a2 * (-17.0f / 315.0f))));
   const float t = a < 0.0625f ? small : large;
   return x < 0.0f ? -t : (x == x ? t : x);
+}
+
+// A float copy in channels-last layout unless t is one already: what the kernels read their maps in.
+inline torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
+  return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);
 }
 
 }  // namespace cpu_math

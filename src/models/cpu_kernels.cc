@@ -19,6 +19,7 @@ namespace rayfusion {
 
 namespace {
 
+using cpu_math::ChannelsLastFloat;
 using cpu_math::ExpNonPositive;
 using cpu_math::ExpReduced;
 
@@ -502,29 +503,37 @@ struct PropagationProblem {
   int64_t H, W;
 };
 
+// A bilinear tap of an H x W image with border padding: the coordinate (sx, sy) clamped into the image, then
+// its corners' offsets and fractions. A NaN coordinate lands on pixel 0 (max(NaN, 0) = 0 here, as MAXPS
+// gives its second operand), never outside.
+struct BorderTap {
+  int64_t i00, i01, i10, i11;
+  float tx, ty;
+};
+inline __attribute__((always_inline)) BorderTap LocateBorderTap(float sx, float sy, int64_t H, int64_t W) {
+  const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
+  const float px_low = sx > 0.0f ? sx : 0.0f, py_low = sy > 0.0f ? sy : 0.0f;
+  const float px = px_low < x_max ? px_low : x_max, py = py_low < y_max ? py_low : y_max;
+  const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
+  const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
+  return {y0 * W + x0, y0 * W + x1, y1 * W + x0, y1 * W + x1, px - static_cast<float>(x0), py - static_cast<float>(y0)};
+}
+
 // acc[x] += affinity[x] * bilinear(image at (pos_x[x], pos_y[x]), border padding) for x in [begin, W): one
-// neighbour of one row of PropagateRows. The coordinate is clamped into the image, then sampled; a NaN
-// position lands on pixel 0 (max(NaN, 0) = 0 here, as MAXPS gives its second operand), never outside.
+// neighbour of one row of PropagateRows.
 inline __attribute__((always_inline)) void PropagateNeighbourScalar(const float* pos_x, const float* pos_y,
                                                                     const float* affinity, const float* image,
                                                                     float* acc, int64_t begin, int64_t H, int64_t W) {
-  const float x_max = static_cast<float>(W - 1), y_max = static_cast<float>(H - 1);
   for (int64_t x = begin; x < W; ++x) {
-    const float sx = pos_x[x], sy = pos_y[x];
-    const float px_low = sx > 0.0f ? sx : 0.0f, py_low = sy > 0.0f ? sy : 0.0f;
-    const float px = px_low < x_max ? px_low : x_max, py = py_low < y_max ? py_low : y_max;
-    const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
-    const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
-    const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
-    const float top = (1.0f - tx) * image[y0 * W + x0] + tx * image[y0 * W + x1];
-    const float bottom = (1.0f - tx) * image[y1 * W + x0] + tx * image[y1 * W + x1];
-    acc[x] += affinity[x] * ((1.0f - ty) * top + ty * bottom);
+    const BorderTap t = LocateBorderTap(pos_x[x], pos_y[x], H, W);
+    const float top = (1.0f - t.tx) * image[t.i00] + t.tx * image[t.i01];
+    const float bottom = (1.0f - t.tx) * image[t.i10] + t.tx * image[t.i11];
+    acc[x] += affinity[x] * ((1.0f - t.ty) * top + t.ty * bottom);
   }
 }
 
 #if defined(__x86_64__) && defined(__GNUC__)
-// 16 bilinear taps with border padding, as PropagateNeighbourScalar clamps them (max(NaN, 0) = 0, as
-// MAXPS gives its second operand): the corners' offsets into the H x W image and the fractions.
+// LocateBorderTap for 16 coordinates (32-bit offsets).
 struct Taps16 {
   __m512i i00, i01, i10, i11;
   __m512 tx, ty;
@@ -641,22 +650,18 @@ inline __attribute__((always_inline)) void PropagateNeighbourBackwardScalar(cons
     if (gu == 0.0f) continue;
     const float sx = r.pos_x[x], sy = r.pos_y[x];
     const bool inside_x = sx >= 0.0f && sx <= x_max, inside_y = sy >= 0.0f && sy <= y_max;
-    const float px_low = sx > 0.0f ? sx : 0.0f, py_low = sy > 0.0f ? sy : 0.0f;
-    const float px = px_low < x_max ? px_low : x_max, py = py_low < y_max ? py_low : y_max;
-    const int64_t x0 = static_cast<int64_t>(px), y0 = static_cast<int64_t>(py);
-    const int64_t x1 = std::min<int64_t>(x0 + 1, W - 1), y1 = std::min<int64_t>(y0 + 1, H - 1);
-    const float tx = px - static_cast<float>(x0), ty = py - static_cast<float>(y0);
-    const float i00 = r.image[y0 * W + x0], i01 = r.image[y0 * W + x1], i10 = r.image[y1 * W + x0],
-                i11 = r.image[y1 * W + x1];
+    const BorderTap t = LocateBorderTap(sx, sy, H, W);
+    const float tx = t.tx, ty = t.ty;
+    const float i00 = r.image[t.i00], i01 = r.image[t.i01], i10 = r.image[t.i10], i11 = r.image[t.i11];
     const float top = (1.0f - tx) * i00 + tx * i01, bottom = (1.0f - tx) * i10 + tx * i11;
     const float ga = gu * r.affinity[x];
     r.ga_out[x] += gu * ((1.0f - ty) * top + ty * bottom);
     if (inside_x) r.gpx[x] += ga * ((1.0f - ty) * (i01 - i00) + ty * (i11 - i10));
     if (inside_y) r.gpy[x] += ga * (bottom - top);
-    r.image_grad[y0 * W + x0] += ga * (1.0f - tx) * (1.0f - ty);
-    r.image_grad[y0 * W + x1] += ga * tx * (1.0f - ty);
-    r.image_grad[y1 * W + x0] += ga * (1.0f - tx) * ty;
-    r.image_grad[y1 * W + x1] += ga * tx * ty;
+    r.image_grad[t.i00] += ga * (1.0f - tx) * (1.0f - ty);
+    r.image_grad[t.i01] += ga * tx * (1.0f - ty);
+    r.image_grad[t.i10] += ga * (1.0f - tx) * ty;
+    r.image_grad[t.i11] += ga * tx * ty;
   }
 }
 
@@ -921,10 +926,6 @@ RAYFUSION_CPU_CLONES void MaxPoolVoxels(const float* in, float* out, int64_t C, 
 
 RAYFUSION_CPU_CLONES void EluRange(float* x, int64_t begin, int64_t end) {
   for (int64_t i = begin; i < end; ++i) x[i] = Elu(x[i]);
-}
-
-torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
-  return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);
 }
 
 // NearestSource of every output index 0..out-1.

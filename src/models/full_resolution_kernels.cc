@@ -15,6 +15,7 @@ namespace rayfusion {
 
 namespace {
 
+using cpu_math::ChannelsLastFloat;
 using cpu_math::ExpNonPositive;
 using cpu_math::Tanh;
 
@@ -23,9 +24,6 @@ inline __attribute__((always_inline)) float MaxOrNan(float a, float b) { return 
 inline __attribute__((always_inline)) float MinOrNan(float a, float b) { return (b < a || b != b) ? b : a; }
 
 torch::Tensor ContiguousFloat(const torch::Tensor& t) { return t.to(torch::kFloat32).contiguous(); }
-torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
-  return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);
-}
 
 void CheckDepthMap(const char* what, const char* name, const torch::Tensor& t, const torch::Tensor& like) {
   RAYFUSION_CHECK(t.device().is_cpu() && t.dim() == 4 && t.size(1) == 1 && t.size(0) == like.size(0) &&

@@ -158,6 +158,10 @@ bool UseCpuTrainingKernel(const torch::Tensor& t) {
          !torch::jit::tracer::isTracing();
 }
 
+bool UseCpuKernel(const torch::Tensor& t) {
+  return torch::GradMode::is_enabled() ? UseCpuTrainingKernel(t) : UseCpuInferenceKernel(t);
+}
+
 torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                        const torch::Tensor& key_mask, int64_t heads, double scale) {
   return RayAttentionCoreFunction::apply(q, k, v, OrEmpty(key_mask, q.options().dtype(torch::kBool)), heads, scale);

@@ -17,6 +17,11 @@ namespace rayfusion {
 // are on: CPU float32, not being traced, and enabled (system.cpu_training_kernels).
 bool UseCpuTrainingKernel(const torch::Tensor& t);
 
+// For a step with a kernel both ways: the inference kernel's condition without gradients
+// (UseCpuInferenceKernel), UseCpuTrainingKernel with them. Also for steps whose result carries no
+// gradient (the support window's bounds, the sparse volume), whose one kernel serves both.
+bool UseCpuKernel(const torch::Tensor& t);
+
 // system.cpu_training_kernels, process-wide (BuildModel applies it; default on).
 void SetCpuTrainingKernelsEnabled(bool enabled);
 bool CpuTrainingKernelsEnabled();

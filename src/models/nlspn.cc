@@ -36,10 +36,8 @@ void NLSPNOptions::Bind(OptionBinder& b) {
 torch::Tensor ClampToLocalSupport(const torch::Tensor& refined_m, const torch::Tensor& coarse_m,
                                   const torch::Tensor& sparse_depth_m, int64_t window_px) {
   RAYFUSION_CHECK(window_px > 0 && window_px % 2 == 1, "support window of ", window_px, " px: must be odd and > 0");
-  // The bounds carry no gradient, so the kernel serves training too.
-  const bool kernel = torch::GradMode::is_enabled() ? UseCpuTrainingKernel(coarse_m) : UseCpuInferenceKernel(coarse_m);
   torch::Tensor lower, upper;
-  if (kernel && sparse_depth_m.device().is_cpu()) {
+  if (UseCpuKernel(coarse_m) && sparse_depth_m.device().is_cpu()) {  // no gradient: training too
     torch::NoGradGuard no_grad;
     LocalSupportBounds bounds = LocalSupportBoundsCpu(coarse_m.detach(), sparse_depth_m, window_px);
     lower = std::move(bounds.lower_m);
@@ -118,7 +116,7 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   auto neighbours = [&](const torch::Tensor& image, const F::GridSampleFuncOptions& o) {  // B x 1 x H x W -> B x 8 x H x W
     return F::grid_sample(image, grid, o).view({B, 8, H, W});
   };
-  if (UseCpuInferenceKernel(depth_m) || UseCpuTrainingKernel(depth_m)) {
+  if (UseCpuKernel(depth_m)) {
     NLSPNAffinities a = UseCpuInferenceKernel(depth_m) ? NLSPNAffinitiesCpu(out, confidence, gamma.item<double>())
                                                        : NLSPNAffinitiesWithGrad(out, confidence, gamma);
     affinity = a.weights.narrow(1, 0, 8);
