@@ -8,16 +8,21 @@ namespace rayfusion {
 
 namespace F = torch::nn::functional;
 
+std::pair<torch::Tensor, torch::Tensor> InferenceScaleShift(const SyncBatchNorm2dImpl& bn) {
+  const torch::Tensor scale = bn.weight * torch::rsqrt(bn.running_var + bn.eps);
+  return {scale, bn.bias - bn.running_mean * scale};
+}
+
 torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options,
                             SyncBatchNorm2dImpl& bn) {
   RAYFUSION_CHECK(weight.dim() == 4 && weight.size(0) == bn.num_features, "conv + batch norm: weight ", weight.sizes(),
                   " does not give the ", bn.num_features, " channels of the batch norm");
   if (bn.is_training() || !UseCpuInferenceKernel(x)) return bn.forward(PrecisionConv2d(x, weight, options));
-  const torch::Tensor scale = bn.weight * torch::rsqrt(bn.running_var + bn.eps);
+  const auto [scale, shift] = InferenceScaleShift(bn);
   torch::Tensor folded = weight * scale.view({-1, 1, 1, 1});
   // Both operands channels-last when the input is: LibTorch's fastest conv2d on this kind of machine.
   if (x.is_contiguous(at::MemoryFormat::ChannelsLast)) folded = folded.contiguous(at::MemoryFormat::ChannelsLast);
-  return PrecisionConv2d(x, folded, options.bias(bn.bias - bn.running_mean * scale));
+  return PrecisionConv2d(x, folded, options.bias(shift));
 }
 
 namespace {

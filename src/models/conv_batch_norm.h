@@ -7,9 +7,15 @@
 
 #include <torch/torch.h>
 
+#include <utility>
+
 #include "models/batch_norm.h"
 
 namespace rayfusion {
+
+// The eval-mode batch norm as a per-channel affine map {s, beta - mean * s}, s = gamma / sqrt(var + eps):
+// what the folding above multiplies into the weight and adds as the bias.
+std::pair<torch::Tensor, torch::Tensor> InferenceScaleShift(const SyncBatchNorm2dImpl& bn);
 
 // bn(conv2d(x, weight, options)); weight Co x Ci x kh x kw, options without a bias.
 torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight,

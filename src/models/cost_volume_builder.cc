@@ -90,18 +90,16 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
   const torch::Tensor image_features = encoder->forward(  // B x F x h x w
       torch::cat({rgb, sparse_depth_m * depth_scale}, 1).contiguous(at::MemoryFormat::ChannelsLast));
   const int64_t D = planes_.size();
-  const torch::Tensor image_volume = image_features.unsqueeze(2).expand(
-      {image_features.size(0), image_features.size(1), D, image_features.size(2), image_features.size(3)});
+  // V_i enters as a 4-D map, the same on every plane: the U-Net's first conv runs on it once rather than
+  // on a broadcast volume (Pseudo3dConvImpl::ForwardBlocks).
   std::vector<torch::Tensor> parts = {SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample),
-                                      image_volume};
+                                      image_features};
   if (options_.plane_depth_channel) {
     const torch::Tensor depths = planes_.DepthsTensor(image_features.options()) * depth_scale;  // D
     parts.push_back(depths.view({1, 1, D, 1, 1}).expand(
         {image_features.size(0), 1, D, image_features.size(2), image_features.size(3)}));
   }
-  // Moved into the U-Net, which frees it after its first conv (see UNet3dImpl::forward).
-  torch::Tensor volume = CatChannels(parts);
-  return unet->forward(std::move(volume));
+  return unet->ForwardBlocks(std::move(parts));  // which frees them after its first conv
 }
 
 }  // namespace rayfusion

@@ -31,13 +31,21 @@ torch::Tensor RunLevel(torch::nn::SequentialImpl& level, torch::Tensor x) {
 }  // namespace
 
 torch::Tensor UNet3dImpl::forward(torch::Tensor x) {
+  std::vector<torch::Tensor> parts;
+  parts.push_back(std::move(x));
+  return ForwardBlocks(std::move(parts));
+}
+
+torch::Tensor UNet3dImpl::ForwardBlocks(std::vector<torch::Tensor> parts) {
   // Channels-last throughout (volume_layout.h): the pseudo-3D convs run as 2D convs on views.
   std::vector<torch::Tensor> skips;
-  torch::Tensor y = ToChannelsLast3d(x);
-  x.reset();  // y holds the input (or its channels-last copy) alone
-  for (size_t l = 0; l < encoders->size(); ++l) {
-    if (l > 0) y = MaxPoolVolume2(y);
-    y = RunLevel(*encoders[l]->as<torch::nn::Sequential>(), std::move(y));
+  torch::nn::SequentialImpl& first_level = *encoders[0]->as<torch::nn::Sequential>();
+  torch::Tensor y = first_level[0]->as<Pseudo3dConvImpl>()->ForwardBlocks(parts);
+  parts.clear();  // y holds what the first conv needed alone
+  for (size_t i = 1; i < first_level.size(); ++i) y = first_level[i]->as<Pseudo3dConvImpl>()->forward(y);
+  skips.push_back(y);
+  for (size_t l = 1; l < encoders->size(); ++l) {
+    y = RunLevel(*encoders[l]->as<torch::nn::Sequential>(), MaxPoolVolume2(y));
     skips.push_back(y);
   }
   skips.pop_back();  // the deepest level's output is y itself

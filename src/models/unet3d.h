@@ -19,6 +19,9 @@ class UNet3dImpl : public torch::nn::Module {
   // its input in lets it be freed after the first conv (at inference the input and the decoders'
   // concatenations are the largest tensors of the step).
   torch::Tensor forward(torch::Tensor x);
+  // The same for an input given as channel blocks in channel order, volumes and plane-invariant maps
+  // (Pseudo3dConvImpl::ForwardBlocks): the cost volume's image features enter without being broadcast.
+  torch::Tensor ForwardBlocks(std::vector<torch::Tensor> parts);
 
  private:
   torch::nn::ModuleList encoders{nullptr};  // encoders.l: Sequential(Pseudo3dConv, Pseudo3dConv)

@@ -4,6 +4,7 @@
 
 #include "core/error.h"
 #include "models/pseudo3d_conv.h"
+#include "models/unet3d.h"
 
 namespace rayfusion {
 namespace {
@@ -120,6 +121,52 @@ TEST(Pseudo3dConv, EqualsConv3dWithBatchNorm3dInTrainingAndEvaluation) {
   for (const auto& p : conv->parameters()) {
     ASSERT_TRUE(p.grad().defined());
     EXPECT_GT(p.grad().abs().sum().item<float>(), 0.0f);
+  }
+}
+
+// A plane-invariant block (the cost volume's image features) gives what its broadcast volume gives:
+// output and gradients, in training, evaluation and inference; blocks interleaved in channel order.
+TEST(Pseudo3dConv, PlaneInvariantBlocksEqualTheirBroadcastVolume) {
+  torch::manual_seed(3);
+  Pseudo3dConv conv(6, 5);
+  const int64_t B = 2, D = 4, h = 7, w = 9;
+  const torch::Tensor a = torch::randn({B, 3, D, h, w}), map = torch::randn({B, 2, h, w}),
+                      c = torch::randn({B, 1, D, h, w});
+  const auto full = [&](const torch::Tensor& m) {
+    return CatChannels({a, m.unsqueeze(2).expand({B, 2, D, h, w}), c}).contiguous(at::MemoryFormat::ChannelsLast3d);
+  };
+  for (bool training : {true, false}) {
+    conv->train(training);
+    const torch::Tensor m1 = map.clone().requires_grad_(), m2 = map.clone().requires_grad_();
+    const torch::Tensor expected = conv->forward(full(m1));
+    const torch::Tensor got = conv->ForwardBlocks({a, m2, c});
+    EXPECT_TRUE(IsChannelsLast3d(got));
+    EXPECT_LT(MaxDiff(got, expected), 1e-4) << (training ? "training" : "eval");
+    const torch::Tensor g = torch::randn_like(expected);
+    const torch::Tensor w1 = conv->named_parameters()["conv1.weight"];
+    const auto expected_grads = torch::autograd::grad({expected}, {m1, w1}, {g});
+    const auto got_grads = torch::autograd::grad({got}, {m2, w1}, {g});
+    EXPECT_LT(MaxDiff(got_grads[0], expected_grads[0]), 1e-3) << "map gradient";
+    EXPECT_LT(MaxDiff(got_grads[1], expected_grads[1]), 1e-3) << "weight gradient";
+  }
+  {
+    torch::InferenceMode guard;  // the batch norm folded into both convs
+    EXPECT_LT(MaxDiff(conv->ForwardBlocks({a, map, c}), conv->forward(full(map))), 1e-4);
+  }
+  EXPECT_THROW(conv->ForwardBlocks({a, map}), Error);  // 5 channels for a conv of 6
+  EXPECT_THROW(conv->ForwardBlocks({map, torch::randn({B, 4, h, w})}), Error);  // nothing varies along the planes
+  EXPECT_THROW(conv->ForwardBlocks({a, torch::randn({B, 2, h + 1, w}), c}), Error);  // the map's size
+}
+
+TEST(UNet3d, PlaneInvariantBlocksEqualTheirBroadcastVolume) {
+  torch::manual_seed(4);
+  UNet3d unet(5, std::vector<int64_t>{4, 6}, 3);
+  const int64_t B = 1, D = 4, h = 6, w = 10;
+  const torch::Tensor volume = torch::randn({B, 3, D, h, w}), map = torch::randn({B, 2, h, w});
+  const torch::Tensor full = CatChannels({volume, map.unsqueeze(2).expand({B, 2, D, h, w})});
+  for (bool training : {true, false}) {
+    unet->train(training);
+    EXPECT_LT(MaxDiff(unet->ForwardBlocks({volume, map}), unet->forward(full)), 1e-4) << training;
   }
 }
 
