@@ -64,13 +64,25 @@ void SetComputePrecision(ComputePrecision precision) {
 
 ComputePrecision GetComputePrecision() { return current_precision; }
 
+bool InferenceInBf16(const torch::Tensor& x) {
+  return UseBf16(x) && x.device().is_cpu() && !torch::GradMode::is_enabled();
+}
+
 torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options) {
+  if (x.scalar_type() == torch::kBFloat16 && weight.scalar_type() == torch::kFloat32) {  // already bf16
+    options.bias(ToBf16(options.bias()));
+    return Conv2d(x, weight.to(torch::kBFloat16), options);
+  }
   if (!UseBf16(x)) return Conv2d(x, weight, options);
   options.bias(ToBf16(options.bias()));
   return Conv2d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
 }
 
 torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv3dFuncOptions options) {
+  if (x.scalar_type() == torch::kBFloat16 && weight.scalar_type() == torch::kFloat32) {  // already bf16
+    options.bias(ToBf16(options.bias()));
+    return F::conv3d(x, weight.to(torch::kBFloat16), options);
+  }
   if (!UseBf16(x)) return F::conv3d(x, weight, options);
   options.bias(ToBf16(options.bias()));
   return F::conv3d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());

@@ -51,9 +51,15 @@ class Fp32Scope {
   Fp32Scope& operator=(const Fp32Scope&) = delete;
 };
 
+// True when a float32 CPU activation x is to be computed in bf16 without gradients: system.precision=bf16,
+// no Fp32Scope, no autograd, not tracing. The U-Net then casts its input to bf16 once and keeps its
+// activations bf16 from conv to conv (each conv's cast in and out took ~40 ms of a 384 x 512 frame).
+bool InferenceInBf16(const torch::Tensor& x);
+
 // F::conv2d / F::conv3d at the compute precision: in bf16, input, weight and bias are cast to bf16 and
-// the result back to the input's type (fp32), keeping the input's memory format. fp32 (or a
-// non-float32 input, or under the TorchScript tracer): F::conv2d / F::conv3d (a batch-1 conv2d of at most
+// the result back to the input's type (fp32), keeping the input's memory format. A bf16 input with fp32
+// weights (an activation already in bf16, above) runs in bf16 and stays bf16. fp32 (or a non-float32
+// input, or under the TorchScript tracer): F::conv2d / F::conv3d (a batch-1 conv2d of at most
 // 20480 input elements with a width-1 kernel runs with its columns as the batch, so that LibTorch gives
 // it to oneDNN rather than its slow native kernel: the same sums).
 torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight,

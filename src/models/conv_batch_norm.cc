@@ -17,7 +17,7 @@ torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight,
                             SyncBatchNorm2dImpl& bn) {
   RAYFUSION_CHECK(weight.dim() == 4 && weight.size(0) == bn.num_features, "conv + batch norm: weight ", weight.sizes(),
                   " does not give the ", bn.num_features, " channels of the batch norm");
-  if (bn.is_training() || !UseCpuInferenceKernel(x)) return bn.forward(PrecisionConv2d(x, weight, options));
+  if (bn.is_training() || !UseCpuVolumeInferenceKernel(x)) return bn.forward(PrecisionConv2d(x, weight, options));
   const auto [scale, shift] = InferenceScaleShift(bn);
   torch::Tensor folded = weight * scale.view({-1, 1, 1, 1});
   // Both operands channels-last when the input is: LibTorch's fastest conv2d on this kind of machine.
@@ -46,7 +46,7 @@ torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::Tenso
   if (bn.is_training()) return BatchNormActivation(PrecisionConv2d(x, weight, options), bn, activation);
   torch::Tensor y = ConvBatchNorm(x, weight, options, bn);
   if (activation == NormActivation::kRelu) return y.relu_();
-  return UseCpuInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
+  return UseCpuVolumeInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
 }
 
 torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv,

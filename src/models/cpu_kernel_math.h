@@ -59,6 +59,22 @@ inline __attribute__((always_inline)) float Tanh(float x) {
   return x < 0.0f ? -t : (x == x ? t : x);
 }
 
+// bf16 <-> float on the raw bits, written so that a loop of them vectorises (c10::BFloat16's conversion
+// branches on NaN). To bf16: round to nearest even, NaN to the canonical quiet NaN (as c10's).
+inline __attribute__((always_inline)) float FloatOfBf16(uint16_t bits) {
+  const uint32_t wide = static_cast<uint32_t>(bits) << 16;
+  float f;
+  __builtin_memcpy(&f, &wide, sizeof(f));
+  return f;
+}
+
+inline __attribute__((always_inline)) uint16_t Bf16Of(float f) {
+  uint32_t bits;
+  __builtin_memcpy(&bits, &f, sizeof(bits));
+  const uint32_t rounded = (bits + 0x7FFFu + ((bits >> 16) & 1u)) >> 16;
+  return static_cast<uint16_t>(f != f ? 0x7FC0u : rounded);
+}
+
 // A float copy in channels-last layout unless t is one already: what the kernels read their maps in.
 inline torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
   return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);

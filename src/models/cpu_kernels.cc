@@ -19,6 +19,8 @@ namespace rayfusion {
 
 namespace {
 
+using cpu_math::Bf16Of;
+using cpu_math::FloatOfBf16;
 using cpu_math::ChannelsLastFloat;
 using cpu_math::ExpNonPositive;
 using cpu_math::ExpReduced;
@@ -903,6 +905,12 @@ RAYFUSION_CPU_CLONES void AddLayerNormRows(const float* x, const float* r, const
 // Output voxels [begin, end) of the flattened B x D2 x h2 x w2 voxels of MaxPoolVolume2Cpu: the channel-wise
 // max of the (up to) 2 x 2 x 2 input voxels, C contiguous floats each (channels-last); NaN wins, as in
 // max_pool2d.
+// A bf16 tensor's elements as their raw bits (c10::BFloat16 is one uint16_t).
+uint16_t* Bf16Bits(const torch::Tensor& t) {
+  static_assert(sizeof(c10::BFloat16) == sizeof(uint16_t), "c10::BFloat16 is 16 bits");
+  return reinterpret_cast<uint16_t*>(t.data_ptr<c10::BFloat16>());
+}
+
 RAYFUSION_CPU_CLONES void MaxPoolVoxels(const float* in, float* out, int64_t C, int64_t D, int64_t h, int64_t w,
                                         int64_t begin, int64_t end) {
   const int64_t D2 = (D + 1) / 2, h2 = (h + 1) / 2, w2 = (w + 1) / 2;
@@ -924,8 +932,55 @@ RAYFUSION_CPU_CLONES void MaxPoolVoxels(const float* in, float* out, int64_t C, 
   }
 }
 
+// bf16 volumes (raw bits): the max of each voxel's channels kept as floats in `acc` (C floats), written
+// back exactly (a max of bf16 values is one of them).
+RAYFUSION_CPU_CLONES void MaxPoolVoxels(const uint16_t* in, uint16_t* out, int64_t C, int64_t D, int64_t h, int64_t w,
+                                        int64_t begin, int64_t end, float* __restrict__ acc) {
+  const int64_t D2 = (D + 1) / 2, h2 = (h + 1) / 2, w2 = (w + 1) / 2;
+  for (int64_t o = begin; o < end; ++o) {
+    const int64_t x2 = o % w2, y2 = (o / w2) % h2, d2 = (o / (w2 * h2)) % D2, b = o / (w2 * h2 * D2);
+    bool first = true;
+    for (int64_t d = 2 * d2; d < std::min(2 * d2 + 2, D); ++d)
+      for (int64_t y = 2 * y2; y < std::min(2 * y2 + 2, h); ++y)
+        for (int64_t x = 2 * x2; x < std::min(2 * x2 + 2, w); ++x) {
+          const uint16_t* __restrict__ src = in + (((b * D + d) * h + y) * w + x) * C;
+          if (first) {
+            for (int64_t c = 0; c < C; ++c) acc[c] = FloatOfBf16(src[c]);
+            first = false;
+          } else {
+            for (int64_t c = 0; c < C; ++c) {
+              const float a = FloatOfBf16(src[c]);
+              acc[c] = (a > acc[c] || a != a) ? a : acc[c];
+            }
+          }
+        }
+    uint16_t* __restrict__ dst = out + o * C;
+    for (int64_t c = 0; c < C; ++c) dst[c] = Bf16Of(acc[c]);
+  }
+}
+
 RAYFUSION_CPU_CLONES void EluRange(float* x, int64_t begin, int64_t end) {
   for (int64_t i = begin; i < end; ++i) x[i] = Elu(x[i]);
+}
+
+// bf16 values (raw bits): ELU in float, rounded once to bf16 (as torch's bf16 ELU).
+// kRayLanes values at a time in the vector types of the attention (one loop through a float block did
+// not vectorise the conversions well: 1.8x the float ELU's time for half its bytes).
+RAYFUSION_CPU_CLONES void EluRange(uint16_t* x, int64_t begin, int64_t end) {
+  typedef uint16_t VecU16 __attribute__((vector_size(kRayLanes * sizeof(uint16_t))));
+  typedef uint32_t VecU32 __attribute__((vector_size(kRayLanes * sizeof(uint32_t))));
+  int64_t i = begin;
+  for (; i + kRayLanes <= end; i += kRayLanes) {
+    VecU16 raw;
+    __builtin_memcpy(&raw, x + i, sizeof(raw));
+    const VecF z = __builtin_bit_cast(VecF, __builtin_convertvector(raw, VecU32) << 16);
+    const VecF y = z > 0.0f ? z : ExpNonPositive(z < 0.0f ? z : VecF{}) - 1.0f;
+    const VecU32 bits = __builtin_bit_cast(VecU32, y);
+    const VecU32 rounded = (bits + 0x7FFFu + ((bits >> 16) & 1u)) >> 16;
+    const VecU16 out = __builtin_convertvector(y != y ? VecU32{} + 0x7FC0u : rounded, VecU16);
+    __builtin_memcpy(x + i, &out, sizeof(out));
+  }
+  for (; i < end; ++i) x[i] = Bf16Of(Elu(FloatOfBf16(x[i])));
 }
 
 // NearestSource of every output index 0..out-1.
@@ -940,6 +995,11 @@ std::vector<int64_t> NearestSources(int64_t in, int64_t out) {
 bool UseCpuInferenceKernel(const torch::Tensor& q) {
   return q.device().is_cpu() && q.scalar_type() == torch::kFloat32 && !torch::GradMode::is_enabled() &&
          !torch::jit::tracer::isTracing();
+}
+
+bool UseCpuVolumeInferenceKernel(const torch::Tensor& t) {
+  return t.device().is_cpu() && (t.scalar_type() == torch::kFloat32 || t.scalar_type() == torch::kBFloat16) &&
+         !torch::GradMode::is_enabled() && !torch::jit::tracer::isTracing();
 }
 
 torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in,
@@ -1072,34 +1132,50 @@ torch::Tensor SampleVolumeTrilinearBackwardCpu(const torch::Tensor& grad_out_in,
   return (threads == 1 ? per_thread[0] : per_thread.sum(0)).view({B, D, h, w, C}).permute({0, 4, 1, 2, 3});
 }
 
-torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::Tensor& coarse_in) {
-  RAYFUSION_CHECK(skip_in.dim() == 5 && coarse_in.dim() == 5 && skip_in.size(0) == coarse_in.size(0) &&
-                      skip_in.scalar_type() == torch::kFloat32 && coarse_in.scalar_type() == torch::kFloat32,
-                  "upsample + concatenate kernel: expected float volumes B x C x D x h x w of one batch, got ",
-                  skip_in.sizes(), " and ", coarse_in.sizes());
-  const torch::Tensor skip = skip_in.contiguous(at::MemoryFormat::ChannelsLast3d);
-  const torch::Tensor coarse = coarse_in.contiguous(at::MemoryFormat::ChannelsLast3d);
+namespace {
+
+template <typename T>
+void CatUpsampledNearestRows(const torch::Tensor& skip, const torch::Tensor& coarse, torch::Tensor& out) {
   const int64_t B = skip.size(0), Cs = skip.size(1), D = skip.size(2), h = skip.size(3), w = skip.size(4);
   const int64_t Cc = coarse.size(1), Dc = coarse.size(2), hc = coarse.size(3), wc = coarse.size(4), C = Cs + Cc;
-  torch::Tensor out = torch::empty({B, C, D, h, w}, skip.options().memory_format(at::MemoryFormat::ChannelsLast3d));
   const std::vector<int64_t> source_x = NearestSources(wc, w);
-  const float* sp = skip.data_ptr<float>();
-  const float* cp = coarse.data_ptr<float>();
-  float* op = out.data_ptr<float>();
+  const T* sp = skip.data_ptr<T>();
+  const T* cp = coarse.data_ptr<T>();
+  T* op = out.data_ptr<T>();
   // One task per output row (b, d, y) of w voxels; each voxel is two contiguous channel runs.
   at::parallel_for(0, B * D * h, 16, [&](int64_t begin, int64_t end) {
     for (int64_t row = begin; row < end; ++row) {
       const int64_t b = row / (D * h), d = (row / h) % D, y = row % h;
-      const float* coarse_row = cp + ((b * Dc + NearestSource(d, Dc, D)) * hc + NearestSource(y, hc, h)) * wc * Cc;
-      const float* skip_row = sp + row * w * Cs;
-      float* o = op + row * w * C;
+      const T* coarse_row = cp + ((b * Dc + NearestSource(d, Dc, D)) * hc + NearestSource(y, hc, h)) * wc * Cc;
+      const T* skip_row = sp + row * w * Cs;
+      T* o = op + row * w * C;
       for (int64_t x = 0; x < w; ++x, o += C) {
         std::copy(skip_row + x * Cs, skip_row + (x + 1) * Cs, o);
-        const float* c = coarse_row + source_x[static_cast<size_t>(x)] * Cc;
+        const T* c = coarse_row + source_x[static_cast<size_t>(x)] * Cc;
         std::copy(c, c + Cc, o + Cs);
       }
     }
   });
+}
+
+}  // namespace
+
+torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::Tensor& coarse_in) {
+  RAYFUSION_CHECK(skip_in.dim() == 5 && coarse_in.dim() == 5 && skip_in.size(0) == coarse_in.size(0) &&
+                      skip_in.scalar_type() == coarse_in.scalar_type() &&
+                      (skip_in.scalar_type() == torch::kFloat32 || skip_in.scalar_type() == torch::kBFloat16),
+                  "upsample + concatenate kernel: expected float or bf16 volumes B x C x D x h x w of one batch and "
+                  "type, got ", skip_in.sizes(), " ", skip_in.scalar_type(), " and ", coarse_in.sizes(), " ",
+                  coarse_in.scalar_type());
+  const torch::Tensor skip = skip_in.contiguous(at::MemoryFormat::ChannelsLast3d);
+  const torch::Tensor coarse = coarse_in.contiguous(at::MemoryFormat::ChannelsLast3d);
+  torch::Tensor out = torch::empty({skip.size(0), skip.size(1) + coarse.size(1), skip.size(2), skip.size(3), skip.size(4)},
+                                   skip.options().memory_format(at::MemoryFormat::ChannelsLast3d));
+  if (skip.scalar_type() == torch::kBFloat16) {
+    CatUpsampledNearestRows<c10::BFloat16>(skip, coarse, out);
+  } else {
+    CatUpsampledNearestRows<float>(skip, coarse, out);
+  }
   return out;
 }
 
@@ -1355,27 +1431,38 @@ torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume) {
                   "volume, got ", volume.sizes());
   const std::vector<c10::IValue> profiled_inputs = {volume};
   RECORD_FUNCTION("rayfusion::max_pool_volume2", profiled_inputs);
-  const torch::Tensor v = volume.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast3d);
+  const torch::Tensor v =
+      (volume.scalar_type() == torch::kBFloat16 ? volume : volume.to(torch::kFloat32)).contiguous(at::MemoryFormat::ChannelsLast3d);
   const int64_t B = v.size(0), C = v.size(1), D = v.size(2), h = v.size(3), w = v.size(4);
   torch::Tensor out = torch::empty({B, C, (D + 1) / 2, (h + 1) / 2, (w + 1) / 2},
                                    v.options().memory_format(at::MemoryFormat::ChannelsLast3d));
-  const float* in = v.data_ptr<float>();
-  float* o = out.data_ptr<float>();
   at::parallel_for(0, out.numel() / C, 256, [&](int64_t begin, int64_t end) {
-    MaxPoolVoxels(in, o, C, D, h, w, begin, end);
+    if (v.scalar_type() == torch::kBFloat16) {
+      std::vector<float> acc(static_cast<size_t>(C));
+      MaxPoolVoxels(Bf16Bits(v), Bf16Bits(out), C, D, h, w, begin, end, acc.data());
+    } else {
+      MaxPoolVoxels(v.data_ptr<float>(), out.data_ptr<float>(), C, D, h, w, begin, end);
+    }
   });
   return out;
 }
 
 torch::Tensor& EluInPlaceCpu(torch::Tensor& t) {
-  if (!t.device().is_cpu() || t.scalar_type() != torch::kFloat32 || !t.is_non_overlapping_and_dense()) {
+  const bool bf16 = t.scalar_type() == torch::kBFloat16;
+  if (!t.device().is_cpu() || (t.scalar_type() != torch::kFloat32 && !bf16) || !t.is_non_overlapping_and_dense()) {
     torch::elu_(t);
     return t;
   }
   const std::vector<c10::IValue> profiled_inputs = {t};
   RECORD_FUNCTION("rayfusion::elu_", profiled_inputs);
-  float* x = t.data_ptr<float>();  // dense: the storage run from data_ptr holds exactly the numel elements
-  at::parallel_for(0, t.numel(), 32768, [&](int64_t begin, int64_t end) { EluRange(x, begin, end); });
+  // Dense: the storage run from data_ptr holds exactly the numel elements.
+  at::parallel_for(0, t.numel(), 32768, [&](int64_t begin, int64_t end) {
+    if (bf16) {
+      EluRange(Bf16Bits(t), begin, end);
+    } else {
+      EluRange(t.data_ptr<float>(), begin, end);
+    }
+  });
   return t;
 }
 

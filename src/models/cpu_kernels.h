@@ -72,7 +72,8 @@ NLSPNPropagationGrads NLSPNPropagateBackwardCpu(const torch::Tensor& iterates, c
 // cat(skip, nearest-upsampled coarse) along channels, as CatChannels({skip, UpsampleNearestVolume(coarse,
 // skip's D x h x w)}) (volume_layout.h) with ATen's nearest source indices, in one pass that writes the
 // B x (Cs + Cc) x D x h x w ChannelsLast3d result directly: the U-Net decoder's input without the
-// upsampled volume, its channels-last copies and the concatenation copy (~50 ms at 384 x 512).
+// upsampled volume, its channels-last copies and the concatenation copy (~50 ms at 384 x 512). Float or
+// bf16 volumes, both of one type.
 torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip, const torch::Tensor& coarse);
 
 // Gradients of CatUpsampledNearestCpu for its gradient grad_out (B x (Cs + Cc) x D x h x w): the skip's is
@@ -92,13 +93,13 @@ CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& gra
 torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
                               const torch::Tensor& bias, double eps);
 
-// MaxPoolVolume2 (volume_layout.h) of a float CPU volume in one pass over its channels-last voxels:
+// MaxPoolVolume2 (volume_layout.h) of a float or bf16 CPU volume in one pass over its channels-last voxels:
 // B x C x ceil(D/2) x ceil(h/2) x ceil(w/2), ChannelsLast3d; NaN propagates as in max_pool2d. The two
 // poolings of the torch ops (the depth one on a ray view, which LibTorch copies first) took ~8 ms per
 // 384 x 512 frame. For inference (no indices, no autograd record).
 torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume);
 
-// ELU (alpha 1) in place on a float CPU tensor whose elements are dense in memory (any memory format),
+// ELU (alpha 1) in place on a float or bf16 CPU tensor whose elements are dense in memory (any memory format),
 // vectorised with the attention's exp; other tensors get torch::elu_. For inference (no autograd record).
 torch::Tensor& EluInPlaceCpu(torch::Tensor& t);
 
@@ -125,5 +126,9 @@ BatchNormActivationGrads BatchNormActivationBackwardCpu(const torch::Tensor& gra
 // True when the kernels may replace the torch ops for `t`: CPU float32, gradients off and not being
 // traced (so the result needs no graph).
 bool UseCpuInferenceKernel(const torch::Tensor& q);
+// The same for the kernels that also take bf16 volumes (bf16 inference keeps the U-Net's activations in
+// bf16 between its convolutions, compute_precision.h): MaxPoolVolume2Cpu, CatUpsampledNearestCpu and
+// EluInPlaceCpu.
+bool UseCpuVolumeInferenceKernel(const torch::Tensor& t);
 
 }  // namespace rayfusion

@@ -428,7 +428,10 @@ torch::Tensor SparseVolumeUnshuffleCpu(const torch::Tensor& sparse_depth_m, doub
   RECORD_FUNCTION("rayfusion::sparse_volume_unshuffle", profiled_inputs);
   const torch::Tensor sparse = ContiguousFloat(sparse_depth_m);
   const int64_t B = sparse.size(0), H = sparse.size(2), W = sparse.size(3), h = H / 4, w = W / 4, D = num_planes;
-  torch::Tensor volume = torch::zeros({B, 32, D, h, w}, sparse.options());
+  // Channels-last, the layout the U-Net reads (an NCDHW volume cost it a 25 MB copy at 384 x 512).
+  // (torch::zeros drops a memory format given in its options.)
+  torch::Tensor volume =
+      torch::empty({B, 32, D, h, w}, sparse.options().memory_format(at::MemoryFormat::ChannelsLast3d)).zero_();
   const float* s = sparse.data_ptr<float>();
   float* v = volume.data_ptr<float>();
   // As the torch ops, in float: (depth - d_min) / step, rounded half to even, clamped to the planes.
@@ -444,9 +447,9 @@ torch::Tensor SparseVolumeUnshuffleCpu(const torch::Tensor& sparse_depth_m, doub
         const float index = std::min(std::max(std::nearbyint(coordinate), 0.0f), last);
         const float residual = std::min(std::max(coordinate - index, -0.5f), 0.5f);
         const int64_t k = (Y % 4) * 4 + X % 4, d = static_cast<int64_t>(index);
-        const int64_t cell = (d * h + Y / 4) * w + X / 4;
-        v[(b * 32 + k) * D * h * w + cell] = 1.0f;
-        v[(b * 32 + 16 + k) * D * h * w + cell] = residual;
+        float* voxel = v + (((b * D + d) * h + Y / 4) * w + X / 4) * 32;
+        voxel[k] = 1.0f;
+        voxel[16 + k] = residual;
       }
     }
   });

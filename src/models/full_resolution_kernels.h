@@ -62,7 +62,7 @@ PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& plane_taps, int64_t batch, con
 // channel k < 16 is the occupancy of sub-pixel k = 4 row + col of each 4 x 4 block on the plane nearest to
 // its sample and channel 16 + k the sample's offset from that plane in plane steps (in [-0.5, 0.5]), all
 // else 0: one write per sample instead of two full-resolution D-plane maps, their unshuffles and the
-// concatenation. Planes at depth_min_m + i step_m, i < num_planes.
+// concatenation. Planes at depth_min_m + i step_m, i < num_planes. ChannelsLast3d, the U-Net's layout.
 torch::Tensor SparseVolumeUnshuffleCpu(const torch::Tensor& sparse_depth_m, double depth_min_m, double step_m,
                                        int64_t num_planes);
 

@@ -63,7 +63,7 @@ torch::Tensor Pseudo3dConvImpl::ForwardBlocks(const std::vector<torch::Tensor>& 
   torch::Tensor volume_weight = torch::cat(volume_weights, 1), map_weight = torch::cat(map_weights, 1);
   const F::Conv2dFuncOptions options = F::Conv2dFuncOptions().padding({1, 1});
   torch::Tensor y;  // (B D) x Co x h x w
-  if (bn1->is_training() || !UseCpuInferenceKernel(volume)) {
+  if (bn1->is_training() || !UseCpuVolumeInferenceKernel(volume)) {
     const torch::Tensor per_plane = PrecisionConv2d(PlaneView(volume), volume_weight.contiguous(at::MemoryFormat::ChannelsLast), options);
     const torch::Tensor shared = PrecisionConv2d(map, map_weight.contiguous(at::MemoryFormat::ChannelsLast), options);
     y = BatchNormActivation((per_plane.unflatten(0, {B, D}) + shared.unsqueeze(1)).flatten(0, 1), *bn1,

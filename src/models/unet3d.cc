@@ -1,6 +1,7 @@
 #include "models/unet3d.h"
 
 #include "core/error.h"
+#include "models/compute_precision.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -37,7 +38,13 @@ torch::Tensor UNet3dImpl::forward(torch::Tensor x) {
 }
 
 torch::Tensor UNet3dImpl::ForwardBlocks(std::vector<torch::Tensor> parts) {
-  // Channels-last throughout (volume_layout.h): the pseudo-3D convs run as 2D convs on views.
+  // Channels-last throughout (volume_layout.h): the pseudo-3D convs run as 2D convs on views. In bf16
+  // inference every activation stays bf16 (compute_precision.h): one cast in here, one out at the end.
+  RAYFUSION_CHECK(!parts.empty(), "U-Net: no input");
+  const torch::ScalarType input_type = parts[0].scalar_type();
+  if (InferenceInBf16(parts[0])) {
+    for (torch::Tensor& part : parts) part = part.to(torch::kBFloat16);
+  }
   std::vector<torch::Tensor> skips;
   torch::nn::SequentialImpl& first_level = *encoders[0]->as<torch::nn::Sequential>();
   torch::Tensor y = first_level[0]->as<Pseudo3dConvImpl>()->ForwardBlocks(parts);
@@ -57,7 +64,7 @@ torch::Tensor UNet3dImpl::ForwardBlocks(std::vector<torch::Tensor> parts) {
     y.reset();
     y = RunLevel(*decoders[j]->as<torch::nn::Sequential>(), std::move(input));
   }
-  return PointwiseConv3d(y, final_conv->weight, final_conv->bias);
+  return PointwiseConv3d(y, final_conv->weight, final_conv->bias).to(input_type);
 }
 
 }  // namespace rayfusion

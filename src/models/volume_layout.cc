@@ -62,7 +62,7 @@ torch::Tensor FromTokenView(const torch::Tensor& tokens, int64_t h, int64_t w) {
 
 torch::Tensor MaxPoolVolume2(const torch::Tensor& volume) {
   CheckVolume(volume, "MaxPoolVolume2");
-  if (UseCpuInferenceKernel(volume)) return MaxPoolVolume2Cpu(volume);
+  if (UseCpuVolumeInferenceKernel(volume)) return MaxPoolVolume2Cpu(volume);
   const int64_t B = volume.size(0), h = volume.size(3), w = volume.size(4);
   // Max over 2x2x2 = max over the 2x2 (h, w) window of each plane, then over pairs of planes; ceil mode
   // keeps the odd last row / column / plane in both.
@@ -102,7 +102,9 @@ torch::Tensor CatChannels(const std::vector<torch::Tensor>& parts) {
 torch::Tensor CatSkipAndUpsampled(const torch::Tensor& skip, const torch::Tensor& coarse) {
   CheckVolume(skip, "CatSkipAndUpsampled");
   CheckVolume(coarse, "CatSkipAndUpsampled");
-  if (UseCpuInferenceKernel(skip)) return CatUpsampledNearestCpu(skip, coarse);
+  if (UseCpuVolumeInferenceKernel(skip) && skip.scalar_type() == coarse.scalar_type()) {
+    return CatUpsampledNearestCpu(skip, coarse);
+  }
   if (UseCpuTrainingKernel(skip) && coarse.scalar_type() == torch::kFloat32) {
     return CatUpsampledNearestWithGrad(skip, coarse);
   }

@@ -7,6 +7,7 @@
 #include "core/system_info.h"
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
+#include "models/unet3d.h"
 #include "train/config_tree.h"
 
 namespace rayfusion {
@@ -112,6 +113,40 @@ TEST(ComputePrecision, Bf16ConvolutionsAreCloseInFp32OutWithFp32Gradients) {
   const torch::Tensor got = PrecisionConv(conv3, v);
   EXPECT_EQ(got.scalar_type(), torch::kFloat32);
   EXPECT_LT(RelativeError(got, expected), 3e-2);
+}
+
+// bf16 inference keeps the U-Net's activations bf16 from conv to conv: its output is fp32, channels-last
+// and within bf16 rounding of fp32 inference on the same weights; a bf16 input to PrecisionConv2d stays
+// bf16. With gradients (training) nothing changes: the U-Net's activations stay fp32.
+TEST(ComputePrecision, Bf16InferenceKeepsTheUNetInBf16AndReturnsFp32) {
+  SKIP_WITHOUT_BF16();
+  torch::manual_seed(5);
+  UNet3d unet(6, std::vector<int64_t>{8, 12}, 4);
+  unet->eval();
+  const torch::Tensor volume = torch::randn({1, 4, 6, 10, 14}), map = torch::randn({1, 2, 10, 14});
+  torch::Tensor fp32, bf16;
+  {
+    torch::NoGradGuard no_grad;
+    fp32 = unet->ForwardBlocks({volume, map});
+    ComputePrecisionGuard guard(ComputePrecision::kBf16);
+    EXPECT_TRUE(InferenceInBf16(volume));
+    EXPECT_FALSE(InferenceInBf16(volume.to(torch::kBFloat16)));  // only fp32 activations are cast
+    bf16 = unet->ForwardBlocks({volume, map});
+    const torch::Tensor y = PrecisionConv2d(volume.flatten(1, 2).to(torch::kBFloat16), torch::randn({3, 24, 3, 3}),
+                                            F::Conv2dFuncOptions().padding(1));
+    EXPECT_EQ(y.scalar_type(), torch::kBFloat16);
+  }
+  EXPECT_EQ(bf16.scalar_type(), torch::kFloat32);
+  EXPECT_TRUE(bf16.is_contiguous(at::MemoryFormat::ChannelsLast3d));
+  EXPECT_LT(RelativeError(bf16, fp32), 5e-2);
+  EXPECT_GT(RelativeError(bf16, fp32), 0.0);
+  ComputePrecisionGuard guard(ComputePrecision::kBf16);
+  EXPECT_FALSE(InferenceInBf16(volume));  // gradients on
+  {
+    Fp32Scope fp32_scope;
+    torch::NoGradGuard no_grad;
+    EXPECT_FALSE(InferenceInBf16(volume));
+  }
 }
 
 // The whole network in bf16: a training step forward and backward stays finite and close to fp32 on the

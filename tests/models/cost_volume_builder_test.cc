@@ -72,6 +72,7 @@ TEST(SparseVolume, KernelMatchesTheTorchOps) {
   EXPECT_LT((kernel - reference).abs().max().item<float>(), 1e-6f);
   EXPECT_TRUE(torch::equal(inference, kernel));
   EXPECT_FLOAT_EQ(kernel[1][16 + 15][15][5][4].item<float>(), 0.5f);
+  EXPECT_TRUE(kernel.is_contiguous(at::MemoryFormat::ChannelsLast3d));  // the U-Net's layout, no copy there
 }
 
 TEST(CostVolumeBuilder, ShapesForBothSparseModes) {
