@@ -13,7 +13,8 @@
 #   8. training steps side by side at 176x256 and 384x512 crops (2-frame clips, batch 1): ours in fp32 and
 #      bf16 (where the CPU has AVX-512), ours through LibTorch's ops only (system.cpu_training_kernels=false)
 #      and the eager PyTorch twin's step (same network, losses, AdamW, clip, batch) in its own process,
-#   9. `rayfusion train` end to end over a fixed number of steps at both crops, fp32 and bf16.
+#   9. `rayfusion train` end to end over a fixed number of steps at both crops, fp32 and bf16, in rounds
+#      interleaved with the eager twin's step.
 # Prints the tables and writes everything to out/bench/bench.json.
 #   scripts/bench.sh [--quick] [BUILD_DIR]     (--quick: 384x512 and the profile only)
 set -euo pipefail
@@ -95,6 +96,10 @@ done
 # 9. `rayfusion train` end to end (loader, losses, AdamW, weight average, log; validation only after the
 #    timed steps) over a fixed number of steps, on synthetic rooms rendered at 240x320 and 416x544 for the
 #    176x256 and 384x512 crops, 2-frame clips, batch 1: frames/s from log.jsonl between steps 10 and the last.
+#    Interleaved with the eager twin's step in rounds (twin, fp32, bf16; RAYFUSION_BENCH_ROUNDS, default 2):
+#    this machine's speed drifts by up to 30 % within minutes, and a twin measured minutes apart from the
+#    run it is compared with gave ratios that moved as much.
+ROUNDS=${RAYFUSION_BENCH_ROUNDS:-2}
 E2E_SPECS="176x256:240x320:40 384x512:416x544:16"
 if [[ $QUICK = 1 ]]; then E2E_SPECS="176x256:240x320:40"; fi
 for spec in $E2E_SPECS; do
@@ -106,26 +111,35 @@ for spec in $E2E_SPECS; do
       synthetic.width="${frame#*x}" synthetic.num_train_sequences=2 synthetic.num_val_sequences=1 \
       synthetic.num_test_sequences=1 synthetic.frames_per_sequence=24 > /dev/null
   fi
-  for precision in fp32 bf16; do
-    [[ $precision = bf16 && $BF16 = no ]] && continue
-    run_dir="$OUT/e2e_${crop}_$precision"
-    rm -rf "$run_dir"
-    echo "[bench] train_e2e $crop crops of $frame frames, $precision, $steps steps" >&2
-    "$BIN" train --config configs/synthetic.yaml --output "$run_dir" data.root="$data" \
-      data.augment.crop_height="${crop%x*}" data.augment.crop_width="${crop#*x}" data.clip.length=2 \
-      data.clip.stride=1 train.batch_size=1 train.max_steps="$steps" train.max_time_s=0 train.log_every_steps=1 \
-      train.val_every_steps=0 train.val_max_frames=2 train.checkpoint_every_steps=1000 system.precision="$precision" \
-      system.threads="$THREADS" > "$run_dir.log" 2>&1
-    python3 - "$run_dir/log.jsonl" "$crop" "$precision" >> "$LINES" <<'PY'
+  for round in $(seq "$ROUNDS"); do
+    if /usr/bin/python3 -c "import torch" 2> /dev/null; then
+      echo "[bench] round $round: python eager reference training step $crop" >&2
+      json=$(/usr/bin/python3 scripts/reference_model.py --train-step --height "${crop%x*}" --width "${crop#*x}" \
+             --clip 2 --batch 1 --frames 3 --threads "$THREADS" --json | tail -1)
+      echo "{\"kind\": \"python_train_e2e\", \"round\": $round, \"result\": $json}" >> "$LINES"
+    fi
+    for precision in fp32 bf16; do
+      [[ $precision = bf16 && $BF16 = no ]] && continue
+      run_dir="$OUT/e2e_${crop}_$precision"
+      rm -rf "$run_dir"
+      echo "[bench] round $round: train_e2e $crop crops of $frame frames, $precision, $steps steps" >&2
+      "$BIN" train --config configs/synthetic.yaml --output "$run_dir" data.root="$data" \
+        data.augment.crop_height="${crop%x*}" data.augment.crop_width="${crop#*x}" data.clip.length=2 \
+        data.clip.stride=1 train.batch_size=1 train.max_steps="$steps" train.max_time_s=0 train.log_every_steps=1 \
+        train.val_every_steps=0 train.val_max_frames=2 train.checkpoint_every_steps=1000 system.precision="$precision" \
+        system.threads="$THREADS" > "$run_dir.log" 2>&1
+      python3 - "$run_dir/log.jsonl" "$crop" "$precision" "$round" >> "$LINES" <<'PY'
 import json, sys
 rec = [r for r in map(json.loads, open(sys.argv[1])) if r.get("type") == "train"]
 first = next(r for r in rec if r["step"] >= 10)
 last = rec[-1]
 h, w = map(int, sys.argv[2].split("x"))
 fps = 2 * (last["step"] - first["step"]) / (last["elapsed_s"] - first["elapsed_s"])
-print(json.dumps({"kind": "train_e2e", "result": {"height_px": h, "width_px": w, "precision": sys.argv[3],
-                  "steps": last["step"], "frames_per_s": fps, "ms_per_step": 2000.0 / fps}}))
+print(json.dumps({"kind": "train_e2e", "round": int(sys.argv[4]),
+                  "result": {"height_px": h, "width_px": w, "precision": sys.argv[3],
+                             "steps": last["step"], "frames_per_s": fps, "ms_per_step": 2000.0 / fps}}))
 PY
+    done
   done
 done
 run sgemm --sgemm  # again at the end: the machine's rate may drift during the run
@@ -134,7 +148,7 @@ python3 - "$LINES" "$OUT/bench.json" <<'PY'
 import json, os, platform, sys
 lines = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
 by = {}
-for l in lines: by.setdefault(l["kind"], []).append(l["result"])
+for l in lines: by.setdefault(l["kind"], []).append(dict(l["result"], **({"round": l["round"]} if "round" in l else {})))
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
 sgemm = max(r["gflops"] for r in by["sgemm"])
 doc = {"machine": {"cpu": cpu, "cores": os.cpu_count(), "threads": by["sgemm"][0]["threads"]},
@@ -195,15 +209,22 @@ if compare:
                 (py["median_ms"] / t["median_ms"]) if py else None
 e2e = by.get("train_e2e", [])
 if e2e:
-    print("\n| `rayfusion train` end to end (2-frame clips, batch 1) | crop | ms/step | frames/s | vs the eager twin's step |")
-    print("|---|---|---|---|---|")
-    for t in e2e:
-        py = next((p for p in by.get("python_train", []) if (p["height_px"], p["width_px"]) == (t["height_px"], t["width_px"])), None)
-        vs = f"{py['median_ms'] / t['ms_per_step']:.2f}x" if py else "-"
-        print(f"| rayfusion train {t['precision']} | {t['height_px']}x{t['width_px']} | {t['ms_per_step']:.0f} | "
-              f"{t['frames_per_s']:.2f} | {vs} |")
-        doc.setdefault("train_e2e_vs_eager_step", {})[f"{t['precision']} {t['height_px']}x{t['width_px']}"] = \
-            (py["median_ms"] / t["ms_per_step"]) if py else None
+    print("\n| `rayfusion train` end to end (2-frame clips, batch 1) | crop | ms/step | frames/s | the eager twin's step, "
+          "ms (same round) | vs the twin, per round | vs the twin, means |")
+    print("|---|---|---|---|---|---|---|")
+    mean = lambda xs: sum(xs) / len(xs)
+    for key in sorted({(t["precision"], t["height_px"], t["width_px"]) for t in e2e}, key=lambda k: (k[1], k[0])):
+        runs = sorted((t for t in e2e if (t["precision"], t["height_px"], t["width_px"]) == key), key=lambda t: t["round"])
+        twins = {p["round"]: p["median_ms"] for p in by.get("python_train_e2e", [])
+                 if (p["height_px"], p["width_px"]) == key[1:]}
+        ours = [t["ms_per_step"] for t in runs]
+        paired = [(twins[t["round"]], t["ms_per_step"]) for t in runs if t["round"] in twins]
+        per_round = ", ".join(f"{a / b:.2f}x" for a, b in paired) or "-"
+        means = mean([a for a, _ in paired]) / mean([b for _, b in paired]) if paired else None
+        print(f"| rayfusion train {key[0]} | {key[1]}x{key[2]} | {', '.join(f'{x:.0f}' for x in ours)} | "
+              f"{', '.join(f'{2000.0 / x:.2f}' for x in ours)} | {', '.join(f'{a:.0f}' for a, _ in paired) or '-'} | "
+              f"{per_round} | {f'{means:.2f}x' if means else '-'} |")
+        doc.setdefault("train_e2e_vs_eager_step", {})[f"{key[0]} {key[1]}x{key[2]}"] = means
 tmp = sys.argv[2] + ".tmp"
 with open(tmp, "w") as f: json.dump(doc, f, indent=1)
 os.replace(tmp, sys.argv[2])

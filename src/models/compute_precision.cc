@@ -23,6 +23,19 @@ bool UseBf16(const torch::Tensor& x) {
 
 torch::Tensor ToBf16(const torch::Tensor& t) { return t.defined() ? t.to(torch::kBFloat16) : t; }
 
+// Whether a conv with this weight (Co x Ci x taps...) gains from bf16 once its fp32 input and output are
+// cast: it needs 2 Ci Co taps / (Ci + Co) flop per element cast of at least kBf16FlopPerCastElement.
+// Measured here: a cast each way costs ~1.1 ms per 6.3 M elements (384 x 512 volume), and oneDNN runs
+// ~250 GFLOP/s in fp32 against ~500 in bf16, so bf16 saves time above ~90 flop per element. The fusion's
+// 1x1 projections (32 flop per element for 32 -> 32, 51 for the feed-forward's 32 <-> 128) ran 2x slower
+// in bf16 with their casts than in fp32; 3x3 and 3x1 convs (96 and more) gain.
+constexpr double kBf16FlopPerCastElement = 64.0;
+bool Bf16Pays(const torch::Tensor& weight) {
+  const double co = static_cast<double>(weight.size(0)), ci = static_cast<double>(weight.size(1));
+  const double taps = static_cast<double>(weight.numel()) / (co * ci);
+  return 2.0 * ci * co * taps / (ci + co) >= kBf16FlopPerCastElement;
+}
+
 // LibTorch 1.13 runs a batch-1 conv of at most 20480 input elements on its native kernel (use_mkldnn in
 // ConvUtils.h), whose backward took 11 ms for the coarsest depth-axis conv of training (1 x 96 x 2 x 48,
 // kernel 3 x 1) where oneDNN takes a fraction of one. A width-1 kernel treats the W columns independently,
@@ -73,7 +86,7 @@ torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weigh
     options.bias(ToBf16(options.bias()));
     return Conv2d(x, weight.to(torch::kBFloat16), options);
   }
-  if (!UseBf16(x)) return Conv2d(x, weight, options);
+  if (!UseBf16(x) || !Bf16Pays(weight)) return Conv2d(x, weight, options);
   options.bias(ToBf16(options.bias()));
   return Conv2d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
 }
@@ -83,7 +96,7 @@ torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weigh
     options.bias(ToBf16(options.bias()));
     return F::conv3d(x, weight.to(torch::kBFloat16), options);
   }
-  if (!UseBf16(x)) return F::conv3d(x, weight, options);
+  if (!UseBf16(x) || !Bf16Pays(weight)) return F::conv3d(x, weight, options);
   options.bias(ToBf16(options.bias()));
   return F::conv3d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
 }

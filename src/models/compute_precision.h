@@ -57,7 +57,9 @@ class Fp32Scope {
 bool InferenceInBf16(const torch::Tensor& x);
 
 // F::conv2d / F::conv3d at the compute precision: in bf16, input, weight and bias are cast to bf16 and
-// the result back to the input's type (fp32), keeping the input's memory format. A bf16 input with fp32
+// the result back to the input's type (fp32), keeping the input's memory format; except for convs that do
+// too little work per element for bf16 to pay for those casts (1x1 convs of a few dozen channels, e.g.
+// the fusion's projections: under 64 flop per element cast), which run in fp32. A bf16 input with fp32
 // weights (an activation already in bf16, above) runs in bf16 and stays bf16. fp32 (or a non-float32
 // input, or under the TorchScript tracer): F::conv2d / F::conv3d (a batch-1 conv2d of at most
 // 20480 input elements with a width-1 kernel runs with its columns as the batch, so that LibTorch gives

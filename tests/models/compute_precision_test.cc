@@ -71,7 +71,7 @@ TEST(ComputePrecision, AnFp32ScopeRunsItsConvolutionsInFp32UnderBf16) {
   SKIP_WITHOUT_BF16();
   torch::manual_seed(3);
   // Depths in metres: bf16 rounds them to 8 mantissa bits, fp32 does not.
-  const torch::Tensor x = torch::rand({1, 4, 12, 16}) * 10, w = torch::randn({6, 4, 3, 3}), b = torch::randn({6});
+  const torch::Tensor x = torch::rand({1, 16, 12, 16}) * 10, w = torch::randn({16, 16, 3, 3}), b = torch::randn({16});
   const auto o = F::Conv2dFuncOptions().padding(1).bias(b);
   const torch::Tensor exact = F::conv2d(x, w, o);
   ComputePrecisionGuard bf16(ComputePrecision::kBf16);
@@ -84,6 +84,23 @@ TEST(ComputePrecision, AnFp32ScopeRunsItsConvolutionsInFp32UnderBf16) {
     EXPECT_TRUE(PrecisionConv2d(x, w, o).equal(exact)) << "the scope (after a nested one ended) must stay fp32";
   }
   EXPECT_FALSE(PrecisionConv2d(x, w, o).equal(exact)) << "bf16 again after the scope";
+}
+
+// Under bf16 a conv with too little work per element cast stays fp32 (a 1x1 32 -> 32 projection: 32 flop
+// per element; a 1x1 32 -> 128 one: 51), one with enough runs bf16 (3x1 32 -> 32: 96).
+TEST(ComputePrecision, ConvsTooSmallForTheirCastsStayFp32UnderBf16) {
+  SKIP_WITHOUT_BF16();
+  torch::manual_seed(7);
+  const torch::Tensor x = torch::randn({1, 32, 16, 48});  // past ColumnsAsBatch's size
+  ComputePrecisionGuard bf16(ComputePrecision::kBf16);
+  for (const auto& shape : {std::vector<int64_t>{32, 32, 1, 1}, std::vector<int64_t>{128, 32, 1, 1}}) {
+    const torch::Tensor w = torch::randn(shape);
+    EXPECT_TRUE(PrecisionConv2d(x, w).equal(F::conv2d(x, w))) << shape[0];
+  }
+  const torch::Tensor w = torch::randn({32, 32, 3, 1});
+  const auto o = F::Conv2dFuncOptions().padding({1, 0});
+  EXPECT_FALSE(PrecisionConv2d(x, w, o).equal(F::conv2d(x, w, o)));
+  EXPECT_LT(RelativeError(PrecisionConv2d(x, w, o), F::conv2d(x, w, o)), 3e-2);
 }
 
 TEST(ComputePrecision, Bf16ConvolutionsAreCloseInFp32OutWithFp32Gradients) {
