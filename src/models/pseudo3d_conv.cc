@@ -23,6 +23,8 @@ Pseudo3dConvImpl::Pseudo3dConvImpl(int64_t in_channels, int64_t out_channels) {
 }
 
 torch::Tensor Pseudo3dConvImpl::forward(const torch::Tensor& x) {
+  // bf16 inference: the activation between the two convs stays bf16 (the U-Net's are all bf16 already).
+  if (InferenceInBf16(x)) return forward(x.to(torch::kBFloat16)).to(x.scalar_type());
   const int64_t B = x.size(0), h = x.size(3), w = x.size(4);
   // Channels-last weights: LibTorch's channels-last conv2d is fastest with both operands in that layout.
   const torch::Tensor w1 = conv1->weight.squeeze(2).contiguous(at::MemoryFormat::ChannelsLast);  // Co x Ci x 3 x 3

@@ -67,6 +67,8 @@ torch::Tensor RgbdEncoderImpl::forward(const torch::Tensor& x) {
     const Fp32Scope fp32;  // the input holds depth in metres (compute_precision.h)
     stem = ConvBatchNormActivation(x, *conv1, *bn1, NormActivation::kRelu);
   }
+  // bf16 inference: the activations stay bf16 from here to the heads (compute_precision.h).
+  if (InferenceInBf16(stem)) stem = stem.to(torch::kBFloat16);
   const torch::Tensor f1 = layer1->forward(stem);
   const torch::Tensor f2 = layer2->forward(f1);
   const torch::Tensor f4 = layer3->forward(f2);
@@ -74,7 +76,7 @@ torch::Tensor RgbdEncoderImpl::forward(const torch::Tensor& x) {
   const torch::Tensor s1 = PrecisionConv(head1, F::avg_pool2d(f1, F::AvgPool2dFuncOptions(4)));
   const torch::Tensor s2 = PrecisionConv(head2, F::avg_pool2d(f2, F::AvgPool2dFuncOptions(2)));
   const torch::Tensor s4 = PrecisionConv(head3, f4);
-  return torch::cat({s1, s2, s4}, 1);
+  return torch::cat({s1, s2, s4}, 1).to(x.scalar_type());
 }
 
 }  // namespace rayfusion
