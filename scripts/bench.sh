@@ -2,7 +2,7 @@
 # The benchmarks of the README's "Speed" table, one process per measurement (peak RSS is per process):
 #   1. the machine's sgemm GFLOP/s,
 #   2. per-frame inference time and peak RSS of every variant at 240x320, 384x512 (ScanNet/VOID) and
-#      240x1216 (KITTI), with the fused state carried frame to frame,
+#      240x1216 (KITTI), with the fused state carried frame to frame; 384x512 in fp32 and bf16 alternating,
 #   3. the 384x512 step profiled: time per stage, top ops, counted GFLOP and achieved GFLOP/s against sgemm,
 #      and the same step with LibTorch's default allocator (what the caching allocator buys),
 #   4. scaling with the number of depth planes D = 8, 16, 32,
@@ -47,6 +47,7 @@ run() {  # run KIND ARGS...: one measurement, its JSON line tagged with KIND
 }
 
 run sgemm --sgemm
+BF16=$("$BIN" info --json 2> /dev/null | python3 -c "import json, sys; print(json.load(sys.stdin)['system']['bf16'])" || echo no)
 SIZES="240x320 384x512 240x1216"
 VARIANTS="rayfusion rayfusion_no_spn rayfusion_single_view rayfusion_no_fusion rayfusion_convgru"
 if [[ $QUICK = 1 ]]; then SIZES="384x512"; VARIANTS="rayfusion"; fi
@@ -55,6 +56,15 @@ for v in $VARIANTS; do
     run inference --variant "$v" --height "${size%x*}" --width "${size#*x}" --frames 3
   done
 done
+# 2b. 384x512 in fp32 and bf16 (where the CPU has AVX-512) alternating, two rounds: the precision targets
+#     side by side under the same drift.
+if [[ $BF16 != no ]]; then
+  for round in 1 2; do
+    for precision in fp32 bf16; do
+      run precision_pair --variant rayfusion --height 384 --width 512 --frames 3 --precision "$precision"
+    done
+  done
+fi
 run profile --variant rayfusion --height 384 --width 512 --frames 3 --profile
 # The same network in eager PyTorch (scripts/reference_model.py), where python3 has torch: the baseline we
 # are measured against, run in the same session.
@@ -78,7 +88,6 @@ if [[ $QUICK = 0 ]]; then
   run train_step --train-step --variant rayfusion --height 240 --width 320 --clip 3 --batch 1 --recompute frame
   run train_step --train-step --variant rayfusion --height 240 --width 320 --clip 3 --batch 1 --detach-state
 fi
-BF16=$("$BIN" info --json 2> /dev/null | python3 -c "import json, sys; print(json.load(sys.stdin)['system']['bf16'])" || echo no)
 TRAIN_SIZES="176x256 384x512"
 if [[ $QUICK = 1 ]]; then TRAIN_SIZES="176x256"; fi
 for size in $TRAIN_SIZES; do
@@ -161,6 +170,11 @@ for r in by.get("inference", []) + by.get("planes", []) + by.get("default_alloca
     size = f"{r['height_px']}x{r['width_px']}" + (f" D={r['num_planes']}" if r["num_planes"] != 16 else "")
     if r["cpu_allocator"] != "caching": size += " (default allocator)"
     print(f"| {r['variant']} | {size} | {r['parameters']} | {r['median_ms']:.0f} | {r['peak_rss_mib']:.0f} | {stages} |")
+pairs = by.get("precision_pair", [])
+if pairs:
+    print("\n384x512 inference, fp32 and bf16 alternating (ms/frame, peak RSS MiB): " + ", ".join(
+        f"{r['precision']} {r['median_ms']:.0f} / {r['peak_rss_mib']:.0f}" for r in pairs))
+    doc["inference_384x512_ms"] = {p: [r["median_ms"] for r in pairs if r["precision"] == p] for p in ("fp32", "bf16")}
 for p in by.get("profile", []):
     frac = p["achieved_gflops"] / sgemm
     print(f"\nprofile {p['variant']} {p['height_px']}x{p['width_px']}: {p['counted_gflop']:.1f} GFLOP/frame counted, "

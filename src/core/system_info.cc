@@ -1,5 +1,9 @@
 #include "core/system_info.h"
 
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
+
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
@@ -100,12 +104,48 @@ void SystemOptions::Bind(OptionBinder& b) {
   b.Int("system.cpu_allocator_slack_mib", &caching_allocator.slack_mib,
         "caching allocator: free blocks kept beyond the peak of live blocks, MiB", 0, 1048576);
   b.Choice("system.log_level", &log_level, "spdlog level", {"trace", "debug", "info", "warn", "error"});
+  b.Bool("system.flush_denormals", &flush_denormals,
+         "treat floats below 1.2e-38 as zero (x86 FTZ + DAZ on every compute thread): an op on such a "
+         "denormal can cost a CPU many times an ordinary one; training ran faster with them flushed "
+         "(README Benchmarks)");
+}
+
+namespace {
+#if defined(__SSE__)
+constexpr unsigned kFlushToZero = 0x8000, kDenormalsAreZero = 0x0040;  // MXCSR bits
+void SetThisThreadFlushDenormals(bool on) {
+  const unsigned csr = _mm_getcsr();
+  _mm_setcsr(on ? (csr | kFlushToZero | kDenormalsAreZero) : (csr & ~(kFlushToZero | kDenormalsAreZero)));
+}
+#endif
+}  // namespace
+
+bool SetFlushDenormals(bool on) {
+#if defined(__SSE__)
+  // The OpenMP team that at::parallel_for uses, and this thread: threads it starts later (the loader's)
+  // inherit its floating-point environment (POSIX pthread_create).
+#pragma omp parallel
+  SetThisThreadFlushDenormals(on);
+  SetThisThreadFlushDenormals(on);
+  return true;
+#else
+  return !on;
+#endif
+}
+
+bool FlushDenormals() {
+#if defined(__SSE__)
+  return (_mm_getcsr() & (kFlushToZero | kDenormalsAreZero)) == (kFlushToZero | kDenormalsAreZero);
+#else
+  return false;
+#endif
 }
 
 void ApplySystemConfig(const Config& cfg) {
   const SystemOptions o = ReadOptions<SystemOptions>(cfg);
   const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   at::set_num_threads(o.threads > 0 ? static_cast<int>(o.threads) : cores);
+  SetFlushDenormals(o.flush_denormals);
   torch::manual_seed(o.seed);
   spdlog::set_level(spdlog::level::from_str(o.log_level));
   if (o.cpu_allocator == "caching") InstallCachingCpuAllocator(o.caching_allocator);

@@ -21,8 +21,19 @@ struct SystemOptions {
   std::string cpu_allocator = "caching";   // caching | default
   CachingCpuAllocatorOptions caching_allocator;  // system.cpu_allocator_slack_mib
   std::string log_level = "info";
+  bool flush_denormals = true;             // FTZ + DAZ on the compute threads (SetFlushDenormals)
   void Bind(OptionBinder& b);
 };
+
+// Denormal floats (magnitude below 1.2e-38) read and written as zero on this thread and on every thread
+// of the OpenMP team LibTorch computes with (x86 MXCSR FTZ and DAZ): an op on a denormal can cost an x86
+// core many times an ordinary one (microcode assists), and `rayfusion train` ran 5-25 % faster with them
+// flushed in 6 of 8 alternating rounds, as fast in the other 2 (README Benchmarks). Set by
+// ApplySystemConfig from system.flush_denormals (default on). Returns false where the CPU has no such
+// mode (non-x86) and `on` was asked.
+bool SetFlushDenormals(bool on);
+// Whether this thread flushes denormals.
+bool FlushDenormals();
 
 struct SystemInfo {
   std::string project_version;

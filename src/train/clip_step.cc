@@ -133,7 +133,9 @@ ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl
     const bool fused = state.defined();
     if (!recompute) {
       const FrameResult f = RunFrame(model, loss, frames[t], gt_m[t], state, options.has_refinement, &r.phase_ms);
+      const auto record_start = Clock::now();
       Record(r, f, gt_m[t], planes, fused, diagnose);
+      r.phase_ms["diagnostics"] += MsSince(record_start);
       state = f.out.state;
       if (options.detach_state) {
         // No gradient crosses frames: back-propagate this frame now and free its graph.
@@ -157,7 +159,9 @@ ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl
       const FrameResult f = RunFrame(model, loss, frames[t], gt_m[t], prev, options.has_refinement,
                                      first_run ? &r.phase_ms : nullptr);
       if (first_run) {
+        const auto record_start = Clock::now();
         Record(r, f, gt_m[t], planes, fused, diagnose);
+        r.phase_ms["diagnostics"] += MsSince(record_start);
         next = f.out.state;
         first_run = false;
       }

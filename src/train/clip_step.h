@@ -43,7 +43,9 @@ struct ClipStepResult {
   std::vector<std::map<std::string, double>> frame_terms;  // per frame
   std::vector<FrameDiagnostics> diagnostics;  // per frame, when asked for
   std::vector<bool> fused;                    // per frame: whether it received a state
-  std::map<std::string, double> phase_ms;     // "forward" (the model), "loss", "backward" (recomputation included)
+  std::map<std::string, double> phase_ms;     // "forward" (the model), "loss", "backward" (recomputation
+                                              // included), "diagnostics" (the loss terms read out, and the
+                                              // per-frame diagnostics where asked)
 };
 
 // Runs the clip's frames (`frames[t]` with ground truth `gt_m[t]`, B x 1 x H x W metres, 0 = invalid) and

@@ -96,6 +96,7 @@ void LogHook::AfterStep(TrainLoopState& s) {
   // Time the step spent waiting for the loader's next batch, summed since the last logged step: the
   // loader should never make the step wait (its threads prepare clips while the step runs).
   loader_wait_s_ += s.loader_wait_s;
+  for (const auto& [phase, ms] : s.phase_ms) phase_ms_[phase] += ms;
   ++steps_since_log_;
   if (!s.log_this_step) return;
   const TrainingProgress& progress = s.progress;
@@ -115,7 +116,12 @@ void LogHook::AfterStep(TrainLoopState& s) {
   json record = {{"type", "train"}, {"step", progress.step}, {"epoch", progress.epoch}, {"lr", progress.lr},
                  {"frames_per_s", frames / std::max(elapsed, 1e-9)}, {"eta_s", eta}, {"elapsed_s", elapsed},
                  {"loader_wait_ms_per_step", wait_ms}};
+  // Where the steps' time went (ms per step since the last log): what the step function measured.
+  json phases = json::object();
+  for (const auto& [phase, ms] : phase_ms_) phases[phase] = ms / static_cast<double>(std::max<int64_t>(steps_since_log_, 1));
+  record["phase_ms_per_step"] = phases;
   loader_wait_s_ = 0.0;
+  phase_ms_.clear();
   steps_since_log_ = 0;
   for (const auto& [k, v] : terms) record[k == "total" ? "loss" : k] = v;
   record["frames"] = s.per_frame;

@@ -49,6 +49,9 @@ struct TrainLoopState {
   // The step being run (set by the step function).
   bool log_this_step = false;         // decided in BeforeStep, before the step runs
   double loader_wait_s = 0.0;         // this step's wait for its batch
+  std::map<std::string, double> phase_ms;  // this step's time per phase, ms (ClipTrainStep: forward, loss,
+                                           // backward, diagnostics, grad_norms, all_reduce, grad_clip,
+                                           // optimizer, weight_average)
   int64_t frames_per_clip = 0;
   double elapsed_s = 0.0;             // training seconds when the step's gradients were ready
   std::map<std::string, double> terms;          // the loss terms, averaged over the ranks ("total" = the loss)
@@ -127,6 +130,7 @@ class LogHook : public TrainHook {
   bool has_refinement_;
   double max_time_s_;
   double loader_wait_s_ = 0.0;  // summed since the last logged step
+  std::map<std::string, double> phase_ms_;  // each phase's ms summed since the last logged step
   int64_t steps_since_log_ = 0;
 };
 

@@ -101,6 +101,13 @@ struct ClipTrainStep {
       gts.push_back(on_device.gt_depth_m);
     }
     const ClipStepResult clip_step = ForwardBackwardClip(model, loss, planes, frames, gts, clip_options, s.log_this_step);
+    s.phase_ms = clip_step.phase_ms;
+    auto phase_start = Clock::now();
+    const auto end_phase = [&](const char* name) {
+      const auto now = Clock::now();
+      s.phase_ms[name] += std::chrono::duration<double, std::milli>(now - phase_start).count();
+      phase_start = now;
+    };
     s.terms = clip_step.terms;
     s.per_frame = json::array();  // diagnostics of each frame of the clip, on logged steps
     for (size_t t = 0; t < clip_step.diagnostics.size(); ++t) {
@@ -111,19 +118,25 @@ struct ClipTrainStep {
       for (const auto& [k, v] : clip_step.frame_terms[t]) frame[k] = v;
       s.per_frame.push_back(frame);
     }
+    phase_start = Clock::now();  // the per-frame json above is bookkeeping
     s.grad_norms = s.log_this_step ? GradientNormsPerStage(model) : std::map<std::string, double>{};
+    end_phase("grad_norms");
     s.elapsed_s = s.clock.ElapsedS();
     // The loss terms and this rank's stop vote (out of time) travel with the gradients: every rank logs the
     // global-batch loss, and all stop on the same step (one rank's clock running out stops all).
     std::vector<double> scalars;
     for (const auto& [k, v] : s.terms) scalars.push_back(v);
     scalars.push_back(loop->StopVote(s) ? 1.0 : 0.0);
+    phase_start = Clock::now();
     scalars = dist.AllReduceGradients(model, scalars);
+    end_phase("all_reduce");
     size_t next_scalar = 0;
     for (auto& [k, v] : s.terms) v = scalars[next_scalar++];
     s.stop_voted = scalars.back() > 0;
     loop->AfterBackward(s);
+    phase_start = Clock::now();
     if (grad_clip_norm > 0) torch::nn::utils::clip_grad_norm_(model.parameters(), grad_clip_norm);
+    end_phase("grad_clip");
     // The share of the budget done decides a cosine rate; every rank computes it from the same step (the
     // time share may differ by a rank's clock: harmless, the rates then differ by far less than a step's).
     TrainingProgress& progress = s.progress;
@@ -131,8 +144,10 @@ struct ClipTrainStep {
                                           max_time_s > 0 ? s.elapsed_s / max_time_s : 0.0);
     progress.lr = schedule.Apply(optimizer, {progress.epoch, progress.step, fraction_done});
     optimizer.step();
+    end_phase("optimizer");
     ++progress.step;
     if (average) average->Update(model, progress.step);
+    end_phase("weight_average");
     ++progress.batch_in_epoch;
     return true;
   }

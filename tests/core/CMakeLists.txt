@@ -5,3 +5,4 @@ rayfusion_add_test(core_option_binder_test SRCS option_binder_test.cc DEPS rayfu
 rayfusion_add_test(core_atomic_file_test SRCS atomic_file_test.cc DEPS rayfusion_core)
 rayfusion_add_test(core_file_util_test SRCS file_util_test.cc DEPS rayfusion_core)
 rayfusion_add_test(core_cpu_allocator_test SRCS cpu_allocator_test.cc DEPS rayfusion_core)
+rayfusion_add_test(core_system_info_test SRCS system_info_test.cc DEPS rayfusion_core)
