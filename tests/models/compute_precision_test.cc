@@ -170,10 +170,10 @@ TEST(ComputePrecision, Bf16InferenceKeepsTheUNetInBf16AndReturnsFp32) {
 // same weights and inputs (the accuracy cost after training is measured in the README).
 TEST(ComputePrecision, ModelTrainingStepInBf16IsFiniteAndCloseToFp32) {
   SKIP_WITHOUT_BF16();
+  torch::manual_seed(3);  // before the model: its initial weights decide how far bf16 moves the gradients
   Config cfg = DefaultConfig();
   const DepthVideoModel model = BuildModel(cfg);
   model->train();
-  torch::manual_seed(3);
   const int64_t H = 48, W = 64;
   StepInput in;
   in.rgb = torch::rand({1, 3, H, W});
@@ -204,9 +204,11 @@ TEST(ComputePrecision, ModelTrainingStepInBf16IsFiniteAndCloseToFp32) {
   EXPECT_TRUE(finite16);
   EXPECT_TRUE(torch::isfinite(depth16).all().item<bool>());
   EXPECT_EQ(depth16.scalar_type(), torch::kFloat32);
-  EXPECT_LT((depth16 - depth32).abs().mean().item<double>(), 0.02 * depth32.abs().mean().item<double>());
-  EXPECT_LT((coarse16 - coarse32).abs().mean().item<double>(), 0.02 * coarse32.abs().mean().item<double>());
-  EXPECT_NEAR(grad16 / grad32, 1.0, 0.1);
+  EXPECT_LT((depth16 - depth32).abs().mean().item<double>(), 0.02 * depth32.abs().mean().item<double>())
+      << "mean depth " << depth32.abs().mean().item<double>();
+  EXPECT_LT((coarse16 - coarse32).abs().mean().item<double>(), 0.02 * coarse32.abs().mean().item<double>())
+      << "mean coarse depth " << coarse32.abs().mean().item<double>();
+  EXPECT_NEAR(grad16 / grad32, 1.0, 0.1) << "gradient norms " << grad16 << " (bf16), " << grad32 << " (fp32)";
 }
 
 TEST(ComputePrecision, BuildModelAppliesSystemPrecision) {
