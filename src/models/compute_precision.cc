@@ -81,24 +81,29 @@ bool InferenceInBf16(const torch::Tensor& x) {
   return UseBf16(x) && x.device().is_cpu() && !torch::GradMode::is_enabled();
 }
 
-torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options) {
-  if (x.scalar_type() == torch::kBFloat16 && weight.scalar_type() == torch::kFloat32) {  // already bf16
-    options.bias(ToBf16(options.bias()));
-    return Conv2d(x, weight.to(torch::kBFloat16), options);
-  }
-  if (!UseBf16(x) || !Bf16Pays(weight)) return Conv2d(x, weight, options);
+namespace {
+
+// The precision rule of PrecisionConv2d / 3d around `conv` (F::conv3d or Conv2d above). An input already
+// in bf16 stays bf16 (its casts are no-ops).
+template <typename Options, typename Conv>
+torch::Tensor ConvAtPrecision(const torch::Tensor& x, const torch::Tensor& weight, Options options, Conv conv) {
+  const bool already_bf16 = x.scalar_type() == torch::kBFloat16 && weight.scalar_type() == torch::kFloat32;
+  if (!already_bf16 && (!UseBf16(x) || !Bf16Pays(weight))) return conv(x, weight, options);
   options.bias(ToBf16(options.bias()));
-  return Conv2d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
+  return conv(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
+}
+
+}  // namespace
+
+torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options) {
+  return ConvAtPrecision(x, weight, std::move(options), Conv2d);
 }
 
 torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv3dFuncOptions options) {
-  if (x.scalar_type() == torch::kBFloat16 && weight.scalar_type() == torch::kFloat32) {  // already bf16
-    options.bias(ToBf16(options.bias()));
-    return F::conv3d(x, weight.to(torch::kBFloat16), options);
-  }
-  if (!UseBf16(x) || !Bf16Pays(weight)) return F::conv3d(x, weight, options);
-  options.bias(ToBf16(options.bias()));
-  return F::conv3d(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
+  return ConvAtPrecision(x, weight, std::move(options),
+                         [](const torch::Tensor& v, const torch::Tensor& w, const F::Conv3dFuncOptions& o) {
+                           return F::conv3d(v, w, o);
+                         });
 }
 
 namespace {

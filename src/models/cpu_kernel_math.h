@@ -68,11 +68,17 @@ inline __attribute__((always_inline)) float FloatOfBf16(uint16_t bits) {
   return f;
 }
 
+// A float's bits (U: uint32_t, or a GCC vector of them) rounded to nearest even at bf16's 16 bits (NaN
+// not handled: the callers select the canonical NaN).
+template <typename U>
+inline __attribute__((always_inline)) U RoundedBf16Bits(U bits) {
+  return (bits + 0x7FFFu + ((bits >> 16) & 1u)) >> 16;
+}
+
 inline __attribute__((always_inline)) uint16_t Bf16Of(float f) {
   uint32_t bits;
   __builtin_memcpy(&bits, &f, sizeof(bits));
-  const uint32_t rounded = (bits + 0x7FFFu + ((bits >> 16) & 1u)) >> 16;
-  return static_cast<uint16_t>(f != f ? 0x7FC0u : rounded);
+  return static_cast<uint16_t>(f != f ? 0x7FC0u : RoundedBf16Bits(bits));
 }
 
 // A float copy in channels-last layout unless t is one already: what the kernels read their maps in.

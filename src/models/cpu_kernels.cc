@@ -21,6 +21,7 @@ namespace {
 
 using cpu_math::Bf16Of;
 using cpu_math::FloatOfBf16;
+using cpu_math::RoundedBf16Bits;
 using cpu_math::ChannelsLastFloat;
 using cpu_math::ExpNonPositive;
 using cpu_math::ExpReduced;
@@ -902,40 +903,25 @@ RAYFUSION_CPU_CLONES void AddLayerNormRows(const float* x, const float* r, const
   }
 }
 
-// Output voxels [begin, end) of the flattened B x D2 x h2 x w2 voxels of MaxPoolVolume2Cpu: the channel-wise
-// max of the (up to) 2 x 2 x 2 input voxels, C contiguous floats each (channels-last); NaN wins, as in
-// max_pool2d.
 // A bf16 tensor's elements as their raw bits (c10::BFloat16 is one uint16_t).
 uint16_t* Bf16Bits(const torch::Tensor& t) {
   static_assert(sizeof(c10::BFloat16) == sizeof(uint16_t), "c10::BFloat16 is 16 bits");
   return reinterpret_cast<uint16_t*>(t.data_ptr<c10::BFloat16>());
 }
 
-RAYFUSION_CPU_CLONES void MaxPoolVoxels(const float* in, float* out, int64_t C, int64_t D, int64_t h, int64_t w,
-                                        int64_t begin, int64_t end) {
-  const int64_t D2 = (D + 1) / 2, h2 = (h + 1) / 2, w2 = (w + 1) / 2;
-  for (int64_t o = begin; o < end; ++o) {
-    const int64_t x2 = o % w2, y2 = (o / w2) % h2, d2 = (o / (w2 * h2)) % D2, b = o / (w2 * h2 * D2);
-    float* __restrict__ dst = out + o * C;
-    bool first = true;
-    for (int64_t d = 2 * d2; d < std::min(2 * d2 + 2, D); ++d)
-      for (int64_t y = 2 * y2; y < std::min(2 * y2 + 2, h); ++y)
-        for (int64_t x = 2 * x2; x < std::min(2 * x2 + 2, w); ++x) {
-          const float* __restrict__ src = in + (((b * D + d) * h + y) * w + x) * C;
-          if (first) {
-            for (int64_t c = 0; c < C; ++c) dst[c] = src[c];
-            first = false;
-          } else {
-            for (int64_t c = 0; c < C; ++c) dst[c] = (src[c] > dst[c] || src[c] != src[c]) ? src[c] : dst[c];
-          }
-        }
-  }
-}
+inline __attribute__((always_inline)) float AsFloat(float v) { return v; }
+inline __attribute__((always_inline)) float AsFloat(uint16_t bf16_bits) { return FloatOfBf16(bf16_bits); }
+inline __attribute__((always_inline)) void StoreAs(float v, float* out) { *out = v; }
+inline __attribute__((always_inline)) void StoreAs(float v, uint16_t* bf16_bits) { *bf16_bits = Bf16Of(v); }
 
-// bf16 volumes (raw bits): the max of each voxel's channels kept as floats in `acc` (C floats), written
-// back exactly (a max of bf16 values is one of them).
-RAYFUSION_CPU_CLONES void MaxPoolVoxels(const uint16_t* in, uint16_t* out, int64_t C, int64_t D, int64_t h, int64_t w,
-                                        int64_t begin, int64_t end, float* __restrict__ acc) {
+// Output voxels [begin, end) of the flattened B x D2 x h2 x w2 voxels of MaxPoolVolume2Cpu: the channel-wise
+// max of the (up to) 2 x 2 x 2 input voxels, C contiguous values each (channels-last, float or raw bf16
+// bits), taken as floats in `acc` (C floats) and written back exactly (a max of bf16 values is one of
+// them); NaN wins, as in max_pool2d.
+template <typename T>
+inline __attribute__((always_inline)) void MaxPoolVoxelsOf(const T* in, T* out, int64_t C, int64_t D, int64_t h,
+                                                           int64_t w, int64_t begin, int64_t end,
+                                                           float* __restrict__ acc) {
   const int64_t D2 = (D + 1) / 2, h2 = (h + 1) / 2, w2 = (w + 1) / 2;
   for (int64_t o = begin; o < end; ++o) {
     const int64_t x2 = o % w2, y2 = (o / w2) % h2, d2 = (o / (w2 * h2)) % D2, b = o / (w2 * h2 * D2);
@@ -943,29 +929,39 @@ RAYFUSION_CPU_CLONES void MaxPoolVoxels(const uint16_t* in, uint16_t* out, int64
     for (int64_t d = 2 * d2; d < std::min(2 * d2 + 2, D); ++d)
       for (int64_t y = 2 * y2; y < std::min(2 * y2 + 2, h); ++y)
         for (int64_t x = 2 * x2; x < std::min(2 * x2 + 2, w); ++x) {
-          const uint16_t* __restrict__ src = in + (((b * D + d) * h + y) * w + x) * C;
+          const T* __restrict__ src = in + (((b * D + d) * h + y) * w + x) * C;
           if (first) {
-            for (int64_t c = 0; c < C; ++c) acc[c] = FloatOfBf16(src[c]);
+            for (int64_t c = 0; c < C; ++c) acc[c] = AsFloat(src[c]);
             first = false;
           } else {
             for (int64_t c = 0; c < C; ++c) {
-              const float a = FloatOfBf16(src[c]);
+              const float a = AsFloat(src[c]);
               acc[c] = (a > acc[c] || a != a) ? a : acc[c];
             }
           }
         }
-    uint16_t* __restrict__ dst = out + o * C;
-    for (int64_t c = 0; c < C; ++c) dst[c] = Bf16Of(acc[c]);
+    T* __restrict__ dst = out + o * C;
+    for (int64_t c = 0; c < C; ++c) StoreAs(acc[c], dst + c);
   }
+}
+
+// MaxPoolVoxelsOf compiled per CPU target (RAYFUSION_CPU_CLONES) for each element type.
+RAYFUSION_CPU_CLONES void MaxPoolVoxels(const float* in, float* out, int64_t C, int64_t D, int64_t h, int64_t w,
+                                        int64_t begin, int64_t end, float* acc) {
+  MaxPoolVoxelsOf(in, out, C, D, h, w, begin, end, acc);
+}
+RAYFUSION_CPU_CLONES void MaxPoolVoxels(const uint16_t* in, uint16_t* out, int64_t C, int64_t D, int64_t h, int64_t w,
+                                        int64_t begin, int64_t end, float* acc) {
+  MaxPoolVoxelsOf(in, out, C, D, h, w, begin, end, acc);
 }
 
 RAYFUSION_CPU_CLONES void EluRange(float* x, int64_t begin, int64_t end) {
   for (int64_t i = begin; i < end; ++i) x[i] = Elu(x[i]);
 }
 
-// bf16 values (raw bits): ELU in float, rounded once to bf16 (as torch's bf16 ELU).
-// kRayLanes values at a time in the vector types of the attention (one loop through a float block did
-// not vectorise the conversions well: 1.8x the float ELU's time for half its bytes).
+// bf16 values (raw bits): ELU in float, rounded once to bf16 (as torch's bf16 ELU), kRayLanes values at a
+// time in the attention's vector types (a loop through a float block did not vectorise the conversions
+// well: 1.8x the float ELU's time for half its bytes).
 RAYFUSION_CPU_CLONES void EluRange(uint16_t* x, int64_t begin, int64_t end) {
   typedef uint16_t VecU16 __attribute__((vector_size(kRayLanes * sizeof(uint16_t))));
   typedef uint32_t VecU32 __attribute__((vector_size(kRayLanes * sizeof(uint32_t))));
@@ -975,8 +971,7 @@ RAYFUSION_CPU_CLONES void EluRange(uint16_t* x, int64_t begin, int64_t end) {
     __builtin_memcpy(&raw, x + i, sizeof(raw));
     const VecF z = __builtin_bit_cast(VecF, __builtin_convertvector(raw, VecU32) << 16);
     const VecF y = z > 0.0f ? z : ExpNonPositive(z < 0.0f ? z : VecF{}) - 1.0f;
-    const VecU32 bits = __builtin_bit_cast(VecU32, y);
-    const VecU32 rounded = (bits + 0x7FFFu + ((bits >> 16) & 1u)) >> 16;
+    const VecU32 rounded = RoundedBf16Bits(__builtin_bit_cast(VecU32, y));
     const VecU16 out = __builtin_convertvector(y != y ? VecU32{} + 0x7FC0u : rounded, VecU16);
     __builtin_memcpy(x + i, &out, sizeof(out));
   }
@@ -1437,11 +1432,11 @@ torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume) {
   torch::Tensor out = torch::empty({B, C, (D + 1) / 2, (h + 1) / 2, (w + 1) / 2},
                                    v.options().memory_format(at::MemoryFormat::ChannelsLast3d));
   at::parallel_for(0, out.numel() / C, 256, [&](int64_t begin, int64_t end) {
+    std::vector<float> acc(static_cast<size_t>(C));
     if (v.scalar_type() == torch::kBFloat16) {
-      std::vector<float> acc(static_cast<size_t>(C));
       MaxPoolVoxels(Bf16Bits(v), Bf16Bits(out), C, D, h, w, begin, end, acc.data());
     } else {
-      MaxPoolVoxels(v.data_ptr<float>(), out.data_ptr<float>(), C, D, h, w, begin, end);
+      MaxPoolVoxels(v.data_ptr<float>(), out.data_ptr<float>(), C, D, h, w, begin, end, acc.data());
     }
   });
   return out;

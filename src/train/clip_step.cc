@@ -95,10 +95,12 @@ class RecomputedFrame : public torch::autograd::Function<RecomputedFrame> {
 
 void Record(ClipStepResult& r, const FrameResult& f, const torch::Tensor& gt_m, const DepthPlanes& planes, bool fused,
             bool diagnose) {
+  const auto start = Clock::now();
   for (const auto& [k, v] : f.terms.values) r.terms[k] += v;
   r.frame_terms.push_back(f.terms.values);
   r.fused.push_back(fused);
   if (diagnose) r.diagnostics.push_back(DiagnoseFrame(f.out, gt_m, planes));
+  r.phase_ms["diagnostics"] += MsSince(start);
 }
 
 }  // namespace
@@ -133,9 +135,7 @@ ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl
     const bool fused = state.defined();
     if (!recompute) {
       const FrameResult f = RunFrame(model, loss, frames[t], gt_m[t], state, options.has_refinement, &r.phase_ms);
-      const auto record_start = Clock::now();
       Record(r, f, gt_m[t], planes, fused, diagnose);
-      r.phase_ms["diagnostics"] += MsSince(record_start);
       state = f.out.state;
       if (options.detach_state) {
         // No gradient crosses frames: back-propagate this frame now and free its graph.
@@ -159,9 +159,7 @@ ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl
       const FrameResult f = RunFrame(model, loss, frames[t], gt_m[t], prev, options.has_refinement,
                                      first_run ? &r.phase_ms : nullptr);
       if (first_run) {
-        const auto record_start = Clock::now();
         Record(r, f, gt_m[t], planes, fused, diagnose);
-        r.phase_ms["diagnostics"] += MsSince(record_start);
         next = f.out.state;
         first_run = false;
       }

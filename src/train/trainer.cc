@@ -102,7 +102,7 @@ struct ClipTrainStep {
     }
     const ClipStepResult clip_step = ForwardBackwardClip(model, loss, planes, frames, gts, clip_options, s.log_this_step);
     s.phase_ms = clip_step.phase_ms;
-    auto phase_start = Clock::now();
+    Clock::time_point phase_start;  // set where each timed phase begins
     const auto end_phase = [&](const char* name) {
       const auto now = Clock::now();
       s.phase_ms[name] += std::chrono::duration<double, std::milli>(now - phase_start).count();
@@ -118,7 +118,7 @@ struct ClipTrainStep {
       for (const auto& [k, v] : clip_step.frame_terms[t]) frame[k] = v;
       s.per_frame.push_back(frame);
     }
-    phase_start = Clock::now();  // the per-frame json above is bookkeeping
+    phase_start = Clock::now();
     s.grad_norms = s.log_this_step ? GradientNormsPerStage(model) : std::map<std::string, double>{};
     end_phase("grad_norms");
     s.elapsed_s = s.clock.ElapsedS();
