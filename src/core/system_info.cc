@@ -4,6 +4,7 @@
 #include <xmmintrin.h>
 #endif
 
+#include <omp.h>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
@@ -140,6 +141,16 @@ bool FlushDenormals() {
   return false;
 #endif
 }
+
+int UseSerialComputeOnThisThread() {
+  // at::get_num_threads first: ATen sets a thread's team size from the process-wide setting the first time
+  // the thread runs an op (lazy_init_num_threads), which would undo a team size set before it.
+  const int before = at::get_num_threads();
+  omp_set_num_threads(1);  // this thread's OpenMP setting only, unlike at::set_num_threads (process-wide)
+  return before;
+}
+
+int ComputeThreadsOnThisThread() { return at::get_num_threads(); }
 
 void ApplySystemConfig(const Config& cfg) {
   const SystemOptions o = ReadOptions<SystemOptions>(cfg);

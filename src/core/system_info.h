@@ -35,6 +35,15 @@ bool SetFlushDenormals(bool on);
 // Whether this thread flushes denormals.
 bool FlushDenormals();
 
+// LibTorch ops called on this thread run on it alone. For background threads (the data loader's): OpenMP
+// gives every thread that starts a parallel region its own team of system.threads threads, and after each
+// op those teams spin-wait on the cores the training step's team computes on. With the loader's 2 workers
+// on 2 cores, `rayfusion train` at 176x256 took ~1010 ms per step against ~890 with them running serially,
+// for ~5 ms of loading work per step (README Benchmarks). Returns the team size this thread had.
+int UseSerialComputeOnThisThread();
+// Threads a parallel region started on this thread would use (OpenMP's nthreads-var; 1 after the above).
+int ComputeThreadsOnThisThread();
+
 struct SystemInfo {
   std::string project_version;
   std::string torch_version;

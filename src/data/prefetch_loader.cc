@@ -8,6 +8,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
+#include "core/system_info.h"
 
 namespace rayfusion {
 
@@ -86,6 +87,7 @@ PrefetchLoader::Slot PrefetchLoader::Build(int64_t batch_index) const {
 }
 
 void PrefetchLoader::WorkerLoop() {
+  UseSerialComputeOnThisThread();  // or this thread's OpenMP team spins on the training step's cores
   std::unique_lock<std::mutex> lock(mutex_);
   while (true) {
     work_cv_.wait(lock, [&] {
