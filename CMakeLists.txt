@@ -56,6 +56,18 @@ if(Open3D_FOUND AND TARGET Open3D::Open3D)
 else()
   message(STATUS "RayFusion: Open3D not used (RAYFUSION_WITH_OPEN3D=${RAYFUSION_WITH_OPEN3D}): TSDF reconstruction metrics disabled; install libopen3d-dev and reconfigure to enable them")
 endif()
+# oneDNN's own API (libdnnl-dev): the library LibTorch runs its convolutions on (Debian's LibTorch links this
+# libdnnl.so.2), called directly for inference convolutions with their activation fused (post-ops), which
+# LibTorch 1.13 does not expose (src/models/fused_conv.h). Without it those run as a conv and a pass.
+find_path(ONEDNN_INCLUDE_DIR oneapi/dnnl/dnnl.hpp)
+find_library(ONEDNN_LIBRARY NAMES dnnl)
+if(ONEDNN_INCLUDE_DIR AND ONEDNN_LIBRARY)
+  set(RAYFUSION_HAVE_ONEDNN ON)
+  message(STATUS "RayFusion: oneDNN ${ONEDNN_LIBRARY}: fused inference convolutions enabled")
+else()
+  set(RAYFUSION_HAVE_ONEDNN OFF)
+  message(STATUS "RayFusion: oneDNN headers not found: inference convolutions and activations run unfused; install libdnnl-dev and reconfigure")
+endif()
 message(STATUS "RayFusion: LibTorch ${Torch_VERSION} from ${Torch_DIR}")
 message(STATUS "RayFusion: distributed (Gloo) training: ${RAYFUSION_WITH_DISTRIBUTED}")
 

@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "core/system_info.h"
+#include "models/cpu_kernels.h"
 
 namespace rayfusion {
 
@@ -85,10 +86,14 @@ namespace {
 
 // The precision rule of PrecisionConv2d / 3d around `conv` (F::conv3d or Conv2d above). An input already
 // in bf16 stays bf16 (its casts are no-ops).
+bool ConvInBf16(const torch::Tensor& x, const torch::Tensor& weight) {
+  const bool already_bf16 = x.scalar_type() == torch::kBFloat16 && weight.scalar_type() == torch::kFloat32;
+  return already_bf16 || (UseBf16(x) && Bf16Pays(weight));
+}
+
 template <typename Options, typename Conv>
 torch::Tensor ConvAtPrecision(const torch::Tensor& x, const torch::Tensor& weight, Options options, Conv conv) {
-  const bool already_bf16 = x.scalar_type() == torch::kBFloat16 && weight.scalar_type() == torch::kFloat32;
-  if (!already_bf16 && (!UseBf16(x) || !Bf16Pays(weight))) return conv(x, weight, options);
+  if (!ConvInBf16(x, weight)) return conv(x, weight, options);
   options.bias(ToBf16(options.bias()));
   return conv(x.to(torch::kBFloat16), weight.to(torch::kBFloat16), options).to(x.scalar_type());
 }
@@ -97,6 +102,26 @@ torch::Tensor ConvAtPrecision(const torch::Tensor& x, const torch::Tensor& weigh
 
 torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options) {
   return ConvAtPrecision(x, weight, std::move(options), Conv2d);
+}
+
+torch::ScalarType ConvComputeType(const torch::Tensor& x, const torch::Tensor& weight) {
+  return ConvInBf16(x, weight) ? torch::kBFloat16 : x.scalar_type();
+}
+
+torch::Tensor PrecisionConv2dActivation(const torch::Tensor& x, const torch::Tensor& weight,
+                                        const F::Conv2dFuncOptions& options, ConvActivation activation,
+                                        const torch::Tensor& accumulate) {
+  const torch::ScalarType type = ConvComputeType(x, weight);
+  const torch::Tensor xc = x.to(type), wc = weight.to(type);
+  if (FusedConv2dApplies(xc, wc, options)) {
+    const torch::Tensor y = FusedConv2dCpu(xc, wc, options, activation, accumulate.defined() ? accumulate.to(type) : accumulate);
+    return y.to(x.scalar_type());
+  }
+  torch::Tensor y = PrecisionConv2d(x, weight, options);
+  if (accumulate.defined()) y.add_(accumulate);
+  if (activation == ConvActivation::kRelu) return y.relu_();
+  if (activation == ConvActivation::kElu) return UseCpuVolumeInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
+  return y;
 }
 
 torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv3dFuncOptions options) {

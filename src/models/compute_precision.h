@@ -10,6 +10,8 @@
 
 #include <string>
 
+#include "models/fused_conv.h"  // ConvActivation
+
 namespace rayfusion {
 
 enum class ComputePrecision { kFp32, kBf16 };
@@ -68,6 +70,16 @@ torch::Tensor PrecisionConv2d(const torch::Tensor& x, const torch::Tensor& weigh
                               torch::nn::functional::Conv2dFuncOptions options = {});
 torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight,
                               torch::nn::functional::Conv3dFuncOptions options = {});
+// The type PrecisionConv2d / 3d computes this conv in: bf16 or x's own.
+torch::ScalarType ConvComputeType(const torch::Tensor& x, const torch::Tensor& weight);
+
+// act(PrecisionConv2d(x, weight, options) [+ accumulate]), in x's type: conv, bias, accumulation and
+// activation as one oneDNN primitive where FusedConv2dApplies (inference: fused_conv.h), else the separate
+// ops (PrecisionConv2d, add_, the in-place activation: training, export). Pass `accumulate` (the output's
+// shape) in ConvComputeType so that it needs no conversion: the fused conv then writes the result into it.
+torch::Tensor PrecisionConv2dActivation(const torch::Tensor& x, const torch::Tensor& weight,
+                                        const torch::nn::functional::Conv2dFuncOptions& options,
+                                        ConvActivation activation, const torch::Tensor& accumulate = {});
 // A Conv2d / Conv3d module's forward at the compute precision (its own padding, stride, bias).
 torch::Tensor PrecisionConv(const torch::nn::Conv2d& conv, const torch::Tensor& x);
 torch::Tensor PrecisionConv(const torch::nn::Conv3d& conv, const torch::Tensor& x);

@@ -13,16 +13,35 @@ std::pair<torch::Tensor, torch::Tensor> InferenceScaleShift(const SyncBatchNorm2
   return {scale, bn.bias - bn.running_mean * scale};
 }
 
-torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options,
-                            SyncBatchNorm2dImpl& bn) {
+namespace {
+
+void CheckConvBatchNorm(const torch::Tensor& weight, const SyncBatchNorm2dImpl& bn) {
   RAYFUSION_CHECK(weight.dim() == 4 && weight.size(0) == bn.num_features, "conv + batch norm: weight ", weight.sizes(),
                   " does not give the ", bn.num_features, " channels of the batch norm");
-  if (bn.is_training() || !UseCpuVolumeInferenceKernel(x)) return bn.forward(PrecisionConv2d(x, weight, options));
+}
+
+// The eval-mode batch norm folded into the conv: its weight and the options with the bias.
+std::pair<torch::Tensor, F::Conv2dFuncOptions> Folded(const torch::Tensor& x, const torch::Tensor& weight,
+                                                      F::Conv2dFuncOptions options, const SyncBatchNorm2dImpl& bn) {
   const auto [scale, shift] = InferenceScaleShift(bn);
   torch::Tensor folded = weight * scale.view({-1, 1, 1, 1});
   // Both operands channels-last when the input is: LibTorch's fastest conv2d on this kind of machine.
   if (x.is_contiguous(at::MemoryFormat::ChannelsLast)) folded = folded.contiguous(at::MemoryFormat::ChannelsLast);
-  return PrecisionConv2d(x, folded, options.bias(shift));
+  return {folded, options.bias(shift)};
+}
+
+bool FoldsBatchNorm(const torch::Tensor& x, const SyncBatchNorm2dImpl& bn) {
+  return !bn.is_training() && UseCpuVolumeInferenceKernel(x);
+}
+
+}  // namespace
+
+torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options,
+                            SyncBatchNorm2dImpl& bn) {
+  CheckConvBatchNorm(weight, bn);
+  if (!FoldsBatchNorm(x, bn)) return bn.forward(PrecisionConv2d(x, weight, options));
+  const auto [folded, folded_options] = Folded(x, weight, std::move(options), bn);
+  return PrecisionConv2d(x, folded, folded_options);
 }
 
 namespace {
@@ -44,9 +63,14 @@ torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::nn::Conv2dImpl&
 torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options,
                                       SyncBatchNorm2dImpl& bn, NormActivation activation) {
   if (bn.is_training()) return BatchNormActivation(PrecisionConv2d(x, weight, options), bn, activation);
-  torch::Tensor y = ConvBatchNorm(x, weight, options, bn);
-  if (activation == NormActivation::kRelu) return y.relu_();
-  return UseCpuVolumeInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
+  CheckConvBatchNorm(weight, bn);
+  if (!FoldsBatchNorm(x, bn)) {
+    torch::Tensor y = bn.forward(PrecisionConv2d(x, weight, options));
+    return activation == NormActivation::kRelu ? y.relu_() : torch::elu_(y);
+  }
+  // Folded, and the activation inside the conv where oneDNN can (fused_conv.h).
+  const auto [folded, folded_options] = Folded(x, weight, std::move(options), bn);
+  return PrecisionConv2dActivation(x, folded, folded_options, ConvActivationOf(activation));
 }
 
 torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv,

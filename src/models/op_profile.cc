@@ -34,7 +34,7 @@ thread_local CallContext* t_open = nullptr;  // innermost open call
 
 bool Counted(const std::string& name) {
   return name == "aten::convolution" || name == "aten::addmm" || name == "aten::mm" || name == "aten::bmm" ||
-         name == "aten::baddbmm" || name == "rayfusion::ray_attention_core";
+         name == "aten::baddbmm" || name == "rayfusion::ray_attention_core" || name == "rayfusion::conv2d_activation";
 }
 
 }  // namespace
@@ -47,6 +47,10 @@ double CountedFlops(const std::string& name, const std::vector<std::vector<int64
   if (name == "aten::convolution") {
     // weight: C_out x C_in/groups x k...; every output element is a C_in/groups x k... dot product.
     return in.size() > 1 && in[1].size() >= 3 ? 2.0 * Product(out) * Product(in[1], 1) : 0.0;
+  }
+  if (name == "rayfusion::conv2d_activation") {
+    // inputs x, weight, output (fused_conv.h): as a convolution.
+    return in.size() > 2 && in[1].size() >= 3 ? 2.0 * Product(in[2]) * Product(in[1], 1) : 0.0;
   }
   if (name == "aten::mm") return 2.0 * size(0, 0) * size(0, 1) * size(1, 1);
   if (name == "aten::addmm") return 2.0 * size(1, 0) * size(1, 1) * size(2, 1);

@@ -75,9 +75,15 @@ torch::Tensor Pseudo3dConvImpl::ForwardBlocks(const std::vector<torch::Tensor>& 
     const auto [scale, shift] = InferenceScaleShift(*bn1);
     volume_weight = (volume_weight * scale.view({-1, 1, 1, 1})).contiguous(at::MemoryFormat::ChannelsLast);
     map_weight = (map_weight * scale.view({-1, 1, 1, 1})).contiguous(at::MemoryFormat::ChannelsLast);
-    y = PrecisionConv2d(PlaneView(volume), volume_weight, options);
-    y.unflatten(0, {B, D}).add_(PrecisionConv2d(map, map_weight, F::Conv2dFuncOptions(options).bias(shift)).unsqueeze(1));
-    EluInPlaceCpu(y);
+    // The map's conv broadcast over the planes first, then the volume's conv adds itself to it and applies
+    // the ELU in the same pass (fused_conv.h): one write of the output instead of write, add and ELU passes.
+    const torch::Tensor planes = PlaneView(volume);
+    const torch::Tensor shared = PrecisionConv2d(map, map_weight, F::Conv2dFuncOptions(options).bias(shift));
+    torch::Tensor sum = torch::empty({B * D, shared.size(1), h, w}, shared.options()
+                                                                       .dtype(ConvComputeType(planes, volume_weight))
+                                                                       .memory_format(at::MemoryFormat::ChannelsLast));
+    sum.unflatten(0, {B, D}).copy_(shared.unsqueeze(1));
+    y = PrecisionConv2dActivation(planes, volume_weight, options, ConvActivation::kElu, sum);
   }
   return AlongRays(y, B, h, w);
 }

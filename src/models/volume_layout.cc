@@ -128,10 +128,10 @@ torch::Tensor TokenLinear(const torch::Tensor& tokens, const torch::nn::Linear& 
                   linear->weight.size(1), " tokens, got ", tokens.sizes());
   const torch::Tensor image = tokens.contiguous().permute({0, 3, 1, 2});  // B x C x D x P, NHWC strides
   const torch::Tensor weight = linear->weight.view({linear->weight.size(0), linear->weight.size(1), 1, 1});
-  torch::Tensor out = PrecisionConv2d(image, weight, F::Conv2dFuncOptions().bias(linear->bias));
-  // In place on the conv's own output, not on the token view below: autograd copies a view's whole base
-  // back for an in-place op on it (CopySlices), and a fresh output would cost its allocation.
-  if (elu) out = UseCpuInferenceKernel(out) ? EluInPlaceCpu(out) : torch::elu_(out);
+  // The ELU inside the conv at inference, else in place on the conv's own output, not on the token view
+  // below: autograd copies a view's whole base back for an in-place op on it (CopySlices).
+  const torch::Tensor out = PrecisionConv2dActivation(image, weight, F::Conv2dFuncOptions().bias(linear->bias),
+                                                      elu ? ConvActivation::kElu : ConvActivation::kNone);
   return out.permute({0, 2, 3, 1}).contiguous();
 }
 
