@@ -146,6 +146,11 @@ torch::Tensor PrecisionConv(const torch::nn::Conv2d& conv, const torch::Tensor& 
   return PrecisionConv2d(x, conv->weight, FunctionalOptions<F::Conv2dFuncOptions>(conv->options, conv->bias));
 }
 
+torch::Tensor PrecisionConvActivation(const torch::nn::Conv2d& conv, const torch::Tensor& x, ConvActivation activation) {
+  return PrecisionConv2dActivation(x, conv->weight, FunctionalOptions<F::Conv2dFuncOptions>(conv->options, conv->bias),
+                                   activation);
+}
+
 torch::Tensor PrecisionConv(const torch::nn::Conv3d& conv, const torch::Tensor& x) {
   return PrecisionConv3d(x, conv->weight, FunctionalOptions<F::Conv3dFuncOptions>(conv->options, conv->bias));
 }

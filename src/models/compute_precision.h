@@ -83,5 +83,7 @@ torch::Tensor PrecisionConv2dActivation(const torch::Tensor& x, const torch::Ten
 // A Conv2d / Conv3d module's forward at the compute precision (its own padding, stride, bias).
 torch::Tensor PrecisionConv(const torch::nn::Conv2d& conv, const torch::Tensor& x);
 torch::Tensor PrecisionConv(const torch::nn::Conv3d& conv, const torch::Tensor& x);
+// act(PrecisionConv(conv, x)), fused at inference (PrecisionConv2dActivation).
+torch::Tensor PrecisionConvActivation(const torch::nn::Conv2d& conv, const torch::Tensor& x, ConvActivation activation);
 
 }  // namespace rayfusion

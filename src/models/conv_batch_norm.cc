@@ -78,4 +78,24 @@ torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::nn::C
   return ConvBatchNormActivation(x, conv.weight, BiasFreeConvOptions(conv), bn, activation);
 }
 
+torch::Tensor ConvBatchNormAddActivation(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv,
+                                         SyncBatchNorm2dImpl& bn, const torch::Tensor& residual, bool may_overwrite,
+                                         NormActivation activation) {
+  CheckConvBatchNorm(conv.weight, bn);
+  if (!FoldsBatchNorm(x, bn)) {
+    torch::Tensor y = ConvBatchNorm(x, conv, bn);
+    y += residual;
+    return activation == NormActivation::kRelu ? y.relu_() : torch::elu_(y);
+  }
+  const auto [folded, folded_options] = Folded(x, conv.weight, BiasFreeConvOptions(conv), bn);
+  const torch::ScalarType type = ConvComputeType(x, folded);
+  torch::Tensor sum = residual;
+  if (sum.scalar_type() != type || !sum.is_contiguous(at::MemoryFormat::ChannelsLast)) {
+    sum = residual.to(residual.options().dtype(type).memory_format(at::MemoryFormat::ChannelsLast));
+  } else if (!may_overwrite) {
+    sum = residual.clone(at::MemoryFormat::ChannelsLast);
+  }
+  return PrecisionConv2dActivation(x, folded, folded_options, ConvActivationOf(activation), sum);
+}
+
 }  // namespace rayfusion

@@ -31,4 +31,12 @@ torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::Tenso
 torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv,
                                       SyncBatchNorm2dImpl& bn, NormActivation activation);
 
+// act(bn(conv(x)) + residual), a residual block's end. At inference the batch norm is folded and the
+// residual is the fused conv's accumulated output (fused_conv.h): one pass instead of the conv's, the add's
+// and the activation's. A residual that `may_overwrite` is then overwritten (e.g. a downsample branch's
+// fresh output); else it is copied first (the block's own input).
+torch::Tensor ConvBatchNormAddActivation(const torch::Tensor& x, const torch::nn::Conv2dImpl& conv,
+                                         SyncBatchNorm2dImpl& bn, const torch::Tensor& residual, bool may_overwrite,
+                                         NormActivation activation);
+
 }  // namespace rayfusion

@@ -105,13 +105,15 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   }
   // Channels-last: oneDNN runs these full-resolution convs in it directly; on NCHW it reorders every map
   // to its blocked layout and back (384 x 512, fp32: the three convs 90 -> 57 ms forward), and the
-  // affinity kernels read the output so. In-place ReLUs: each 52-channel map is ~40 MiB at 384 x 512.
+  // affinity kernels read the output so. The ReLUs inside the convs at inference (fused_conv.h), else in
+  // place: each 52-channel map is ~40 MiB at 384 x 512.
   // bf16 inference: the three convs' activations stay bf16 (compute_precision.h); the same values as
   // casting around each conv (a ReLU commutes with the rounding), without four full-resolution casts.
   torch::Tensor guidance = features.contiguous(at::MemoryFormat::ChannelsLast);
   if (InferenceInBf16(guidance)) guidance = guidance.to(torch::kBFloat16);
-  const torch::Tensor out =
-      PrecisionConv(conv_out, PrecisionConv(conv2, PrecisionConv(conv1, guidance).relu_()).relu_()).to(features.scalar_type());
+  const torch::Tensor hidden = PrecisionConvActivation(
+      conv2, PrecisionConvActivation(conv1, guidance, ConvActivation::kRelu), ConvActivation::kRelu);
+  const torch::Tensor out = PrecisionConv(conv_out, hidden).to(features.scalar_type());
   torch::Tensor affinity, centre, pos_x, pos_y, grid;
   auto options_with = [](auto padding) {
     return F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(padding).align_corners(true);

@@ -28,14 +28,11 @@ BasicBlock2dImpl::BasicBlock2dImpl(int64_t in_channels, int64_t out_channels, in
 }
 
 torch::Tensor BasicBlock2dImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = ConvBatchNormActivation(x, *conv1, *bn1, NormActivation::kRelu);
-  y = ConvBatchNorm(y, *conv2, *bn2);
-  if (downsample.is_empty()) {
-    y += x;
-  } else {
-    y += ConvBatchNorm(x, *downsample[0]->as<torch::nn::Conv2d>(), *downsample[1]->as<SyncBatchNorm2d>());
-  }
-  return y.relu_();
+  const torch::Tensor y = ConvBatchNormActivation(x, *conv1, *bn1, NormActivation::kRelu);
+  if (downsample.is_empty()) return ConvBatchNormAddActivation(y, *conv2, *bn2, x, false, NormActivation::kRelu);
+  const torch::Tensor shortcut =
+      ConvBatchNorm(x, *downsample[0]->as<torch::nn::Conv2d>(), *downsample[1]->as<SyncBatchNorm2d>());
+  return ConvBatchNormAddActivation(y, *conv2, *bn2, shortcut, true, NormActivation::kRelu);
 }
 
 RgbdEncoderImpl::RgbdEncoderImpl(int64_t in_channels, const std::vector<int64_t>& channels,

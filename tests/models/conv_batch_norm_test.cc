@@ -66,5 +66,29 @@ TEST(ConvBatchNorm, RefusesAConvWithABiasOrTheWrongWidth) {
   EXPECT_THROW(ConvBatchNorm(x, torch::randn({5, 3, 3, 3}), F::Conv2dFuncOptions(), *bn), Error);
 }
 
+// A residual block's end, act(bn(conv(x)) + residual): folded and fused at inference, the same numbers as
+// the ops with gradients on; a residual the caller keeps (may_overwrite = false) is left as it was.
+TEST(ConvBatchNorm, AddActivationAtInferenceMatchesTheOpsAndKeepsAResidualItMayNotOverwrite) {
+  torch::manual_seed(9);
+  torch::nn::Conv2d conv(torch::nn::Conv2dOptions(8, 8, 3).padding(1).bias(false));
+  SyncBatchNorm2d bn = TrainedBatchNorm(8);
+  bn->eval();
+  const torch::Tensor x = torch::randn({2, 8, 9, 10}).contiguous(at::MemoryFormat::ChannelsLast);
+  const torch::Tensor residual = torch::randn({2, 8, 9, 10}).contiguous(at::MemoryFormat::ChannelsLast);
+  for (NormActivation act : {NormActivation::kRelu, NormActivation::kElu}) {
+    torch::Tensor expected = bn->forward(conv->forward(x)) + residual;
+    expected = (act == NormActivation::kRelu ? torch::relu(expected) : torch::elu(expected)).detach();
+    EXPECT_LT((ConvBatchNormAddActivation(x, *conv, *bn, residual, false, act).detach() - expected).abs().max().item<float>(),
+              1e-5);
+    torch::InferenceMode guard;
+    const torch::Tensor kept = residual.clone();
+    const torch::Tensor y = ConvBatchNormAddActivation(x, *conv, *bn, residual, false, act);
+    EXPECT_LT((y - expected).abs().max().item<float>(), 1e-4);
+    EXPECT_TRUE(torch::equal(residual, kept));
+    torch::Tensor scratch = residual.clone();
+    EXPECT_LT((ConvBatchNormAddActivation(x, *conv, *bn, scratch, true, act) - expected).abs().max().item<float>(), 1e-4);
+  }
+}
+
 }  // namespace
 }  // namespace rayfusion
