@@ -7,6 +7,7 @@
 #include "cli/info_extensions.h"
 #include "core/system_info.h"
 #include "eval/tsdf_reconstruction.h"
+#include "models/fused_conv.h"
 
 namespace rayfusion::cli {
 
@@ -18,6 +19,9 @@ nlohmann::json SystemJson(const SystemInfo& s) {
           {"blas", s.blas_library},                 {"cuda_available", s.cuda_available},
           {"distributed_gloo", s.distributed_available}, {"build_type", s.build_type},
           {"bf16", s.bf16},  // system.precision=bf16: native | converted | no
+          // Optional: conv + activation as one primitive at inference (models/fused_conv.h).
+          {"fused_inference_convs", FusedConvAvailable() ? "yes (" + FusedConvLibrary() + ")"
+                                                         : std::string("no (install libdnnl-dev and reconfigure)")},
           // Optional: TSDF reconstruction metrics (eval.reconstruction.*) need it.
           {"open3d", Open3DAvailable() ? "yes (" + Open3DVersion() + ")" : std::string("no")}};
 }

@@ -166,6 +166,11 @@ void* Data(const torch::Tensor& t) { return t.data_ptr(); }
 
 bool FusedConvAvailable() { return true; }
 
+std::string FusedConvLibrary() {
+  const dnnl_version_t* v = dnnl_version();
+  return StrCat("oneDNN ", v->major, ".", v->minor, ".", v->patch);
+}
+
 bool FusedConv2dApplies(const torch::Tensor& x, const torch::Tensor& weight, const F::Conv2dFuncOptions& options) {
   return UseCpuVolumeInferenceKernel(x) && x.dim() == 4 && weight.dim() == 4 &&
          weight.scalar_type() == x.scalar_type() && weight.device().is_cpu() && options.groups() == 1 &&
@@ -260,6 +265,8 @@ torch::Tensor FusedConv2dCpu(const torch::Tensor& x_in, const torch::Tensor& wei
 #else  // built without oneDNN's headers: the unfused ops (FusedConv2dApplies is false, so the model uses them)
 
 bool FusedConvAvailable() { return false; }
+
+std::string FusedConvLibrary() { return ""; }
 
 std::string FusedConv2dImplementation(const torch::Tensor&, const torch::Tensor&, const F::Conv2dFuncOptions&,
                                       ConvActivation, bool) {

@@ -20,6 +20,8 @@ ConvActivation ConvActivationOf(NormActivation activation);
 
 // Whether this build calls oneDNN directly (libdnnl-dev found when it was configured).
 bool FusedConvAvailable();
+// "oneDNN 2.6.3" (the library's own version, at run time) or "" without it: `rayfusion info`.
+std::string FusedConvLibrary();
 
 // Whether FusedConv2dCpu runs this conv: built with oneDNN, CPU, x 4-D float32 or bf16 and the weight of
 // the same type, one group, explicit padding, and no gradients or tracing (UseCpuVolumeInferenceKernel).

@@ -21,6 +21,7 @@ TEST(Cli, InfoJsonShowsOverride) {
   EXPECT_NE(r.out.find("\"num_planes\": 32"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("\"libtorch_version\""), std::string::npos);
   EXPECT_NE(r.out.find("\"blas\""), std::string::npos);
+  EXPECT_NE(r.out.find("\"fused_inference_convs\": \"yes (oneDNN "), std::string::npos) << r.out;  // libdnnl-dev: setup.sh
   EXPECT_NE(r.out.find("\"datasets\""), std::string::npos);
   EXPECT_NE(r.out.find("\"total\""), std::string::npos);
 }
