@@ -2,7 +2,10 @@
 // glibc hands every tensor above its mmap threshold back to the kernel when it dies, so each frame of a
 // 384x512 step re-faults gigabytes (measured: 14 s of system time in an 8.9 s frame). This allocator keeps
 // large blocks (mapped with transparent huge pages) on a free list and reuses them, so after the first
-// frame a step touches no new pages. Small blocks go to c10's default allocator.
+// frame a step touches no new pages. Small blocks go to c10's default allocator. "Large" starts at
+// glibc's default mmap threshold, 128 KiB: with it at 1 MiB, the 384x512 single-channel maps (768 KiB)
+// came from glibc fresh each time, and a division over one took 1.4 ms instead of 0.04 (a bf16 frame's
+// elementwise ops 401 -> 356 ms of self time summed over all ops, README Benchmarks).
 #pragma once
 
 #include <cstdint>
@@ -10,7 +13,7 @@
 namespace rayfusion {
 
 struct CachingCpuAllocatorOptions {
-  int64_t min_block_bytes = 1 << 20;   // smaller requests go to c10's default allocator
+  int64_t min_block_bytes = 128 << 10;  // smaller requests go to c10's default allocator
   int64_t slack_mib = 32;              // cached (free) blocks kept beyond the peak of live blocks, MiB
 };
 

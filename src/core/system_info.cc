@@ -98,7 +98,7 @@ void SystemOptions::Bind(OptionBinder& b) {
   b.Choice("system.device", &device, "device to run on; cuda needs a CUDA build of LibTorch", {"cpu", "cuda"});
   b.Int("system.seed", &seed, "seed for every random choice (sparse sampling, augmentation, init)", 0, 4294967295.0);
   b.Choice("system.cpu_allocator", &cpu_allocator,
-           "LibTorch CPU allocator: caching keeps large blocks (>= 1 MiB, huge pages) for reuse, so a step "
+           "LibTorch CPU allocator: caching keeps large blocks (>= 128 KiB; huge pages from 2 MiB) for reuse, so a step "
            "does not re-fault its memory every frame (src/core/cpu_allocator.h); default = c10's malloc-based one. "
            "Takes effect at the start of a process",
            {"caching", "default"});

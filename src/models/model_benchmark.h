@@ -69,7 +69,7 @@ struct ModelBenchmarkResult {
   std::vector<double> frame_ms;            // timed frames, in order
   double median_ms = 0.0;
   double peak_rss_mib = 0.0;               // of the whole process, after the run
-  double tensor_peak_mib = 0.0;            // caching allocator: peak of live large (>= 1 MiB) blocks
+  double tensor_peak_mib = 0.0;            // caching allocator: peak of live large (>= 128 KiB) blocks
   std::map<std::string, double> stage_ms;  // per stage, median over the timed frames
   // With options.profile:
   double counted_gflop = 0.0;              // conv / matmul / attention FLOPs of one frame (op_profile.h)

@@ -54,5 +54,20 @@ TEST(CachingCpuAllocatorTest, DoesNotPinABigBlockForASmallRequest) {
   EXPECT_EQ(GetCachingCpuAllocatorStats().cached_bytes, 0);
 }
 
+// A full-resolution single-channel map (384 x 512 floats, 768 KiB) is a cached block too: glibc would map
+// and fault it afresh on every allocation.
+TEST(CachingCpuAllocatorTest, AFullResolutionMapIsReusedFromTheCache) {
+  InstallCachingCpuAllocator();
+  const void* first = nullptr;
+  { first = torch::ones({1, 1, 384, 512}).data_ptr(); }
+  const CachingCpuAllocatorStats freed = GetCachingCpuAllocatorStats();
+  torch::Tensor again = torch::empty({1, 1, 384, 512});
+  EXPECT_EQ(again.data_ptr(), first);
+  EXPECT_EQ(GetCachingCpuAllocatorStats().hits, freed.hits + 1);
+  // Below 128 KiB: c10's default allocator, not counted.
+  torch::Tensor small = torch::empty({1, 1, 100, 100});
+  EXPECT_EQ(GetCachingCpuAllocatorStats().hits + GetCachingCpuAllocatorStats().misses, freed.hits + 1 + freed.misses);
+}
+
 }  // namespace
 }  // namespace rayfusion
