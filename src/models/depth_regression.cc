@@ -37,7 +37,10 @@ DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& vo
     const torch::Tensor w = conv->weight;
     const torch::Tensor plane_weight =
         w.permute({2, 0, 1, 3, 4}).reshape({3 * w.size(0), w.size(1), 3, 3}).contiguous(at::MemoryFormat::ChannelsLast);
-    const torch::Tensor taps = PrecisionConv2d(PlaneView(volume), plane_weight, F::Conv2dFuncOptions().padding(1));
+    // bf16 inference: the taps stay bf16 (the kernel reads them so), one full-resolution cast fewer.
+    const torch::Tensor planes = PlaneView(volume);
+    const torch::Tensor taps = PrecisionConv2d(InferenceInBf16(planes) ? planes.to(torch::kBFloat16) : planes,
+                                               plane_weight, F::Conv2dFuncOptions().padding(1));
     PlaneSoftmax s = PlaneSoftmaxCpu(taps, volume.size(0), planes_.DepthsTensor(volume.options()));
     out.probabilities = std::move(s.probabilities);
     out.depth_m = std::move(s.depth_m);

@@ -237,13 +237,43 @@ RAYFUSION_CPU_CLONES void AffinityRowsBackward(const AffinityGradProblem& g, flo
 }
 
 struct PlaneSoftmaxProblem {
-  const float* taps;    // B D x h x w x 48 (channels-last)
+  const void* taps;     // B D x h x w x 48 (channels-last), float or raw bf16 bits (taps_bf16)
+  bool taps_bf16;
   const float* planes;  // D
   float* probabilities;  // B x D x 4h x 4w
   float* depth;          // B x 1 x 4h x 4w
   float* max_probability;  // B x 1 x 4h x 4w
   int64_t D, h, w;
 };
+
+inline __attribute__((always_inline)) float TapValue(const float* taps, int64_t i) { return taps[i]; }
+inline __attribute__((always_inline)) float TapValue(const uint16_t* taps, int64_t i) {
+  return cpu_math::FloatOfBf16(taps[i]);
+}
+
+// One quarter-resolution row's logits into the full-resolution score rows (D x 4w) of sub-row i: sub-pixel
+// (i, j) of quarter pixel (y, x) is logit 4 i + j (ShufflePlaneLogits); its three depth taps come from
+// planes d - 1, d and d + 1.
+template <typename Tap>
+inline __attribute__((always_inline)) void PlaneLogitRow(const Tap* taps, int64_t b, int64_t y, int64_t i,
+                                                         int64_t D, int64_t h, int64_t w, float* __restrict__ scores) {
+  const int64_t W = 4 * w;
+  for (int64_t d = 0; d < D; ++d) {
+    const Tap* here = taps + ((b * D + d) * h + y) * w * 48;
+    const Tap* before = d > 0 ? here - h * w * 48 : nullptr;
+    const Tap* after = d + 1 < D ? here + h * w * 48 : nullptr;
+    for (int64_t j = 0; j < 4; ++j) {
+      const int64_t s = 4 * i + j;
+      float* __restrict__ dst = scores + d * W + j;
+      for (int64_t x = 0; x < w; ++x) {
+        float v = TapValue(here, x * 48 + 16 + s);
+        if (before) v += TapValue(before, x * 48 + s);
+        if (after) v += TapValue(after, x * 48 + 32 + s);
+        dst[4 * x] = v;
+      }
+    }
+  }
+}
 
 // Full-resolution rows [begin, end) of the flattened B x 4h rows; `scores` holds one row's D x 4w logits.
 RAYFUSION_CPU_CLONES void PlaneSoftmaxRows(const PlaneSoftmaxProblem& pr, int64_t begin, int64_t end) {
@@ -255,22 +285,10 @@ RAYFUSION_CPU_CLONES void PlaneSoftmaxRows(const PlaneSoftmaxProblem& pr, int64_
   float* __restrict__ sum = sum_row.data();
   for (int64_t row = begin; row < end; ++row) {
     const int64_t b = row / H, Y = row % H, y = Y / 4, i = Y % 4;
-    // Sub-pixel (i, j) of quarter pixel (y, x) is logit 4 i + j (ShufflePlaneLogits); its three depth taps
-    // come from planes d - 1, d and d + 1.
-    for (int64_t d = 0; d < D; ++d) {
-      const float* here = pr.taps + ((b * D + d) * h + y) * w * 48;
-      const float* before = d > 0 ? here - h * w * 48 : nullptr;
-      const float* after = d + 1 < D ? here + h * w * 48 : nullptr;
-      for (int64_t j = 0; j < 4; ++j) {
-        const int64_t s = 4 * i + j;
-        float* __restrict__ dst = scores + d * W + j;
-        for (int64_t x = 0; x < w; ++x) {
-          float v = here[x * 48 + 16 + s];
-          if (before) v += before[x * 48 + s];
-          if (after) v += after[x * 48 + 32 + s];
-          dst[4 * x] = v;
-        }
-      }
+    if (pr.taps_bf16) {
+      PlaneLogitRow(static_cast<const uint16_t*>(pr.taps), b, y, i, D, h, w, scores);
+    } else {
+      PlaneLogitRow(static_cast<const float*>(pr.taps), b, y, i, D, h, w, scores);
     }
     std::copy(scores, scores + W, mx);
     for (int64_t d = 1; d < D; ++d)
@@ -400,13 +418,16 @@ PlaneSoftmax PlaneSoftmaxCpu(const torch::Tensor& taps_in, int64_t batch, const 
                   taps_in.sizes());
   const std::vector<c10::IValue> profiled_inputs = {taps_in};
   RECORD_FUNCTION("rayfusion::plane_softmax", profiled_inputs);
-  const torch::Tensor taps = ChannelsLastFloat(taps_in);
+  // bf16 taps (bf16 inference: the regression conv's own output) are read as they are, not cast first.
+  const bool bf16 = taps_in.scalar_type() == torch::kBFloat16;
+  const torch::Tensor taps = bf16 ? taps_in.contiguous(at::MemoryFormat::ChannelsLast) : ChannelsLastFloat(taps_in);
   const torch::Tensor planes = ContiguousFloat(plane_depths_m.cpu()).view({-1});
   const int64_t B = batch, h = taps.size(2), w = taps.size(3);
-  const auto options = taps.options().memory_format(at::MemoryFormat::Contiguous);
+  const auto options = taps.options().dtype(torch::kFloat32).memory_format(at::MemoryFormat::Contiguous);
   PlaneSoftmax out{torch::empty({B, D, 4 * h, 4 * w}, options), torch::empty({B, 1, 4 * h, 4 * w}, options),
                    torch::empty({B, 1, 4 * h, 4 * w}, options)};
-  const PlaneSoftmaxProblem problem{taps.data_ptr<float>(),
+  const PlaneSoftmaxProblem problem{taps.data_ptr(),
+                                    bf16,
                                     planes.data_ptr<float>(),
                                     out.probabilities.data_ptr<float>(),
                                     out.depth_m.data_ptr<float>(),

@@ -45,7 +45,8 @@ NLSPNAffinityGrads NLSPNAffinitiesBackwardCpu(const torch::Tensor& guidance, con
 
 // DepthRegression's head at inference, from its 3 x 3 x 3 conv run as one 3 x 3 conv2d over the D planes
 // whose 48 output channels are the conv's three depth taps of the 16 logits (`plane_taps`, B D x 48 x h x
-// w, plane-major as PlaneView, any layout, read channels-last; block j = depth index j of the kernel):
+// w, plane-major as PlaneView, float or bf16, any layout, read channels-last; block j = depth index j of
+// the kernel):
 // logits(d) = taps(d - 1)[0:16] + taps(d)[16:32] + taps(d + 1)[32:48], zero past the first and last
 // plane, the 16 logits the 4 x 4 sub-pixels of each quarter-resolution pixel as ShufflePlaneLogits reads
 // them. Returns the softmax over the D planes per full-resolution pixel (B x D x 4h x 4w) and its

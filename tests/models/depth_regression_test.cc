@@ -5,6 +5,8 @@
 #include <limits>
 
 #include "core/error.h"
+#include "core/system_info.h"
+#include "models/compute_precision.h"
 #include "models/full_resolution_kernels.h"
 
 namespace rayfusion {
@@ -70,6 +72,29 @@ TEST(DepthRegression, InferenceKernelMatchesTheTorchOps) {
   EXPECT_TRUE(nan[0][0][5][1].item<bool>());
   EXPECT_EQ(s.probabilities.isnan().sum().item<int64_t>(), 4);
   EXPECT_THROW(PlaneSoftmaxCpu(taps, 3, torch::linspace(1, 4, 4)), Error);
+}
+
+// bf16 taps (bf16 inference keeps the regression conv's output bf16) give exactly the float kernel's result
+// on the same rounded values, in float outputs; and the module in bf16 inference stays close to fp32.
+TEST(DepthRegression, PlaneSoftmaxReadsBf16TapsAsTheirFloatValues) {
+  torch::manual_seed(6);
+  const torch::Tensor taps = (torch::randn({2 * 5, 48, 3, 4}) * 3).to(torch::kBFloat16);
+  const torch::Tensor depths = torch::linspace(1, 5, 5);
+  const PlaneSoftmax from_bf16 = PlaneSoftmaxCpu(taps, 2, depths);
+  const PlaneSoftmax from_float = PlaneSoftmaxCpu(taps.to(torch::kFloat32), 2, depths);
+  EXPECT_EQ(from_bf16.probabilities.scalar_type(), torch::kFloat32);
+  EXPECT_TRUE(torch::equal(from_bf16.probabilities, from_float.probabilities));
+  EXPECT_TRUE(torch::equal(from_bf16.depth_m, from_float.depth_m));
+  EXPECT_TRUE(torch::equal(from_bf16.max_probability, from_float.max_probability));
+  if (GetSystemInfo().bf16 == "no") GTEST_SKIP() << "no AVX-512: no bf16 inference to compare";
+  const DepthPlanes planes(0.5, 6.0, 16);
+  DepthRegression regression(8, planes);
+  const torch::Tensor volume = torch::randn({1, 8, 16, 6, 7}).contiguous(at::MemoryFormat::ChannelsLast3d);
+  torch::InferenceMode guard;
+  const auto fp32 = regression->forward(volume);
+  ComputePrecisionGuard bf16(ComputePrecision::kBf16);
+  const auto in_bf16 = regression->forward(volume);
+  EXPECT_LT((in_bf16.depth_m - fp32.depth_m).abs().max().item<float>(), 0.05f);
 }
 
 }  // namespace

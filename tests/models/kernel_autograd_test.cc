@@ -264,7 +264,9 @@ TEST(BatchNormActivationWithGrad, MatchesTorchBatchNormAndActivation) {
       };
       const auto expected = run(false), got = run(true);
       SCOPED_TRACE(::testing::Message() << c10::IntArrayRef(c.sizes) << (act == NormActivation::kElu ? " elu" : " relu"));
-      if (c.channels_last) EXPECT_TRUE(got[0].is_contiguous(at::MemoryFormat::ChannelsLast));
+      if (c.channels_last) {
+        EXPECT_TRUE(got[0].is_contiguous(at::MemoryFormat::ChannelsLast));
+      }
       const char* names[] = {"y", "grad x", "grad weight", "grad bias", "running_mean", "running_var", "batches"};
       for (size_t i = 0; i < got.size(); ++i) {
         const double scale = std::max(1.0, expected[i].abs().max().item<double>());
