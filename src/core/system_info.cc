@@ -150,8 +150,6 @@ int UseSerialComputeOnThisThread() {
   return before;
 }
 
-int ComputeThreadsOnThisThread() { return at::get_num_threads(); }
-
 void ApplySystemConfig(const Config& cfg) {
   const SystemOptions o = ReadOptions<SystemOptions>(cfg);
   const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));

@@ -41,8 +41,6 @@ bool FlushDenormals();
 // on 2 cores, `rayfusion train` at 176x256 took ~1010 ms per step against ~890 with them running serially,
 // for ~5 ms of loading work per step (README Benchmarks). Returns the team size this thread had.
 int UseSerialComputeOnThisThread();
-// Threads a parallel region started on this thread would use (OpenMP's nthreads-var; 1 after the above).
-int ComputeThreadsOnThisThread();
 
 struct SystemInfo {
   std::string project_version;

@@ -6,7 +6,6 @@
 
 #include "core/error.h"
 #include "core/system_info.h"
-#include "models/cpu_kernels.h"
 
 namespace rayfusion {
 
@@ -111,17 +110,20 @@ torch::ScalarType ConvComputeType(const torch::Tensor& x, const torch::Tensor& w
 torch::Tensor PrecisionConv2dActivation(const torch::Tensor& x, const torch::Tensor& weight,
                                         const F::Conv2dFuncOptions& options, ConvActivation activation,
                                         const torch::Tensor& accumulate) {
-  const torch::ScalarType type = ConvComputeType(x, weight);
-  const torch::Tensor xc = x.to(type), wc = weight.to(type);
-  if (FusedConv2dApplies(xc, wc, options)) {
-    const torch::Tensor y = FusedConv2dCpu(xc, wc, options, activation, accumulate.defined() ? accumulate.to(type) : accumulate);
-    return y.to(x.scalar_type());
+  // Cast only for the fused conv: with gradients on (training in bf16) the cast would be wasted, and
+  // PrecisionConv2d casts for itself.
+  if (FusedConvAvailable() && UseCpuVolumeInferenceKernel(x)) {
+    const torch::ScalarType type = ConvComputeType(x, weight);
+    const torch::Tensor xc = x.to(type), wc = weight.to(type);
+    if (FusedConv2dApplies(xc, wc, options)) {
+      const torch::Tensor y =
+          FusedConv2dCpu(xc, wc, options, activation, accumulate.defined() ? accumulate.to(type) : accumulate);
+      return y.to(x.scalar_type());
+    }
   }
   torch::Tensor y = PrecisionConv2d(x, weight, options);
   if (accumulate.defined()) y.add_(accumulate);
-  if (activation == ConvActivation::kRelu) return y.relu_();
-  if (activation == ConvActivation::kElu) return UseCpuVolumeInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
-  return y;
+  return ActivateInPlace(y, activation);
 }
 
 torch::Tensor PrecisionConv3d(const torch::Tensor& x, const torch::Tensor& weight, F::Conv3dFuncOptions options) {

@@ -66,7 +66,7 @@ torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::Tenso
   CheckConvBatchNorm(weight, bn);
   if (!FoldsBatchNorm(x, bn)) {
     torch::Tensor y = bn.forward(PrecisionConv2d(x, weight, options));
-    return activation == NormActivation::kRelu ? y.relu_() : torch::elu_(y);
+    return ActivateInPlace(y, ConvActivationOf(activation));
   }
   // Folded, and the activation inside the conv where oneDNN can (fused_conv.h).
   const auto [folded, folded_options] = Folded(x, weight, std::move(options), bn);
@@ -85,7 +85,7 @@ torch::Tensor ConvBatchNormAddActivation(const torch::Tensor& x, const torch::nn
   if (!FoldsBatchNorm(x, bn)) {
     torch::Tensor y = ConvBatchNorm(x, conv, bn);
     y += residual;
-    return activation == NormActivation::kRelu ? y.relu_() : torch::elu_(y);
+    return ActivateInPlace(y, ConvActivationOf(activation));
   }
   const auto [folded, folded_options] = Folded(x, conv.weight, BiasFreeConvOptions(conv), bn);
   const torch::ScalarType type = ConvComputeType(x, folded);

@@ -81,6 +81,13 @@ inline __attribute__((always_inline)) uint16_t Bf16Of(float f) {
   return static_cast<uint16_t>(f != f ? 0x7FC0u : RoundedBf16Bits(bits));
 }
 
+// A float or a bf16 value (raw bits) as a float, and a float stored as either: for kernels written once
+// for both element types.
+inline __attribute__((always_inline)) float AsFloat(float v) { return v; }
+inline __attribute__((always_inline)) float AsFloat(uint16_t bf16_bits) { return FloatOfBf16(bf16_bits); }
+inline __attribute__((always_inline)) void StoreAs(float v, float* out) { *out = v; }
+inline __attribute__((always_inline)) void StoreAs(float v, uint16_t* bf16_bits) { *bf16_bits = Bf16Of(v); }
+
 // A float copy in channels-last layout unless t is one already: what the kernels read their maps in.
 inline torch::Tensor ChannelsLastFloat(const torch::Tensor& t) {
   return t.to(torch::kFloat32).contiguous(at::MemoryFormat::ChannelsLast);

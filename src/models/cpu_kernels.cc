@@ -19,9 +19,11 @@ namespace rayfusion {
 
 namespace {
 
+using cpu_math::AsFloat;
 using cpu_math::Bf16Of;
 using cpu_math::FloatOfBf16;
 using cpu_math::RoundedBf16Bits;
+using cpu_math::StoreAs;
 using cpu_math::ChannelsLastFloat;
 using cpu_math::ExpNonPositive;
 using cpu_math::ExpReduced;
@@ -908,11 +910,6 @@ uint16_t* Bf16Bits(const torch::Tensor& t) {
   static_assert(sizeof(c10::BFloat16) == sizeof(uint16_t), "c10::BFloat16 is 16 bits");
   return reinterpret_cast<uint16_t*>(t.data_ptr<c10::BFloat16>());
 }
-
-inline __attribute__((always_inline)) float AsFloat(float v) { return v; }
-inline __attribute__((always_inline)) float AsFloat(uint16_t bf16_bits) { return FloatOfBf16(bf16_bits); }
-inline __attribute__((always_inline)) void StoreAs(float v, float* out) { *out = v; }
-inline __attribute__((always_inline)) void StoreAs(float v, uint16_t* bf16_bits) { *bf16_bits = Bf16Of(v); }
 
 // Output voxels [begin, end) of the flattened B x D2 x h2 x w2 voxels of MaxPoolVolume2Cpu: the channel-wise
 // max of the (up to) 2 x 2 x 2 input voxels, C contiguous values each (channels-last, float or raw bf16

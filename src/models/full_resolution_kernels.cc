@@ -15,6 +15,7 @@ namespace rayfusion {
 
 namespace {
 
+using cpu_math::AsFloat;
 using cpu_math::ChannelsLastFloat;
 using cpu_math::ExpNonPositive;
 using cpu_math::Tanh;
@@ -246,11 +247,6 @@ struct PlaneSoftmaxProblem {
   int64_t D, h, w;
 };
 
-inline __attribute__((always_inline)) float TapValue(const float* taps, int64_t i) { return taps[i]; }
-inline __attribute__((always_inline)) float TapValue(const uint16_t* taps, int64_t i) {
-  return cpu_math::FloatOfBf16(taps[i]);
-}
-
 // One quarter-resolution row's logits into the full-resolution score rows (D x 4w) of sub-row i: sub-pixel
 // (i, j) of quarter pixel (y, x) is logit 4 i + j (ShufflePlaneLogits); its three depth taps come from
 // planes d - 1, d and d + 1.
@@ -266,9 +262,9 @@ inline __attribute__((always_inline)) void PlaneLogitRow(const Tap* taps, int64_
       const int64_t s = 4 * i + j;
       float* __restrict__ dst = scores + d * W + j;
       for (int64_t x = 0; x < w; ++x) {
-        float v = TapValue(here, x * 48 + 16 + s);
-        if (before) v += TapValue(before, x * 48 + s);
-        if (after) v += TapValue(after, x * 48 + 32 + s);
+        float v = AsFloat(here[x * 48 + 16 + s]);
+        if (before) v += AsFloat(before[x * 48 + s]);
+        if (after) v += AsFloat(after[x * 48 + 32 + s]);
         dst[4 * x] = v;
       }
     }

@@ -21,6 +21,12 @@ ConvActivation ConvActivationOf(NormActivation activation) {
   return activation == NormActivation::kElu ? ConvActivation::kElu : ConvActivation::kRelu;
 }
 
+torch::Tensor& ActivateInPlace(torch::Tensor& y, ConvActivation activation) {
+  if (activation == ConvActivation::kRelu) return y.relu_();
+  if (activation == ConvActivation::kElu) return UseCpuVolumeInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
+  return y;
+}
+
 namespace {
 
 const torch::ExpandingArray<2>* ExplicitPadding(const F::Conv2dFuncOptions& options) {
@@ -262,7 +268,7 @@ torch::Tensor FusedConv2dCpu(const torch::Tensor& x_in, const torch::Tensor& wei
   return sum ? accumulate : dst;
 }
 
-#else  // built without oneDNN's headers: the unfused ops (FusedConv2dApplies is false, so the model uses them)
+#else  // built without oneDNN's headers: FusedConv2dApplies is false, so the model runs the separate ops
 
 bool FusedConvAvailable() { return false; }
 
@@ -275,12 +281,9 @@ std::string FusedConv2dImplementation(const torch::Tensor&, const torch::Tensor&
 
 bool FusedConv2dApplies(const torch::Tensor&, const torch::Tensor&, const F::Conv2dFuncOptions&) { return false; }
 
-torch::Tensor FusedConv2dCpu(const torch::Tensor& x, const torch::Tensor& weight, const F::Conv2dFuncOptions& options,
-                             ConvActivation activation, torch::Tensor accumulate) {
-  torch::Tensor y = UnfusedConv2d(x, weight, options, activation, accumulate);
-  if (!accumulate.defined()) return y;
-  accumulate.copy_(y);
-  return accumulate;
+torch::Tensor FusedConv2dCpu(const torch::Tensor&, const torch::Tensor&, const F::Conv2dFuncOptions&, ConvActivation,
+                             torch::Tensor) {
+  Fail("fused conv: this build has no oneDNN (install libdnnl-dev and reconfigure); FusedConv2dApplies is false");
 }
 
 #endif

@@ -18,6 +18,10 @@ namespace rayfusion {
 enum class ConvActivation { kNone, kElu, kRelu };
 ConvActivation ConvActivationOf(NormActivation activation);
 
+// The activation applied to y in place, as the separate pass the fused conv saves: EluInPlaceCpu where
+// it applies (inference), else the torch op (which autograd records).
+torch::Tensor& ActivateInPlace(torch::Tensor& y, ConvActivation activation);
+
 // Whether this build calls oneDNN directly (libdnnl-dev found when it was configured).
 bool FusedConvAvailable();
 // "oneDNN 2.6.3" (the library's own version, at run time) or "" without it: `rayfusion info`.

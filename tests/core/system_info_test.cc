@@ -59,10 +59,10 @@ TEST(UseSerialComputeOnThisThread, BackgroundThreadComputesAloneCallerKeepsItsTe
   std::set<int> serial_ids, default_ids;
   std::thread serial([&] {
     before = UseSerialComputeOnThisThread();
-    after = ComputeThreadsOnThisThread();
+    after = at::get_num_threads();
     EXPECT_EQ(torch::arange(100000).sum().item<int64_t>(), int64_t{100000} * 99999 / 2);
     serial_ids = ParallelForThreadIds();
-    after_op = ComputeThreadsOnThisThread();
+    after_op = at::get_num_threads();
   });
   serial.join();
   std::thread plain([&] { default_ids = ParallelForThreadIds(); });
