@@ -1,9 +1,14 @@
 // system.precision: the arithmetic type of the convolutions (and of the linears, which run as 1x1
 // convolutions, TokenLinear). bf16 runs them through oneDNN's bf16 kernels, 3-5x faster than fp32 for the
 // network's convolutions forward and backward on a CPU with AVX-512 BF16 (../shared/docs/engineering-notes.md,
-// issue 15); their inputs and outputs stay fp32 (cast at each call), so normalisation, softmax, the depth
-// regression, NLSPN's propagation, the alignment, the attention core, the losses and the optimiser (and
-// its fp32 weights) stay fp32. Process-wide, like system.threads; TorchScript export always traces fp32.
+// issue 15). In training their inputs and outputs stay fp32 (cast at each call), so normalisation, softmax,
+// the depth regression, NLSPN's propagation, the alignment, the attention core, the losses and the
+// optimiser (and its fp32 weights) stay fp32. At inference (InferenceInBf16) the volumes stay bf16 from
+// conv to conv instead: through the cost volume's U-Net, the whole fusion stage (its tokens; the attention
+// core, the LayerNorms and the alignment read and write bf16 and compute in float) and into the depth
+// regression, and the fused state carried to the next frame is bf16; the plane softmax, the depths, the
+// confidence, NLSPN and the camera geometry stay float32. Process-wide, like system.threads; TorchScript
+// export always traces fp32.
 #pragma once
 
 #include <torch/torch.h>

@@ -28,15 +28,18 @@ using cpu_math::ChannelsLastFloat;
 using cpu_math::ExpNonPositive;
 using cpu_math::ExpReduced;
 
-struct AttentionProblem {
-  const float* q;
-  const float* k;
-  const float* v;
+// T: float, or uint16_t for bf16 (raw bits; only the blocked forward kernel reads and writes bf16).
+template <typename T>
+struct AttentionProblemOf {
+  const T* q;
+  const T* k;
+  const T* v;
   const bool* mask;  // null = no mask
-  float* out;
+  T* out;
   int64_t Dq, Dk, P, C, heads;
   float scale;
 };
+using AttentionProblem = AttentionProblemOf<float>;
 
 // The softmax of key-major scores st[j * Dq + i] over the keys j, for every query i at once (vectorised
 // over the queries): st becomes exp(score - max) and inv_sum the reciprocal of each query's sum, so the
@@ -249,10 +252,101 @@ inline VecF LoadVec(const float* p) {
   return x;
 }
 
+// kRayLanes bf16 values (raw bits) as floats, and floats stored as bf16 (round to nearest even, NaN to
+// the canonical quiet NaN, as cpu_math::Bf16Of); the float overloads for kernels written for both.
+typedef uint16_t VecU16 __attribute__((vector_size(kRayLanes * sizeof(uint16_t))));
+typedef uint32_t VecU32 __attribute__((vector_size(kRayLanes * sizeof(uint32_t))));
+inline VecF LoadVec(const uint16_t* p) {
+  VecU16 h;
+  __builtin_memcpy(&h, p, sizeof(h));
+  return __builtin_bit_cast(VecF, __builtin_convertvector(h, VecU32) << 16);
+}
+inline void StoreVec(VecF x, float* p) { __builtin_memcpy(p, &x, sizeof(x)); }
+inline void StoreVec(VecF x, uint16_t* p) {
+  const VecU32 bits = cpu_math::RoundedBf16Bits(__builtin_bit_cast(VecU32, x));
+  const VecU16 h = __builtin_convertvector(x == x ? bits : VecU32{} + 0x7FC0u, VecU16);
+  __builtin_memcpy(p, &h, sizeof(h));
+}
+
+// One head's 8 channels of 16 rays (row r at src + r * stride) into [channel][ray] lanes, times factor,
+// and back: 16 half-vector loads, 8 concatenations and 24 two-vector shuffles instead of 128 scalar
+// moves (the scalar transposes took about half of the blocked kernels' time). Each shuffle stage swaps
+// one bit of the vector index with one bit of the lane index; with [ray k | ray k + 8] as vector k, the
+// three stages leave channel c in vector c with ray r in lane r. The stages are involutions, so the
+// scatter runs them in reverse order.
+typedef float VecF8 __attribute__((vector_size(8 * sizeof(float))));
+
+inline __attribute__((always_inline)) void SwapLaneBit(VecF& a, VecF& b, int bit) {
+  static const VecI kLo[3] = {{0, 16, 2, 18, 4, 20, 6, 22, 8, 24, 10, 26, 12, 28, 14, 30},
+                              {0, 1, 16, 17, 4, 5, 20, 21, 8, 9, 24, 25, 12, 13, 28, 29},
+                              {0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27}};
+  static const VecI kHi[3] = {{1, 17, 3, 19, 5, 21, 7, 23, 9, 25, 11, 27, 13, 29, 15, 31},
+                              {2, 3, 18, 19, 6, 7, 22, 23, 10, 11, 26, 27, 14, 15, 30, 31},
+                              {4, 5, 6, 7, 20, 21, 22, 23, 12, 13, 14, 15, 28, 29, 30, 31}};
+  const VecF lo = __builtin_shuffle(a, b, kLo[bit]), hi = __builtin_shuffle(a, b, kHi[bit]);
+  a = lo;
+  b = hi;
+}
+
+inline __attribute__((always_inline)) void TransposeHeadLanes(VecF (&m)[8], bool forward) {
+  for (int s = 0; s < 3; ++s) {
+    const int bit = forward ? s : 2 - s, step = 1 << bit;
+    for (int x = 0; x < 8; ++x)
+      if (!(x & step)) SwapLaneBit(m[x], m[x | step], bit);
+  }
+}
+
+// 8 consecutive floats or bf16 values (raw bits) as floats, and stored back as either.
+typedef uint16_t VecU16x8 __attribute__((vector_size(8 * sizeof(uint16_t))));
+typedef uint32_t VecU32x8 __attribute__((vector_size(8 * sizeof(uint32_t))));
+inline __attribute__((always_inline)) VecF8 LoadHalfVec(const float* p) {
+  VecF8 x;
+  __builtin_memcpy(&x, p, sizeof(x));
+  return x;
+}
+inline __attribute__((always_inline)) VecF8 LoadHalfVec(const uint16_t* p) {
+  VecU16x8 h;
+  __builtin_memcpy(&h, p, sizeof(h));
+  return __builtin_bit_cast(VecF8, __builtin_convertvector(h, VecU32x8) << 16);
+}
+inline __attribute__((always_inline)) void StoreHalfVec(VecF8 x, float* p) { __builtin_memcpy(p, &x, sizeof(x)); }
+inline __attribute__((always_inline)) void StoreHalfVec(VecF8 x, uint16_t* p) {
+  // Round to nearest even, NaN to the canonical quiet NaN (as cpu_math::Bf16Of).
+  const VecU32x8 bits = cpu_math::RoundedBf16Bits(__builtin_bit_cast(VecU32x8, x));
+  const VecU32x8 nan = VecU32x8{} + 0x7FC0u;
+  const VecU16x8 h = __builtin_convertvector(x == x ? bits : nan, VecU16x8);
+  __builtin_memcpy(p, &h, sizeof(h));
+}
+
+template <typename T>
+inline __attribute__((always_inline)) void GatherHeadLanes(const T* src, int64_t stride, float (&dst)[8][kRayLanes],
+                                                           float factor) {
+  VecF m[8];
+  for (int k = 0; k < 8; ++k)
+    m[k] = __builtin_shufflevector(LoadHalfVec(src + k * stride), LoadHalfVec(src + (k + 8) * stride), 0, 1, 2, 3, 4,
+                                   5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  TransposeHeadLanes(m, /*forward=*/true);
+  for (int c = 0; c < 8; ++c) {
+    const VecF x = m[c] * factor;
+    __builtin_memcpy(dst[c], &x, sizeof(x));
+  }
+}
+
+template <typename T>
+inline __attribute__((always_inline)) void ScatterHeadLanes(const float (&src)[8][kRayLanes], T* dst, int64_t stride) {
+  VecF m[8];
+  for (int c = 0; c < 8; ++c) m[c] = LoadVec(src[c]);
+  TransposeHeadLanes(m, /*forward=*/false);
+  for (int k = 0; k < 8; ++k) {
+    StoreHalfVec(__builtin_shufflevector(m[k], m[k], 0, 1, 2, 3, 4, 5, 6, 7), dst + k * stride);
+    StoreHalfVec(__builtin_shufflevector(m[k], m[k], 8, 9, 10, 11, 12, 13, 14, 15), dst + (k + 8) * stride);
+  }
+}
+
 // Per key and lane the score's factor and offset (1, 0 or 0, -1e9 for a masked key; lanes past n keep
 // every key) for rays [p0, p0 + n) of batch b: shared by the blocked forward and backward.
-template <int64_t kD>
-inline __attribute__((always_inline)) void KeyMaskLanes(const AttentionProblem& pr, int64_t b, int64_t p0, int64_t n,
+template <int64_t kD, typename T>
+inline __attribute__((always_inline)) void KeyMaskLanes(const AttentionProblemOf<T>& pr, int64_t b, int64_t p0, int64_t n,
                                                         float (&keep)[kD][kRayLanes], float (&bias)[kD][kRayLanes]) {
   for (int64_t j = 0; j < kD; ++j) {
     const bool* m = pr.mask ? pr.mask + (b * kD + j) * pr.P + p0 : nullptr;
@@ -265,9 +359,10 @@ inline __attribute__((always_inline)) void KeyMaskLanes(const AttentionProblem& 
 }
 
 // Rays [p0, p0 + n) of batch b, n <= kRayLanes; lanes past n compute on zeros and are not stored.
-template <int64_t kD, int64_t kDh>
-inline __attribute__((always_inline)) void AttentionRayBlock(const AttentionProblem& pr, int64_t b, int64_t p0,
+template <int64_t kD, int64_t kDh, typename T>
+inline __attribute__((always_inline)) void AttentionRayBlock(const AttentionProblemOf<T>& pr, int64_t b, int64_t p0,
                                                              int64_t n) {
+  static_assert(kDh == 8, "the lane transposes take 8 channels per head");
   const int64_t P = pr.P, C = pr.C, L = kRayLanes;
   // One head's tokens with the ray in the lane: [token][channel][ray]. Plain float arrays, written by
   // scalar stores and read as vectors (inserting lanes into vector variables one at a time compiles to
@@ -281,11 +376,15 @@ inline __attribute__((always_inline)) void AttentionRayBlock(const AttentionProb
   }
   for (int64_t h = 0; h < pr.heads; ++h) {
     const int64_t c0 = h * kDh;
-    auto gather = [&](const float* base, float (&dst)[kD][kDh][kRayLanes], float factor) {
+    auto gather = [&](const T* base, float (&dst)[kD][kDh][kRayLanes], float factor) {
       for (int64_t i = 0; i < kD; ++i) {
-        const float* src = base + ((b * kD + i) * P + p0) * C + c0;
+        const T* src = base + ((b * kD + i) * P + p0) * C + c0;
+        if (n == L) {
+          GatherHeadLanes(src, C, dst[i], factor);
+          continue;
+        }
         for (int64_t r = 0; r < n; ++r)
-          for (int64_t c = 0; c < kDh; ++c) dst[i][c][r] = src[r * C + c] * factor;
+          for (int64_t c = 0; c < kDh; ++c) dst[i][c][r] = cpu_math::AsFloat(src[r * C + c]) * factor;
       }
     };
     gather(pr.q, q, pr.scale);
@@ -314,16 +413,20 @@ inline __attribute__((always_inline)) void AttentionRayBlock(const AttentionProb
         const VecF oc = acc[c] * inv;
         __builtin_memcpy(o[c], &oc, sizeof(oc));
       }
-      float* dst = pr.out + ((b * kD + i) * P + p0) * C + c0;
+      T* dst = pr.out + ((b * kD + i) * P + p0) * C + c0;
+      if (n == L) {
+        ScatterHeadLanes(o, dst, C);
+        continue;
+      }
       for (int64_t r = 0; r < n; ++r)
-        for (int64_t c = 0; c < kDh; ++c) dst[r * C + c] = o[c][r];
+        for (int64_t c = 0; c < kDh; ++c) cpu_math::StoreAs(o[c][r], dst + r * C + c);
     }
   }
 }
 
 // Ray blocks [begin, end) of the B x ceil(P / kRayLanes) blocks.
-template <int64_t kD, int64_t kDh>
-RAYFUSION_CPU_CLONES void AttentionRayBlocks(const AttentionProblem& pr, int64_t begin, int64_t end) {
+template <int64_t kD, int64_t kDh, typename T>
+RAYFUSION_CPU_CLONES void AttentionRayBlocks(const AttentionProblemOf<T>& pr, int64_t begin, int64_t end) {
   const int64_t blocks = (pr.P + kRayLanes - 1) / kRayLanes;
   for (int64_t block = begin; block < end; ++block) {
     const int64_t b = block / blocks, p0 = (block % blocks) * kRayLanes;
@@ -332,12 +435,14 @@ RAYFUSION_CPU_CLONES void AttentionRayBlocks(const AttentionProblem& pr, int64_t
 }
 
 // The blocked kernel for this shape, or null.
-using AttentionBlockFn = void (*)(const AttentionProblem&, int64_t, int64_t);
-AttentionBlockFn BlockedAttentionFor(const AttentionProblem& pr) {
+template <typename T>
+using AttentionBlockFn = void (*)(const AttentionProblemOf<T>&, int64_t, int64_t);
+template <typename T>
+AttentionBlockFn<T> BlockedAttentionFor(const AttentionProblemOf<T>& pr) {
   if (pr.Dq != pr.Dk || pr.C != 8 * pr.heads) return nullptr;
-  if (pr.Dk == 16) return &AttentionRayBlocks<16, 8>;
-  if (pr.Dk == 8) return &AttentionRayBlocks<8, 8>;
-  if (pr.Dk == 32) return &AttentionRayBlocks<32, 8>;
+  if (pr.Dk == 16) return &AttentionRayBlocks<16, 8, T>;
+  if (pr.Dk == 8) return &AttentionRayBlocks<8, 8, T>;
+  if (pr.Dk == 32) return &AttentionRayBlocks<32, 8, T>;
   return nullptr;
 }
 
@@ -347,6 +452,7 @@ AttentionBlockFn BlockedAttentionFor(const AttentionProblem& pr) {
 template <int64_t kD, int64_t kDh>
 inline __attribute__((always_inline)) void AttentionRayBlockBackward(const AttentionGradProblem& g, int64_t b,
                                                                      int64_t p0, int64_t n) {
+  static_assert(kDh == 8, "the lane transposes take 8 channels per head");
   const AttentionProblem& pr = g.fwd;
   const int64_t P = pr.P, C = pr.C, L = kRayLanes;
   alignas(64) float q[kD][kDh][kRayLanes], k[kD][kDh][kRayLanes], v[kD][kDh][kRayLanes], go[kD][kDh][kRayLanes];
@@ -362,12 +468,17 @@ inline __attribute__((always_inline)) void AttentionRayBlockBackward(const Atten
     auto gather = [&](const float* base, float (&dst)[kD][kDh][kRayLanes], float factor) {
       for (int64_t i = 0; i < kD; ++i) {
         const float* src = base + ((b * kD + i) * P + p0) * C + c0;
+        if (n == L) {
+          GatherHeadLanes(src, C, dst[i], factor);
+          continue;
+        }
         for (int64_t r = 0; r < n; ++r)
           for (int64_t c = 0; c < kDh; ++c) dst[i][c][r] = src[r * C + c] * factor;
       }
     };
     auto scatter = [&](float* base, const float (&src)[kDh][kRayLanes], int64_t i) {
       float* dst = base + ((b * kD + i) * P + p0) * C + c0;
+      if (n == L) return ScatterHeadLanes(src, dst, C);
       for (int64_t r = 0; r < n; ++r)
         for (int64_t c = 0; c < kDh; ++c) dst[r * C + c] = src[c][r];
     };
@@ -435,34 +546,47 @@ AttentionBlockBackwardFn BlockedAttentionBackwardFor(const AttentionProblem& pr)
   return nullptr;
 }
 
+// T: float, or uint16_t for a bf16 volume and output (raw bits).
+template <typename T>
 struct SamplingProblem {
-  const float* volume;  // B x D x h x w x C
+  const T* volume;      // B x D x h x w x C
   const float* coords;  // voxels x 3
   const bool* valid;    // voxels
-  float* out;           // voxels x C, zero-initialised
+  T* out;               // voxels x C, written whole (zeros where nothing is sampled)
   int64_t D, h, w, C, per_batch;
 };
 
-// Output voxels [begin, end).
-RAYFUSION_CPU_CLONES void SampleVoxels(const SamplingProblem& pr, int64_t begin, int64_t end) {
+// acc (C floats) += output voxel n's trilinear sample; nothing for an invalid voxel.
+template <typename T>
+inline __attribute__((always_inline)) void SampleVoxel(const SamplingProblem<T>& pr, int64_t n, float* acc) {
   const int64_t D = pr.D, h = pr.h, w = pr.w, C = pr.C;
+  if (!pr.valid[n]) return;
+  const int64_t b = n / pr.per_batch;
+  const float x = pr.coords[3 * n], y = pr.coords[3 * n + 1], z = pr.coords[3 * n + 2];
+  const float fx = __builtin_floorf(x), fy = __builtin_floorf(y), fz = __builtin_floorf(z);
+  const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
+  const float tx = x - fx, ty = y - fy, tz = z - fz;
+  for (int corner = 0; corner < 8; ++corner) {
+    const int64_t xi = x0 + (corner & 1), yi = y0 + ((corner >> 1) & 1), zi = z0 + ((corner >> 2) & 1);
+    if (xi < 0 || xi >= w || yi < 0 || yi >= h || zi < 0 || zi >= D) continue;  // zeros padding
+    const float weight = ((corner & 1) ? tx : 1.0f - tx) * (((corner >> 1) & 1) ? ty : 1.0f - ty) *
+                         (((corner >> 2) & 1) ? tz : 1.0f - tz);
+    if (weight == 0.0f) continue;
+    const T* src = pr.volume + (((b * D + zi) * h + yi) * w + xi) * C;
+    for (int64_t c = 0; c < C; ++c) acc[c] += weight * cpu_math::AsFloat(src[c]);  // vectorises over channels
+  }
+}
+
+// Output voxels [begin, end), each summed in acc (C floats) and written once: no separate zeroing pass
+// over the output.
+template <typename T>
+RAYFUSION_CPU_CLONES void SampleVoxels(const SamplingProblem<T>& pr, int64_t begin, int64_t end, float* acc) {
+  const int64_t C = pr.C;
   for (int64_t n = begin; n < end; ++n) {
-    if (!pr.valid[n]) continue;
-    const int64_t b = n / pr.per_batch;
-    const float x = pr.coords[3 * n], y = pr.coords[3 * n + 1], z = pr.coords[3 * n + 2];
-    const float fx = __builtin_floorf(x), fy = __builtin_floorf(y), fz = __builtin_floorf(z);
-    const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
-    const float tx = x - fx, ty = y - fy, tz = z - fz;
-    float* o = pr.out + n * C;
-    for (int corner = 0; corner < 8; ++corner) {
-      const int64_t xi = x0 + (corner & 1), yi = y0 + ((corner >> 1) & 1), zi = z0 + ((corner >> 2) & 1);
-      if (xi < 0 || xi >= w || yi < 0 || yi >= h || zi < 0 || zi >= D) continue;  // zeros padding
-      const float weight = ((corner & 1) ? tx : 1.0f - tx) * (((corner >> 1) & 1) ? ty : 1.0f - ty) *
-                           (((corner >> 2) & 1) ? tz : 1.0f - tz);
-      if (weight == 0.0f) continue;
-      const float* src = pr.volume + (((b * D + zi) * h + yi) * w + xi) * C;
-      for (int64_t c = 0; c < C; ++c) o[c] += weight * src[c];  // vectorises over channels
-    }
+    std::fill(acc, acc + C, 0.0f);
+    SampleVoxel(pr, n, acc);
+    T* o = pr.out + n * C;
+    for (int64_t c = 0; c < C; ++c) cpu_math::StoreAs(acc[c], o + c);
   }
 }
 
@@ -871,8 +995,10 @@ torch::Tensor ParallelChannelSums(int64_t pixels, int64_t C, Fn&& fn) {
 
 // LayerNorm of x + r (r may be null) over rows of C = 16 n channels (n <= 4), tokens [begin, end): each
 // token's channels in n vectors, the mean and variance from two passes over registers.
-RAYFUSION_CPU_CLONES void AddLayerNormRows(const float* x, const float* r, const float* weight, const float* bias,
-                                           float eps, int64_t C, float* out, int64_t begin, int64_t end) {
+// T: float, or uint16_t for bf16 (raw bits) in and out, the statistics in float.
+template <typename T>
+RAYFUSION_CPU_CLONES void AddLayerNormRows(const T* x, const T* r, const float* weight, const float* bias,
+                                           float eps, int64_t C, T* out, int64_t begin, int64_t end) {
   const int64_t n = C / kRayLanes;
   VecF w[4], b[4];
   for (int64_t i = 0; i < n; ++i) {
@@ -898,10 +1024,7 @@ RAYFUSION_CPU_CLONES void AddLayerNormRows(const float* x, const float* r, const
     float var = 0.0f;
     for (int l = 0; l < kRayLanes; ++l) var += sq[l];
     const float inv_std = 1.0f / std::sqrt(var * inv_c + eps);
-    for (int64_t i = 0; i < n; ++i) {
-      const VecF y = v[i] * inv_std * w[i] + b[i];
-      __builtin_memcpy(out + t * C + i * kRayLanes, &y, sizeof(y));
-    }
+    for (int64_t i = 0; i < n; ++i) StoreVec(v[i] * inv_std * w[i] + b[i], out + t * C + i * kRayLanes);
   }
 }
 
@@ -1005,6 +1128,11 @@ torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q_in, const torch::Tensor
   RECORD_FUNCTION("rayfusion::ray_attention_core", profiled_inputs);
   const int64_t B = q_in.size(0), Dq = q_in.size(1), P = q_in.size(2), C = q_in.size(3), Dk = k_in.size(1);
   RAYFUSION_CHECK(heads > 0 && C % heads == 0, "ray attention kernel: ", heads, " heads do not divide ", C, " channels");
+  const torch::ScalarType type = q_in.scalar_type();
+  RAYFUSION_CHECK((type == torch::kFloat32 || type == torch::kBFloat16) && k_in.scalar_type() == type &&
+                      v_in.scalar_type() == type,
+                  "ray attention kernel: q, k and v must all be float32 or all bf16, got ", q_in.scalar_type(), ", ",
+                  k_in.scalar_type(), ", ", v_in.scalar_type());
   const torch::Tensor q = q_in.contiguous(), k = k_in.contiguous(), v = v_in.contiguous();
   torch::Tensor mask;
   if (key_mask.defined()) {
@@ -1016,12 +1144,26 @@ torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q_in, const torch::Tensor
                   "ray attention kernel: at most ", kMaxAttentionTokens, " tokens and ", kMaxAttentionHeadChannels,
                   " channels per head, got ", Dq, ", ", Dk, " and ", C / heads);
   torch::Tensor out = torch::empty({B, Dq, P, C}, q.options());
-  const AttentionProblem problem{q.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(),
-                                 mask.defined() ? mask.data_ptr<bool>() : nullptr, out.data_ptr<float>(),
-                                 Dq, Dk, P, C, heads, static_cast<float>(scale)};
+  const bool* mp = mask.defined() ? mask.data_ptr<bool>() : nullptr;
+  const float scale_f = static_cast<float>(scale);
   // Rays are independent: split them over the threads; ~50 rays is enough work per task.
-  if (const AttentionBlockFn blocked = BlockedAttentionFor(problem)) {
-    const int64_t blocks = B * ((P + kRayLanes - 1) / kRayLanes);
+  const int64_t blocks = B * ((P + kRayLanes - 1) / kRayLanes);
+  if (type == torch::kBFloat16) {
+    // bf16 tokens (bf16 inference, compute_precision.h): the blocked kernel reads and writes them as they
+    // are, computing in float; other shapes run the float kernel on float copies.
+    const AttentionProblemOf<uint16_t> problem{Bf16Bits(q), Bf16Bits(k), Bf16Bits(v), mp, Bf16Bits(out),
+                                               Dq, Dk, P, C, heads, scale_f};
+    if (const AttentionBlockFn<uint16_t> blocked = BlockedAttentionFor(problem)) {
+      at::parallel_for(0, blocks, 4, [&](int64_t begin, int64_t end) { blocked(problem, begin, end); });
+      return out;
+    }
+    return RayAttentionCoreCpu(q.to(torch::kFloat32), k.to(torch::kFloat32), v.to(torch::kFloat32), key_mask, heads,
+                               scale)
+        .to(torch::kBFloat16);
+  }
+  const AttentionProblem problem{q.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(), mp,
+                                 out.data_ptr<float>(), Dq, Dk, P, C, heads, scale_f};
+  if (const AttentionBlockFn<float> blocked = BlockedAttentionFor(problem)) {
     at::parallel_for(0, blocks, 4, [&](int64_t begin, int64_t end) { blocked(problem, begin, end); });
   } else {
     at::parallel_for(0, B * P, 48, [&](int64_t begin, int64_t end) { AttentionRays(problem, begin, end); });
@@ -1077,18 +1219,28 @@ torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume_in, const tor
   const int64_t B = volume_in.size(0), C = volume_in.size(1), D = volume_in.size(2), h = volume_in.size(3),
                 w = volume_in.size(4);
   const int64_t Do = coords_in.size(1), ho = coords_in.size(2), wo = coords_in.size(3);
-  // B x D x h x w x C contiguous: the C channels of a voxel are adjacent.
-  const torch::Tensor volume = volume_in.permute({0, 2, 3, 4, 1}).contiguous();
+  // B x D x h x w x C contiguous: the C channels of a voxel are adjacent. A bf16 volume (bf16 inference)
+  // is read and sampled as it is, into a bf16 output; anything else as float.
+  const bool bf16 = volume_in.scalar_type() == torch::kBFloat16;
+  const torch::Tensor volume = (bf16 ? volume_in : volume_in.to(torch::kFloat32)).permute({0, 2, 3, 4, 1}).contiguous();
   const torch::Tensor coords = coords_in.to(torch::kFloat32).contiguous();
   const torch::Tensor valid = valid_in.to(torch::kBool).contiguous();
-  torch::Tensor out = torch::zeros({B, Do, ho, wo, C}, volume.options());
-  const float* vp = volume.data_ptr<float>();
+  torch::Tensor out = torch::empty({B, Do, ho, wo, C}, volume.options());
   const float* cp = coords.data_ptr<float>();
   const bool* mp = valid.data_ptr<bool>();
-  float* op = out.data_ptr<float>();
   const int64_t voxels = B * Do * ho * wo, per_batch = Do * ho * wo;
-  const SamplingProblem problem{vp, cp, mp, op, D, h, w, C, per_batch};
-  at::parallel_for(0, voxels, 256, [&](int64_t begin, int64_t end) { SampleVoxels(problem, begin, end); });
+  const SamplingProblem<float> problem{bf16 ? nullptr : volume.data_ptr<float>(), cp, mp,
+                                       bf16 ? nullptr : out.data_ptr<float>(), D, h, w, C, per_batch};
+  const SamplingProblem<uint16_t> problem16{bf16 ? Bf16Bits(volume) : nullptr, cp, mp, bf16 ? Bf16Bits(out) : nullptr,
+                                            D, h, w, C, per_batch};
+  at::parallel_for(0, voxels, 256, [&](int64_t begin, int64_t end) {
+    std::vector<float> acc(static_cast<size_t>(C));
+    if (bf16) {
+      SampleVoxels(problem16, begin, end, acc.data());
+    } else {
+      SampleVoxels(problem, begin, end, acc.data());
+    }
+  });
   return out.permute({0, 4, 1, 2, 3});
 }
 
@@ -1397,7 +1549,8 @@ BatchNormActivationGrads BatchNormActivationBackwardCpu(const torch::Tensor& gra
 torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
                               const torch::Tensor& bias, double eps) {
   const int64_t C = x.size(-1);
-  const bool fits = x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && C % kRayLanes == 0 &&
+  const bool bf16 = x.scalar_type() == torch::kBFloat16;
+  const bool fits = x.device().is_cpu() && (x.scalar_type() == torch::kFloat32 || bf16) && C % kRayLanes == 0 &&
                     C <= 4 * kRayLanes && weight.defined() && bias.defined() && weight.numel() == C &&
                     bias.numel() == C && (!residual.defined() || residual.sizes() == x.sizes());
   if (!fits) {
@@ -1406,14 +1559,20 @@ torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& resid
   }
   const std::vector<c10::IValue> profiled_inputs = {x};
   RECORD_FUNCTION("rayfusion::add_layer_norm", profiled_inputs);
-  const torch::Tensor xc = x.contiguous(), rc = residual.defined() ? residual.to(torch::kFloat32).contiguous() : residual;
+  // The residual in x's type; bf16 rows in and out stay bf16 (bf16 inference), the statistics float.
+  const torch::Tensor xc = x.contiguous(), rc = residual.defined() ? residual.to(x.scalar_type()).contiguous() : residual;
   const torch::Tensor w = weight.to(torch::kFloat32).contiguous(), b = bias.to(torch::kFloat32).contiguous();
   torch::Tensor out = torch::empty_like(xc, at::MemoryFormat::Contiguous);
-  const float* xp = xc.data_ptr<float>();
-  const float* rp = rc.defined() ? rc.data_ptr<float>() : nullptr;
-  float* op = out.data_ptr<float>();
+  const float* wp = w.data_ptr<float>();
+  const float* bp = b.data_ptr<float>();
+  const float e = static_cast<float>(eps);
   at::parallel_for(0, xc.numel() / C, 1024, [&](int64_t begin, int64_t end) {
-    AddLayerNormRows(xp, rp, w.data_ptr<float>(), b.data_ptr<float>(), static_cast<float>(eps), C, op, begin, end);
+    if (bf16) {
+      AddLayerNormRows(Bf16Bits(xc), rc.defined() ? Bf16Bits(rc) : nullptr, wp, bp, e, C, Bf16Bits(out), begin, end);
+    } else {
+      AddLayerNormRows(xc.data_ptr<float>(), rc.defined() ? rc.data_ptr<float>() : nullptr, wp, bp, e, C,
+                       out.data_ptr<float>(), begin, end);
+    }
   });
   return out;
 }

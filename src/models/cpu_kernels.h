@@ -20,8 +20,9 @@
 
 namespace rayfusion {
 
-// q: B x Dq x P x C, k and v: B x Dk x P x C (P rays; the token layout of RayAttention), float32 on the
-// CPU (any strides; made contiguous), C divisible by `heads`. key_mask: B x Dk x P bool (false = masked
+// q: B x Dq x P x C, k and v: B x Dk x P x C (P rays; the token layout of RayAttention), all float32 or
+// all bf16 (bf16 inference; the output is then bf16, computed in float) on the CPU (any strides; made
+// contiguous), C divisible by `heads`. key_mask: B x Dk x P bool (false = masked
 // key, score -1e9 as in the torch path) or undefined. Returns B x Dq x P x C: per head h, channels
 // [h C/heads, (h+1) C/heads).
 // Limits of RayAttentionCoreCpu (its buffers live on the stack): tokens per ray and channels per head.
@@ -38,7 +39,8 @@ std::array<torch::Tensor, 3> RayAttentionCoreBackwardCpu(const torch::Tensor& q,
 // Trilinear sampling with zero padding, as F::grid_sample(volume, grid, bilinear, zeros, align_corners =
 // true) times `valid`, but from voxel coordinates: volume B x C x D x h x w (any layout; read
 // channels-last), coords B x D' x h' x w' x 3 float32 holding (x = column, y = row, z = plane) in voxels
-// of `volume`, valid B x D' x h' x w' bool (false = output 0). Returns B x C x D' x h' x w' ChannelsLast3d.
+// of `volume`, valid B x D' x h' x w' bool (false = output 0). Returns B x C x D' x h' x w' ChannelsLast3d,
+// bf16 for a bf16 volume (read as it is, summed in float), else float32.
 torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume, const torch::Tensor& coords,
                                        const torch::Tensor& valid);
 // The gradient of SampleVolumeTrilinearCpu's result for the volume (of sizes volume_sizes), given the
@@ -89,7 +91,8 @@ CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& gra
 // LayerNorm over the last dim C of x + residual (residual undefined = x alone), with the affine weight and
 // bias (C): the fusion's "norm(x + sublayer(x))" in one pass for C a multiple of 16 up to 64 (the torch ops
 // otherwise, as for other devices and dtypes). LibTorch's LayerNorm ran 32-channel rows at ~6 GB/s (7.8 ms
-// per 384 x 512 volume of tokens) plus the add's own pass. For inference (no autograd record).
+// per 384 x 512 volume of tokens) plus the add's own pass. float32, or bf16 in and out (the statistics in
+// float; the residual is cast to x's type). For inference (no autograd record).
 torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
                               const torch::Tensor& bias, double eps);
 

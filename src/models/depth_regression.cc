@@ -31,7 +31,7 @@ DepthRegressionImpl::DepthRegressionImpl(int64_t channels, const DepthPlanes& pl
 
 DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& volume) {
   Output out;
-  if (UseCpuInferenceKernel(volume)) {
+  if (UseCpuVolumeInferenceKernel(volume)) {  // a float32 or (bf16 inference) bf16 volume
     // The 3D conv as one conv2d of the planes (full_resolution_kernels.h): kernel depth j's 16 x C x 3 x 3
     // slice as output channels 16 j .. 16 j + 15.
     const torch::Tensor w = conv->weight;
@@ -41,7 +41,7 @@ DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& vo
     const torch::Tensor planes = PlaneView(volume);
     const torch::Tensor taps = PrecisionConv2d(InferenceInBf16(planes) ? planes.to(torch::kBFloat16) : planes,
                                                plane_weight, F::Conv2dFuncOptions().padding(1));
-    PlaneSoftmax s = PlaneSoftmaxCpu(taps, volume.size(0), planes_.DepthsTensor(volume.options()));
+    PlaneSoftmax s = PlaneSoftmaxCpu(taps, volume.size(0), planes_.DepthsTensor(volume.options().dtype(torch::kFloat32)));
     out.probabilities = std::move(s.probabilities);
     out.depth_m = std::move(s.depth_m);
     out.max_probability = std::move(s.max_probability);

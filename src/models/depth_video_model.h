@@ -22,7 +22,7 @@ struct StepInput {
 // What a step carries to the next frame. An undefined `volume` means "no previous frame": the model
 // then runs single-view (self-attention only).
 struct FusionState {
-  torch::Tensor volume;        // B x C x D x H/4 x W/4: the fused volume V'_t
+  torch::Tensor volume;        // B x C x D x H/4 x W/4: the fused volume V'_t (bf16 in bf16 inference)
   torch::Tensor cam_to_world;  // B x 4 x 4: the pose of the frame the volume lives in
   torch::Tensor valid;         // B, bool: per sample, whether `volume` may be fused (false: single-view)
   bool defined() const { return volume.defined(); }

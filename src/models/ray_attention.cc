@@ -43,7 +43,7 @@ torch::Tensor RayAttentionImpl::forward(const torch::Tensor& query, const torch:
   torch::Tensor q = TokenLinear(query, q_proj), k = TokenLinear(key, k_proj), v = TokenLinear(value, v_proj);
   const bool kernel_fits = !(dropout_ > 0.0 && is_training()) && Dq <= kMaxAttentionTokens &&
                            Dk <= kMaxAttentionTokens && dh <= kMaxAttentionHeadChannels;
-  if (kernel_fits && UseCpuInferenceKernel(query)) {
+  if (kernel_fits && UseCpuVolumeInferenceKernel(query)) {
     const torch::Tensor core = RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale);
     q.reset(), k.reset(), v.reset();  // three volumes fewer alive during the output projection
     return TokenLinear(core, out_proj);

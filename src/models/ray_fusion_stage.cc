@@ -15,7 +15,7 @@ constexpr int64_t kFfnPlanesPerChunk = 4;  // planes per feed-forward pass at in
 
 // norm(x + sublayer): one pass at inference (cpu_kernels.h), the torch ops otherwise.
 torch::Tensor AddNorm(torch::nn::LayerNormImpl& norm, const torch::Tensor& x, const torch::Tensor& sublayer) {
-  if (UseCpuInferenceKernel(x) && norm.options.normalized_shape().size() == 1 && norm.options.elementwise_affine())
+  if (UseCpuVolumeInferenceKernel(x) && norm.options.normalized_shape().size() == 1 && norm.options.elementwise_affine())
     return AddLayerNormCpu(x, sublayer, norm.weight, norm.bias, norm.options.eps());
   return norm.forward(x + sublayer);
 }
@@ -103,7 +103,7 @@ torch::Tensor RayFusionImpl::FuseRays(torch::Tensor current_tokens, torch::Tenso
     auto ffn = [&](const torch::Tensor& x) {
       return AddNorm(*norm_ffn, x, TokenLinear(TokenLinear(x, ffn1, /*elu=*/true), ffn2));
     };
-    if (UseCpuInferenceKernel(fused) && D > kFfnPlanesPerChunk) {
+    if (UseCpuVolumeInferenceKernel(fused) && D > kFfnPlanesPerChunk) {
       // Inference: a few planes at a time, written back in place. The hidden B x D x P x ffn_channels tensor
       // (96 MiB at 384 x 512) was the largest of the step; per 4 planes it is 24 MiB.
       fused = fused.contiguous();

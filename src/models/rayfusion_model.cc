@@ -96,9 +96,11 @@ torch::Tensor RayFusionModelImpl::Fuse(torch::Tensor volume, const StepInput& in
     RAYFUSION_CHECK(previous.volume.sizes() == volume.sizes(), "fusion state: volume ", previous.volume.sizes(),
                     " does not match this frame's ", volume.sizes(), " (same batch and image size needed)");
     RAYFUSION_CHECK(previous.cam_to_world.defined(), "fusion state: volume without cam_to_world");
-    const AlignedVolume a = AlignVolume(previous.volume, previous.cam_to_world.to(volume.options()),
-                                        input.cam_to_world.to(volume.options()), K_quarter, planes_);
-    aligned = a.volume;
+    // Poses stay float32 (input.cam_to_world's) whatever the volume's type: bf16 inference keeps its
+    // volumes bf16 (compute_precision.h).
+    const AlignedVolume a = AlignVolume(previous.volume, previous.cam_to_world.to(input.cam_to_world.options()),
+                                        input.cam_to_world, K_quarter, planes_);
+    aligned = a.volume.to(volume.scalar_type());  // a state from an fp32 step fused into a bf16 one, or back
     mask = a.mask;
     if (previous.valid.defined()) {
       const torch::Tensor sample_valid = previous.valid.to(volume.device()).to(volume.scalar_type()).view({-1, 1, 1, 1, 1});

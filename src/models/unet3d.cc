@@ -39,10 +39,11 @@ torch::Tensor UNet3dImpl::forward(torch::Tensor x) {
 
 torch::Tensor UNet3dImpl::ForwardBlocks(std::vector<torch::Tensor> parts) {
   // Channels-last throughout (volume_layout.h): the pseudo-3D convs run as 2D convs on views. In bf16
-  // inference every activation stays bf16 (compute_precision.h): one cast in here, one out at the end.
+  // inference every activation stays bf16 (compute_precision.h): one cast in here, and the output stays
+  // bf16 for the fusion and the depth regression.
   RAYFUSION_CHECK(!parts.empty(), "U-Net: no input");
-  const torch::ScalarType input_type = parts[0].scalar_type();
-  if (InferenceInBf16(parts[0])) {
+  const bool bf16_inference = InferenceInBf16(parts[0]);
+  if (bf16_inference) {
     for (torch::Tensor& part : parts) part = part.to(torch::kBFloat16);
   }
   std::vector<torch::Tensor> skips;
@@ -64,7 +65,7 @@ torch::Tensor UNet3dImpl::ForwardBlocks(std::vector<torch::Tensor> parts) {
     y.reset();
     y = RunLevel(*decoders[j]->as<torch::nn::Sequential>(), std::move(input));
   }
-  return PointwiseConv3d(y, final_conv->weight, final_conv->bias).to(input_type);
+  return PointwiseConv3d(y, final_conv->weight, final_conv->bias);  // in the activations' type
 }
 
 }  // namespace rayfusion

@@ -71,10 +71,12 @@ AlignedVolume AlignVolume(const torch::Tensor& previous, const torch::Tensor& pr
 
   const torch::Tensor mask = valid.view({B, 1, D, h, w}).to(opts.dtype());
   const bool geometry_has_grad = u_prev.requires_grad() || v_prev.requires_grad() || i_prev.requires_grad();
-  if (UseCpuInferenceKernel(previous) || (UseCpuTrainingKernel(previous) && !geometry_has_grad)) {
+  // The inference kernel also samples a bf16 volume (the fused state of bf16 inference) as it is.
+  const bool inference_kernel = UseCpuVolumeInferenceKernel(previous);
+  if (inference_kernel || (UseCpuTrainingKernel(previous) && !geometry_has_grad)) {
     const torch::Tensor coords = torch::stack({u_prev, v_prev, i_prev}, -1).view({B, D, h, w, 3});
     const torch::Tensor keep = valid.view({B, D, h, w});
-    if (UseCpuInferenceKernel(previous)) return {SampleVolumeTrilinearCpu(previous, coords, keep), mask};
+    if (inference_kernel) return {SampleVolumeTrilinearCpu(previous, coords, keep), mask};
     return {SampleVolumeTrilinearWithGrad(previous, coords, keep), mask};
   }
   // align_corners = true: normalised -1 / +1 are the centres of the first / last voxel, so c -> 2c/(n-1)-1

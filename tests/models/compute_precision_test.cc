@@ -132,10 +132,11 @@ TEST(ComputePrecision, Bf16ConvolutionsAreCloseInFp32OutWithFp32Gradients) {
   EXPECT_LT(RelativeError(got, expected), 3e-2);
 }
 
-// bf16 inference keeps the U-Net's activations bf16 from conv to conv: its output is fp32, channels-last
-// and within bf16 rounding of fp32 inference on the same weights; a bf16 input to PrecisionConv2d stays
-// bf16. With gradients (training) nothing changes: the U-Net's activations stay fp32.
-TEST(ComputePrecision, Bf16InferenceKeepsTheUNetInBf16AndReturnsFp32) {
+// bf16 inference keeps the U-Net's activations bf16 from conv to conv: its output is bf16 (the fusion
+// and the regression read it so), channels-last and within bf16 rounding of fp32 inference on the same
+// weights; a bf16 input to PrecisionConv2d stays bf16. With gradients (training) nothing changes: the
+// U-Net's activations stay fp32.
+TEST(ComputePrecision, Bf16InferenceKeepsTheUNetInBf16) {
   SKIP_WITHOUT_BF16();
   torch::manual_seed(5);
   UNet3d unet(6, std::vector<int64_t>{8, 12}, 4);
@@ -153,10 +154,11 @@ TEST(ComputePrecision, Bf16InferenceKeepsTheUNetInBf16AndReturnsFp32) {
                                             F::Conv2dFuncOptions().padding(1));
     EXPECT_EQ(y.scalar_type(), torch::kBFloat16);
   }
-  EXPECT_EQ(bf16.scalar_type(), torch::kFloat32);
+  EXPECT_EQ(fp32.scalar_type(), torch::kFloat32);
+  EXPECT_EQ(bf16.scalar_type(), torch::kBFloat16);
   EXPECT_TRUE(bf16.is_contiguous(at::MemoryFormat::ChannelsLast3d));
-  EXPECT_LT(RelativeError(bf16, fp32), 5e-2);
-  EXPECT_GT(RelativeError(bf16, fp32), 0.0);
+  EXPECT_LT(RelativeError(bf16.to(torch::kFloat32), fp32), 5e-2);
+  EXPECT_GT(RelativeError(bf16.to(torch::kFloat32), fp32), 0.0);
   ComputePrecisionGuard guard(ComputePrecision::kBf16);
   EXPECT_FALSE(InferenceInBf16(volume));  // gradients on
   {
@@ -164,6 +166,61 @@ TEST(ComputePrecision, Bf16InferenceKeepsTheUNetInBf16AndReturnsFp32) {
     torch::NoGradGuard no_grad;
     EXPECT_FALSE(InferenceInBf16(volume));
   }
+}
+
+// The whole network at inference in bf16, three frames with the fused state carried: the state is bf16,
+// the outputs float32, finite and close to fp32 on the same weights; a state from an fp32 step fuses
+// into a bf16 step and back (a precision switched between frames).
+TEST(ComputePrecision, ModelInferenceInBf16CarriesABf16StateAndStaysCloseToFp32) {
+  SKIP_WITHOUT_BF16();
+  torch::manual_seed(8);
+  Config cfg = DefaultConfig();
+  const DepthVideoModel model = BuildModel(cfg);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  const int64_t H = 64, W = 96;
+  auto frame = [&](int i) {
+    StepInput in;
+    in.rgb = torch::rand({1, 3, H, W});
+    in.sparse_depth_m = torch::where(torch::rand({1, 1, H, W}) < 0.05, torch::rand({1, 1, H, W}) * 5 + 0.5,
+                                     torch::zeros({1, 1, H, W}));
+    in.K = torch::tensor({{0.9 * W, 0.0, 0.5 * (W - 1)}, {0.0, 0.9 * W, 0.5 * (H - 1)}, {0.0, 0.0, 1.0}}).unsqueeze(0);
+    in.cam_to_world = torch::eye(4).unsqueeze(0);
+    in.cam_to_world[0][0][3] = 0.05 * i;  // a small sideways move: the alignment resamples the state
+    return in;
+  };
+  const std::vector<StepInput> frames = {frame(0), frame(1), frame(2)};
+  auto run = [&](ComputePrecision p) {
+    ComputePrecisionGuard guard(p);
+    FusionState state;
+    std::vector<StepOutput> outs;
+    for (const StepInput& in : frames) {
+      outs.push_back(model->Step(in, state));
+      state = outs.back().state;
+    }
+    return outs;
+  };
+  const std::vector<StepOutput> fp32 = run(ComputePrecision::kFp32), bf16 = run(ComputePrecision::kBf16);
+  for (size_t i = 0; i < frames.size(); ++i) {
+    EXPECT_EQ(fp32[i].state.volume.scalar_type(), torch::kFloat32);
+    EXPECT_EQ(bf16[i].state.volume.scalar_type(), torch::kBFloat16);
+    EXPECT_EQ(bf16[i].depth_m.scalar_type(), torch::kFloat32);
+    EXPECT_EQ(bf16[i].confidence.scalar_type(), torch::kFloat32);
+    EXPECT_TRUE(torch::isfinite(bf16[i].depth_m).all().item<bool>());
+    const double mean_abs_diff = (bf16[i].depth_m - fp32[i].depth_m).abs().mean().item<double>();
+    EXPECT_LT(mean_abs_diff, 0.02 * fp32[i].depth_m.abs().mean().item<double>()) << "frame " << i;
+  }
+  // An fp32 state into a bf16 step, and a bf16 state into an fp32 step.
+  StepOutput mixed;
+  {
+    ComputePrecisionGuard guard(ComputePrecision::kBf16);
+    mixed = model->Step(frames[1], fp32[0].state);
+  }
+  EXPECT_EQ(mixed.state.volume.scalar_type(), torch::kBFloat16);
+  EXPECT_LT((mixed.depth_m - bf16[1].depth_m).abs().mean().item<double>(), 0.02 * bf16[1].depth_m.abs().mean().item<double>());
+  const StepOutput back = model->Step(frames[2], mixed.state);
+  EXPECT_EQ(back.state.volume.scalar_type(), torch::kFloat32);
+  EXPECT_TRUE(torch::isfinite(back.depth_m).all().item<bool>());
 }
 
 // The whole network in bf16: a training step forward and backward stays finite and close to fp32 on the

@@ -171,5 +171,52 @@ TEST(VolumeKernels, Bf16VolumesGiveTheFloatKernelsValues) {
   EXPECT_TRUE(((got - expected).abs() <= expected.abs() * (1.0 / 128) + 1e-6).all().item<bool>());
 }
 
+// bf16 inference's fusion stage: the attention core, the LayerNorm and the alignment's sampling read bf16
+// volumes as they are and write bf16, computing in float. On the same (bf16) values they give the float
+// kernels' results rounded once to bf16: at most half a bf16 step apart (plus float summation order).
+bool WithinOneBf16Rounding(const torch::Tensor& got_bf16, const torch::Tensor& expected_float) {
+  const torch::Tensor got = got_bf16.to(torch::kFloat32);
+  return ((got - expected_float).abs() <= expected_float.abs() * (1.0 / 256) + 1e-5).all().item<bool>();
+}
+
+TEST(Bf16FusionKernels, AttentionLayerNormAndSamplingGiveTheFloatKernelsValues) {
+  torch::manual_seed(12);
+  torch::NoGradGuard no_grad;
+  auto bf16 = [](const torch::Tensor& t) { return t.to(torch::kBFloat16); };
+  auto f32 = [](const torch::Tensor& t) { return t.to(torch::kFloat32); };
+  // Attention: the blocked shape (full and partial ray blocks, with and without a mask) and one the
+  // blocked kernel does not take (5 tokens), which runs on float copies.
+  for (const int64_t D : {16, 5}) {
+    const int64_t B = 2, P = 37, C = 32, heads = 4;
+    const torch::Tensor q = bf16(torch::randn({B, D, P, C}) * 2.0), k = bf16(torch::randn({B, D, P, C})),
+                        v = bf16(torch::randn({B, D, P, C}));
+    const torch::Tensor mask = torch::rand({B, D, P}) > 0.4;
+    for (const torch::Tensor& m : {torch::Tensor(), mask}) {
+      const torch::Tensor got = RayAttentionCoreCpu(q, k, v, m, heads, 0.35);
+      EXPECT_EQ(got.scalar_type(), torch::kBFloat16);
+      EXPECT_TRUE(WithinOneBf16Rounding(got, RayAttentionCoreCpu(f32(q), f32(k), f32(v), m, heads, 0.35))) << "D = " << D;
+    }
+    EXPECT_THROW(RayAttentionCoreCpu(q, f32(k), v, mask, heads, 0.35), Error);  // types differ
+  }
+  // LayerNorm of x + residual, and of x alone.
+  const torch::Tensor x = bf16(torch::randn({5, 7, 32}) * 3 + 1), r = bf16(torch::randn({5, 7, 32}));
+  const torch::Tensor w = torch::randn({32}), b = torch::randn({32});
+  for (const torch::Tensor& residual : {r, torch::Tensor()}) {
+    const torch::Tensor got = AddLayerNormCpu(x, residual, w, b, 1e-5);
+    EXPECT_EQ(got.scalar_type(), torch::kBFloat16);
+    EXPECT_TRUE(WithinOneBf16Rounding(got, AddLayerNormCpu(f32(x), residual.defined() ? f32(residual) : residual, w, b, 1e-5)));
+  }
+  // Trilinear sampling, coordinates partly outside the grid and some voxels invalid.
+  const torch::Tensor volume = bf16(torch::randn({1, 32, 6, 7, 9})).contiguous(at::MemoryFormat::ChannelsLast3d);
+  const torch::Tensor coords = torch::stack({torch::rand({1, 4, 5, 3}) * 10 - 1.0, torch::rand({1, 4, 5, 3}) * 8 - 1.0,
+                                             torch::rand({1, 4, 5, 3}) * 7 - 1.0}, -1);
+  const torch::Tensor valid = torch::rand({1, 4, 5, 3}) > 0.2;
+  const torch::Tensor sampled = SampleVolumeTrilinearCpu(volume, coords, valid);
+  EXPECT_EQ(sampled.scalar_type(), torch::kBFloat16);
+  EXPECT_TRUE(sampled.is_contiguous(at::MemoryFormat::ChannelsLast3d));
+  EXPECT_TRUE(WithinOneBf16Rounding(sampled, SampleVolumeTrilinearCpu(f32(volume), coords, valid)));
+  EXPECT_TRUE((sampled.to(torch::kFloat32) * torch::logical_not(valid).unsqueeze(1)).eq(0).all().item<bool>());
+}
+
 }  // namespace
 }  // namespace rayfusion
