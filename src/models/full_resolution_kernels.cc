@@ -111,38 +111,46 @@ inline void ScatterTap(const BilinearTap& t, float g, float* image_grad, int64_t
   if (bottom && right) r1[t.x0 + 1] += g * t.tx * t.ty;
 }
 
+// The tap at (px, py); a position far outside (or NaN) touches no corner (any = false).
+inline __attribute__((always_inline)) BilinearTap LocateTap(float px, float py, int64_t H, int64_t W) {
+  BilinearTap tap;
+  tap.any = px > -1.0f && px < static_cast<float>(W) && py > -1.0f && py < static_cast<float>(H);
+  if (tap.any) {
+    const float fx = std::floor(px), fy = std::floor(py);
+    tap.x0 = static_cast<int64_t>(fx);
+    tap.y0 = static_cast<int64_t>(fy);
+    tap.tx = px - fx;
+    tap.ty = py - fy;
+  }
+  return tap;
+}
+// The image's bilinear value at the tap (0 outside).
+inline __attribute__((always_inline)) float TapValue(const BilinearTap& tap, const float* image, int64_t H, int64_t W) {
+  if (!tap.any) return 0.0f;
+  float v[4];
+  TapCorners(tap, image, H, W, v);
+  return (1.0f - tap.ty) * ((1.0f - tap.tx) * v[0] + tap.tx * v[1]) + tap.ty * ((1.0f - tap.tx) * v[2] + tap.tx * v[3]);
+}
+
 // One pixel's TGASS forward: positions, sampled confidences c, tanh t and the unnormalised weights u.
 struct PixelAffinity {
-  float px[8], py[8], fx[8], fy[8], c[8], t[8], u[8];
+  float px[8], py[8], c[8], t[8], u[8];
   BilinearTap tap[8];
   float abs_sum = 0.0f;
 };
 // Three loops over the 8 neighbours, so that the first and last vectorise (8 lanes) and only the
-// confidence's gathers stay scalar.
+// confidence's gathers stay scalar. The backward recomputes the forward with it; AffinityRows computes
+// the same values in the same order, vectorised over pixels instead.
 inline __attribute__((always_inline)) void AffinityAt(const float* g, const float* conf, int64_t x, int64_t y,
                                                       int64_t H, int64_t W, float inv_norm, PixelAffinity& a) {
   for (int k = 0; k < 8; ++k) {
     a.py[k] = static_cast<float>(y + kNeighbourDy[k]) + g[2 * k];
     a.px[k] = static_cast<float>(x + kNeighbourDx[k]) + g[2 * k + 1];
-    a.fx[k] = std::floor(a.px[k]);
-    a.fy[k] = std::floor(a.py[k]);
     a.t[k] = Tanh(g[16 + k]);
   }
   for (int k = 0; k < 8; ++k) {
-    BilinearTap& tap = a.tap[k];
-    // A position far outside (or NaN) touches no corner.
-    tap.any = a.px[k] > -1.0f && a.px[k] < static_cast<float>(W) && a.py[k] > -1.0f && a.py[k] < static_cast<float>(H);
-    float c = 0.0f;
-    if (tap.any) {
-      tap.x0 = static_cast<int64_t>(a.fx[k]);
-      tap.y0 = static_cast<int64_t>(a.fy[k]);
-      tap.tx = a.px[k] - a.fx[k];
-      tap.ty = a.py[k] - a.fy[k];
-      float v[4];
-      TapCorners(tap, conf, H, W, v);
-      c = (1.0f - tap.ty) * ((1.0f - tap.tx) * v[0] + tap.tx * v[1]) + tap.ty * ((1.0f - tap.tx) * v[2] + tap.tx * v[3]);
-    }
-    a.c[k] = c;
+    a.tap[k] = LocateTap(a.px[k], a.py[k], H, W);
+    a.c[k] = TapValue(a.tap[k], conf, H, W);
   }
   float abs_sum = 0.0f;
   for (int k = 0; k < 8; ++k) {
@@ -152,26 +160,50 @@ inline __attribute__((always_inline)) void AffinityAt(const float* g, const floa
   a.abs_sum = abs_sum;
 }
 
-// Rows [begin, end) of the flattened B x H rows.
+// Rows [begin, end) of the flattened B x H rows, kAffinityChunk pixels of a row at a time: AffinityAt's
+// arithmetic in the same order (the backward recomputes it so), laid out neighbour-major so that the
+// positions, the tanh, the normalisation and the planar stores vectorise over the pixels; only the
+// confidence's taps stay scalar. Per pixel with 8-lane vectors over the neighbours it took ~15 ms at
+// 384 x 512.
+constexpr int64_t kAffinityChunk = 16;
 RAYFUSION_CPU_CLONES void AffinityRows(const AffinityProblem& pr, int64_t begin, int64_t end) {
-  const int64_t H = pr.H, W = pr.W, HW = H * W;
-  PixelAffinity a;
+  const int64_t H = pr.H, W = pr.W, HW = H * W, L = kAffinityChunk;
+  alignas(64) float px[8][kAffinityChunk], py[8][kAffinityChunk], u[8][kAffinityChunk];
+  alignas(64) float norm[kAffinityChunk], sum[kAffinityChunk];
   for (int64_t row = begin; row < end; ++row) {
     const int64_t b = row / H, y = row % H;
     const float* conf = pr.confidence + b * HW;
-    for (int64_t x = 0; x < W; ++x) {
-      const int64_t pixel = y * W + x;
-      AffinityAt(pr.guidance + (b * HW + pixel) * 24, conf, x, y, H, W, pr.inv_norm, a);
-      const float norm = a.abs_sum < 1.0f ? 1.0f : a.abs_sum;  // NaN stays NaN, as clamp_min's
-      float sum = 0.0f;
+    for (int64_t x0 = 0; x0 < W; x0 += L) {
+      const int64_t n = std::min(L, W - x0), pixel0 = y * W + x0;
+      const float* g = pr.guidance + (b * HW + pixel0) * 24;
       for (int k = 0; k < 8; ++k) {
-        const float w = a.u[k] / norm;
-        pr.weights[(b * 9 + k) * HW + pixel] = w;
-        pr.pos_x[(b * 8 + k) * HW + pixel] = a.px[k];
-        pr.pos_y[(b * 8 + k) * HW + pixel] = a.py[k];
-        sum += w;
+        for (int64_t l = 0; l < n; ++l) {
+          py[k][l] = static_cast<float>(y + kNeighbourDy[k]) + g[l * 24 + 2 * k];
+          px[k][l] = static_cast<float>(x0 + l + kNeighbourDx[k]) + g[l * 24 + 2 * k + 1];
+          u[k][l] = Tanh(g[l * 24 + 16 + k]) * pr.inv_norm;
+        }
+        for (int64_t l = 0; l < n; ++l) u[k][l] *= TapValue(LocateTap(px[k][l], py[k][l], H, W), conf, H, W);
       }
-      pr.weights[(b * 9 + 8) * HW + pixel] = 1.0f - sum;
+      for (int64_t l = 0; l < n; ++l) {
+        float abs_sum = 0.0f;
+        for (int k = 0; k < 8; ++k) abs_sum += u[k][l] < 0.0f ? -u[k][l] : u[k][l];
+        norm[l] = abs_sum < 1.0f ? 1.0f : abs_sum;  // NaN stays NaN, as clamp_min's
+        sum[l] = 0.0f;
+      }
+      for (int k = 0; k < 8; ++k) {
+        float* wk = pr.weights + (b * 9 + k) * HW + pixel0;
+        float* pxk = pr.pos_x + (b * 8 + k) * HW + pixel0;
+        float* pyk = pr.pos_y + (b * 8 + k) * HW + pixel0;
+        for (int64_t l = 0; l < n; ++l) {
+          const float w = u[k][l] / norm[l];
+          wk[l] = w;
+          pxk[l] = px[k][l];
+          pyk[l] = py[k][l];
+          sum[l] += w;
+        }
+      }
+      float* centre = pr.weights + (b * 9 + 8) * HW + pixel0;
+      for (int64_t l = 0; l < n; ++l) centre[l] = 1.0f - sum[l];
     }
   }
 }
