@@ -556,24 +556,22 @@ struct SamplingProblem {
   int64_t D, h, w, C, per_batch;
 };
 
-// acc (C floats) += output voxel n's trilinear sample; nothing for an invalid voxel.
-template <typename T>
-inline __attribute__((always_inline)) void SampleVoxel(const SamplingProblem<T>& pr, int64_t n, float* acc) {
-  const int64_t D = pr.D, h = pr.h, w = pr.w, C = pr.C;
-  if (!pr.valid[n]) return;
-  const int64_t b = n / pr.per_batch;
-  const float x = pr.coords[3 * n], y = pr.coords[3 * n + 1], z = pr.coords[3 * n + 2];
+// f(voxel, weight) for each of the 8 corners of the trilinear tap at (x, y, z) (voxels of a D x h x w
+// grid) that lies inside the grid with a non-zero weight: voxel = (z h + y) w + x, zeros padding. Shared
+// by the sampling and its backward, so that both see the same corners and weights.
+template <typename F>
+inline __attribute__((always_inline)) void ForEachTrilinearCorner(float x, float y, float z, int64_t D, int64_t h,
+                                                                  int64_t w, F&& f) {
   const float fx = __builtin_floorf(x), fy = __builtin_floorf(y), fz = __builtin_floorf(z);
   const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
   const float tx = x - fx, ty = y - fy, tz = z - fz;
   for (int corner = 0; corner < 8; ++corner) {
     const int64_t xi = x0 + (corner & 1), yi = y0 + ((corner >> 1) & 1), zi = z0 + ((corner >> 2) & 1);
-    if (xi < 0 || xi >= w || yi < 0 || yi >= h || zi < 0 || zi >= D) continue;  // zeros padding
+    if (xi < 0 || xi >= w || yi < 0 || yi >= h || zi < 0 || zi >= D) continue;
     const float weight = ((corner & 1) ? tx : 1.0f - tx) * (((corner >> 1) & 1) ? ty : 1.0f - ty) *
                          (((corner >> 2) & 1) ? tz : 1.0f - tz);
     if (weight == 0.0f) continue;
-    const T* src = pr.volume + (((b * D + zi) * h + yi) * w + xi) * C;
-    for (int64_t c = 0; c < C; ++c) acc[c] += weight * cpu_math::AsFloat(src[c]);  // vectorises over channels
+    f((zi * h + yi) * w + xi, weight);
   }
 }
 
@@ -581,10 +579,17 @@ inline __attribute__((always_inline)) void SampleVoxel(const SamplingProblem<T>&
 // over the output.
 template <typename T>
 RAYFUSION_CPU_CLONES void SampleVoxels(const SamplingProblem<T>& pr, int64_t begin, int64_t end, float* acc) {
-  const int64_t C = pr.C;
+  const int64_t D = pr.D, h = pr.h, w = pr.w, C = pr.C;
   for (int64_t n = begin; n < end; ++n) {
     std::fill(acc, acc + C, 0.0f);
-    SampleVoxel(pr, n, acc);
+    if (pr.valid[n]) {
+      const T* volume = pr.volume + (n / pr.per_batch) * D * h * w * C;
+      ForEachTrilinearCorner(pr.coords[3 * n], pr.coords[3 * n + 1], pr.coords[3 * n + 2], D, h, w,
+                             [&](int64_t voxel, float weight) {
+                               const T* src = volume + voxel * C;
+                               for (int64_t c = 0; c < C; ++c) acc[c] += weight * cpu_math::AsFloat(src[c]);
+                             });
+    }
     T* o = pr.out + n * C;
     for (int64_t c = 0; c < C; ++c) cpu_math::StoreAs(acc[c], o + c);
   }
@@ -605,21 +610,13 @@ RAYFUSION_CPU_CLONES void SampleVoxelsBackward(const SamplingGradProblem& pr, fl
   const int64_t D = pr.D, h = pr.h, w = pr.w, C = pr.C;
   for (int64_t n = begin; n < end; ++n) {
     if (!pr.valid[n]) continue;
-    const int64_t b = n / pr.per_batch;
-    const float x = pr.coords[3 * n], y = pr.coords[3 * n + 1], z = pr.coords[3 * n + 2];
-    const float fx = __builtin_floorf(x), fy = __builtin_floorf(y), fz = __builtin_floorf(z);
-    const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
-    const float tx = x - fx, ty = y - fy, tz = z - fz;
     const float* g = pr.grad_out + n * C;
-    for (int corner = 0; corner < 8; ++corner) {
-      const int64_t xi = x0 + (corner & 1), yi = y0 + ((corner >> 1) & 1), zi = z0 + ((corner >> 2) & 1);
-      if (xi < 0 || xi >= w || yi < 0 || yi >= h || zi < 0 || zi >= D) continue;
-      const float weight = ((corner & 1) ? tx : 1.0f - tx) * (((corner >> 1) & 1) ? ty : 1.0f - ty) *
-                           (((corner >> 2) & 1) ? tz : 1.0f - tz);
-      if (weight == 0.0f) continue;
-      float* dst = grad_volume + (((b * D + zi) * h + yi) * w + xi) * C;
-      for (int64_t c = 0; c < C; ++c) dst[c] += weight * g[c];  // vectorises over channels
-    }
+    float* grad = grad_volume + (n / pr.per_batch) * D * h * w * C;
+    ForEachTrilinearCorner(pr.coords[3 * n], pr.coords[3 * n + 1], pr.coords[3 * n + 2], D, h, w,
+                           [&](int64_t voxel, float weight) {
+                             float* dst = grad + voxel * C;
+                             for (int64_t c = 0; c < C; ++c) dst[c] += weight * g[c];  // vectorises over channels
+                           });
   }
 }
 

@@ -23,6 +23,18 @@ double RelativeError(const torch::Tensor& got, const torch::Tensor& expected) {
   return ((got - expected).abs().max() / expected.abs().max().clamp_min(1e-12)).item<double>();
 }
 
+// A random frame: RGB, 5 % sparse depth in 0.5-5.5 m, a pinhole camera, the pose moved x_m sideways.
+StepInput RandomFrame(int64_t H, int64_t W, double x_m = 0.0) {
+  StepInput in;
+  in.rgb = torch::rand({1, 3, H, W});
+  in.sparse_depth_m = torch::where(torch::rand({1, 1, H, W}) < 0.05, torch::rand({1, 1, H, W}) * 5 + 0.5,
+                                   torch::zeros({1, 1, H, W}));
+  in.K = torch::tensor({{0.9 * W, 0.0, 0.5 * (W - 1)}, {0.0, 0.9 * W, 0.5 * (H - 1)}, {0.0, 0.0, 1.0}}).unsqueeze(0);
+  in.cam_to_world = torch::eye(4).unsqueeze(0);
+  in.cam_to_world[0][0][3] = x_m;
+  return in;
+}
+
 TEST(ComputePrecision, NamesAndErrors) {
   EXPECT_EQ(ParseComputePrecision("fp32"), ComputePrecision::kFp32);
   EXPECT_EQ(ParseComputePrecision("bf16"), ComputePrecision::kBf16);
@@ -178,18 +190,8 @@ TEST(ComputePrecision, ModelInferenceInBf16CarriesABf16StateAndStaysCloseToFp32)
   const DepthVideoModel model = BuildModel(cfg);
   model->eval();
   torch::NoGradGuard no_grad;
-  const int64_t H = 64, W = 96;
-  auto frame = [&](int i) {
-    StepInput in;
-    in.rgb = torch::rand({1, 3, H, W});
-    in.sparse_depth_m = torch::where(torch::rand({1, 1, H, W}) < 0.05, torch::rand({1, 1, H, W}) * 5 + 0.5,
-                                     torch::zeros({1, 1, H, W}));
-    in.K = torch::tensor({{0.9 * W, 0.0, 0.5 * (W - 1)}, {0.0, 0.9 * W, 0.5 * (H - 1)}, {0.0, 0.0, 1.0}}).unsqueeze(0);
-    in.cam_to_world = torch::eye(4).unsqueeze(0);
-    in.cam_to_world[0][0][3] = 0.05 * i;  // a small sideways move: the alignment resamples the state
-    return in;
-  };
-  const std::vector<StepInput> frames = {frame(0), frame(1), frame(2)};
+  // Small sideways moves: the alignment resamples the state.
+  const std::vector<StepInput> frames = {RandomFrame(64, 96), RandomFrame(64, 96, 0.05), RandomFrame(64, 96, 0.1)};
   auto run = [&](ComputePrecision p) {
     ComputePrecisionGuard guard(p);
     FusionState state;
@@ -231,13 +233,7 @@ TEST(ComputePrecision, ModelTrainingStepInBf16IsFiniteAndCloseToFp32) {
   Config cfg = DefaultConfig();
   const DepthVideoModel model = BuildModel(cfg);
   model->train();
-  const int64_t H = 48, W = 64;
-  StepInput in;
-  in.rgb = torch::rand({1, 3, H, W});
-  in.sparse_depth_m = torch::where(torch::rand({1, 1, H, W}) < 0.05, torch::rand({1, 1, H, W}) * 5 + 0.5,
-                                   torch::zeros({1, 1, H, W}));
-  in.K = torch::tensor({{0.9 * W, 0.0, 0.5 * (W - 1)}, {0.0, 0.9 * W, 0.5 * (H - 1)}, {0.0, 0.0, 1.0}}).unsqueeze(0);
-  in.cam_to_world = torch::eye(4).unsqueeze(0);
+  const StepInput in = RandomFrame(48, 64);
   auto run = [&](ComputePrecision p) {
     ComputePrecisionGuard guard(p);
     model->zero_grad();
