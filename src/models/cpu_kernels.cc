@@ -252,19 +252,30 @@ inline VecF LoadVec(const float* p) {
   return x;
 }
 
-// kRayLanes bf16 values (raw bits) as floats, and floats stored as bf16 (round to nearest even, NaN to
-// the canonical quiet NaN, as cpu_math::Bf16Of); the float overloads for kernels written for both.
+// A vector of bf16 values (raw bits, VU16) as floats (VF), and floats as bf16: round to nearest even, NaN
+// to the canonical quiet NaN (as cpu_math::Bf16Of). For any lane count; VU32 is the matching uint32_t
+// vector.
+template <typename VF, typename VU32, typename VU16>
+inline __attribute__((always_inline)) VF WidenBf16(VU16 h) {
+  return __builtin_bit_cast(VF, __builtin_convertvector(h, VU32) << 16);
+}
+template <typename VU32, typename VU16, typename VF>
+inline __attribute__((always_inline)) VU16 NarrowToBf16(VF x) {
+  const VU32 bits = cpu_math::RoundedBf16Bits(__builtin_bit_cast(VU32, x));
+  return __builtin_convertvector(x == x ? bits : VU32{} + 0x7FC0u, VU16);
+}
+
+// kRayLanes bf16 values (raw bits) as floats, and floats stored as either: for kernels written for both.
 typedef uint16_t VecU16 __attribute__((vector_size(kRayLanes * sizeof(uint16_t))));
 typedef uint32_t VecU32 __attribute__((vector_size(kRayLanes * sizeof(uint32_t))));
 inline VecF LoadVec(const uint16_t* p) {
   VecU16 h;
   __builtin_memcpy(&h, p, sizeof(h));
-  return __builtin_bit_cast(VecF, __builtin_convertvector(h, VecU32) << 16);
+  return WidenBf16<VecF, VecU32>(h);
 }
 inline void StoreVec(VecF x, float* p) { __builtin_memcpy(p, &x, sizeof(x)); }
 inline void StoreVec(VecF x, uint16_t* p) {
-  const VecU32 bits = cpu_math::RoundedBf16Bits(__builtin_bit_cast(VecU32, x));
-  const VecU16 h = __builtin_convertvector(x == x ? bits : VecU32{} + 0x7FC0u, VecU16);
+  const VecU16 h = NarrowToBf16<VecU32, VecU16>(x);
   __builtin_memcpy(p, &h, sizeof(h));
 }
 
@@ -307,14 +318,11 @@ inline __attribute__((always_inline)) VecF8 LoadHalfVec(const float* p) {
 inline __attribute__((always_inline)) VecF8 LoadHalfVec(const uint16_t* p) {
   VecU16x8 h;
   __builtin_memcpy(&h, p, sizeof(h));
-  return __builtin_bit_cast(VecF8, __builtin_convertvector(h, VecU32x8) << 16);
+  return WidenBf16<VecF8, VecU32x8>(h);
 }
 inline __attribute__((always_inline)) void StoreHalfVec(VecF8 x, float* p) { __builtin_memcpy(p, &x, sizeof(x)); }
 inline __attribute__((always_inline)) void StoreHalfVec(VecF8 x, uint16_t* p) {
-  // Round to nearest even, NaN to the canonical quiet NaN (as cpu_math::Bf16Of).
-  const VecU32x8 bits = cpu_math::RoundedBf16Bits(__builtin_bit_cast(VecU32x8, x));
-  const VecU32x8 nan = VecU32x8{} + 0x7FC0u;
-  const VecU16x8 h = __builtin_convertvector(x == x ? bits : nan, VecU16x8);
+  const VecU16x8 h = NarrowToBf16<VecU32x8, VecU16x8>(x);
   __builtin_memcpy(p, &h, sizeof(h));
 }
 
@@ -1226,18 +1234,17 @@ torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume_in, const tor
   const float* cp = coords.data_ptr<float>();
   const bool* mp = valid.data_ptr<bool>();
   const int64_t voxels = B * Do * ho * wo, per_batch = Do * ho * wo;
-  const SamplingProblem<float> problem{bf16 ? nullptr : volume.data_ptr<float>(), cp, mp,
-                                       bf16 ? nullptr : out.data_ptr<float>(), D, h, w, C, per_batch};
-  const SamplingProblem<uint16_t> problem16{bf16 ? Bf16Bits(volume) : nullptr, cp, mp, bf16 ? Bf16Bits(out) : nullptr,
-                                            D, h, w, C, per_batch};
-  at::parallel_for(0, voxels, 256, [&](int64_t begin, int64_t end) {
-    std::vector<float> acc(static_cast<size_t>(C));
-    if (bf16) {
-      SampleVoxels(problem16, begin, end, acc.data());
-    } else {
+  auto sample = [&](const auto& problem) {
+    at::parallel_for(0, voxels, 256, [&](int64_t begin, int64_t end) {
+      std::vector<float> acc(static_cast<size_t>(C));
       SampleVoxels(problem, begin, end, acc.data());
-    }
-  });
+    });
+  };
+  if (bf16) {
+    sample(SamplingProblem<uint16_t>{Bf16Bits(volume), cp, mp, Bf16Bits(out), D, h, w, C, per_batch});
+  } else {
+    sample(SamplingProblem<float>{volume.data_ptr<float>(), cp, mp, out.data_ptr<float>(), D, h, w, C, per_batch});
+  }
   return out.permute({0, 4, 1, 2, 3});
 }
 
