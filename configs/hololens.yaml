@@ -28,6 +28,10 @@ data:
     crop_width: 256
     hflip: false
     color_jitter: 0.0
+    # Density augmentation (README "Sparsity"): half of the clips keep a share of their 300 points drawn
+    # log-uniformly in [0.1, 1] (30-300 points), so that one checkpoint serves sparser and varying inputs.
+    sparse_density_min: 0.1
+    sparse_density_prob: 0.5
 model:
   depth_max_m: 10.0
 system:
@@ -47,3 +51,4 @@ train:
 eval:
   units: m
   depth_max_m: 10.0
+  distance_bands_m: [0, 1.5, 2.5, 10]   # near (the nearest ~15 % of this walk), mid, far: near depth matters most to robots and AR

@@ -22,3 +22,6 @@ eval:
   units: mm
   depth_min_m: 0.0
   depth_max_m: 1000000.0
+  distance_bands_m: [0, 20, 40, 80]   # the errors per distance band KITTI users compare
+  # A car at 10 Hz moves 1-3 m between frames: the indoor 1 m jump limit would run every frame single-view.
+  max_pose_jump_m: 5.0

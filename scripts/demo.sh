@@ -9,25 +9,35 @@
 #   scripts/demo.sh --retrain  discard a previous demo run and train again
 #   scripts/demo.sh --real     the same on the real HoloLens 2 walk in ../shared/data (configs/hololens.yaml, the
 #                              real-data recipe): trains 30 minutes on frames 0-139 at 270x180, evaluates on the
-#                              held-out frames 150-199
-# Output: out/demo/ (out/real/ with --real): run folder, eval folders, report/table.md + table.json + images.
+#                              held-out frames 150-199, then at a third and a tenth of its 300 points
+#   scripts/demo.sh --kitti    the same on real KITTI LiDAR with ground truth in ../shared/data/kitti_gt
+#                              (configs/kitti_real.yaml): trains 60 minutes on stems 5-35 of both cameras at
+#                              621x188, evaluates on stems 36-45 (mm, 1/km, per distance band), then at 25 % and
+#                              10 % of the LiDAR points
+# Output: out/demo/ (out/real/ with --real, out/kitti/ with --kitti): run folder, eval folders,
+# report/table.md + table.json + images (report_sparsity/ for the thinner inputs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 TRAIN_SECONDS=""
 RETRAIN=0
 REAL=0
+KITTI=0
 for arg in "$@"; do
   case "$arg" in
     --quick) TRAIN_SECONDS=120 ;;
     --retrain) RETRAIN=1 ;;
     --real) REAL=1 ;;
-    *) echo "usage: scripts/demo.sh [--quick] [--retrain] [--real]" >&2; exit 2 ;;
+    --kitti) KITTI=1 ;;
+    *) echo "usage: scripts/demo.sh [--quick] [--retrain] [--real | --kitti]" >&2; exit 2 ;;
   esac
 done
+[ "$REAL" = 1 ] && [ "$KITTI" = 1 ] && { echo "demo.sh: --real and --kitti are two demos; run one at a time" >&2; exit 2; }
 
-# Real data needs the recipe's 30 minutes (README "Real data"); the synthetic rooms 10.
-[ -n "$TRAIN_SECONDS" ] || { if [ "$REAL" = 1 ]; then TRAIN_SECONDS=1800; else TRAIN_SECONDS=600; fi; }
+# Real data needs the recipe's 30 minutes (README "Real data"), KITTI its 60; the synthetic rooms 10.
+[ -n "$TRAIN_SECONDS" ] || {
+  if [ "$REAL" = 1 ]; then TRAIN_SECONDS=1800; elif [ "$KITTI" = 1 ]; then TRAIN_SECONDS=3600; else TRAIN_SECONDS=600; fi
+}
 scripts/setup.sh
 RF=build/rayfusion
 CONFIG=configs/synthetic.yaml
@@ -41,6 +51,14 @@ if [ "$REAL" = 1 ]; then
     exit 1
   }
   echo "== 1/4 real data: ../shared/data/scannet (HoloLens 2 walk, 200 frames, 540x360)"
+elif [ "$KITTI" = 1 ]; then
+  CONFIG=configs/kitti_real.yaml
+  OUT=out/kitti
+  [ -d ../shared/data/kitti_gt/train ] || {
+    echo "demo.sh --kitti: ../shared/data/kitti_gt/train is missing (the real sample lives beside the repository)" >&2
+    exit 1
+  }
+  echo "== 1/4 real KITTI: ../shared/data/kitti_gt (drive 0009, 41 frames per camera, LiDAR + ground truth)"
 else
   echo "== 1/4 synthetic RGB-D videos -> $DATA"
   $RF generate --config $CONFIG --output $DATA
@@ -55,6 +73,9 @@ else
   $RF train --config $CONFIG --output $OUT/run train.max_time_s=$TRAIN_SECONDS
 fi
 CKPT=$OUT/run/checkpoints/best.pt
+# KITTI validates on its evaluation frames (the sample has no third split): the last weights, not those
+# that scored best on them, are what is evaluated.
+[ "$KITTI" = 1 ] && CKPT=$OUT/run/checkpoints/last.pt
 [ -f "$CKPT" ] || CKPT=$OUT/run/checkpoints/last.pt
 
 echo "== 3/4 evaluating on the held-out test frames"
@@ -66,3 +87,27 @@ $RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion --save-
 echo "== 4/4 report -> $OUT/report"
 $RF report $OUT/eval_nearest $OUT/eval_ip_basic $OUT/eval_single_view $OUT/eval_fusion \
   --output $OUT/report --training-log $OUT/run/log.jsonl --images $OUT/eval_single_view/images $OUT/eval_fusion/images
+
+# The same checkpoint on thinner inputs than it trained on: a third and a tenth of the walk's 300 points, a
+# quarter and a tenth of KITTI's own LiDAR points.
+if [ "$REAL" = 1 ] || [ "$KITTI" = 1 ]; then
+  if [ "$REAL" = 1 ]; then
+    THIN=("data.eval_sparse.policy=random_points data.eval_sparse.num_points=100" "data.eval_sparse.policy=random_points data.eval_sparse.num_points=30")
+    NAMES=(100pts 30pts)
+  else
+    THIN=("data.eval_sparse.keep_share=0.25" "data.eval_sparse.keep_share=0.1")
+    NAMES=(25pct 10pct)
+  fi
+  echo "== 5/5 sparsity: ${NAMES[*]}"
+  rows=()
+  for i in 0 1; do
+    # shellcheck disable=SC2086  # each THIN entry is a list of KEY=VALUE overrides
+    $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_${NAMES[$i]} ${THIN[$i]} > /dev/null
+    # shellcheck disable=SC2086
+    $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view_${NAMES[$i]} ${THIN[$i]} > /dev/null
+    # shellcheck disable=SC2086
+    $RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion_${NAMES[$i]} ${THIN[$i]} > /dev/null
+    rows+=($OUT/eval_nearest_${NAMES[$i]} $OUT/eval_single_view_${NAMES[$i]} $OUT/eval_fusion_${NAMES[$i]})
+  done
+  $RF report "${rows[@]}" --output $OUT/report_sparsity
+fi

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "data/frame.h"
@@ -21,6 +22,7 @@ struct ClipOptions {
   int64_t stride = 1;      // frames between the starts of consecutive clips
   int crop_height_px = 0;  // random crop; 0 = none
   int crop_width_px = 0;
+  bool crop_bottom = false;  // crops keep the image's bottom rows (KITTI: LiDAR and GT cover only them)
   bool hflip = true;          // flip a whole clip left-right with probability 1/2
   double color_jitter = 0.2;  // max relative brightness / contrast / saturation change; 0 = off
   // Sparse thinning of the fused frames (every frame of a clip after its first): with this probability a
@@ -29,6 +31,11 @@ struct ClipOptions {
   // fused state (README "Real data"). 0 = off.
   double fused_sparse_drop = 0.0;
   double fused_sparse_keep = 0.2;  // share of the samples a thinned frame keeps, (0, 1]
+  // Density augmentation: with probability `sparse_density_prob` a clip keeps a share s of every frame's
+  // sparse samples, s log-uniform in [sparse_density_min, 1] and the same for the clip's frames, so that one
+  // checkpoint serves the densities real sensors give frame to frame. sparse_density_min = 1: off.
+  double sparse_density_min = 1.0;
+  double sparse_density_prob = 1.0;
 
   // data.clip.* and data.augment.* (core/option_binder.h)
   void Bind(OptionBinder& b);
@@ -62,6 +69,8 @@ class ClipDataset {
   const ClipOptions& options() const { return options_; }
   const SequenceDataset& dataset() const { return dataset_; }
   const SparseSampler& sampler() const { return sampler_; }
+  // What the constructor left out and why (sequences without ground truth), also logged as warnings.
+  const std::vector<std::string>& notes() const { return skipped_notes_; }
 
   // The augmentation LoadClip(clip, seed) draws, for a clip whose frames are width x height.
   ClipAugmentation DrawAugmentation(int64_t clip, uint64_t seed, int width_px, int height_px) const;
@@ -75,6 +84,7 @@ class ClipDataset {
   SparseSampler sampler_;
   ClipOptions options_;
   std::vector<ClipRef> clips_;
+  std::vector<std::string> skipped_notes_;
 };
 
 // One frame for evaluation / inference: read, sparse policy applied (the eval options), no augmentation.

@@ -1,5 +1,7 @@
 #include "data/indexed_dataset.h"
 
+#include <algorithm>
+
 #include <spdlog/spdlog.h>
 
 #include <utility>
@@ -105,6 +107,8 @@ bool DatasetIndex::AddSequence(IndexedSequence sequence, const FrameSelection& s
   }
   if (check_kept) check_kept(sequence);
   sequence.info.num_frames = static_cast<int64_t>(sequence.frames.size());
+  sequence.info.has_ground_truth = std::any_of(sequence.frames.begin(), sequence.frames.end(),
+                                               [](const IndexedFrame& f) { return !f.gt_depth.empty(); });
   sequences_.push_back(std::move(sequence));
   return true;
 }

@@ -22,6 +22,7 @@ Split ParseSplit(const std::string& name);
 struct SequenceInfo {
   std::string id;          // e.g. "scene0000_00", "void_1500/birthplace_of_internet", "2011_09_26_drive_0023_sync/image_02"
   int64_t num_frames = 0;  // frames that will be returned (after frame_step, caps and skipped frames)
+  bool has_ground_truth = true;  // false: its frames carry no gt_depth_m (KITTI drives without groundtruth/)
 };
 
 class SequenceDataset {

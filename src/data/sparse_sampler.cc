@@ -1,5 +1,6 @@
 #include "data/sparse_sampler.h"
 
+#include <opencv2/imgproc.hpp>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -19,6 +20,7 @@ const char* SparsePolicyName(SparsePolicy policy) {
     case SparsePolicy::kRandomPoints: return "random_points";
     case SparsePolicy::kDensity: return "density";
     case SparsePolicy::kScanlines: return "scanlines";
+    case SparsePolicy::kKeypoints: return "keypoints";
   }
   return "?";
 }
@@ -28,34 +30,45 @@ SparsePolicy ParseSparsePolicy(const std::string& name, const std::string& key) 
   if (name == "random_points") return SparsePolicy::kRandomPoints;
   if (name == "density") return SparsePolicy::kDensity;
   if (name == "scanlines") return SparsePolicy::kScanlines;
-  Fail(key, ": unknown sparse policy '", name, "' (known: dataset, random_points, density, scanlines)");
+  if (name == "keypoints") return SparsePolicy::kKeypoints;
+  Fail(key, ": unknown sparse policy '", name, "' (known: dataset, random_points, density, scanlines, keypoints)");
 }
 
 void SparseSamplerOptions::Bind(OptionBinder& b) {
   b.Enum("data.sparse.policy", &policy,
          "sparse input policy: dataset (the dataset's own sparse maps) | random_points (N valid GT pixels) | "
-         "density (a percentage of valid GT pixels) | scanlines (LiDAR-like rows)",
+         "density (a percentage of valid GT pixels) | scanlines (LiDAR-like rows) | keypoints (GT at image corners, "
+         "as a VIO front end tracks them)",
          {{"dataset", SparsePolicy::kDataset},
           {"random_points", SparsePolicy::kRandomPoints},
           {"density", SparsePolicy::kDensity},
-          {"scanlines", SparsePolicy::kScanlines}});
-  b.Int("data.sparse.num_points", &num_points, "random_points: samples per frame (paper ScanNet: 300)", 1, kUnbounded);
+          {"scanlines", SparsePolicy::kScanlines},
+          {"keypoints", SparsePolicy::kKeypoints}});
+  b.Int("data.sparse.num_points", &num_points, "random_points, keypoints: samples per frame (paper ScanNet: 300)", 1, kUnbounded);
   b.Real("data.sparse.density_percent", &density_percent, "density: percent of valid GT pixels kept", 0.0001, 100.0);
   b.Int("data.sparse.num_lines", &num_lines, "scanlines: number of LiDAR beams (image rows sampled)", 1, 4096);
   b.Real("data.sparse.line_keep_fraction", &line_keep_fraction, "scanlines: fraction of pixels kept along each beam", 0.0001, 1.0);
+  b.Real("data.sparse.keypoint_min_distance_px", &keypoint_min_distance_px,
+         "keypoints: minimum distance between two corners, pixels (OpenCV goodFeaturesToTrack)", 1.0, 10000.0);
+  b.Real("data.sparse.keypoint_quality", &keypoint_quality,
+         "keypoints: corner response threshold relative to the frame's strongest corner", 1e-6, 1.0);
 }
 
 void EvalSparseOptions::Bind(OptionBinder& b) {
   b.Choice("data.eval_sparse.policy", &policy, "sparse policy at evaluation: same (as data.sparse) or one of its policies",
-           {"same", "dataset", "random_points", "density", "scanlines"});
-  b.Int("data.eval_sparse.num_points", &num_points, "eval random_points: samples per frame", 1, kUnbounded);
+           {"same", "dataset", "random_points", "density", "scanlines", "keypoints"});
+  b.Int("data.eval_sparse.num_points", &num_points, "eval random_points / keypoints: samples per frame", 1, kUnbounded);
   b.Real("data.eval_sparse.density_percent", &density_percent, "eval density: percent of valid GT pixels kept", 0.0001, 100.0);
+  b.Real("data.eval_sparse.keep_share", &keep_share,
+         "share of the policy's sparse samples kept at evaluation, whatever the policy (1 = all; 0.1 = a tenth of "
+         "KITTI's own LiDAR points)", 1e-6, 1.0);
 }
 
 SparseSamplerOptions SparseSamplerOptions::FromConfig(const Config& cfg, bool eval) {
   SparseSamplerOptions o = ReadOptions<SparseSamplerOptions>(cfg);
   if (!eval) return o;
   const EvalSparseOptions e = ReadOptions<EvalSparseOptions>(cfg);
+  o.keep_share = e.keep_share;
   if (e.policy == "same") return o;
   o.policy = ParseSparsePolicy(e.policy, "data.eval_sparse.policy");
   o.num_points = e.num_points;
@@ -64,12 +77,20 @@ SparseSamplerOptions SparseSamplerOptions::FromConfig(const Config& cfg, bool ev
 }
 
 std::string SparseSamplerOptions::ToString() const {
+  const std::string kept = keep_share < 1.0 ? StrCat(", keeping ", keep_share, " of them") : std::string();
+  return PolicyString() + kept;
+}
+
+std::string SparseSamplerOptions::PolicyString() const {
   switch (policy) {
     case SparsePolicy::kDataset: return "dataset (the dataset's own sparse maps)";
     case SparsePolicy::kRandomPoints: return StrCat("random_points (", num_points, " valid GT pixels)");
     case SparsePolicy::kDensity: return StrCat("density (", density_percent, " % of valid GT pixels)");
     case SparsePolicy::kScanlines:
       return StrCat("scanlines (", num_lines, " rows, keeping ", line_keep_fraction, " of valid pixels)");
+    case SparsePolicy::kKeypoints:
+      return StrCat("keypoints (", num_points, " image corners with valid GT, at least ", keypoint_min_distance_px,
+                    " px apart)");
   }
   return "?";
 }
@@ -128,9 +149,22 @@ SparseSampler::SparseSampler(SparseSamplerOptions options) : options_(options) {
   RAYFUSION_CHECK(options_.num_lines >= 1, "sparse sampler: num_lines must be >= 1, got ", options_.num_lines);
   RAYFUSION_CHECK(options_.line_keep_fraction > 0 && options_.line_keep_fraction <= 1,
                   "sparse sampler: line_keep_fraction must be in (0, 1], got ", options_.line_keep_fraction);
+  RAYFUSION_CHECK(options_.keep_share > 0 && options_.keep_share <= 1,
+                  "sparse sampler: keep_share must be in (0, 1], got ", options_.keep_share);
+  RAYFUSION_CHECK(options_.keypoint_min_distance_px >= 1 && options_.keypoint_quality > 0 && options_.keypoint_quality <= 1,
+                  "sparse sampler: keypoint_min_distance_px must be >= 1 and keypoint_quality in (0, 1], got ",
+                  options_.keypoint_min_distance_px, " and ", options_.keypoint_quality);
 }
 
 void SparseSampler::Apply(Frame& frame, uint64_t seed) const {
+  ApplyPolicy(frame, seed);
+  if (options_.keep_share >= 1.0) return;
+  SplitMix64 rng(MixSeed(MixSeed(MixSeed(seed, 0x4EE95ULL), HashString(frame.sequence_id)),
+                         static_cast<uint64_t>(frame.index)));
+  frame.sparse_depth_m = KeepShareOfValidPixels(frame.sparse_depth_m, options_.keep_share, rng);
+}
+
+void SparseSampler::ApplyPolicy(Frame& frame, uint64_t seed) const {
   if (options_.policy == SparsePolicy::kDataset) {
     RAYFUSION_CHECK(!frame.sparse_depth_m.empty() && frame.sparse_depth_m.type() == CV_32F,
                     DescribeFrame(frame), ": sparse policy 'dataset' needs the dataset's sparse map, but the frame has ",
@@ -179,6 +213,32 @@ void SparseSampler::Apply(Frame& frame, uint64_t seed) const {
       }
       RAYFUSION_CHECK(cv::countNonZero(sparse) > 0, DescribeFrame(frame), ": no valid ground-truth pixel on any of the ",
                       lines, " scanlines");
+      break;
+    }
+    case SparsePolicy::kKeypoints: {
+      RAYFUSION_CHECK(frame.rgb.type() == CV_8UC3 && frame.rgb.size() == gt.size(), DescribeFrame(frame),
+                      ": sparse policy 'keypoints' needs an 8-bit colour image of the ground truth's size");
+      cv::Mat gray;
+      cv::cvtColor(frame.rgb, gray, cv::COLOR_RGB2GRAY);
+      // Twice the count of the strongest corners, of which a seeded choice of those on valid ground truth
+      // is kept: a tracker's set varies from frame to frame as tracks are lost and found.
+      std::vector<cv::Point2f> corners;
+      cv::goodFeaturesToTrack(gray, corners, static_cast<int>(std::min<int64_t>(2 * options_.num_points, 1 << 20)),
+                              options_.keypoint_quality, options_.keypoint_min_distance_px);
+      std::vector<int> on_gt;
+      for (const cv::Point2f& c : corners) {
+        const int u = std::clamp(static_cast<int>(std::lround(c.x)), 0, gt.cols - 1);
+        const int v = std::clamp(static_cast<int>(std::lround(c.y)), 0, gt.rows - 1);
+        const float d = gt.at<float>(v, u);
+        if (d > 0.0f && std::isfinite(d)) on_gt.push_back(v * gt.cols + u);
+      }
+      std::sort(on_gt.begin(), on_gt.end());
+      on_gt.erase(std::unique(on_gt.begin(), on_gt.end()), on_gt.end());
+      RAYFUSION_CHECK(!on_gt.empty(), DescribeFrame(frame), ": none of the ", corners.size(),
+                      " image corners found has valid ground truth (a textureless or all-invalid frame)");
+      const size_t k = static_cast<size_t>(options_.num_points);
+      ChooseFront(on_gt, k, rng);
+      CopySamples(gt, on_gt, std::min(k, on_gt.size()), sparse);
       break;
     }
     case SparsePolicy::kDataset: break;

@@ -1,5 +1,7 @@
 #include "eval/depth_metrics.h"
 
+#include <algorithm>
+
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
@@ -11,6 +13,16 @@ void MetricOptions::Bind(OptionBinder& b) {
   b.Choice("eval.units", &units, "metric units: auto (mm & 1/km for void/kitti, m & 1/m otherwise) | mm | m", {"auto", "mm", "m"});
   b.Real("eval.depth_min_m", &depth_min_m, "GT depths at or below this are not evaluated, metres (paper VOID 0.2)", 0.0, 1e6);
   b.Real("eval.depth_max_m", &depth_max_m, "GT depths above this are not evaluated, metres (paper VOID 5, ScanNet 10, KITTI 1e6)", 1e-6, 1e7);
+  b.Reals("eval.distance_bands_m", &distance_bands_m,
+          "edges of distance bands scored on their own besides the whole range, metres, ascending (KITTI: [0, 20, "
+          "40, 80]; empty = none)", 0.0, 1e7);
+  if (!b.declaring()) {
+    RAYFUSION_CHECK(distance_bands_m.empty() || distance_bands_m.size() >= 2,
+                    "eval.distance_bands_m: need at least two edges (one band), got ", distance_bands_m.size());
+    for (size_t i = 1; i < distance_bands_m.size(); ++i)
+      RAYFUSION_CHECK(distance_bands_m[i] > distance_bands_m[i - 1], "eval.distance_bands_m: edges must ascend, got ",
+                      distance_bands_m[i - 1], " then ", distance_bands_m[i]);
+  }
   if (!b.declaring() && units == "auto") {
     const std::string data = ReadOptions<DataOptions>(b.config()).name;
     units = (data == "void" || data == "kitti") ? "mm" : "m";
@@ -47,6 +59,18 @@ DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch:
   m.delta2 = (ratio < 1.25 * 1.25).to(torch::kFloat64).mean().item<double>();
   m.delta3 = (ratio < 1.25 * 1.25 * 1.25).to(torch::kFloat64).mean().item<double>();
   return m;
+}
+
+std::vector<DepthMetrics> ComputeBandMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,
+                                             const MetricOptions& options) {
+  std::vector<DepthMetrics> bands;
+  for (size_t i = 0; i + 1 < options.distance_bands_m.size(); ++i) {
+    MetricOptions band = options;
+    band.depth_min_m = std::max(options.depth_min_m, options.distance_bands_m[i]);
+    band.depth_max_m = std::min(options.depth_max_m, options.distance_bands_m[i + 1]);
+    bands.push_back(band.depth_max_m > band.depth_min_m ? ComputeDepthMetrics(prediction_m, gt_m, band) : DepthMetrics{});
+  }
+  return bands;
 }
 
 void MetricAccumulator::Add(const DepthMetrics& m) {

@@ -1,12 +1,13 @@
 // Depth-completion metrics per image, averaged over images (the KITTI / VOID / ScanNet convention):
 // MAE, RMSE, iMAE, iRMSE, plus REL and delta < 1.25^k. Units: "mm" gives MAE/RMSE in mm and iMAE/iRMSE
 // in 1/km (KITTI, VOID); "m" gives m and 1/m (ScanNet). Only pixels with depth_min_m < gt <= depth_max_m
-// are evaluated.
+// are evaluated. eval.distance_bands_m adds the same metrics per distance band (KITTI: 0-20, 20-40, 40-80 m).
 #pragma once
 
 #include <torch/torch.h>
 
 #include <string>
+#include <vector>
 
 namespace rayfusion {
 
@@ -20,6 +21,9 @@ struct MetricOptions {
   std::string units = "auto";
   // Predictions are clamped to at least this depth before inversion (no division by zero), metres.
   double min_prediction_m = 1e-3;
+  // Ascending band edges in metres: band i scores GT in (edges[i], edges[i+1]] (and in the range above) on
+  // its own. Empty: no bands.
+  std::vector<double> distance_bands_m;
 
   // eval.depth_min_m, eval.depth_max_m, eval.units (core/option_binder.h).
   void Bind(OptionBinder& b);
@@ -40,6 +44,11 @@ struct DepthMetrics {
 DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,
                                  const MetricOptions& options);
 
+// One image's metrics in each distance band of options.distance_bands_m (band i: GT in (edges[i], edges[i+1]],
+// within options' range); a band the image has no GT in has valid_pixels = 0.
+std::vector<DepthMetrics> ComputeBandMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,
+                                             const MetricOptions& options);
+
 // Mean over images of the per-image metrics (images with no valid pixel are not counted).
 class MetricAccumulator {
  public:
@@ -50,6 +59,13 @@ class MetricAccumulator {
  private:
   DepthMetrics sum_;
   int64_t frames_ = 0;
+};
+
+// The per-image mean of one distance band over an evaluation's images that have GT in it.
+struct DistanceBandMetrics {
+  double min_m = 0.0, max_m = 0.0;  // GT in (min_m, max_m]
+  DepthMetrics mean;                // valid_pixels: the band's pixels over all images
+  int64_t frames = 0;               // images with GT in the band
 };
 
 }  // namespace rayfusion

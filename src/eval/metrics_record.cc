@@ -247,6 +247,7 @@ MetricsRecord MakeMetricsRecord(const EvaluationResult& result, const MetricOpti
   r.notes = result.notes;
   r.depth_min_m = metric.depth_min_m;
   r.depth_max_m = metric.depth_max_m;
+  r.bands = result.bands;
   return r;
 }
 
@@ -284,6 +285,17 @@ json MetricsRecordToJson(const MetricsRecord& r, MetricsLayout layout) {
   j["method"] = r.method;
   j["units"] = {{"mae", r.distance_unit}, {"rmse", r.distance_unit}, {"imae", r.inverse_unit}, {"irmse", r.inverse_unit}};
   j["eval_range_m"] = {r.depth_min_m, r.depth_max_m};
+  if (!r.bands.empty()) {
+    json bands = json::array();
+    for (const DistanceBandMetrics& band : r.bands) {
+      json b = {{"range_m", {band.min_m, band.max_m}}};
+      for (size_t i = 0; i < kRowMetrics; ++i) b[kMetricFields[i].key] = Number(band.mean.*kMetricFields[i].value);
+      b["frames"] = band.frames;
+      b["valid_pixels"] = band.mean.valid_pixels;
+      bands.push_back(std::move(b));
+    }
+    j["distance_bands"] = std::move(bands);
+  }
   j["time_per_frame_s"] = r.time_per_frame_s;
   j["peak_rss_mib"] = r.peak_rss_mib;
   j["notes"] = r.notes;
@@ -313,6 +325,22 @@ MetricsRecord MetricsRecordFromJson(const json& j, const std::string& source) {
              "[min, max] in metres");
     rec.depth_min_m = range[0].get<double>();
     rec.depth_max_m = range[1].get<double>();
+  }
+  if (r.Has("distance_bands")) {
+    r.Expect(r.At("distance_bands").is_array(), "distance_bands", "a list");
+    for (size_t i = 0; i < r.At("distance_bands").size(); ++i) {
+      const FieldReader b(r.At("distance_bands")[i], StrCat(source, ": distance_bands[", i, "]"));
+      DistanceBandMetrics band;
+      b.Expect(b.Has("range_m") && b.At("range_m").is_array() && b.At("range_m").size() == 2 &&
+                   b.At("range_m")[0].is_number() && b.At("range_m")[1].is_number(),
+               "range_m", "[min, max] in metres");
+      band.min_m = b.At("range_m")[0].get<double>();
+      band.max_m = b.At("range_m")[1].get<double>();
+      for (size_t k = 0; k < kRowMetrics; ++k) b.Number(kMetricFields[k].key, band.mean.*kMetricFields[k].value);
+      b.Integer("frames", band.frames);
+      b.Integer("valid_pixels", band.mean.valid_pixels);
+      rec.bands.push_back(band);
+    }
   }
   r.Number("time_per_frame_s", rec.time_per_frame_s);
   r.Number("peak_rss_mib", rec.peak_rss_mib);

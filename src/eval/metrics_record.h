@@ -9,6 +9,8 @@
 //   frames                                    frames with valid GT that were scored
 //   units {mae, rmse, imae, irmse}            "m" / "1/m" or "mm" / "1/km" (eval.units; rel, delta: fractions)
 //   eval_range_m [min, max]                   GT in (min, max] metres is scored (eval.depth_min_m / max_m)
+//   distance_bands [{range_m, mae, rmse, imae, irmse, rel, delta1, frames, valid_pixels}]
+//                                             the metrics per band of eval.distance_bands_m (absent without)
 //   time_per_frame_s                          mean model (or baseline) time per frame, seconds
 //   peak_rss_mib                              the process's peak resident memory, MiB
 //   notes, data_notes                         frames run single-view and why; frames the reader left out
@@ -57,6 +59,7 @@ struct MetricsRecord {
   std::string distance_unit;          // of mae / rmse: "m" or "mm"; empty: the file states none
   std::string inverse_unit;           // of imae / irmse: "1/m" or "1/km"; empty: the file states none
   double depth_min_m = 0.0, depth_max_m = 0.0;  // the evaluated GT range
+  std::vector<DistanceBandMetrics> bands;        // eval.distance_bands_m; empty: none
   double time_per_frame_s = 0.0;
   double peak_rss_mib = 0.0;
   std::vector<std::string> notes;       // from the evaluation (e.g. frames that fell back to single-view)

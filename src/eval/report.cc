@@ -243,8 +243,47 @@ std::vector<std::string> ReportFindings(const std::vector<MetricsRecord>& rows) 
   return findings;
 }
 
+std::string DistanceBandsMarkdown(const std::vector<MetricsRecord>& rows) {
+  // The bands of the first row that has any; rows with other bands (or none) leave their cells empty.
+  const std::vector<DistanceBandMetrics>* bands = nullptr;
+  for (const auto& r : rows)
+    if (!r.bands.empty()) {
+      bands = &r.bands;
+      break;
+    }
+  if (bands == nullptr) return "";
+  const auto [du, iu] = Units(rows);
+  std::ostringstream md;
+  md << std::fixed << std::setprecision(4);
+  auto range = [](const DistanceBandMetrics& b) {
+    std::ostringstream o;
+    o << b.min_m << "-" << b.max_m << " m";
+    return o.str();
+  };
+  md << "| method |";
+  for (const auto& b : *bands) md << " MAE " << range(b) << " (" << du << ") | iMAE " << range(b) << " (" << iu << ") |";
+  md << "\n|---|";
+  for (size_t i = 0; i < bands->size(); ++i) md << "---|---|";
+  md << "\n";
+  for (const auto& r : rows) {
+    md << "| " << MethodLabel(r) << " |";
+    for (const auto& b : *bands) {
+      const auto same = std::find_if(r.bands.begin(), r.bands.end(),
+                                     [&](const DistanceBandMetrics& o) { return o.min_m == b.min_m && o.max_m == b.max_m; });
+      if (same == r.bands.end() || same->frames == 0) {
+        md << "  |  |";
+      } else {
+        md << " " << same->mean.mae << " | " << same->mean.imae << " |";
+      }
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
 std::string ReportMarkdown(const std::vector<MetricsRecord>& rows) {
   std::string md = MetricsTableMarkdown(rows);
+  if (const std::string bands = DistanceBandsMarkdown(rows); !bands.empty()) md += "\nPer distance band (GT in (min, max]):\n\n" + bands;
   const std::vector<std::string> findings = ReportFindings(rows);
   if (!findings.empty()) {
     md += "\n";

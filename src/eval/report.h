@@ -35,7 +35,12 @@ std::string MetricsTableMarkdown(const std::vector<MetricsRecord>& rows);
 // interpolation baseline (every other row), in MAE: one sentence each.
 std::vector<std::string> ReportFindings(const std::vector<MetricsRecord>& rows);
 
-// The table followed by the findings as a list: what table.md holds and the command prints.
+// MAE and iMAE per distance band (eval.distance_bands_m), one row per record, bands of the first record that
+// has any; "" when none has bands.
+std::string DistanceBandsMarkdown(const std::vector<MetricsRecord>& rows);
+
+// The table, the band table when there are bands, then the findings as a list: what table.md holds and
+// the command prints.
 std::string ReportMarkdown(const std::vector<MetricsRecord>& rows);
 
 struct TrainingCurves {

@@ -30,6 +30,8 @@ EvaluationResult Stream(const std::string& method, const SequenceDataset& datase
   EvaluationResult result;
   result.method = method;
   MetricAccumulator acc;
+  const std::vector<double>& edges = options.metric.distance_bands_m;
+  std::vector<MetricAccumulator> band_acc(edges.empty() ? 0 : edges.size() - 1);
   double total_time = 0;
   int64_t timed = 0, visited = 0;
   for (int64_t s = 0; s < dataset.NumSequences(); ++s) {
@@ -66,8 +68,13 @@ EvaluationResult Stream(const std::string& method, const SequenceDataset& datase
       total_time += fr.time_s;
       ++timed;
       if (!frame.gt_depth_m.empty()) {
-        fr.metrics = ComputeDepthMetrics(depth, DepthMatToTensor(frame.gt_depth_m), options.metric);
+        const torch::Tensor gt = DepthMatToTensor(frame.gt_depth_m);
+        fr.metrics = ComputeDepthMetrics(depth, gt, options.metric);
         acc.Add(fr.metrics);
+        if (!band_acc.empty()) {
+          const std::vector<DepthMetrics> bands = ComputeBandMetrics(depth, gt, options.metric);
+          for (size_t b = 0; b < bands.size(); ++b) band_acc[b].Add(bands[b]);
+        }
       }
       if (callback) callback(frame, depth, confidence, fr);
       result.per_frame.push_back(fr);
@@ -75,6 +82,8 @@ EvaluationResult Stream(const std::string& method, const SequenceDataset& datase
   }
   result.mean = acc.Mean();
   result.frames = acc.frames();
+  for (size_t b = 0; b < band_acc.size(); ++b)
+    result.bands.push_back({edges[b], edges[b + 1], band_acc[b].Mean(), band_acc[b].frames()});
   result.mean_time_s = timed ? total_time / timed : 0.0;
   return result;
 }

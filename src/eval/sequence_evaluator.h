@@ -51,6 +51,7 @@ struct EvaluationResult {
   int64_t frames = 0;               // frames with valid GT that were scored
   std::vector<FrameResult> per_frame;
   double mean_time_s = 0.0;
+  std::vector<DistanceBandMetrics> bands;  // eval.distance_bands_m, in order (empty without bands)
   std::vector<std::string> notes;   // e.g. frames that fell back to single-view, and why
 };
 

@@ -291,9 +291,12 @@ TrainSummary Trainer::Run() {
   }
   // What the readers left out or fell back on (skipped frames and why), kept with the run, not only in the
   // console; a resumed run logs its own (the data may have changed).
-  if (is_main)
-    log.Write({{"type", "data_notes"}, {"step", progress.step}, {"train", train_data->Notes()},
+  if (is_main) {
+    std::vector<std::string> train_notes = train_data->Notes();
+    train_notes.insert(train_notes.end(), clips.notes().begin(), clips.notes().end());  // sequences without GT
+    log.Write({{"type", "data_notes"}, {"step", progress.step}, {"train", train_notes},
                {"val", val_data ? val_data->Notes() : std::vector<std::string>{}}});
+  }
   // Same starting weights everywhere (the seed already gives them; this makes it a guarantee).
   dist.BroadcastParameters(*model);
   const bool sync_batchnorm = dist.world_size() > 1 && ReadOptions<DistributedOptions>(cfg_).sync_batchnorm;

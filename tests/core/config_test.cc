@@ -139,7 +139,7 @@ TEST(Config, JsonIsNested) {
 }
 
 TEST(Config, ShippedConfigsLoad) {
-  for (const char* name : {"scannet", "void", "kitti", "synthetic"}) {
+  for (const char* name : {"scannet", "void", "kitti", "synthetic", "hololens", "hololens_half", "kitti_real"}) {
     const auto path = testing::SourceDir() / "configs" / (std::string(name) + ".yaml");
     SCOPED_TRACE(path.string());
     const Config cfg = LoadConfig(path.string());
@@ -148,6 +148,18 @@ TEST(Config, ShippedConfigsLoad) {
   const Config kitti = LoadConfig((testing::SourceDir() / "configs" / "kitti.yaml").string());
   EXPECT_DOUBLE_EQ(kitti.GetDouble("model.depth_max_m"), 90.0);
   EXPECT_EQ(kitti.GetInt("data.augment.crop_width"), 1216);
+  EXPECT_EQ(kitti.GetDoubleList("eval.distance_bands_m"), (std::vector<double>{0, 20, 40, 80}));
+  EXPECT_DOUBLE_EQ(kitti.GetDouble("eval.max_pose_jump_m"), 5.0) << "KITTI frames are 1-3 m apart";
+  // The real-KITTI recipe: bottom crops of the resized frames, the paper's range, its own split in time.
+  const Config real = LoadConfig((testing::SourceDir() / "configs" / "kitti_real.yaml").string());
+  EXPECT_EQ(real.GetString("data.augment.crop_rows"), "bottom");
+  EXPECT_EQ(real.GetInt("data.augment.crop_height"), 128);
+  EXPECT_DOUBLE_EQ(real.GetDouble("model.depth_max_m"), 90.0);
+  EXPECT_EQ(real.GetString("data.sparse.policy"), "dataset");
+  EXPECT_EQ(real.GetIntList("data.test_frames"), (std::vector<int64_t>{31, 41}));
+  EXPECT_DOUBLE_EQ(real.GetDouble("eval.max_pose_jump_m"), 5.0);
+  const Config walk = LoadConfig((testing::SourceDir() / "configs" / "hololens.yaml").string());
+  EXPECT_DOUBLE_EQ(walk.GetDouble("data.augment.sparse_density_min"), 0.1);
 }
 
 }  // namespace

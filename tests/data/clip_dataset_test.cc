@@ -1,5 +1,8 @@
 #include "data/clip_dataset.h"
 
+#include <algorithm>
+#include <set>
+
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
@@ -181,6 +184,75 @@ TEST_F(ClipDatasetTest, FusedSparseThinningLeavesTheFirstFrameAndThinsTheOthers)
   EXPECT_EQ(cv::norm(frames[1].sparse_depth_m, full[1].sparse_depth_m, cv::NORM_INF, kept), 0.0);
   const std::vector<Frame> again = clips.LoadClip(1, 4);
   EXPECT_EQ(cv::countNonZero(again[2].sparse_depth_m != frames[2].sparse_depth_m), 0);
+}
+
+TEST_F(ClipDatasetTest, BottomCropsKeepTheLastRows) {
+  ClipOptions o;
+  o.length = 2;
+  o.crop_height_px = 32;
+  o.crop_width_px = 40;
+  o.crop_bottom = true;
+  ClipDataset clips(*dataset_, Points(), o);
+  std::set<int> x0;
+  for (int64_t c = 0; c < clips.NumClips(); ++c) {
+    const ClipAugmentation a = clips.DrawAugmentation(c, 3, 96, 72);
+    EXPECT_EQ(a.crop_y0_px, 72 - 32);
+    x0.insert(a.crop_x0_px);
+  }
+  EXPECT_GT(x0.size(), 1u) << "columns stay random";
+  const std::vector<Frame> frames = clips.LoadClip(0, 3);
+  const Frame raw = dataset_->LoadFrame(0, 0);
+  EXPECT_DOUBLE_EQ(frames[0].K.cy_px, raw.K.cy_px - 40);
+  o.crop_bottom = false;
+  std::set<int> y0;
+  ClipDataset random_rows(*dataset_, Points(), o);
+  for (int64_t c = 0; c < random_rows.NumClips(); ++c) y0.insert(random_rows.DrawAugmentation(c, 3, 96, 72).crop_y0_px);
+  EXPECT_GT(y0.size(), 1u);
+  Config cfg = DefaultConfig();
+  cfg.Set("data.augment.crop_rows", std::string("bottom"));
+  EXPECT_TRUE(ReadOptions<ClipOptions>(cfg).crop_bottom);
+}
+
+TEST_F(ClipDatasetTest, DensityAugmentationThinsWholeClipsByOneLogUniformShare) {
+  ClipOptions o;
+  o.length = 3;
+  o.stride = 1;
+  o.hflip = false;
+  o.color_jitter = 0;
+  o.sparse_density_min = 0.1;
+  o.sparse_density_prob = 1.0;
+  ClipDataset clips(*dataset_, Points(), o);
+  o.sparse_density_min = 1.0;
+  ClipDataset full(*dataset_, Points(), o);
+  std::vector<double> shares;
+  for (uint64_t seed = 1; seed <= 6; ++seed)
+    for (int64_t c = 0; c < clips.NumClips(); ++c) {
+      const std::vector<Frame> thinned = clips.LoadClip(c, seed);
+      const std::vector<Frame> all = full.LoadClip(c, seed);
+      const double share = cv::countNonZero(thinned[0].sparse_depth_m) / 200.0;
+      EXPECT_GE(share, 0.1 - 0.01);
+      EXPECT_LE(share, 1.0);
+      for (size_t t = 0; t < thinned.size(); ++t) {
+        // One share for the clip (each frame rounds it on its own 200 samples), a subset of the sampler's own.
+        EXPECT_NEAR(cv::countNonZero(thinned[t].sparse_depth_m) / 200.0, share, 0.006) << "frame " << t;
+        const cv::Mat kept = thinned[t].sparse_depth_m > 0;
+        EXPECT_EQ(cv::norm(thinned[t].sparse_depth_m, all[t].sparse_depth_m, cv::NORM_INF, kept), 0.0);
+      }
+      shares.push_back(share);
+    }
+  // Log-uniform on [0.1, 1]: about half of the clips below sqrt(0.1) = 0.32, and both ends reached.
+  const auto below = std::count_if(shares.begin(), shares.end(), [](double s) { return s < 0.316; });
+  EXPECT_GT(below, static_cast<long>(shares.size() / 4));
+  EXPECT_LT(below, static_cast<long>(3 * shares.size() / 4));
+  EXPECT_LT(*std::min_element(shares.begin(), shares.end()), 0.2);
+  EXPECT_GT(*std::max_element(shares.begin(), shares.end()), 0.6);
+  // Reproducible; probability 0 leaves every clip whole.
+  EXPECT_EQ(cv::countNonZero(clips.LoadClip(2, 4)[1].sparse_depth_m != clips.LoadClip(2, 4)[1].sparse_depth_m), 0);
+  o.sparse_density_min = 0.1;
+  o.sparse_density_prob = 0.0;
+  EXPECT_EQ(cv::countNonZero(ClipDataset(*dataset_, Points(), o).LoadClip(2, 4)[1].sparse_depth_m), 200);
+  o.sparse_density_min = 0.0;
+  EXPECT_THROW(ClipDataset(*dataset_, Points(), o), Error);
 }
 
 TEST(KeepShareOfValidPixels, KeepsTheShareAndNeverEmptiesAFrame) {

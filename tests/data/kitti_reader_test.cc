@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "core/config.h"
+#include "data/clip_dataset.h"
 #include "geometry/projection.h"
 #include "support/reader_test_util.h"
 
@@ -48,11 +49,12 @@ std::string OxtsLine(double lat, double lon, double alt, double roll, double pit
 
 // A depth-completion drive with frames [first, first + n) for both cameras, its raw colour and OXTS
 // (driving east, so the camera moves along its +z) under `raw_dir`.
-void WriteKitti(const fs::path& root, const fs::path& raw_dir, int first, int n, bool with_gt) {
+void WriteKitti(const fs::path& root, const fs::path& raw_dir, int first, int n, bool with_gt,
+                const std::string& drive = kDrive) {
   WriteCalib(raw_dir / kDate);
   for (const char* cam : {"image_02", "image_03"}) {
     for (int i = first; i < first + n; ++i) {
-      const fs::path dc = root / "train" / kDrive / "proj_depth";
+      const fs::path dc = root / "train" / drive / "proj_depth";
       cv::Mat lidar(kH, kW, CV_16UC1, cv::Scalar(0));
       lidar.at<uint16_t>(3, 4) = static_cast<uint16_t>(256 * 10 + i);
       lidar.at<uint16_t>(8, 20) = 256 * 20;
@@ -62,8 +64,8 @@ void WriteKitti(const fs::path& root, const fs::path& raw_dir, int first, int n,
   }
   for (int i = 0; i < first + n + 5; ++i) {  // raw drives hold the frames the DC folders skip
     for (const char* cam : {"image_02", "image_03"})
-      testing::WriteImage(raw_dir / kDate / kDrive / cam / "data" / (Stem(i) + ".png"), cv::Mat(kH, kW, CV_8UC3, cv::Scalar(9, 8, 7)));
-    testing::WriteFile(raw_dir / kDate / kDrive / "oxts" / "data" / (Stem(i) + ".txt"),
+      testing::WriteImage(raw_dir / kDate / drive / cam / "data" / (Stem(i) + ".png"), cv::Mat(kH, kW, CV_8UC3, cv::Scalar(9, 8, 7)));
+    testing::WriteFile(raw_dir / kDate / drive / "oxts" / "data" / (Stem(i) + ".txt"),
                        OxtsLine(kLat, kLon0 + kLonStep * i, 110, 0, 0, 0));
   }
 }
@@ -221,6 +223,69 @@ TEST(KittiReader, FrameMissingAFileIsSkippedWithANoteNamingIt) {
     cfg.Set("data.bad_frame_policy", std::string("error"));
     ExpectErrorContaining([&] { KittiReader r(cfg, Split::kTrain); }, {missing, "does not exist", "bad_frame_policy"});
   }
+}
+
+TEST(KittiReader, ADriveWithoutGroundTruthIsMarkedAndTrainingSkipsItWithANoteNamingIt) {
+  TempDir dir;
+  const std::string lidar_only = "2011_09_26_drive_0002_sync";
+  WriteKitti(dir.path(), dir.path(), 0, 3, /*with_gt=*/true);
+  WriteKitti(dir.path(), dir.path(), 0, 3, /*with_gt=*/false, lidar_only);
+  const KittiReader reader(TestConfig(dir.path()), Split::kTrain);
+  ASSERT_EQ(reader.NumSequences(), 4);
+  int64_t with_gt = 0;
+  for (int64_t s = 0; s < reader.NumSequences(); ++s) {
+    const bool lidar = reader.Sequence(s).id.rfind(lidar_only, 0) == 0;
+    EXPECT_EQ(reader.Sequence(s).has_ground_truth, !lidar) << reader.Sequence(s).id;
+    with_gt += reader.Sequence(s).has_ground_truth;
+  }
+  EXPECT_EQ(with_gt, 2);
+  // Training clips come from the drives with ground truth only; the others are named in a note and stay
+  // readable (inference).
+  SparseSamplerOptions dataset_points;
+  dataset_points.policy = SparsePolicy::kDataset;
+  ClipOptions o;
+  o.length = 2;
+  o.hflip = false;
+  o.color_jitter = 0;
+  const ClipDataset clips(reader, SparseSampler(dataset_points), o);
+  EXPECT_EQ(clips.NumClips(), 4) << "2 clips of 2 frames in each of the 2 cameras with ground truth";
+  for (int64_t c = 0; c < clips.NumClips(); ++c)
+    for (const Frame& f : clips.LoadClip(c, 1)) ASSERT_FALSE(f.gt_depth_m.empty()) << f.sequence_id;
+  ASSERT_EQ(clips.notes().size(), 1u);
+  for (const char* part : {"2 of 4", "no ground truth", "2011_09_26_drive_0002_sync/image_02", "drive_0002_sync/image_03"})
+    EXPECT_NE(clips.notes()[0].find(part), std::string::npos) << clips.notes()[0] << " lacks " << part;
+  EXPECT_TRUE(reader.LoadFrame(2, 0).gt_depth_m.empty());
+
+  // A training split with no ground truth at all is refused with what to do.
+  TempDir bare;
+  WriteKitti(bare.path(), bare.path(), 0, 3, /*with_gt=*/false, lidar_only);
+  const KittiReader only_lidar(TestConfig(bare.path()), Split::kTrain);
+  ExpectErrorContaining([&] { ClipDataset c(only_lidar, SparseSampler(dataset_points), o); },
+                        {"no training sequence has ground truth", lidar_only, "data.train_split"});
+}
+
+TEST(KittiReader, RealSampleWithGroundTruthHasBothCamerasAndTheBenchmarksDensities) {
+  RAYFUSION_REQUIRE_SHARED_DATA();
+  Config cfg = TestConfig(testing::SharedDataDir() / "kitti_gt");
+  cfg.Set("data.train_frames", std::vector<int64_t>{31, 41});  // stems 36-45: the held-out street
+  const KittiReader reader(cfg, Split::kTrain);
+  ASSERT_EQ(reader.NumSequences(), 2);
+  for (int64_t s = 0; s < 2; ++s) {
+    SCOPED_TRACE(reader.Sequence(s).id);
+    EXPECT_TRUE(reader.Sequence(s).has_ground_truth);
+    ASSERT_EQ(reader.Sequence(s).num_frames, 10);
+    const Frame f = reader.LoadFrame(s, 0);
+    EXPECT_EQ(f.frame_id, "0000000036");
+    const double gt = cv::countNonZero(f.gt_depth_m > 0) / double(f.gt_depth_m.total());
+    const double lidar = cv::countNonZero(f.sparse_depth_m > 0) / double(f.sparse_depth_m.total());
+    EXPECT_GT(gt, 0.15);  // about 25 %
+    EXPECT_LT(gt, 0.40);
+    EXPECT_GT(lidar, 0.02);  // about 4 %
+    EXPECT_LT(lidar, 0.08);
+  }
+  // The LiDAR-only drive of ../shared/data/kitti is marked as such.
+  const KittiReader lidar_only(TestConfig(testing::SharedDataDir() / "kitti"), Split::kTrain);
+  EXPECT_FALSE(lidar_only.Sequence(0).has_ground_truth);
 }
 
 TEST(KittiReader, RealSampleLidarReprojectsWithOxtsPoses) {

@@ -6,6 +6,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "data/synthetic_generator.h"
+#include "support/reader_test_util.h"
 #include "support/testing.h"
 #include "train/config_tree.h"
 
@@ -200,6 +201,78 @@ TEST(SparseSampler, EvalOptionsMayDifferFromTraining) {
   const int valid = cv::countNonZero(f.gt_depth_m > 0);
   SparseSampler(eval).Apply(f, 1);
   EXPECT_EQ(CountSamples(f), static_cast<int>(std::llround(valid * 0.02)));
+}
+
+TEST(SparseSampler, KeypointsSitOnImageCornersWithValidGtApartByTheMinimumDistance) {
+  // A chequerboard of 8 px squares: its corners are the only corners of the image.
+  Frame f = RenderedFrame(0, 96, 72);
+  f.rgb.setTo(cv::Scalar(40, 40, 40));
+  for (int v = 0; v < 72; ++v)
+    for (int u = 0; u < 96; ++u)
+      if (((u / 8) + (v / 8)) % 2 == 0) f.rgb.at<cv::Vec3b>(v, u) = cv::Vec3b(220, 220, 220);
+  SparseSamplerOptions o;
+  o.policy = SparsePolicy::kKeypoints;
+  o.num_points = 20;
+  o.keypoint_min_distance_px = 6;
+  Frame a = f;
+  SparseSampler(o).Apply(a, 1);
+  EXPECT_EQ(CountSamples(a), 20);
+  ExpectSamplesFromValidGt(a);
+  std::vector<cv::Point> points;
+  cv::findNonZero(a.sparse_depth_m > 0, points);
+  for (const cv::Point& p : points) {
+    // Within a pixel of a square's corner (a multiple of 8, where 4 squares meet), never in the invalid columns.
+    const int du = std::min(p.x % 8, 8 - p.x % 8), dv = std::min(p.y % 8, 8 - p.y % 8);
+    EXPECT_LE(std::max(du, dv), 1) << p;
+    EXPECT_GE(p.x, 10) << "the left 10 columns have no GT";
+    for (const cv::Point& q : points)
+      if (q != p) EXPECT_GE(cv::norm(p - q), 6.0 - 1e-9) << p << " and " << q;
+  }
+  // Seeded like the others: the same seed gives the same points, another seed another choice of corners.
+  Frame b = f, c = f;
+  SparseSampler(o).Apply(b, 1);
+  SparseSampler(o).Apply(c, 2);
+  EXPECT_TRUE(SameMap(a.sparse_depth_m, b.sparse_depth_m));
+  EXPECT_FALSE(SameMap(a.sparse_depth_m, c.sparse_depth_m));
+  // A textureless frame has no corner to track.
+  Frame flat = f;
+  flat.rgb.setTo(cv::Scalar(90, 90, 90));
+  testing::ExpectErrorContaining([&] { SparseSampler(o).Apply(flat, 1); }, {"image corners", "valid ground truth"});
+  EXPECT_EQ(ParseSparsePolicy("keypoints", "k"), SparsePolicy::kKeypoints);
+}
+
+TEST(SparseSampler, KeepShareThinsAnyPolicyTheDatasetsOwnPointsIncluded) {
+  Frame f = RenderedFrame(0);
+  f.sparse_depth_m = f.gt_depth_m.clone();  // a dense "sensor" map
+  const int own = CountSamples(f);
+  SparseSamplerOptions o;
+  o.policy = SparsePolicy::kDataset;
+  o.keep_share = 0.1;
+  Frame a = f;
+  SparseSampler(o).Apply(a, 5);
+  EXPECT_EQ(CountSamples(a), static_cast<int>(std::llround(own * 0.1)));
+  EXPECT_EQ(cv::norm(a.sparse_depth_m, f.sparse_depth_m, cv::NORM_INF, a.sparse_depth_m > 0), 0.0)
+      << "the kept samples are the sensor's own, unchanged";
+  Frame b = f;
+  SparseSampler(o).Apply(b, 5);
+  EXPECT_TRUE(SameMap(a.sparse_depth_m, b.sparse_depth_m)) << "seeded";
+  o.policy = SparsePolicy::kRandomPoints;
+  o.num_points = 300;
+  o.keep_share = 0.25;
+  Frame r = RenderedFrame(0);
+  SparseSampler(o).Apply(r, 5);
+  EXPECT_EQ(CountSamples(r), 75);
+  o.keep_share = 0.0;
+  EXPECT_THROW(SparseSampler{o}, Error);
+
+  // data.eval_sparse.keep_share applies at evaluation whatever the policy, 'same' included; training keeps all.
+  Config cfg = DefaultConfig();
+  cfg.Set("data.sparse.policy", std::string("dataset"));
+  cfg.Set("data.eval_sparse.keep_share", 0.25);
+  EXPECT_DOUBLE_EQ(SparseSamplerOptions::FromConfig(cfg, true).keep_share, 0.25);
+  EXPECT_EQ(SparseSamplerOptions::FromConfig(cfg, true).policy, SparsePolicy::kDataset);
+  EXPECT_DOUBLE_EQ(SparseSamplerOptions::FromConfig(cfg, false).keep_share, 1.0);
+  EXPECT_NE(SparseSamplerOptions::FromConfig(cfg, true).ToString().find("keeping 0.25"), std::string::npos);
 }
 
 }  // namespace

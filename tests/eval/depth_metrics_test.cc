@@ -7,6 +7,8 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
+#include "support/reader_test_util.h"
+#include "support/testing.h"
 #include "train/config_tree.h"
 
 namespace rayfusion {
@@ -60,6 +62,37 @@ TEST(DepthMetrics, ZeroPredictionIsFiniteAndNaNIsAnError) {
   EXPECT_TRUE(std::isfinite(m.imae));
   EXPECT_THROW(ComputeDepthMetrics(torch::tensor({NAN}), torch::tensor({1.0f}), o), Error);
   EXPECT_THROW(ComputeDepthMetrics(torch::tensor({1.0f, 2.0f}), torch::tensor({1.0f}), o), Error);
+}
+
+TEST(DepthMetrics, DistanceBandsScoreEachBandOnItsOwnWithinTheRange) {
+  // GT 5, 15, 25, 50, 95 m; errors 1, 2, 3, 4, 5 m.
+  const auto gt = torch::tensor({5.0f, 15.0f, 25.0f, 50.0f, 95.0f});
+  const auto pred = torch::tensor({6.0f, 17.0f, 28.0f, 54.0f, 100.0f});
+  MetricOptions o;
+  o.units = "mm";
+  o.depth_max_m = 1e6;
+  o.distance_bands_m = {0, 20, 40, 80};
+  const std::vector<DepthMetrics> bands = ComputeBandMetrics(pred, gt, o);
+  ASSERT_EQ(bands.size(), 3u);
+  EXPECT_EQ(bands[0].valid_pixels, 2);
+  EXPECT_NEAR(bands[0].mae, 1500.0, 1e-6);
+  EXPECT_NEAR(bands[1].mae, 3000.0, 1e-6);
+  EXPECT_NEAR(bands[2].mae, 4000.0, 1e-6);
+  EXPECT_NEAR(bands[1].imae, (1 / 25.0 - 1 / 28.0) * 1000.0, 1e-5);
+  // The evaluated range still applies inside a band; a band outside it scores nothing.
+  o.depth_max_m = 30.0;
+  const std::vector<DepthMetrics> capped = ComputeBandMetrics(pred, gt, o);
+  EXPECT_EQ(capped[1].valid_pixels, 1);
+  EXPECT_EQ(capped[2].valid_pixels, 0);
+  o.distance_bands_m.clear();
+  EXPECT_TRUE(ComputeBandMetrics(pred, gt, o).empty());
+
+  EXPECT_EQ(ReadOptions<MetricOptions>(LoadConfig("", {"eval.distance_bands_m=[0, 20, 40, 80]"})).distance_bands_m,
+            (std::vector<double>{0, 20, 40, 80}));
+  testing::ExpectErrorContaining([] { ReadOptions<MetricOptions>(LoadConfig("", {"eval.distance_bands_m=[0, 40, 20]"})); },
+                                 {"eval.distance_bands_m", "ascend"});
+  testing::ExpectErrorContaining([] { ReadOptions<MetricOptions>(LoadConfig("", {"eval.distance_bands_m=[5]"})); },
+                                 {"eval.distance_bands_m", "two edges"});
 }
 
 TEST(MetricOptions, AutoUnitsFollowTheDataset) {

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/file_util.h"
+#include "support/reader_test_util.h"
 #include "support/testing.h"
 
 namespace rayfusion {
@@ -91,6 +92,41 @@ TEST(MetricsRecord, ReadsAnOldMetricsJsonAndWritesItBackUnchanged) {
   EXPECT_EQ(rec.sequences[1].frames_without_pose, 3);
   // The one writer gives back the very same document: old files and new ones have one layout.
   EXPECT_EQ(MetricsRecordToJson(r, MetricsLayout::kEvaluation), old);
+}
+
+TEST(MetricsRecord, DistanceBandsRoundTripThroughMetricsJson) {
+  EvaluationResult result = SomeResult();
+  DistanceBandMetrics near, far;
+  near.min_m = 0;
+  near.max_m = 20;
+  near.mean.mae = 310.5;
+  near.mean.imae = 2.25;
+  near.mean.valid_pixels = 9000;
+  near.frames = 7;
+  far.min_m = 40;
+  far.max_m = 80;
+  far.mean.rmse = 4100.0;
+  far.frames = 3;
+  result.bands = {near, far};
+  MetricOptions metric;
+  metric.units = "mm";
+  const MetricsRecord record = MakeMetricsRecord(result, metric);
+  const json j = MetricsRecordToJson(record, MetricsLayout::kEvaluation);
+  ASSERT_TRUE(j.contains("distance_bands"));
+  EXPECT_EQ(j["distance_bands"][0]["range_m"], json::array({0.0, 20.0}));
+  EXPECT_DOUBLE_EQ(j["distance_bands"][0]["mae"].get<double>(), 310.5);
+  EXPECT_EQ(j["distance_bands"][1]["frames"].get<int64_t>(), 3);
+  const MetricsRecord back = MetricsRecordFromJson(j, "metrics.json");
+  ASSERT_EQ(back.bands.size(), 2u);
+  EXPECT_DOUBLE_EQ(back.bands[0].mean.imae, 2.25);
+  EXPECT_EQ(back.bands[0].mean.valid_pixels, 9000);
+  EXPECT_DOUBLE_EQ(back.bands[1].min_m, 40.0);
+  EXPECT_EQ(MetricsRecordToJson(back, MetricsLayout::kEvaluation), j);
+  EXPECT_FALSE(MetricsRecordToJson(MakeMetricsRecord(SomeResult(), metric), MetricsLayout::kEvaluation).contains("distance_bands"))
+      << "no bands asked, none written";
+  json bad = j;
+  bad["distance_bands"][0]["range_m"] = "near";
+  testing::ExpectErrorContaining([&] { MetricsRecordFromJson(bad, "m.json"); }, {"m.json", "distance_bands[0]", "range_m"});
 }
 
 TEST(MetricsRecord, ReadsAnOldValidationRecordAndWritesTheSameMetricFields) {

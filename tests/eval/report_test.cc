@@ -80,6 +80,29 @@ TEST(NpyFile, RoundTripsAFloatMapWithAnAlignedHeaderAndRefusesACutFile) {
   EXPECT_NE(err.find("truncated"), std::string::npos) << err;
 }
 
+TEST(ReportTable, DistanceBandsGetTheirOwnTableWithEmptyCellsWhereARowHasNone) {
+  MetricsRecord fused = Record("rayfusion", 0.5, 2.5, 20), nearest = Record("nearest", 0.7, 3.3, 20);
+  DistanceBandMetrics near_band, far_band;
+  near_band.min_m = 0;
+  near_band.max_m = 20;
+  near_band.mean.mae = 0.25;
+  near_band.mean.imae = 0.0125;
+  near_band.frames = 20;
+  far_band.min_m = 20;
+  far_band.max_m = 40;
+  far_band.mean.mae = 1.5;
+  far_band.frames = 20;
+  fused.bands = {near_band, far_band};
+  nearest.bands = {near_band};
+  nearest.bands[0].mean.mae = 0.375;
+  const std::string md = ReportMarkdown({fused, nearest});
+  EXPECT_NE(md.find("| method | MAE 0-20 m (m) | iMAE 0-20 m (1/m) | MAE 20-40 m (m) | iMAE 20-40 m (1/m) |"),
+            std::string::npos) << md;
+  EXPECT_NE(md.find("| rayfusion | 0.2500 | 0.0125 | 1.5000 | 0.0000 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| nearest | 0.3750 | 0.0125 |  |  |"), std::string::npos) << md;
+  EXPECT_EQ(DistanceBandsMarkdown({Record("a", 1, 1, 1)}), "") << "no bands, no table";
+}
+
 TEST(ReportData, TrainingCurvesContinueTheTimeAxisAcrossAResumeAndSkipACutLine) {
   testing::TempDir dir;
   testing::WriteFile(dir / "log.jsonl",

@@ -40,9 +40,11 @@ TEST(ConfigTree, EachStructReadFromTheDefaultsIsItsDefaultConstructedSelf) {
                  F(val_frames), F(test_frames), F(frame_step), F(max_frames_per_sequence), F(max_sequences),
                  F(bad_frame_policy));
   EXPECT_DEFAULT(ClipOptions, F(length), F(stride), F(crop_height_px), F(crop_width_px), F(hflip), F(color_jitter),
-                 F(fused_sparse_drop), F(fused_sparse_keep));
+                 F(fused_sparse_drop), F(fused_sparse_keep), F(crop_bottom), F(sparse_density_min),
+                 F(sparse_density_prob));
   EXPECT_DEFAULT(SparseSamplerOptions, F(policy), F(num_points), F(density_percent), F(num_lines),
-                 F(line_keep_fraction));
+                 F(line_keep_fraction), F(keypoint_min_distance_px), F(keypoint_quality));
+  EXPECT_DEFAULT(EvalSparseOptions, F(policy), F(num_points), F(density_percent), F(keep_share));
   EXPECT_DEFAULT(PrefetchLoaderOptions, F(num_workers), F(prefetch_batches), F(batch_size), F(seed));
   EXPECT_DEFAULT(SyntheticOptions, F(num_train_sequences), F(num_val_sequences), F(num_test_sequences),
                  F(Fingerprint()));
@@ -55,7 +57,8 @@ TEST(ConfigTree, EachStructReadFromTheDefaultsIsItsDefaultConstructedSelf) {
                  F(ray_fusion.previous_residual), F(ray_fusion.gated), F(spn.iterations), F(spn.channels),
                  F(spn.gamma_init), F(spn.reset_sparse), F(spn.guidance), F(spn.confidence),
                  F(spn.support_window_px));
-  EXPECT_DEFAULT(EvaluationOptions, F(metric.depth_min_m), F(metric.depth_max_m), F(max_frames_per_sequence),
+  EXPECT_DEFAULT(EvaluationOptions, F(metric.depth_min_m), F(metric.depth_max_m), F(metric.distance_bands_m),
+                 F(max_frames_per_sequence),
                  F(single_view), F(state_reset_every), F(coarse_output), F(max_pose_jump_m), F(seed), F(baselines));
   EXPECT_DEFAULT(ReconstructionOptions, F(enabled), F(save_meshes), F(tsdf.voxel_size_m), F(tsdf.truncation_m),
                  F(tsdf.max_depth_m), F(tsdf.fscore_threshold_m), F(tsdf.downsample_m), F(tsdf.mask_pred_to_gt));
@@ -78,7 +81,7 @@ TEST(ConfigTree, EachStructReadFromTheDefaultsIsItsDefaultConstructedSelf) {
 
 TEST(ConfigTree, HoldsEveryKeyWithItsDefaultDocAndRange) {
   const Config tree = DefaultConfig();
-  EXPECT_EQ(tree.Entries().size(), 143u);
+  EXPECT_EQ(tree.Entries().size(), 150u);
   for (const auto& [key, e] : tree.Entries()) EXPECT_FALSE(e.doc.empty()) << key;
 
   const ConfigEntry& planes = tree.Entry("model.num_planes");
@@ -98,7 +101,7 @@ TEST(ConfigTree, HoldsEveryKeyWithItsDefaultDocAndRange) {
   EXPECT_EQ(tree.Entry("eval.output").choices, (std::vector<std::string>{"refined", "coarse"}));
   EXPECT_EQ(tree.GetString("data.sparse.policy"), "random_points");
   EXPECT_EQ(tree.Entry("data.sparse.policy").choices,
-            (std::vector<std::string>{"dataset", "random_points", "density", "scanlines"}));
+            (std::vector<std::string>{"dataset", "random_points", "density", "scanlines", "keypoints"}));
   EXPECT_EQ(tree.GetString("train.recompute"), "none");
   EXPECT_EQ(tree.GetStringList("data.kitti.cameras"), (std::vector<std::string>{"image_02", "image_03"}));
   EXPECT_TRUE(tree.GetStringList("eval.baselines").empty());
