@@ -15,7 +15,8 @@
 #                              621x188, evaluates on stems 36-45 (mm, 1/km, per distance band), then at 25 % and
 #                              10 % of the LiDAR points
 # Output: out/demo/ (out/real/ with --real, out/kitti/ with --kitti): run folder, eval folders,
-# report/table.md + table.json + images (report_sparsity/ for the thinner inputs).
+# report/table.md + table.json + images (report_100pts/, report_30pts/ or report_25pct/, report_10pct/ for the
+# thinner inputs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -78,11 +79,15 @@ CKPT=$OUT/run/checkpoints/best.pt
 [ "$KITTI" = 1 ] && CKPT=$OUT/run/checkpoints/last.pt
 [ -f "$CKPT" ] || CKPT=$OUT/run/checkpoints/last.pt
 
+# KITTI's model rows evaluate without NLSPN's reset to the raw LiDAR (README "KITTI": a single sweep holds
+# see-through and noisy returns that the ground truth filters; re-imposing them spreads them).
+MODEL_EVAL=()
+[ "$KITTI" = 1 ] && MODEL_EVAL=(model.spn.reset_sparse=false)
 echo "== 3/4 evaluating on the held-out test frames"
 $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest > /dev/null
 $RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic > /dev/null
-$RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view --save-images 4 > /dev/null
-$RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion --save-images 4 > /dev/null
+$RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view --save-images 4 "${MODEL_EVAL[@]}" > /dev/null
+$RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion --save-images 4 "${MODEL_EVAL[@]}" > /dev/null
 
 echo "== 4/4 report -> $OUT/report"
 $RF report $OUT/eval_nearest $OUT/eval_ip_basic $OUT/eval_single_view $OUT/eval_fusion \
@@ -99,15 +104,15 @@ if [ "$REAL" = 1 ] || [ "$KITTI" = 1 ]; then
     NAMES=(25pct 10pct)
   fi
   echo "== 5/5 sparsity: ${NAMES[*]}"
-  rows=()
   for i in 0 1; do
     # shellcheck disable=SC2086  # each THIN entry is a list of KEY=VALUE overrides
     $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_${NAMES[$i]} ${THIN[$i]} > /dev/null
     # shellcheck disable=SC2086
-    $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view_${NAMES[$i]} ${THIN[$i]} > /dev/null
+    $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view_${NAMES[$i]} ${THIN[$i]} "${MODEL_EVAL[@]}" > /dev/null
     # shellcheck disable=SC2086
-    $RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion_${NAMES[$i]} ${THIN[$i]} > /dev/null
-    rows+=($OUT/eval_nearest_${NAMES[$i]} $OUT/eval_single_view_${NAMES[$i]} $OUT/eval_fusion_${NAMES[$i]})
+    $RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion_${NAMES[$i]} ${THIN[$i]} "${MODEL_EVAL[@]}" > /dev/null
+    # One report per density: the report pairs "NAME" with "NAME (single-view)" by name.
+    $RF report $OUT/eval_nearest_${NAMES[$i]} $OUT/eval_single_view_${NAMES[$i]} $OUT/eval_fusion_${NAMES[$i]} \
+      --output $OUT/report_${NAMES[$i]}
   done
-  $RF report "${rows[@]}" --output $OUT/report_sparsity
 fi

@@ -1,7 +1,8 @@
 // Depth-completion metrics per image, averaged over images (the KITTI / VOID / ScanNet convention):
 // MAE, RMSE, iMAE, iRMSE, plus REL and delta < 1.25^k. Units: "mm" gives MAE/RMSE in mm and iMAE/iRMSE
 // in 1/km (KITTI, VOID); "m" gives m and 1/m (ScanNet). Only pixels with depth_min_m < gt <= depth_max_m
-// are evaluated. eval.distance_bands_m adds the same metrics per distance band (KITTI: 0-20, 20-40, 40-80 m).
+// are evaluated. eval.distance_bands_m adds the same metrics per distance band (KITTI: 0-20, 20-40, 40-80 m),
+// pooled over each band's pixels.
 #pragma once
 
 #include <torch/torch.h>
@@ -61,7 +62,8 @@ class MetricAccumulator {
   int64_t frames_ = 0;
 };
 
-// The per-image mean of one distance band over an evaluation's images that have GT in it.
+// One distance band's metrics over an evaluation, pooled over the band's pixels in all images (MAE = the mean
+// absolute error of those pixels; RMSE = the root of their mean squared error), not a mean over images.
 struct DistanceBandMetrics {
   double min_m = 0.0, max_m = 0.0;  // GT in (min_m, max_m]
   DepthMetrics mean;                // valid_pixels: the band's pixels over all images

@@ -52,6 +52,33 @@ TEST(EvaluationRun, ABaselineWritesTheRecordPerFrameRowsConfigAndTheMapsOfTheFir
   EXPECT_FALSE(fs::exists(out / "images" / "synth_test_000_0_confidence.npy")) << "a baseline has no confidence";
 }
 
+TEST(EvaluationRun, DistanceBandsArePooledOverTheirPixelsAndSplitTheScoredOnes) {
+  EvalFolderSetup s;
+  EvaluationRunOptions options;
+  options.output_dir = (s.dir / "bands").string();
+  options.baseline = "nearest";
+  const MetricsRecord record = RunEvaluation(s.MakeConfig({"eval.distance_bands_m=[0, 2.5, 100]"}), options);
+  ASSERT_EQ(record.bands.size(), 2u);
+  EXPECT_DOUBLE_EQ(record.bands[0].min_m, 0.0);
+  EXPECT_DOUBLE_EQ(record.bands[1].max_m, 100.0);
+  // The bands split the scored pixels, and pooled over pixels their MAEs give the pixel-weighted MAE of the
+  // frames (per_frame.csv: each frame's MAE and pixels).
+  const std::vector<FrameResult> rows = ReadPerFrameCsv(fs::path(options.output_dir) / "per_frame.csv");
+  int64_t pixels = 0;
+  double weighted_mae = 0;
+  for (const FrameResult& f : rows) {
+    pixels += f.metrics.valid_pixels;
+    weighted_mae += f.metrics.mae * f.metrics.valid_pixels;
+  }
+  const auto& near = record.bands[0].mean;
+  const auto& far = record.bands[1].mean;
+  ASSERT_GT(near.valid_pixels, 0);
+  ASSERT_GT(far.valid_pixels, 0);
+  EXPECT_EQ(near.valid_pixels + far.valid_pixels, pixels);
+  EXPECT_NEAR((near.mae * near.valid_pixels + far.mae * far.valid_pixels) / pixels, weighted_mae / pixels, 1e-4);
+  EXPECT_NE(near.mae, far.mae);
+}
+
 TEST(EvaluationRun, AModelIsLoadedOnceTheDataAreFoundAndItsConfidenceIsMapped) {
   EvalFolderSetup s;
   int loads = 0;
