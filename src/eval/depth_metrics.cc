@@ -1,6 +1,7 @@
 #include "eval/depth_metrics.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "core/config.h"
 #include "core/error.h"
@@ -75,30 +76,33 @@ std::vector<DepthMetrics> ComputeBandMetrics(const torch::Tensor& prediction_m, 
 
 void MetricAccumulator::Add(const DepthMetrics& m) {
   if (m.valid_pixels == 0) return;
-  sum_.mae += m.mae;
-  sum_.rmse += m.rmse;
-  sum_.imae += m.imae;
-  sum_.irmse += m.irmse;
-  sum_.rel += m.rel;
-  sum_.delta1 += m.delta1;
-  sum_.delta2 += m.delta2;
-  sum_.delta3 += m.delta3;
+  const bool pooled = pooling_ == Pooling::kPooledOverPixels;
+  const double w = pooled ? static_cast<double>(m.valid_pixels) : 1.0;
+  sum_.mae += w * m.mae;
+  sum_.rmse += w * (pooled ? m.rmse * m.rmse : m.rmse);
+  sum_.imae += w * m.imae;
+  sum_.irmse += w * (pooled ? m.irmse * m.irmse : m.irmse);
+  sum_.rel += w * m.rel;
+  sum_.delta1 += w * m.delta1;
+  sum_.delta2 += w * m.delta2;
+  sum_.delta3 += w * m.delta3;
   sum_.valid_pixels += m.valid_pixels;
+  weight_ += w;
   ++frames_;
 }
 
 DepthMetrics MetricAccumulator::Mean() const {
   DepthMetrics m;
   if (frames_ == 0) return m;
-  const double n = static_cast<double>(frames_);
-  m.mae = sum_.mae / n;
-  m.rmse = sum_.rmse / n;
-  m.imae = sum_.imae / n;
-  m.irmse = sum_.irmse / n;
-  m.rel = sum_.rel / n;
-  m.delta1 = sum_.delta1 / n;
-  m.delta2 = sum_.delta2 / n;
-  m.delta3 = sum_.delta3 / n;
+  const bool pooled = pooling_ == Pooling::kPooledOverPixels;
+  m.mae = sum_.mae / weight_;
+  m.rmse = pooled ? std::sqrt(sum_.rmse / weight_) : sum_.rmse / weight_;
+  m.imae = sum_.imae / weight_;
+  m.irmse = pooled ? std::sqrt(sum_.irmse / weight_) : sum_.irmse / weight_;
+  m.rel = sum_.rel / weight_;
+  m.delta1 = sum_.delta1 / weight_;
+  m.delta2 = sum_.delta2 / weight_;
+  m.delta3 = sum_.delta3 / weight_;
   m.valid_pixels = sum_.valid_pixels;
   return m;
 }

@@ -50,15 +50,21 @@ DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch:
 std::vector<DepthMetrics> ComputeBandMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,
                                              const MetricOptions& options);
 
-// Mean over images of the per-image metrics (images with no valid pixel are not counted).
+// Mean over images of the per-image metrics (images with no valid pixel are not counted), or with
+// kPooledOverPixels the metrics of all their pixels together (each image weighted by its valid pixels, RMSEs
+// combined as root mean squares): what a distance band reports.
 class MetricAccumulator {
  public:
+  enum class Pooling { kOverImages, kPooledOverPixels };
+  explicit MetricAccumulator(Pooling pooling = Pooling::kOverImages) : pooling_(pooling) {}
   void Add(const DepthMetrics& m);
   DepthMetrics Mean() const;
   int64_t frames() const { return frames_; }
 
  private:
-  DepthMetrics sum_;
+  Pooling pooling_;
+  DepthMetrics sum_;  // weighted sums; RMSEs squared when pooled
+  double weight_ = 0.0;
   int64_t frames_ = 0;
 };
 

@@ -3,7 +3,6 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
-#include <cmath>
 
 #include "core/config.h"
 #include "core/error.h"
@@ -24,42 +23,6 @@ double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-// A distance band's metrics pooled over its pixels in all images: an image with a handful of pixels in a band
-// (a few far pixels at a depth edge) would weigh as much as one full of it in a mean over images.
-struct BandAccumulator {
-  DepthMetrics sum;  // each metric times the image's pixels in the band; RMSEs squared
-  int64_t frames = 0;
-  void Add(const DepthMetrics& m) {
-    if (m.valid_pixels == 0) return;
-    const double n = static_cast<double>(m.valid_pixels);
-    sum.mae += m.mae * n;
-    sum.rmse += m.rmse * m.rmse * n;
-    sum.imae += m.imae * n;
-    sum.irmse += m.irmse * m.irmse * n;
-    sum.rel += m.rel * n;
-    sum.delta1 += m.delta1 * n;
-    sum.delta2 += m.delta2 * n;
-    sum.delta3 += m.delta3 * n;
-    sum.valid_pixels += m.valid_pixels;
-    ++frames;
-  }
-  DepthMetrics Mean() const {
-    DepthMetrics m;
-    if (sum.valid_pixels == 0) return m;
-    const double n = static_cast<double>(sum.valid_pixels);
-    m.mae = sum.mae / n;
-    m.rmse = std::sqrt(sum.rmse / n);
-    m.imae = sum.imae / n;
-    m.irmse = std::sqrt(sum.irmse / n);
-    m.rel = sum.rel / n;
-    m.delta1 = sum.delta1 / n;
-    m.delta2 = sum.delta2 / n;
-    m.delta3 = sum.delta3 / n;
-    m.valid_pixels = sum.valid_pixels;
-    return m;
-  }
-};
-
 // Visits every evaluated frame in order; `run` returns the prediction of one frame.
 template <typename RunFrame>
 EvaluationResult Stream(const std::string& method, const SequenceDataset& dataset, const SparseSampler& sampler,
@@ -68,7 +31,10 @@ EvaluationResult Stream(const std::string& method, const SequenceDataset& datase
   result.method = method;
   MetricAccumulator acc;
   const std::vector<double>& edges = options.metric.distance_bands_m;
-  std::vector<BandAccumulator> band_acc(edges.empty() ? 0 : edges.size() - 1);
+  // Bands pool their pixels: a frame with a handful of pixels in a band (a few far ones at a depth edge)
+  // would otherwise weigh as much as one full of it.
+  std::vector<MetricAccumulator> band_acc(edges.empty() ? 0 : edges.size() - 1,
+                                          MetricAccumulator(MetricAccumulator::Pooling::kPooledOverPixels));
   double total_time = 0;
   int64_t timed = 0, visited = 0;
   for (int64_t s = 0; s < dataset.NumSequences(); ++s) {
@@ -120,7 +86,7 @@ EvaluationResult Stream(const std::string& method, const SequenceDataset& datase
   result.mean = acc.Mean();
   result.frames = acc.frames();
   for (size_t b = 0; b < band_acc.size(); ++b)
-    result.bands.push_back({edges[b], edges[b + 1], band_acc[b].Mean(), band_acc[b].frames});
+    result.bands.push_back({edges[b], edges[b + 1], band_acc[b].Mean(), band_acc[b].frames()});
   result.mean_time_s = timed ? total_time / timed : 0.0;
   return result;
 }

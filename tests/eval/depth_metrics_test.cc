@@ -56,6 +56,18 @@ TEST(DepthMetrics, AveragedOverImagesNotPixels) {
   EXPECT_NEAR(acc.Mean().mae, 0.5, 1e-12);
 }
 
+TEST(DepthMetrics, PooledOverPixelsWeighsEachImageByItsPixels) {
+  MetricAccumulator pooled(MetricAccumulator::Pooling::kPooledOverPixels);
+  MetricOptions o;
+  pooled.Add(ComputeDepthMetrics(torch::tensor({2.0f}), torch::tensor({1.0f}), o));                   // |e| 1, 1 px
+  pooled.Add(ComputeDepthMetrics(torch::tensor({1.0f, 1.0f, 1.0f}), torch::tensor({1.0f, 1.0f, 1.0f}), o));  // 0, 3 px
+  pooled.Add(ComputeDepthMetrics(torch::tensor({1.0f}), torch::tensor({0.0f}), o));                   // no valid GT
+  EXPECT_EQ(pooled.frames(), 2);
+  EXPECT_NEAR(pooled.Mean().mae, 0.25, 1e-12) << "1 m over 4 pixels, not the mean of 1 and 0";
+  EXPECT_NEAR(pooled.Mean().rmse, 0.5, 1e-12) << "sqrt(1 m^2 / 4 pixels)";
+  EXPECT_EQ(pooled.Mean().valid_pixels, 4);
+}
+
 TEST(DepthMetrics, ZeroPredictionIsFiniteAndNaNIsAnError) {
   MetricOptions o;
   const auto m = ComputeDepthMetrics(torch::tensor({0.0f}), torch::tensor({1.0f}), o);
