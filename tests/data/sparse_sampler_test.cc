@@ -226,7 +226,9 @@ TEST(SparseSampler, KeypointsSitOnImageCornersWithValidGtApartByTheMinimumDistan
     EXPECT_LE(std::max(du, dv), 1) << p;
     EXPECT_GE(p.x, 10) << "the left 10 columns have no GT";
     for (const cv::Point& q : points)
-      if (q != p) EXPECT_GE(cv::norm(p - q), 6.0 - 1e-9) << p << " and " << q;
+      if (q != p) {
+        EXPECT_GE(cv::norm(p - q), 6.0 - 1e-9) << p << " and " << q;
+      }
   }
   // Seeded like the others: the same seed gives the same points, another seed another choice of corners.
   Frame b = f, c = f;
@@ -239,6 +241,41 @@ TEST(SparseSampler, KeypointsSitOnImageCornersWithValidGtApartByTheMinimumDistan
   flat.rgb.setTo(cv::Scalar(90, 90, 90));
   testing::ExpectErrorContaining([&] { SparseSampler(o).Apply(flat, 1); }, {"image corners", "valid ground truth"});
   EXPECT_EQ(ParseSparsePolicy("keypoints", "k"), SparsePolicy::kKeypoints);
+}
+
+TEST(SparseSampler, KeypointQualityKeepsOnlyTheStrongCornersAndEvalOptionsChooseThePolicy) {
+  // Strong corners (contrast 180) on the right half, weak ones (contrast 20) on the left.
+  Frame f = RenderedFrame(0, 96, 72);
+  for (int v = 0; v < 72; ++v)
+    for (int u = 0; u < 96; ++u) {
+      const bool light = ((u / 8) + (v / 8)) % 2 == 0;
+      const int level = u >= 48 ? (light ? 220 : 40) : (light ? 140 : 120);
+      f.rgb.at<cv::Vec3b>(v, u) = cv::Vec3b(level, level, level);
+    }
+  SparseSamplerOptions o;
+  o.policy = SparsePolicy::kKeypoints;
+  o.num_points = 200;
+  o.keypoint_min_distance_px = 4;
+  o.keypoint_quality = 0.001;
+  Frame all = f, strong = f;
+  SparseSampler(o).Apply(all, 1);
+  o.keypoint_quality = 0.2;
+  SparseSampler(o).Apply(strong, 1);
+  const int left_all = cv::countNonZero(all.sparse_depth_m(cv::Rect(0, 0, 44, 72)));
+  const int left_strong = cv::countNonZero(strong.sparse_depth_m(cv::Rect(0, 0, 44, 72)));
+  EXPECT_GT(left_all, 0) << "a low threshold keeps the weak corners too";
+  EXPECT_EQ(left_strong, 0) << "a threshold of 0.2 of the strongest drops corners of 1/81 their response";
+  EXPECT_GT(cv::countNonZero(strong.sparse_depth_m(cv::Rect(52, 0, 44, 72))), 0);
+  Config cfg = DefaultConfig();
+  cfg.Set("data.eval_sparse.policy", std::string("keypoints"));
+  cfg.Set("data.eval_sparse.num_points", int64_t{150});
+  cfg.Set("data.sparse.keypoint_min_distance_px", 5.0);
+  const SparseSamplerOptions eval = SparseSamplerOptions::FromConfig(cfg, true);
+  EXPECT_EQ(eval.policy, SparsePolicy::kKeypoints);
+  EXPECT_EQ(eval.num_points, 150);
+  EXPECT_DOUBLE_EQ(eval.keypoint_min_distance_px, 5.0) << "the corner shape comes from data.sparse";
+  o.keypoint_quality = 0.0;
+  EXPECT_THROW(SparseSampler{o}, Error);
 }
 
 TEST(SparseSampler, KeepShareThinsAnyPolicyTheDatasetsOwnPointsIncluded) {
