@@ -51,4 +51,4 @@ train:
 eval:
   units: m
   depth_max_m: 10.0
-  distance_bands_m: [0, 1.5, 2.5, 10]   # near (the nearest ~15 % of this walk), mid, far: near depth matters most to robots and AR
+  distance_bands_m: [0, 1.5, 2.5, 10]   # near (30 % of the held-out pixels), mid, far: near depth matters most to robots and AR

@@ -132,8 +132,7 @@ const ClipRef& ClipDataset::Clip(int64_t clip) const {
 
 ClipAugmentation ClipDataset::DrawAugmentation(int64_t clip, uint64_t seed, int width_px, int height_px) const {
   const ClipRef& ref = Clip(clip);
-  SplitMix64 rng(MixSeed(MixSeed(MixSeed(seed, 0xA06E47ULL), HashString(dataset_.Sequence(ref.sequence).id)),
-                         static_cast<uint64_t>(ref.first_frame)));
+  SplitMix64 rng = FrameRng(seed, 0xA06E47ULL, dataset_.Sequence(ref.sequence).id, ref.first_frame);
   ClipAugmentation a;
   if (options_.crop_width_px > 0) {
     RAYFUSION_CHECK(options_.crop_width_px <= width_px && options_.crop_height_px <= height_px,
@@ -161,13 +160,11 @@ std::vector<Frame> ClipDataset::LoadClip(int64_t clip, uint64_t seed) const {
   const ClipRef& ref = Clip(clip);
   std::vector<Frame> frames;
   frames.reserve(options_.length);
-  SplitMix64 thinning(MixSeed(MixSeed(MixSeed(seed, 0x7A1EULL), HashString(dataset_.Sequence(ref.sequence).id)),
-                               static_cast<uint64_t>(ref.first_frame)));
+  SplitMix64 thinning = FrameRng(seed, 0x7A1EULL, dataset_.Sequence(ref.sequence).id, ref.first_frame);
   // One density share for the whole clip (log-uniform: as many clips at a tenth to a third as at a third to all).
   double density_share = 1.0;
   if (options_.sparse_density_min < 1.0) {
-    SplitMix64 density(MixSeed(MixSeed(MixSeed(seed, 0xDE5171ULL), HashString(dataset_.Sequence(ref.sequence).id)),
-                               static_cast<uint64_t>(ref.first_frame)));
+    SplitMix64 density = FrameRng(seed, 0xDE5171ULL, dataset_.Sequence(ref.sequence).id, ref.first_frame);
     const bool thin = density.Uniform() < options_.sparse_density_prob;
     const double u = density.Uniform();
     if (thin) density_share = std::exp(std::log(options_.sparse_density_min) * u);

@@ -51,4 +51,10 @@ inline uint64_t HashString(const std::string& text) {
   return h;
 }
 
+// The generator of one draw for one clip or frame: `purpose` keeps the streams of different draws apart
+// (crop, thinning, density, ...), the sequence id and frame index make it the same in any thread and order.
+inline SplitMix64 FrameRng(uint64_t seed, uint64_t purpose, const std::string& sequence_id, int64_t frame) {
+  return SplitMix64(MixSeed(MixSeed(MixSeed(seed, purpose), HashString(sequence_id)), static_cast<uint64_t>(frame)));
+}
+
 }  // namespace rayfusion

@@ -159,8 +159,7 @@ SparseSampler::SparseSampler(SparseSamplerOptions options) : options_(options) {
 void SparseSampler::Apply(Frame& frame, uint64_t seed) const {
   ApplyPolicy(frame, seed);
   if (options_.keep_share >= 1.0) return;
-  SplitMix64 rng(MixSeed(MixSeed(MixSeed(seed, 0x4EE95ULL), HashString(frame.sequence_id)),
-                         static_cast<uint64_t>(frame.index)));
+  SplitMix64 rng = FrameRng(seed, 0x4EE95ULL, frame.sequence_id, frame.index);
   frame.sparse_depth_m = KeepShareOfValidPixels(frame.sparse_depth_m, options_.keep_share, rng);
 }
 
