@@ -27,6 +27,12 @@ void CostVolumeOptions::Bind(OptionBinder& b) {
   b.Choice("model.cost_volume.sparse_downsample", &sparse_downsample,
            "bringing full-resolution occupancy/residual to 1/4: unshuffle (4x4 block -> 16 channels) or pool",
            {"unshuffle", "pool"});
+  b.Ints("model.cost_volume.encoder_sparse_fill_px", &encoder_sparse_fill_px,
+         "odd windows (pixels) of sparse-fill channels for the 2D encoder: per window the mean sparse depth "
+         "within it and whether it holds a sample (for very sparse input; empty = off, the paper's encoder)",
+         1, 255);
+  for (const int64_t k : encoder_sparse_fill_px)
+    RAYFUSION_CHECK(k % 2 == 1, "model.cost_volume.encoder_sparse_fill_px: windows must be odd (centred), got ", k);
   RAYFUSION_CHECK(encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
                   encoder_channels.size());
   RAYFUSION_CHECK(!unet_channels.empty(), "model.cost_volume.unet_channels: need at least one level");
@@ -45,6 +51,27 @@ std::pair<torch::Tensor, torch::Tensor> SparseOccupancyResidual(const torch::Ten
       torch::arange(D, sparse_depth_m.options()).view({1, D, 1, 1});
   const torch::Tensor occupancy = ((plane_ids == index) & valid).to(sparse_depth_m.scalar_type());
   return {occupancy, occupancy * residual};
+}
+
+torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std::vector<int64_t>& windows_px) {
+  RAYFUSION_CHECK(sparse_depth_m.dim() == 4 && sparse_depth_m.size(1) == 1,
+                  "sparse depth: expected B x 1 x H x W, got ", sparse_depth_m.sizes());
+  const torch::Tensor valid = (sparse_depth_m > 0).to(sparse_depth_m.scalar_type());
+  const torch::Tensor both = torch::cat({sparse_depth_m * valid, valid}, 1);
+  std::vector<torch::Tensor> channels;
+  for (const int64_t k : windows_px) {
+    RAYFUSION_CHECK(k >= 1 && k % 2 == 1, "sparse fill: windows must be odd, got ", k);
+    // A k x k box as a k x 1 then a 1 x k pass (2k reads a pixel, not k^2); the mean's divisor cancels.
+    const torch::Tensor rows = F::avg_pool2d(
+        both, F::AvgPool2dFuncOptions({k, 1}).stride(1).padding({k / 2, 0}).count_include_pad(true));
+    const torch::Tensor box = F::avg_pool2d(
+        rows, F::AvgPool2dFuncOptions({1, k}).stride(1).padding({0, k / 2}).count_include_pad(true));
+    const torch::Tensor sum_depth = box.narrow(1, 0, 1), sum_valid = box.narrow(1, 1, 1);
+    const torch::Tensor has_sample = sum_valid > 0.5 / static_cast<double>(k * k);
+    channels.push_back(torch::where(has_sample, sum_depth / sum_valid.clamp_min(1e-12), torch::zeros_like(sum_depth)));
+    channels.push_back(has_sample.to(sparse_depth_m.scalar_type()));
+  }
+  return torch::cat(channels, 1);
 }
 
 torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const DepthPlanes& planes,
@@ -75,7 +102,7 @@ torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const Dep
 
 CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, const DepthPlanes& planes)
     : options_(options), planes_(planes) {
-  encoder = register_module("encoder", RgbdEncoder(4, options.encoder_channels, options.image_feature_channels,
+  encoder = register_module("encoder", RgbdEncoder(options.EncoderInputChannels(), options.encoder_channels, options.image_feature_channels,
                                                            options.encoder_blocks));
   unet = register_module("unet", UNet3d(options.SparseChannels() + encoder->out_channels() +
                                             (options.plane_depth_channel ? 1 : 0),
@@ -87,8 +114,16 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
   // real-data ablations for what each does).
   // Channels-last: LibTorch's 2D convs run about twice as fast on this machine in that layout.
   const double depth_scale = options_.encoder_depth_input == "metres" ? 1.0 : 1.0 / planes_.depth_max_m();
+  std::vector<torch::Tensor> encoder_input = {rgb, sparse_depth_m * depth_scale};
+  if (!options_.encoder_sparse_fill_px.empty()) {
+    // The fill's depth channels in the encoder's depth units, its flags as they are.
+    torch::Tensor fill = SparseFillChannels(sparse_depth_m, options_.encoder_sparse_fill_px);
+    const int64_t K = fill.size(1) / 2;
+    const torch::Tensor scale = torch::tensor({depth_scale, 1.0}, fill.options()).repeat({K}).view({1, 2 * K, 1, 1});
+    encoder_input.push_back(fill * scale);
+  }
   const torch::Tensor image_features = encoder->forward(  // B x F x h x w
-      torch::cat({rgb, sparse_depth_m * depth_scale}, 1).contiguous(at::MemoryFormat::ChannelsLast));
+      torch::cat(encoder_input, 1).contiguous(at::MemoryFormat::ChannelsLast));
   const int64_t D = planes_.size();
   // V_i enters as a 4-D map, the same on every plane: the U-Net's first conv runs on it once rather than
   // on a broadcast volume (Pseudo3dConvImpl::ForwardBlocks).

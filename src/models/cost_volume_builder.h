@@ -35,10 +35,18 @@ struct CostVolumeOptions {
   // that carries the (2D-densified) sparse depth cannot say which plane it favours, except through what
   // the network learns from the zero padding at the ends of the ray (README "Real data").
   bool plane_depth_channel = false;
+  // Windows (odd, pixels) of the sparse-fill channels the 2D encoder reads besides RGB and the sparse map:
+  // per window, the mean sparse depth within it and whether it holds a sample (SparseFillChannels). At a
+  // tenth of the walk's points, samples lie about 40 px apart, beyond the encoder's receptive field; these
+  // channels bring the nearest samples to every pixel (the multi-scale pooling of KBNet-style VOID models).
+  // Empty = off (the paper's encoder).
+  std::vector<int64_t> encoder_sparse_fill_px;
   // model.cost_volume.* (core/option_binder.h).
   void Bind(OptionBinder& b);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }
+  // Channels of the 2D encoder's input: RGB, the sparse depth, two per sparse-fill window.
+  int64_t EncoderInputChannels() const { return 4 + 2 * static_cast<int64_t>(encoder_sparse_fill_px.size()); }
 };
 
 // Occupancy and residual of `sparse_depth_m` (B x 1 x H x W, 0 = none) on `planes`, at full resolution:
@@ -46,6 +54,11 @@ struct CostVolumeOptions {
 // [0, D-1] (plane 0 included, unlike CostDCNet); V_r = (d - d_i)/step clamped to [-0.5, 0.5].
 std::pair<torch::Tensor, torch::Tensor> SparseOccupancyResidual(const torch::Tensor& sparse_depth_m,
                                                                 const DepthPlanes& planes);
+
+// Sparse-fill channels of `sparse_depth_m` (B x 1 x H x W, 0 = none): for each odd window k of
+// `windows_px`, the mean of the samples within the k x k window around each pixel (0 where it holds none)
+// and 1 where it holds one (else 0): B x 2*len(windows_px) x H x W, in the units of `sparse_depth_m`.
+torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std::vector<int64_t>& windows_px);
 
 // V_o, V_r at 1/4 resolution: B x SparseChannels() x D x H/4 x W/4 (H, W multiples of 4). unshuffle:
 // channel k of V_o (k < 16) is pixel (k / 4, k % 4) of the 4x4 block, then the same 16 for V_r; pool:

@@ -125,5 +125,59 @@ TEST(CostVolumeBuilder, PlaneDepthChannelTellsTheUNetWhichPlaneAVoxelIsOn) {
   EXPECT_TRUE(ReadOptions<CostVolumeOptions>(c).plane_depth_channel);
 }
 
+TEST(SparseFill, MeanOfTheSamplesInEachWindowAndWhetherItHoldsOne) {
+  torch::Tensor sparse = torch::zeros({1, 1, 16, 20});
+  sparse[0][0][4][5] = 2.0;
+  sparse[0][0][4][7] = 4.0;  // 2 px right of the first
+  const torch::Tensor fill = SparseFillChannels(sparse, {3, 9});
+  ASSERT_EQ(fill.sizes(), (std::vector<int64_t>{1, 4, 16, 20}));
+  auto at = [&](int64_t c, int64_t y, int64_t x) { return fill[0][c][y][x].item<float>(); };
+  // 3x3: (4, 6) sees both samples, (3, 4) only the first, (10, 10) none.
+  EXPECT_NEAR(at(0, 4, 6), 3.0f, 1e-5);
+  EXPECT_EQ(at(1, 4, 6), 1.0f);
+  EXPECT_NEAR(at(0, 3, 4), 2.0f, 1e-5);
+  EXPECT_EQ(at(1, 3, 4), 1.0f);
+  EXPECT_EQ(at(0, 10, 10), 0.0f);
+  EXPECT_EQ(at(1, 10, 10), 0.0f);
+  // 9x9: (8, 3) is 4 rows below and 2 left of the first, 4 left of the second: both within the window;
+  // (4, 12) is 5 right of the second: outside.
+  EXPECT_NEAR(at(2, 8, 3), 3.0f, 1e-5);
+  EXPECT_EQ(at(3, 8, 3), 1.0f);
+  EXPECT_EQ(at(3, 4, 12), 0.0f);
+  EXPECT_EQ(at(2, 4, 12), 0.0f);
+  // Every pixel either holds a mean between the samples or nothing.
+  const torch::Tensor d = fill.narrow(1, 0, 1), flag = fill.narrow(1, 1, 1);
+  EXPECT_TRUE(((d == 0) == (flag == 0)).all().item<bool>());
+  EXPECT_TRUE(((d == 0) | ((d >= 2.0 - 1e-5) & (d <= 4.0 + 1e-5))).all().item<bool>());
+  EXPECT_THROW(SparseFillChannels(sparse, {4}), Error);
+}
+
+TEST(CostVolumeBuilder, SparseFillWidensTheEncoderInput) {
+  Config c = DefaultConfig();
+  c.Set("model.cost_volume.encoder_sparse_fill_px", std::vector<int64_t>{5, 17});
+  const DepthPlanes planes = DepthPlanes::FromConfig(c);
+  const CostVolumeOptions options = ReadOptions<CostVolumeOptions>(c);
+  ASSERT_EQ(options.encoder_sparse_fill_px, (std::vector<int64_t>{5, 17}));
+  EXPECT_EQ(options.EncoderInputChannels(), 8);
+  torch::manual_seed(3);
+  CostVolumeBuilder builder(options, planes);
+  builder->eval();
+  auto first_conv_inputs = [&] {
+    for (const auto& p : builder->named_parameters())
+      if (p.key().rfind("encoder.", 0) == 0 && p.value().dim() == 4) return p.value().size(1);
+    return int64_t{-1};
+  };
+  EXPECT_EQ(first_conv_inputs(), 8);
+  const torch::Tensor rgb = torch::rand({1, 3, 32, 48});
+  torch::Tensor sparse = torch::zeros({1, 1, 32, 48});
+  sparse[0][0][8][8] = 3.0;
+  const torch::Tensor a = builder->forward(rgb, sparse);
+  EXPECT_EQ(a.sizes(), (std::vector<int64_t>{1, options.out_channels, 16, 8, 12}));
+  EXPECT_TRUE(torch::isfinite(a).all().item<bool>());
+  Config bad = DefaultConfig();
+  bad.Set("model.cost_volume.encoder_sparse_fill_px", std::vector<int64_t>{6});
+  EXPECT_THROW(ReadOptions<CostVolumeOptions>(bad), Error);
+}
+
 }  // namespace
 }  // namespace rayfusion
