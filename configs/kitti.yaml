@@ -12,6 +12,12 @@ data:
   augment:
     crop_height: 240
     crop_width: 1216
+  folder:
+    # KITTI's own png convention, as infer writes below: a completed KITTI frame read back by the folder reader.
+    sparse_scale: 256.0
+    gt_scale: 256.0
+infer:
+  depth_png_scale: 256.0   # 90 m does not fit a uint16 png in mm
 model:
   depth_min_m: 0.1
   depth_max_m: 90.0

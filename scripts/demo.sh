@@ -7,6 +7,9 @@
 #   scripts/demo.sh            about 10 minutes of training
 #   scripts/demo.sh --quick    about 2 minutes of training: a smoke run (too few steps to beat nearest fill)
 #   scripts/demo.sh --retrain  discard a previous demo run and train again
+#   scripts/demo.sh --more M   train a previous demo run M minutes more, then evaluate again (a second call
+#                              without it finishes an interrupted run's budget, or trains nothing more when
+#                              it was done, and evaluates again)
 #   scripts/demo.sh --real     the same on the real HoloLens 2 walk in ../shared/data (configs/hololens.yaml, the
 #                              real-data recipe): trains 30 minutes on frames 0-139 at 270x180, evaluates on the
 #                              held-out frames 150-199, then at a third and a tenth of its 300 points
@@ -24,15 +27,22 @@ TRAIN_SECONDS=""
 RETRAIN=0
 REAL=0
 KITTI=0
-for arg in "$@"; do
-  case "$arg" in
+MORE_MINUTES=""
+usage() { echo "usage: scripts/demo.sh [--quick] [--retrain | --more MINUTES] [--real | --kitti]" >&2; exit 2; }
+while [ $# -gt 0 ]; do
+  case "$1" in
     --quick) TRAIN_SECONDS=120 ;;
     --retrain) RETRAIN=1 ;;
     --real) REAL=1 ;;
     --kitti) KITTI=1 ;;
-    *) echo "usage: scripts/demo.sh [--quick] [--retrain] [--real | --kitti]" >&2; exit 2 ;;
+    --more)
+      [ $# -ge 2 ] && [[ "$2" =~ ^[0-9]+$ ]] && [ "$2" -gt 0 ] || { echo "demo.sh: --more needs whole minutes (> 0)" >&2; usage; }
+      MORE_MINUTES=$2; shift ;;
+    *) usage ;;
   esac
+  shift
 done
+[ "$RETRAIN" = 1 ] && [ -n "$MORE_MINUTES" ] && { echo "demo.sh: --retrain starts over, --more continues: one or the other" >&2; exit 2; }
 [ "$REAL" = 1 ] && [ "$KITTI" = 1 ] && { echo "demo.sh: --real and --kitti are two demos; run one at a time" >&2; exit 2; }
 
 # Real data needs the recipe's 30 minutes (README "Real data"), KITTI its 60; the synthetic rooms 10.
@@ -67,10 +77,14 @@ fi
 
 if [ "$RETRAIN" = 1 ]; then rm -rf "$OUT"; fi
 echo "== 2/4 training RayFusion for ${TRAIN_SECONDS}s on the CPU -> $OUT/run"
-if [ -f "$OUT/run/checkpoints/last.pt" ]; then
-  echo "   (a previous demo run exists: continuing it; --retrain starts over)"
+if [ -f "$OUT/run/checkpoints/last.pt" ] && [ -n "$MORE_MINUTES" ]; then
+  echo "   (a previous demo run exists: training it $MORE_MINUTES minutes more)"
+  $RF train --resume $OUT/run --more-seconds $((MORE_MINUTES * 60))
+elif [ -f "$OUT/run/checkpoints/last.pt" ]; then
+  echo "   (a previous demo run exists: finishing its ${TRAIN_SECONDS}s; --more M trains M minutes more, --retrain starts over)"
   $RF train --resume $OUT/run train.max_time_s=$TRAIN_SECONDS
 else
+  [ -z "$MORE_MINUTES" ] || echo "   (no previous demo run in $OUT: --more ignored, training from scratch)"
   $RF train --config $CONFIG --output $OUT/run train.max_time_s=$TRAIN_SECONDS
 fi
 CKPT=$OUT/run/checkpoints/best.pt

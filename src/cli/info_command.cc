@@ -1,7 +1,9 @@
 // `rayfusion info`: the resolved config and the machine setup, as text or JSON.
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <iostream>
+#include <sstream>
 
 #include "cli/command.h"
 #include "cli/info_extensions.h"
@@ -26,12 +28,21 @@ nlohmann::json SystemJson(const SystemInfo& s) {
           {"open3d", Open3DAvailable() ? "yes (" + Open3DVersion() + ")" : std::string("no")}};
 }
 
+// An option's bound as a user writes it: integers as integers, reals in their shortest form.
+std::string RangeBoundText(double bound, bool integer) {
+  if (integer) return std::to_string(static_cast<int64_t>(std::llround(bound)));
+  std::ostringstream text;
+  text << bound;  // shortest form: 0.5, 1e+12, 65535
+  return text.str();
+}
+
 void PrintAllKeys(const Config& cfg) {
   for (const auto& [key, e] : cfg.Entries()) {
     std::cout << key << " (" << ConfigTypeName(e.type) << ")";
+    const bool integer = e.type == ConfigType::kInt || e.type == ConfigType::kIntList;
     if (e.min_value || e.max_value)
-      std::cout << " in [" << (e.min_value ? std::to_string(*e.min_value) : "-inf") << ", "
-                << (e.max_value ? std::to_string(*e.max_value) : "inf") << "]";
+      std::cout << " in [" << (e.min_value ? RangeBoundText(*e.min_value, integer) : "-inf") << ", "
+                << (e.max_value ? RangeBoundText(*e.max_value, integer) : "inf") << "]";
     if (!e.choices.empty()) {
       std::cout << " one of {";
       for (size_t i = 0; i < e.choices.size(); ++i) std::cout << (i ? ", " : "") << e.choices[i];

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <filesystem>
 #include <iostream>
 #include <thread>
 
@@ -15,11 +16,40 @@
 #include "core/system_info.h"
 #include "data/prefetch_loader.h"
 #include "train/distributed.h"
+#include "train/checkpoint.h"
 #include "train/config_tree.h"
 #include "train/launcher.h"
 #include "train/trainer.h"
 
 namespace rayfusion::cli {
+
+namespace {
+
+// --more-seconds / --more-steps: the run's budget extended beyond what its last checkpoint has done. Without
+// them a resumed run whose budget is spent says so: resuming it trains nothing more.
+void ExtendResumedBudget(Config& cfg, const std::string& run_dir, double more_seconds, int64_t more_steps) {
+  const std::string last = (std::filesystem::path(run_dir) / "checkpoints" / "last.pt").string();
+  if (!std::filesystem::exists(last)) return;  // the trainer names what is missing
+  const TrainingProgress done = ReadCheckpointInfo(last).progress;
+  if (more_seconds > 0) {
+    cfg.Set("train.max_time_s", done.elapsed_s + more_seconds, "--more-seconds");
+    spdlog::info("{}: {:.0f} s trained; train.max_time_s = {:.0f} ({:.0f} s more)", run_dir, done.elapsed_s,
+                 done.elapsed_s + more_seconds, more_seconds);
+  }
+  if (more_steps > 0) {
+    cfg.Set("train.max_steps", done.step + more_steps, "--more-steps");
+    spdlog::info("{}: {} steps trained; train.max_steps = {} ({} more)", run_dir, done.step, done.step + more_steps,
+                 more_steps);
+  }
+  const double max_time_s = cfg.GetDouble("train.max_time_s");
+  const int64_t max_steps = cfg.GetInt("train.max_steps");
+  if ((max_time_s > 0 && done.elapsed_s >= max_time_s) || (max_steps > 0 && done.step >= max_steps))
+    spdlog::warn("{}: already trained its budget ({} steps, {:.0f} s; train.max_steps = {}, train.max_time_s = {:.0f}): "
+                 "resuming trains nothing more; add --more-seconds S or --more-steps N to train on",
+                 run_dir, done.step, done.elapsed_s, max_steps, max_time_s);
+}
+
+}  // namespace
 
 void AddTrainCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand("train", "Train a model on a dataset (resumable; see README, 'Training')");
@@ -27,19 +57,31 @@ void AddTrainCommand(CLI::App& app) {
   auto output = std::make_shared<std::string>();
   auto resume = std::make_shared<std::string>();
   auto nproc = std::make_shared<int>(1);
+  auto more_seconds = std::make_shared<double>(0.0);
+  auto more_steps = std::make_shared<int64_t>(0);
   AddConfigOptions(cmd, options.get());
   cmd->add_option("-o,--output", *output, "run folder to create (config.yaml, log.jsonl, checkpoints/)");
   cmd->add_option("--resume", *resume, "run folder to continue from its checkpoints/last.pt (uses its config.yaml)");
+  cmd->add_option("--more-seconds", *more_seconds,
+                  "with --resume: train this many seconds more than the run has (train.max_time_s = its elapsed "
+                  "training time + S); a finished run otherwise trains nothing more")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--more-steps", *more_steps,
+                  "with --resume: train this many steps more than the run has (train.max_steps = its steps + N)")
+      ->check(CLI::PositiveNumber);
   cmd->add_option("--nproc", *nproc,
                   "data-parallel ranks to start on this machine (Gloo on 127.0.0.1; train.batch_size is split "
                   "over them); for several hosts set RANK / WORLD_SIZE / MASTER_ADDR / MASTER_PORT instead")
       ->check(CLI::Range(1, 1024));
-  cmd->callback([options, output, resume, nproc]() {
+  cmd->callback([options, output, resume, nproc, more_seconds, more_steps]() {
     RAYFUSION_CHECK(output->empty() != resume->empty(), "rayfusion train: give exactly one of --output RUN_DIR or --resume RUN_DIR");
     Config cfg = resume->empty() ? LoadConfig(options->config_file, options->overrides)
                                  : LoadRunConfig(*resume, options->overrides);
     RAYFUSION_CHECK(resume->empty() || options->config_file.empty(),
                     "rayfusion train --resume uses the run's own config.yaml; pass changes as key=value overrides, not --config");
+    RAYFUSION_CHECK(!resume->empty() || (*more_seconds == 0 && *more_steps == 0),
+                    "rayfusion train: --more-seconds / --more-steps continue a run: use them with --resume RUN_DIR");
+    if (!resume->empty()) ExtendResumedBudget(cfg, *resume, *more_seconds, *more_steps);
     ApplySystemConfig(cfg);
 
     if (*nproc > 1) {
@@ -59,6 +101,9 @@ void AddTrainCommand(CLI::App& app) {
       if (resume->empty()) launch.args.insert(launch.args.end(), {"--output", *output});
       else launch.args.insert(launch.args.end(), {"--resume", *resume});
       launch.args.insert(launch.args.end(), options->overrides.begin(), options->overrides.end());
+      // The budget as extended above, the same for every rank.
+      for (const char* key : {"train.max_time_s", "train.max_steps"})
+        if (cfg.Entry(key).source.rfind("--more", 0) == 0) launch.args.push_back(std::string(key) + "=" + cfg.ToYamlValue(key));
       LaunchLocalRanks(launch);  // rank 0 prints the summary
       return;
     }

@@ -18,7 +18,7 @@ namespace rayfusion {
 namespace fs = std::filesystem;
 
 void VisualizationOptions::Bind(OptionBinder& b) {
-  b.Real("infer.depth_png_scale", &depth_png_scale, "written depth png value per metre (KITTI convention: 256)", 1e-6, 65535.0);
+  b.Real("infer.depth_png_scale", &depth_png_scale, "written depth png value per metre: 1000 = mm, as the folder reader reads by default (data.folder.*_scale); KITTI configs: 256, as its pngs", 1e-6, 65535.0);
   b.Choice("infer.color_range", &color_range, "depth colourisation range: fixed (color_min_m..color_max_m) or percentile",
            {"fixed", "percentile"});
   b.Real("infer.color_min_m", &color_min_m, "fixed colour range: depth shown as the first colour, metres", 0.0, 1e6);

@@ -19,7 +19,9 @@ struct ColorRange {
 };
 
 struct VisualizationOptions {
-  double depth_png_scale = 256.0;        // png value per metre
+  // png value per metre: 1000 (mm, as depth cameras write and as the folder reader's data.folder.*_scale
+  // read by default, so that infer's output reads back as it is); KITTI's configs write 256 (90 m > 65.5 m).
+  double depth_png_scale = 1000.0;
   std::string color_range = "percentile";  // fixed | percentile
   double color_min_m = 0.0, color_max_m = 10.0;
   double percentile_low = 2.0, percentile_high = 98.0;

@@ -18,11 +18,11 @@ void WriteEvalImages(const std::filesystem::path& dir, const EvalImageFrame& f, 
   auto file = [&](const char* suffix) { return (dir / (f.stem + suffix)).string(); };
   // The colour maps share one range, the GT's when there is GT, so that depth and GT pictures compare.
   const ColorRange range = vis.RangeFor(f.gt_m.empty() ? f.pred_m : f.gt_m);
-  WriteImageAtomic(file("_depth.png"), ColorizeDepth(f.pred_m, range));
+  WriteImageAtomic(file("_depth_color.png"), ColorizeDepth(f.pred_m, range));
   WriteNpyFloat32(file("_depth.npy"), f.pred_m);
   if (!f.gt_m.empty()) {
-    WriteImageAtomic(file("_gt.png"), ColorizeDepth(f.gt_m, range));
-    WriteImageAtomic(file("_error.png"), ColorizeError(f.pred_m, f.gt_m, 0.1 * (range.max_m - range.min_m) + 1e-3));
+    WriteImageAtomic(file("_gt_color.png"), ColorizeDepth(f.gt_m, range));
+    WriteImageAtomic(file("_error_color.png"), ColorizeError(f.pred_m, f.gt_m, 0.1 * (range.max_m - range.min_m) + 1e-3));
     WriteNpyFloat32(file("_gt.npy"), f.gt_m);
   }
   if (!f.rgb.empty()) {

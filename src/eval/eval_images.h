@@ -1,6 +1,8 @@
 // What `rayfusion eval --save-images N` writes for each of its first N frames, in OUTPUT/images/, and what
 // `rayfusion report` reads back for its figures. Per frame <stem> (sequence id _ frame id):
-//   <stem>_depth.png, <stem>_gt.png, <stem>_error.png   colour maps for people (turbo; black = no value)
+//   <stem>_depth_color.png, <stem>_gt_color.png,        colour maps for people (turbo; black = no value):
+//   <stem>_error_color.png                              "_color" so that no "_depth.png" here is a picture
+//                                                       while infer's depth/<stem>.png is metric uint16 depth
 //   <stem>_rgb.png                                      the input colour image
 //   <stem>_depth.npy, <stem>_gt.npy, <stem>_sparse.npy  the metric maps themselves, float32 metres (0 = none)
 //   <stem>_confidence.npy                               the model's confidence in [0, 1] (models only)

@@ -44,9 +44,10 @@ void ModelBuildOptions::Bind(OptionBinder& b) {
          "where they apply; false = LibTorch's ops, as eager PyTorch runs them");
   b.Choice("system.precision", &precision,
            "arithmetic of the convolutions and linears (src/models/compute_precision.h): bf16 runs them through "
-           "oneDNN's bf16 kernels (needs AVX-512; fast with AVX-512 BF16 or AMX, see rayfusion info), with fp32 "
-           "inputs, outputs, weights, normalisation, softmax, losses and optimiser; auto = bf16 where the CPU "
-           "has native bf16, else fp32",
+           "oneDNN's bf16 kernels (needs AVX-512; fast with AVX-512 BF16 or AMX, see rayfusion info). Training "
+           "keeps fp32 inputs, outputs, weights, normalisation, softmax, losses and optimiser; inference keeps "
+           "the volumes in bf16 from conv to conv (cost volume, fusion, the carried state) with the plane "
+           "softmax, depths, confidence and NLSPN in fp32. auto = bf16 where the CPU has native bf16, else fp32",
            {"fp32", "bf16", "auto"});
 }
 

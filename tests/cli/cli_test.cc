@@ -42,6 +42,10 @@ TEST(Cli, AllKeysListsDocs) {
   const auto r = RunRayfusion({"info", "--all-keys"});
   ASSERT_EQ(r.code, 0);
   EXPECT_NE(r.out.find("model.num_planes (an integer)"), std::string::npos);
+  // Ranges as a user writes them: integers as integers, reals in their shortest form.
+  EXPECT_NE(r.out.find("system.threads (an integer) in [0, 1024]"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("train.max_time_s (a number) in [0, 1e+12]"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find(".000000"), std::string::npos);
 }
 
 TEST(Cli, UsageErrorsExitWithTwo) {

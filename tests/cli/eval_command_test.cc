@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "core/file_util.h"
 #include "data/synthetic_generator.h"
@@ -44,8 +45,14 @@ TEST(EvalCommand, BaselineWritesMetricsAndPerFrameRowsAndReportGathersThem) {
     EXPECT_GT(metrics.depth.delta3, 0.0);
     EXPECT_EQ(ReadLines(dir / baseline / "per_frame.csv").size(), 7u);  // header + 6 frames
     // Colour pngs for people, the metric maps themselves (float32 metres) for the report's figures.
-    for (const char* suffix : {"_depth.png", "_gt.png", "_error.png", "_rgb.png", "_depth.npy", "_gt.npy", "_sparse.npy"})
+    for (const char* suffix : {"_depth_color.png", "_gt_color.png", "_error_color.png", "_rgb.png", "_depth.npy",
+                               "_gt.npy", "_sparse.npy"})
       EXPECT_TRUE(fs::exists(dir / baseline / "images" / (std::string("synth_test_000_0") + suffix))) << suffix;
+    // No file there is named like infer's metric depth pngs (depth/<stem>.png) while being a colour map.
+    EXPECT_FALSE(fs::exists(dir / baseline / "images" / "synth_test_000_0_depth.png"));
+    const cv::Mat color = cv::imread((dir / baseline / "images" / "synth_test_000_0_depth_color.png").string(),
+                                     cv::IMREAD_UNCHANGED);
+    EXPECT_EQ(color.type(), CV_8UC3) << "a colour map";
     EXPECT_FALSE(fs::exists(dir / baseline / "images" / "synth_test_000_0_confidence.npy")) << "baselines have none";
   }
   // Without Python (an interpreter that does not exist) the report says so in one line and still writes

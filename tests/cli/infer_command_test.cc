@@ -58,7 +58,7 @@ TEST(InferCommand, CompletesAFolderRecordingAndWritesScaledPngs) {
     double lo, hi;
     cv::minMaxLoc(depth, &lo, &hi);
     EXPECT_GT(lo, 0.0) << "completed depth has holes";
-    EXPECT_LE(hi / 256.0, 8.0 + 1e-3) << "depth beyond d_max at the x256 scale";
+    EXPECT_LE(hi / 1000.0, 8.0 + 1e-3) << "depth beyond d_max at the default x1000 (mm) scale";
     EXPECT_TRUE(fs::exists(dir / "out" / "color" / (n + ".png")));
     EXPECT_TRUE(fs::exists(dir / "out" / "error" / (n + ".png")));
     EXPECT_TRUE(fs::exists(dir / "out" / "ply" / (n + ".ply")));

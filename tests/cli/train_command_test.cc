@@ -276,5 +276,43 @@ TEST_F(TrainCommandTest, RunKilledWithSigkillResumesToTheUninterruptedWeights) {
             << "; max |w_resumed - w_uninterrupted| = " << difference << "\n";
 }
 
+// A finished run resumed as it is trains nothing and says how to go on; --more-steps / --more-seconds extend
+// its budget from what its last checkpoint has done.
+TEST_F(TrainCommandTest, ResumingAFinishedRunSaysSoAndMoreTrainsOn) {
+  testing::TempDir dir;
+  auto first = Start(TrainArgs(dir / "run", {"train.max_steps=2"}), dir / "first.txt");
+  ASSERT_TRUE(Finish(*first, dir / "first.txt", 120).ok()) << Output(dir / "first.txt");
+  const fs::path last = dir / "run" / "checkpoints" / "last.pt";
+  ASSERT_EQ(ReadCheckpointInfo(last.string()).progress.step, 2);
+
+  auto again = Start({"train", "--resume", (dir / "run").string()}, dir / "again.txt");
+  ASSERT_TRUE(Finish(*again, dir / "again.txt", 120).ok()) << Output(dir / "again.txt");
+  EXPECT_NE(Output(dir / "again.txt").find("already trained its budget"), std::string::npos) << Output(dir / "again.txt");
+  EXPECT_NE(Output(dir / "again.txt").find("--more-seconds S or --more-steps N"), std::string::npos);
+  EXPECT_EQ(ReadCheckpointInfo(last.string()).progress.step, 2);
+
+  auto more = Start({"train", "--resume", (dir / "run").string(), "--more-steps", "2"}, dir / "more.txt");
+  ASSERT_TRUE(Finish(*more, dir / "more.txt", 120).ok()) << Output(dir / "more.txt");
+  EXPECT_NE(Output(dir / "more.txt").find("2 steps trained; train.max_steps = 4 (2 more)"), std::string::npos)
+      << Output(dir / "more.txt");
+  EXPECT_EQ(Output(dir / "more.txt").find("already trained its budget"), std::string::npos);
+  EXPECT_EQ(ReadCheckpointInfo(last.string()).progress.step, 4);
+  EXPECT_EQ(Records(dir / "run", "train").size(), 4u) << "each step logged once";
+
+  // --more-seconds sets the time budget from the run's elapsed training time (the step budget still holds).
+  const double elapsed_s = ReadCheckpointInfo(last.string()).progress.elapsed_s;
+  auto seconds = Start({"train", "--resume", (dir / "run").string(), "--more-seconds", "30"}, dir / "seconds.txt");
+  ASSERT_TRUE(Finish(*seconds, dir / "seconds.txt", 120).ok()) << Output(dir / "seconds.txt");
+  EXPECT_NE(Output(dir / "seconds.txt").find(StrCat("train.max_time_s = ", static_cast<int64_t>(std::lround(elapsed_s + 30)))),
+            std::string::npos)
+      << Output(dir / "seconds.txt");
+
+  // Without --resume they are refused.
+  auto refused = Start({"train", "--output", (dir / "other").string(), "--more-steps", "2"}, dir / "refused.txt");
+  const ExitStatus r = Finish(*refused, dir / "refused.txt", 60);
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(Output(dir / "refused.txt").find("use them with --resume RUN_DIR"), std::string::npos) << Output(dir / "refused.txt");
+}
+
 }  // namespace
 }  // namespace rayfusion

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include "core/config.h"
+#include "core/option_binder.h"
+#include "eval/depth_visualization.h"
 #include "support/reader_test_util.h"
 
 namespace rayfusion {
@@ -55,6 +57,29 @@ TEST(FolderReader, PairsByStemInNaturalOrderWithMatrixPoses) {
   EXPECT_DOUBLE_EQ(f.cam_to_world.t()[0], 1.0);
   EXPECT_EQ(reader.LoadFrame(0, 2).frame_id, "frame10");
   EXPECT_DOUBLE_EQ(reader.LoadFrame(0, 2).cam_to_world.t()[0], 2.0);
+}
+
+// `rayfusion infer` writes depth/<stem>.png that the folder reader reads back as the same metres with both
+// their defaults: one's output can be another run's gt/ or sparse/.
+TEST(FolderReader, ReadsWhatInferWritesWithTheDefaultScales) {
+  TempDir dir;
+  WriteRecording(dir.path(), {0}, true);
+  const Config defaults = DefaultConfig();
+  const double infer_scale = ReadOptions<VisualizationOptions>(defaults).depth_png_scale;
+  EXPECT_EQ(infer_scale, defaults.GetDouble("data.folder.gt_scale"));
+  EXPECT_EQ(infer_scale, defaults.GetDouble("data.folder.sparse_scale"));
+  cv::Mat depth_m(kH, kW, CV_32F, cv::Scalar(2.345f));
+  depth_m.at<float>(3, 3) = 7.5f;
+  WriteDepthPng16((dir / "gt" / "frame0.png").string(), depth_m, infer_scale);
+  cv::Mat sparse_m = cv::Mat::zeros(kH, kW, CV_32F);
+  sparse_m.at<float>(4, 5) = 1.25f;
+  WriteDepthPng16((dir / "sparse" / "frame0.png").string(), sparse_m, infer_scale);
+  FolderReader reader(testing::ReaderConfig("folder", dir.path()), Split::kTest);
+  const Frame f = reader.LoadFrame(0, 0);
+  EXPECT_NEAR(f.gt_depth_m.at<float>(0, 0), 2.345f, 0.5 / infer_scale);
+  EXPECT_NEAR(f.gt_depth_m.at<float>(3, 3), 7.5f, 0.5 / infer_scale);
+  EXPECT_NEAR(f.sparse_depth_m.at<float>(4, 5), 1.25f, 0.5 / infer_scale);
+  EXPECT_EQ(cv::countNonZero(f.sparse_depth_m), 1);
 }
 
 TEST(FolderReader, TumPosesPerFramePosesAndNone) {

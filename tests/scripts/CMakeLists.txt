@@ -1,0 +1,2 @@
+# The shell scripts under scripts/, run as the user runs them (no build output needed).
+add_test(NAME scripts_demo_args_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/demo_args_test.sh)
