@@ -98,9 +98,11 @@ def plot_metrics(out_dir, data, path):
     with open(os.path.join(out_dir, data["table"])) as f:
         rows = json.load(f)
     names = data["methods"]
-    du, iu = data["units"]["distance"], data["units"]["inverse"]
-    metrics = (("mae", f"MAE ({du})"), ("rmse", f"RMSE ({du})"), ("imae", f"iMAE ({iu})"), ("irmse", f"iRMSE ({iu})"))
-    fig, axes = plt.subplots(1, 4, figsize=(max(12, 2.2 * len(names) + 8), 4.5), constrained_layout=True)
+    # The metrics and their labels come from report_data.json (the C++ side's one list of them).
+    metrics = [(m["key"], m["label"]) for m in data["metrics"]]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(max(12, 2.2 * len(names) + 8), 4.5), constrained_layout=True,
+                             squeeze=False)
+    axes = axes[0]
     colors = [plt.cm.tab10(i % 10) for i in range(len(names))]
     for ax, (key, label) in zip(axes, metrics):
         values = [float(r.get(key, 0.0)) for r in rows]

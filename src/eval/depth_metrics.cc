@@ -78,14 +78,10 @@ void MetricAccumulator::Add(const DepthMetrics& m) {
   if (m.valid_pixels == 0) return;
   const bool pooled = pooling_ == Pooling::kPooledOverPixels;
   const double w = pooled ? static_cast<double>(m.valid_pixels) : 1.0;
-  sum_.mae += w * m.mae;
-  sum_.rmse += w * (pooled ? m.rmse * m.rmse : m.rmse);
-  sum_.imae += w * m.imae;
-  sum_.irmse += w * (pooled ? m.irmse * m.irmse : m.irmse);
-  sum_.rel += w * m.rel;
-  sum_.delta1 += w * m.delta1;
-  sum_.delta2 += w * m.delta2;
-  sum_.delta3 += w * m.delta3;
+  for (const DepthMetricField& f : kDepthMetricFields) {
+    const double v = m.*f.value;
+    sum_.*f.value += w * (pooled && f.root_mean_square ? v * v : v);
+  }
   sum_.valid_pixels += m.valid_pixels;
   weight_ += w;
   ++frames_;
@@ -95,14 +91,10 @@ DepthMetrics MetricAccumulator::Mean() const {
   DepthMetrics m;
   if (frames_ == 0) return m;
   const bool pooled = pooling_ == Pooling::kPooledOverPixels;
-  m.mae = sum_.mae / weight_;
-  m.rmse = pooled ? std::sqrt(sum_.rmse / weight_) : sum_.rmse / weight_;
-  m.imae = sum_.imae / weight_;
-  m.irmse = pooled ? std::sqrt(sum_.irmse / weight_) : sum_.irmse / weight_;
-  m.rel = sum_.rel / weight_;
-  m.delta1 = sum_.delta1 / weight_;
-  m.delta2 = sum_.delta2 / weight_;
-  m.delta3 = sum_.delta3 / weight_;
+  for (const DepthMetricField& f : kDepthMetricFields) {
+    const double mean = sum_.*f.value / weight_;
+    m.*f.value = pooled && f.root_mean_square ? std::sqrt(mean) : mean;
+  }
   m.valid_pixels = sum_.valid_pixels;
   return m;
 }

@@ -40,6 +40,36 @@ struct DepthMetrics {
   int64_t valid_pixels = 0;
 };
 
+// The depth metrics, in file order (kDepthMetricFields' order).
+enum class DepthMetric { kMae, kRmse, kImae, kIrmse, kRel, kDelta1, kDelta2, kDelta3 };
+
+// One depth metric as everything that handles them sees it: the accumulator, the JSON records and
+// per_frame.csv (eval/metrics_record.h), the report's tables and, through report_data.json, its plots.
+// Adding a metric: a member of DepthMetrics, its value in ComputeDepthMetrics, a row here.
+struct DepthMetricField {
+  enum class Unit { kDistance, kInverseDistance, kRatio };
+  DepthMetric metric;
+  const char* key;              // in every file and the column name of every table made from them
+  const char* label;            // in tables and figures, the unit appended
+  double DepthMetrics::*value;
+  Unit unit;                    // m or mm; 1/m or 1/km; none
+  bool root_mean_square;        // pooled over pixels as the root of the mean square (a distance band's RMSE)
+  bool per_row;                 // in validation records, per_frame.csv rows, band rows and the report's table
+};
+
+inline constexpr DepthMetricField kDepthMetricFields[] = {
+    {DepthMetric::kMae, "mae", "MAE", &DepthMetrics::mae, DepthMetricField::Unit::kDistance, false, true},
+    {DepthMetric::kRmse, "rmse", "RMSE", &DepthMetrics::rmse, DepthMetricField::Unit::kDistance, true, true},
+    {DepthMetric::kImae, "imae", "iMAE", &DepthMetrics::imae, DepthMetricField::Unit::kInverseDistance, false, true},
+    {DepthMetric::kIrmse, "irmse", "iRMSE", &DepthMetrics::irmse, DepthMetricField::Unit::kInverseDistance, true, true},
+    {DepthMetric::kRel, "rel", "REL", &DepthMetrics::rel, DepthMetricField::Unit::kRatio, false, true},
+    {DepthMetric::kDelta1, "delta1", "delta<1.25", &DepthMetrics::delta1, DepthMetricField::Unit::kRatio, false, true},
+    {DepthMetric::kDelta2, "delta2", "delta<1.25^2", &DepthMetrics::delta2, DepthMetricField::Unit::kRatio, false, false},
+    {DepthMetric::kDelta3, "delta3", "delta<1.25^3", &DepthMetrics::delta3, DepthMetricField::Unit::kRatio, false, false}};
+
+// The field of `metric` (kDepthMetricFields is in DepthMetric order).
+inline const DepthMetricField& FieldOf(DepthMetric metric) { return kDepthMetricFields[static_cast<int>(metric)]; }
+
 // One image: prediction and GT in metres, same shape (H x W, 1 x H x W or 1 x 1 x H x W). An image without
 // valid GT returns valid_pixels = 0 (callers skip it). A prediction with NaN is an error.
 DepthMetrics ComputeDepthMetrics(const torch::Tensor& prediction_m, const torch::Tensor& gt_m,

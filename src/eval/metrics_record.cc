@@ -19,20 +19,19 @@ using nlohmann::json;
 
 namespace {
 
-struct MetricField {
-  DepthMetric metric;
-  const char* key;
-  double DepthMetrics::*value;
-};
-
-// Every depth metric in file order; the first kRowMetrics are those of a validation record and of a
-// per_frame.csv row (delta2 and delta3 are in metrics.json only).
-constexpr MetricField kMetricFields[] = {
-    {DepthMetric::kMae, "mae", &DepthMetrics::mae},         {DepthMetric::kRmse, "rmse", &DepthMetrics::rmse},
-    {DepthMetric::kImae, "imae", &DepthMetrics::imae},      {DepthMetric::kIrmse, "irmse", &DepthMetrics::irmse},
-    {DepthMetric::kRel, "rel", &DepthMetrics::rel},         {DepthMetric::kDelta1, "delta1", &DepthMetrics::delta1},
-    {DepthMetric::kDelta2, "delta2", &DepthMetrics::delta2}, {DepthMetric::kDelta3, "delta3", &DepthMetrics::delta3}};
-constexpr size_t kRowMetrics = 6;
+// The metrics of a validation record, a per_frame.csv row and a distance band: the per_row fields, which
+// lead kDepthMetricFields (delta2 and delta3 are in metrics.json only).
+constexpr size_t CountRowMetrics() {
+  size_t n = 0;
+  while (n < std::size(kDepthMetricFields) && kDepthMetricFields[n].per_row) ++n;
+  return n;
+}
+constexpr size_t kRowMetrics = CountRowMetrics();
+static_assert([] {
+  for (size_t i = kRowMetrics; i < std::size(kDepthMetricFields); ++i)
+    if (kDepthMetricFields[i].per_row) return false;
+  return true;
+}(), "the per_row metrics must lead kDepthMetricFields");
 
 struct ReconstructionField {
   const char* key;
@@ -230,7 +229,7 @@ std::vector<std::string> SplitCsvLine(const std::string& line) {
 }  // namespace
 
 const char* MetricKey(DepthMetric metric) {
-  for (const auto& f : kMetricFields)
+  for (const auto& f : kDepthMetricFields)
     if (f.metric == metric) return f.key;
   Fail("MetricKey: unknown metric ", static_cast<int>(metric));
 }
@@ -275,21 +274,26 @@ json MetricsRecordToJson(const MetricsRecord& r, MetricsLayout layout) {
     return {{"mae_m", m.mae}, {"rmse_m", m.rmse}, {"frames", r.frames}};
   json j = json::object();
   const bool evaluation = layout == MetricsLayout::kEvaluation;
-  for (size_t i = 0; i < (evaluation ? std::size(kMetricFields) : kRowMetrics); ++i)
-    j[kMetricFields[i].key] = m.*kMetricFields[i].value;
+  for (size_t i = 0; i < (evaluation ? std::size(kDepthMetricFields) : kRowMetrics); ++i)
+    j[kDepthMetricFields[i].key] = m.*kDepthMetricFields[i].value;
   j["frames"] = r.frames;
   if (!evaluation) {
     j["units"] = r.distance_unit + ", " + r.inverse_unit;
     return j;
   }
   j["method"] = r.method;
-  j["units"] = {{"mae", r.distance_unit}, {"rmse", r.distance_unit}, {"imae", r.inverse_unit}, {"irmse", r.inverse_unit}};
+  json units = json::object();
+  for (const auto& f : kDepthMetricFields) {
+    if (f.unit == DepthMetricField::Unit::kDistance) units[f.key] = r.distance_unit;
+    if (f.unit == DepthMetricField::Unit::kInverseDistance) units[f.key] = r.inverse_unit;
+  }
+  j["units"] = std::move(units);
   j["eval_range_m"] = {r.depth_min_m, r.depth_max_m};
   if (!r.bands.empty()) {
     json bands = json::array();
     for (const DistanceBandMetrics& band : r.bands) {
       json b = {{"range_m", {band.min_m, band.max_m}}};
-      for (size_t i = 0; i < kRowMetrics; ++i) b[kMetricFields[i].key] = Number(band.mean.*kMetricFields[i].value);
+      for (size_t i = 0; i < kRowMetrics; ++i) b[kDepthMetricFields[i].key] = Number(band.mean.*kDepthMetricFields[i].value);
       b["frames"] = band.frames;
       b["valid_pixels"] = band.mean.valid_pixels;
       bands.push_back(std::move(b));
@@ -310,7 +314,7 @@ MetricsRecord MetricsRecordFromJson(const json& j, const std::string& source) {
   const FieldReader r(j, source);
   MetricsRecord rec;
   r.String("method", rec.method);
-  for (const auto& f : kMetricFields) r.Number(f.key, rec.depth.*f.value);
+  for (const auto& f : kDepthMetricFields) r.Number(f.key, rec.depth.*f.value);
   r.Integer("frames", rec.frames);
   if (r.Has("units") && r.At("units").is_string()) {
     std::tie(rec.distance_unit, rec.inverse_unit) = SplitUnits(r.At("units").get<std::string>());
@@ -336,7 +340,7 @@ MetricsRecord MetricsRecordFromJson(const json& j, const std::string& source) {
                "range_m", "[min, max] in metres");
       band.min_m = b.At("range_m")[0].get<double>();
       band.max_m = b.At("range_m")[1].get<double>();
-      for (size_t k = 0; k < kRowMetrics; ++k) b.Number(kMetricFields[k].key, band.mean.*kMetricFields[k].value);
+      for (size_t k = 0; k < kRowMetrics; ++k) b.Number(kDepthMetricFields[k].key, band.mean.*kDepthMetricFields[k].value);
       b.Integer("frames", band.frames);
       b.Integer("valid_pixels", band.mean.valid_pixels);
       rec.bands.push_back(band);
@@ -366,12 +370,12 @@ MetricsRecord ReadMetricsRecord(const fs::path& path) {
 
 std::string PerFrameCsv(const std::vector<FrameResult>& frames) {
   std::string csv = "sequence,frame,index,fused,sparse_points,valid_pixels";
-  for (size_t i = 0; i < kRowMetrics; ++i) csv += StrCat(",", kMetricFields[i].key);
+  for (size_t i = 0; i < kRowMetrics; ++i) csv += StrCat(",", kDepthMetricFields[i].key);
   csv += ",time_s\n";
   for (const auto& f : frames) {
     csv += StrCat(f.sequence_id, ",", f.frame_id, ",", f.index, ",", f.fused ? 1 : 0, ",", f.sparse_points, ",",
                   f.metrics.valid_pixels);
-    for (size_t i = 0; i < kRowMetrics; ++i) csv += StrCat(",", f.metrics.*kMetricFields[i].value);
+    for (size_t i = 0; i < kRowMetrics; ++i) csv += StrCat(",", f.metrics.*kDepthMetricFields[i].value);
     csv += StrCat(",", f.time_s, "\n");
   }
   return csv;
@@ -391,7 +395,10 @@ std::vector<FrameResult> ReadPerFrameCsv(const fs::path& path) {
                fused = column("fused", true), valid = column("valid_pixels", true),
                sparse = column("sparse_points", false), time = column("time_s", false);
   std::vector<size_t> metrics;
-  for (size_t i = 0; i < kRowMetrics; ++i) metrics.push_back(column(kMetricFields[i].key, i < 2));  // mae, rmse
+  // MAE and RMSE are required; files of older builds may lack the others.
+  for (size_t i = 0; i < kRowMetrics; ++i)
+    metrics.push_back(column(kDepthMetricFields[i].key, kDepthMetricFields[i].metric == DepthMetric::kMae ||
+                                                            kDepthMetricFields[i].metric == DepthMetric::kRmse));
   std::vector<FrameResult> rows;
   for (size_t i = 1; i < lines.size(); ++i) {
     const std::vector<std::string> f = SplitCsvLine(lines[i]);
@@ -413,7 +420,7 @@ std::vector<FrameResult> ReadPerFrameCsv(const fs::path& path) {
     if (sparse != kAbsent) r.sparse_points = static_cast<int64_t>(number(sparse));
     if (time != kAbsent) r.time_s = number(time);
     for (size_t m = 0; m < kRowMetrics; ++m)
-      if (metrics[m] != kAbsent) r.metrics.*kMetricFields[m].value = number(metrics[m]);
+      if (metrics[m] != kAbsent) r.metrics.*kDepthMetricFields[m].value = number(metrics[m]);
     rows.push_back(std::move(r));
   }
   return rows;

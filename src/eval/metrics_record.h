@@ -34,8 +34,7 @@
 
 namespace rayfusion {
 
-// The depth metrics, in file order.
-enum class DepthMetric { kMae, kRmse, kImae, kIrmse, kRel, kDelta1, kDelta2, kDelta3 };
+// (DepthMetric and its fields: eval/depth_metrics.h.)
 // "mae", "rmse", "imae", "irmse", "rel", "delta1", "delta2", "delta3": the metric's key in every file above
 // and the column name of every table made from them (the report's CSV files included).
 const char* MetricKey(DepthMetric metric);

@@ -179,6 +179,15 @@ std::string Tail(const fs::path& path, size_t n) {
 
 }  // namespace
 
+static std::string MetricLabel(const DepthMetricField& f, const std::string& distance_unit, const std::string& inverse_unit) {
+  switch (f.unit) {
+    case DepthMetricField::Unit::kDistance: return StrCat(f.label, " (", distance_unit, ")");
+    case DepthMetricField::Unit::kInverseDistance: return StrCat(f.label, " (", inverse_unit, ")");
+    case DepthMetricField::Unit::kRatio: break;
+  }
+  return f.label;
+}
+
 std::vector<MetricsRecord> ReadEvalMetrics(const std::vector<std::string>& eval_dirs) {
   std::vector<MetricsRecord> rows;
   for (const auto& dir : eval_dirs) rows.push_back(ReadMetricsRecord(fs::path(dir) / "metrics.json"));
@@ -188,14 +197,21 @@ std::vector<MetricsRecord> ReadEvalMetrics(const std::vector<std::string>& eval_
 std::string MetricsTableMarkdown(const std::vector<MetricsRecord>& rows) {
   std::ostringstream md;
   const auto [du, iu] = Units(rows);
-  md << "| method | MAE (" << du << ") | RMSE (" << du << ") | iMAE (" << iu << ") | iRMSE (" << iu
-     << ") | REL | delta<1.25 | frames | s/frame |\n|---|---|---|---|---|---|---|---|---|\n";
+  // One column per per-row metric of kDepthMetricFields, labelled with its unit.
+  md << "| method |";
+  std::string rule = "|---|";
+  for (const DepthMetricField& f : kDepthMetricFields) {
+    if (!f.per_row) continue;
+    md << " " << MetricLabel(f, du, iu) << " |";
+    rule += "---|";
+  }
+  md << " frames | s/frame |\n" << rule << "---|---|\n";
   md << std::fixed;
   for (const auto& r : rows) {
-    const DepthMetrics& m = r.depth;
-    md << "| " << MethodLabel(r) << std::setprecision(4) << " | " << m.mae << " | " << m.rmse << " | " << m.imae << " | "
-       << m.irmse << " | " << m.rel << " | " << m.delta1 << " | " << r.frames << " | " << std::setprecision(3)
-       << r.time_per_frame_s << " |\n";
+    md << "| " << MethodLabel(r) << std::setprecision(4);
+    for (const DepthMetricField& f : kDepthMetricFields)
+      if (f.per_row) md << " | " << r.depth.*f.value;
+    md << " | " << r.frames << " | " << std::setprecision(3) << r.time_per_frame_s << " |\n";
   }
   return md.str();
 }
@@ -342,6 +358,12 @@ ReportData WriteReportData(const ReportOptions& options, const std::vector<Metri
                    {"per_frame_mae", nullptr},
                    {"training_loss", nullptr},
                    {"validation", nullptr}};
+  // The metrics the figures plot, named and labelled here (kDepthMetricFields): the script keeps no list.
+  json plotted = json::array();
+  for (const DepthMetricField& f : kDepthMetricFields)
+    if (f.per_row && f.unit != DepthMetricField::Unit::kRatio)
+      plotted.push_back({{"key", f.key}, {"label", MetricLabel(f, du, iu)}});
+  manifest["metrics"] = std::move(plotted);
   json figures = {{"metrics", "metrics.png"}};
 
   std::string per_frame = PerFrameMaeHeader();

@@ -2,7 +2,7 @@
 # (config_tree.h), the top library below the CLI.
 rayfusion_add_library(rayfusion_train
   SRCS losses.cc lr_schedule.cc checkpoint.cc distributed.cc launcher.cc step_diagnostics.cc trainer.cc
-       train_loop.cc
+       train_loop.cc hooks.cc
        weight_average.cc clip_step.cc cpu_rng_state.cc checkpoint_model.cc config_tree.cc
        train_step_benchmark.cc
   DEPS rayfusion_core rayfusion_geometry rayfusion_models rayfusion_eval ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json

@@ -6,6 +6,7 @@
 #include <set>
 #include <vector>
 
+#include "core/crc32.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "train/cpu_rng_state.h"
@@ -93,21 +94,6 @@ auto NamingTheFile(const std::string& path, Fn&& fn) -> decltype(fn()) {
 // ---- The zip's own checksums. A checkpoint is a zip of stored (uncompressed) records, each with the CRC-32
 // of its bytes in the central directory; LibTorch's reader does not check them, so flipped bits in the
 // weights would load as other weights. Zip64 fields (which LibTorch writes) are followed.
-
-uint32_t Crc32Update(uint32_t crc, const char* data, size_t size) {
-  static const std::vector<uint32_t> table = [] {
-    std::vector<uint32_t> t(256);
-    for (uint32_t n = 0; n < 256; ++n) {
-      uint32_t c = n;
-      for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-      t[n] = c;
-    }
-    return t;
-  }();
-  crc = ~crc;
-  for (size_t i = 0; i < size; ++i) crc = table[(crc ^ static_cast<uint8_t>(data[i])) & 0xFF] ^ (crc >> 8);
-  return ~crc;
-}
 
 uint64_t Le(const std::string& b, size_t at, int bytes) {
   uint64_t v = 0;

@@ -1,6 +1,6 @@
-// The training loop and its hooks (after detectron2's TrainerBase + hooks and mmengine's runner): TrainLoop
-// runs the epochs and steps and calls each TrainHook at fixed points; what happens around a step
-// (checkpoints, validation, the log, limits, the NaN guard, the distributed check) is a hook of its own.
+// The training loop (after detectron2's TrainerBase + hooks and mmengine's runner): TrainLoop runs the
+// epochs and steps and calls each TrainHook at fixed points; what happens around a step (checkpoints,
+// validation, the log, limits, the NaN guard, the distributed check) is a hook of its own (train/hooks.h).
 //
 // One step, as TrainLoop::Run drives it (`step` is the caller's function, e.g. Trainer's clip step):
 //   BeforeStep  (the log hook decides whether this step is logged: diagnostics are gathered while it runs)
@@ -17,13 +17,11 @@
 #include <functional>
 #include <map>
 #include <memory>
-#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
-#include "eval/depth_metrics.h"
-#include "eval/sequence_evaluator.h"
 #include "train/checkpoint.h"
+#include "train/step_diagnostics.h"
 
 namespace rayfusion {
 
@@ -55,7 +53,11 @@ struct TrainLoopState {
   int64_t frames_per_clip = 0;
   double elapsed_s = 0.0;             // training seconds when the step's gradients were ready
   std::map<std::string, double> terms;          // the loss terms, averaged over the ranks ("total" = the loss)
-  nlohmann::json per_frame = nlohmann::json::array();  // per-frame diagnostics (logged steps)
+  // Per frame of the clip (this rank's): its loss terms, whether it received a state, and its diagnostics
+  // (logged steps only; the log hook formats them).
+  std::vector<std::map<std::string, double>> frame_terms;
+  std::vector<bool> frame_fused;
+  std::vector<FrameDiagnostics> frame_diagnostics;
   std::map<std::string, double> grad_norms;     // per stage (logged steps)
   bool stop_voted = false;            // some rank's hook voted to stop after this step (through the all-reduce)
   // Outcome.
@@ -98,139 +100,5 @@ class TrainLoop {
  private:
   std::vector<TrainHook*> hooks_;
 };
-
-// Appends one JSON line and flushes, so a crash loses at most the line being written.
-class JsonlLog {
- public:
-  explicit JsonlLog(std::filesystem::path path) : path_(std::move(path)) {}
-  // Keeps only records whose step is <= `step` (a resumed run replays the steps after its checkpoint).
-  void TruncateAfter(int64_t step);
-  void Write(const nlohmann::json& record);
-
- private:
-  std::filesystem::path path_;
-};
-
-// Writes a checkpoint of the training state at `path` (the trainer's: model, optimiser, progress, average).
-using CheckpointSaver = std::function<void(const std::filesystem::path& path, TrainLoopState& state)>;
-
-// The "train" record of log.jsonl and the progress line, on the steps BeforeStep marks (every
-// log_every_steps and the last planned step, on rank 0).
-class LogHook : public TrainHook {
- public:
-  LogHook(JsonlLog* log, bool is_main, int64_t log_every_steps, bool has_refinement, double max_time_s)
-      : log_(log), is_main_(is_main), every_(log_every_steps), has_refinement_(has_refinement), max_time_s_(max_time_s) {}
-  void BeforeStep(TrainLoopState& s) override;
-  void AfterStep(TrainLoopState& s) override;
-
- private:
-  JsonlLog* log_;
-  bool is_main_;
-  int64_t every_;
-  bool has_refinement_;
-  double max_time_s_;
-  double loader_wait_s_ = 0.0;  // summed since the last logged step
-  std::map<std::string, double> phase_ms_;  // each phase's ms summed since the last logged step
-  int64_t steps_since_log_ = 0;
-};
-
-// A validation's outcome as a best-checkpoint rule sees it.
-struct ValidationScore {
-  double mae = -1;
-  int64_t frames = 0;
-};
-
-// Told of each validation, inside rank 0's turn (MainOnly), before the periodic checkpoint of that step.
-class ValidationObserver {
- public:
-  virtual ~ValidationObserver() = default;
-  virtual void OnValidation(TrainLoopState& state, const ValidationScore& score) = 0;
-};
-
-// best.pt whenever a validation with frames improves on state.progress.best_val_mae.
-class BestCheckpointHook : public ValidationObserver {
- public:
-  BestCheckpointHook(CheckpointSaver save, std::filesystem::path best_path)
-      : save_(std::move(save)), best_path_(std::move(best_path)) {}
-  void OnValidation(TrainLoopState& state, const ValidationScore& score) override;
-
- private:
-  CheckpointSaver save_;
-  std::filesystem::path best_path_;
-};
-
-// Validation on rank 0 (the others wait): at the start of a fresh run and every val_every_steps when
-// val_every_steps > 0, and at the end unless the last step was just validated. `evaluate` runs the judged
-// weights over the validation split (nullptr = no validation split); each result is a "val" record of the
-// log and a console line, then goes to the observers.
-class ValidationHook : public TrainHook {
- public:
-  struct Options {
-    int64_t every_steps = 0;
-    MetricOptions metric;
-    std::string weights = "trained";  // the record's "weights": "averaged" or "trained"
-  };
-  ValidationHook(DistributedContext* dist, JsonlLog* log, std::function<EvaluationResult()> evaluate, Options options,
-                 std::vector<ValidationObserver*> observers)
-      : dist_(dist), log_(log), evaluate_(std::move(evaluate)), options_(std::move(options)), observers_(std::move(observers)) {}
-  void BeforeTrain(TrainLoopState& s) override;
-  void AfterStep(TrainLoopState& s) override;
-  void AfterTrain(TrainLoopState& s) override;
-  void Validate(TrainLoopState& s);  // rank 0's part
-
- private:
-  DistributedContext* dist_;
-  JsonlLog* log_;
-  std::function<EvaluationResult()> evaluate_;
-  Options options_;
-  std::vector<ValidationObserver*> observers_;
-};
-
-// last.pt and a step_<N>.pt snapshot every `every_steps` and at the end (rank 0); the two newest snapshots
-// this process wrote are kept.
-class PeriodicCheckpointHook : public TrainHook {
- public:
-  PeriodicCheckpointHook(DistributedContext* dist, CheckpointSaver save, std::filesystem::path checkpoint_dir,
-                         int64_t every_steps)
-      : dist_(dist), save_(std::move(save)), dir_(std::move(checkpoint_dir)), every_(every_steps) {}
-  void AfterStep(TrainLoopState& s) override;
-  void AfterTrain(TrainLoopState& s) override;
-  void Save(TrainLoopState& s);  // rank 0's part
-  std::filesystem::path LastPath() const { return dir_ / "last.pt"; }
-
- private:
-  DistributedContext* dist_;
-  CheckpointSaver save_;
-  std::filesystem::path dir_;
-  int64_t every_;
-  std::vector<std::filesystem::path> snapshots_;
-};
-
-// Stops after max_steps steps in all (0 = none) or max_time_s training seconds (0 = none; a rank's vote, so
-// one rank's clock running out stops all on the same step).
-class LimitHook : public TrainHook {
- public:
-  LimitHook(int64_t max_steps, double max_time_s) : max_steps_(max_steps), max_time_s_(max_time_s) {}
-  bool StopVote(const TrainLoopState& s) const override;
-  void AfterStep(TrainLoopState& s) override;
-
- private:
-  int64_t max_steps_;
-  double max_time_s_;
-};
-
-// Stops training on a non-finite loss (CheckFiniteLoss, trainer.h) before the optimiser steps.
-class FiniteLossHook : public TrainHook {
- public:
-  explicit FiniteLossHook(std::filesystem::path last_checkpoint) : last_checkpoint_(std::move(last_checkpoint)) {}
-  void AfterBackward(TrainLoopState& s) override;
-
- private:
-  std::filesystem::path last_checkpoint_;
-};
-
-// Stops training on a NaN or infinite loss with a message naming the step and the last good checkpoint
-// (`last_checkpoint` may not exist yet). Checkpoints themselves refuse non-finite weights.
-void CheckFiniteLoss(double loss, int64_t step, int64_t epoch, const std::string& last_checkpoint);
 
 }  // namespace rayfusion

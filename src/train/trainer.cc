@@ -30,6 +30,7 @@
 #include "train/losses.h"
 #include "train/lr_schedule.h"
 #include "train/step_diagnostics.h"
+#include "train/hooks.h"
 #include "train/train_loop.h"
 #include "train/weight_average.h"
 
@@ -109,15 +110,9 @@ struct ClipTrainStep {
       phase_start = now;
     };
     s.terms = clip_step.terms;
-    s.per_frame = json::array();  // diagnostics of each frame of the clip, on logged steps
-    for (size_t t = 0; t < clip_step.diagnostics.size(); ++t) {
-      const FrameDiagnostics& d = clip_step.diagnostics[t];
-      json frame = {{"fused", static_cast<bool>(clip_step.fused[t])}, {"plane_entropy", d.plane_entropy},
-                    {"coarse_mae_m", d.coarse_mae_m}, {"refined_mae_m", d.refined_mae_m},
-                    {"floor_share", d.floor_share}, {"far_from_coarse_share", d.far_from_coarse_share}};
-      for (const auto& [k, v] : clip_step.frame_terms[t]) frame[k] = v;
-      s.per_frame.push_back(frame);
-    }
+    s.frame_terms = clip_step.frame_terms;  // the log hook formats them on logged steps
+    s.frame_fused = clip_step.fused;
+    s.frame_diagnostics = clip_step.diagnostics;
     phase_start = Clock::now();
     s.grad_norms = s.log_this_step ? GradientNormsPerStage(model) : std::map<std::string, double>{};
     end_phase("grad_norms");
@@ -153,31 +148,6 @@ struct ClipTrainStep {
   }
 };
 
-// After the last step of a distributed run: identical updates keep the ranks' weights bit-identical; a
-// difference means a rank diverged. Unsynchronised BatchNorm statistics legitimately differ (rank 0's are the
-// ones saved).
-class DistributedCheckHook : public TrainHook {
- public:
-  DistributedCheckHook(DistributedContext* dist, torch::nn::Module* model, JsonlLog* log, bool sync_batchnorm)
-      : dist_(dist), model_(model), log_(log), sync_batchnorm_(sync_batchnorm) {}
-  void AfterTrain(TrainLoopState& s) override {
-    if (dist_->world_size() == 1) return;
-    const double difference = dist_->MaxDifferenceFromMain(*model_, /*include_buffers=*/sync_batchnorm_);
-    if (difference != 0.0)
-      spdlog::warn("distributed: the ranks' weights differ from rank 0's by up to {} after step {}", difference,
-                   s.progress.step);
-    if (dist_->is_main())
-      log_->Write({{"type", "distributed"}, {"step", s.progress.step}, {"world_size", dist_->world_size()},
-                   {"sync_batchnorm", sync_batchnorm_}, {"max_weight_difference", difference}});
-  }
-
- private:
-  DistributedContext* dist_;
-  torch::nn::Module* model_;
-  JsonlLog* log_;
-  bool sync_batchnorm_;
-};
-
 // A second instance of the model for the weight average, built with the RNG state put back, so that the
 // data order and sampling do not depend on whether it is kept.
 std::shared_ptr<DepthVideoModelImpl> BuildAveragedModel(const Config& cfg, const torch::Device& device) {
@@ -188,6 +158,158 @@ std::shared_ptr<DepthVideoModelImpl> BuildAveragedModel(const Config& cfg, const
   return averaged;
 }
 
+// What one run holds, built by the named steps of Trainer::Run in order.
+struct TrainingData {
+  std::unique_ptr<SequenceDataset> train;
+  std::unique_ptr<ClipDataset> clips;
+  int64_t global_batch = 0;             // train.batch_size, over all ranks
+  PrefetchLoaderOptions loader_options;  // this rank's share of it
+  std::unique_ptr<PrefetchLoader> loader;
+  std::unique_ptr<SequenceDataset> val;  // null: no validation
+  std::unique_ptr<SparseSampler> val_sampler;
+  EvaluationOptions val_options;
+};
+
+struct Optimisation {
+  torch::Device device{torch::kCPU};
+  DepthVideoModel model{nullptr};
+  bool has_refinement = false;
+  std::unique_ptr<torch::optim::AdamW> optimizer;
+  std::unique_ptr<LrSchedule> schedule;
+  std::unique_ptr<DepthPlanes> planes;
+  RayFusionLoss loss{nullptr};
+  ClipStepOptions clip_options;
+  // The weight average lives on rank 0, which validates and writes the checkpoints.
+  std::shared_ptr<DepthVideoModelImpl> averaged_model;
+  std::optional<WeightAverage> average;
+  // What validation, best.pt and the summary judge: the averaged weights where they are kept.
+  DepthVideoModelImpl& Judged() { return averaged_model ? *averaged_model : *model; }
+};
+
+struct Hooks {
+  std::unique_ptr<DistributedCheckHook> distributed_check;
+  std::unique_ptr<LogHook> log;
+  std::unique_ptr<BestCheckpointHook> best;
+  std::unique_ptr<ValidationHook> validation;
+  std::unique_ptr<PeriodicCheckpointHook> checkpoints;
+  std::unique_ptr<LimitHook> limits;
+  std::unique_ptr<FiniteLossHook> finite_loss;
+  std::unique_ptr<TrainLoop> loop;
+};
+
+// The training clips, this rank's loader over them, and the validation split.
+TrainingData BuildData(const Config& cfg, const TrainerOptions& opt, const DistributedContext& dist) {
+  TrainingData d;
+  d.train = BuildDataset(cfg, Split::kTrain);
+  const DataOptions data = ReadOptions<DataOptions>(cfg);
+  RAYFUSION_CHECK(d.train->NumSequences() > 0 && d.train->TotalFrames() > 0, "data.root '", data.root,
+                  "' has no training frames for data.name '", data.name, "' (split '", data.train_split, "')");
+  for (const auto& note : d.train->Notes()) spdlog::info("train data: {}", note);
+  d.clips = std::make_unique<ClipDataset>(*d.train, SparseSampler(SparseSamplerOptions::FromConfig(cfg, false)),
+                                          ReadOptions<ClipOptions>(cfg));
+  RAYFUSION_CHECK(d.clips->NumClips() > 0, "no training clip of data.clip.length = ", d.clips->options().length,
+                  " frames fits in the training sequences (the longest has fewer frames)");
+  d.loader_options = ReadOptions<PrefetchLoaderOptions>(cfg);
+  // train.batch_size is the global batch: each rank takes its share, so N ranks train like one process.
+  d.global_batch = d.loader_options.batch_size;
+  RAYFUSION_CHECK(d.global_batch <= d.clips->NumClips(), "train.batch_size = ", d.global_batch,
+                  " does not fit: the training set has only ", d.clips->NumClips(), " clips");
+  RAYFUSION_CHECK(d.global_batch % dist.world_size() == 0, "train.batch_size = ", d.global_batch,
+                  " (the global batch) does not divide over ", dist.world_size(), " ranks: use a multiple of ",
+                  dist.world_size());
+  d.loader_options.batch_size = d.global_batch / dist.world_size();
+  d.loader_options.rank = dist.rank();
+  d.loader_options.world_size = dist.world_size();
+  d.loader = std::make_unique<PrefetchLoader>(*d.clips, d.loader_options);
+
+  try {
+    d.val = BuildDataset(cfg, Split::kVal);
+    if (d.val->TotalFrames() == 0) d.val.reset();
+  } catch (const Error& e) {
+    spdlog::warn("no validation split ({}); validation disabled", e.what());
+  }
+  d.val_sampler = std::make_unique<SparseSampler>(SparseSamplerOptions::FromConfig(cfg, true));
+  d.val_options = ReadOptions<EvaluationOptions>(cfg);
+  d.val_options.max_frames_total = opt.val_max_frames;
+  return d;
+}
+
+// The model (seeded), AdamW and its schedule, the loss, and the weight average on rank 0.
+Optimisation BuildOptimisation(const Config& cfg, const TrainerOptions& opt, bool is_main) {
+  Optimisation o;
+  const SystemOptions system_options = ReadOptions<SystemOptions>(cfg);
+  o.device = torch::Device(system_options.device == "cuda" ? torch::kCUDA : torch::kCPU);
+  // Seed right before building so that initial weights depend on system.seed alone.
+  torch::manual_seed(system_options.seed);
+  o.model = BuildModel(cfg);
+  o.model->to(o.device);
+  const auto counts = o.model->ParameterCounts();
+  o.has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
+  o.optimizer = std::make_unique<torch::optim::AdamW>(
+      o.model->parameters(), torch::optim::AdamWOptions(opt.schedule.base_lr).weight_decay(opt.weight_decay));
+  o.schedule = std::make_unique<LrSchedule>(opt.schedule);
+  o.planes = std::make_unique<DepthPlanes>(DepthPlanes::FromConfig(cfg));
+  o.loss = RayFusionLoss(*o.planes, ReadOptions<LossWeights>(cfg));
+  o.clip_options = opt.clip_step;
+  o.clip_options.has_refinement = o.has_refinement;
+  if (opt.ema_decay > 0 && is_main) {
+    o.averaged_model = BuildAveragedModel(cfg, o.device);
+    o.average.emplace(o.averaged_model, *o.model, opt.ema_decay);
+  }
+  return o;
+}
+
+// Continues from last.pt: weights, optimiser, RNG, progress and the average; the log loses the steps after it.
+void Resume(const fs::path& last_path, Optimisation& o, JsonlLog& log, bool is_main, TrainingProgress& progress) {
+  RAYFUSION_CHECK(fs::exists(last_path), "cannot resume: ", last_path.string(), " does not exist");
+  const CheckpointInfo info = LoadCheckpoint(last_path.string(), *o.model, o.optimizer.get(), /*restore_rng=*/true);
+  progress = info.progress;
+  if (o.average && !LoadAveragedWeights(last_path.string(), o.average->averaged())) {
+    spdlog::warn("{} holds no averaged weights (trained without train.ema_decay): the average starts from its "
+                 "trained weights", last_path.string());
+    o.average->CopyFrom(*o.model);
+  }
+  if (is_main) log.TruncateAfter(progress.step);
+  spdlog::info("resumed {} at epoch {}, step {} (batch {} of the epoch)", last_path.string(), progress.epoch,
+               progress.step, progress.batch_in_epoch);
+}
+
+// The hooks, in the order they run at each point of the loop (train/train_loop.h), and the loop.
+Hooks BuildHooks(const TrainerOptions& opt, DistributedContext& dist, const fs::path& ckpt_dir, JsonlLog& log,
+                 const CheckpointSaver& save, std::function<EvaluationResult()> evaluate, bool averaged,
+                 const MetricOptions& metric, torch::nn::Module& model, bool sync_batchnorm, bool has_refinement) {
+  Hooks h;
+  h.distributed_check = std::make_unique<DistributedCheckHook>(&dist, &model, &log, sync_batchnorm);
+  h.log = std::make_unique<LogHook>(&log, dist.is_main(), opt.log_every_steps, has_refinement, opt.max_time_s);
+  h.best = std::make_unique<BestCheckpointHook>(save, ckpt_dir / "best.pt");
+  h.validation = std::make_unique<ValidationHook>(
+      &dist, &log, std::move(evaluate),
+      ValidationHook::Options{opt.val_every_steps, metric, averaged ? "averaged" : "trained"},
+      std::vector<ValidationObserver*>{h.best.get()});
+  h.checkpoints = std::make_unique<PeriodicCheckpointHook>(&dist, save, ckpt_dir, opt.checkpoint_every_steps);
+  h.limits = std::make_unique<LimitHook>(opt.max_steps, opt.max_time_s);
+  h.finite_loss = std::make_unique<FiniteLossHook>(ckpt_dir / "last.pt");
+  h.loop = std::make_unique<TrainLoop>(std::vector<TrainHook*>{h.distributed_check.get(), h.log.get(),
+                                                               h.validation.get(), h.checkpoints.get(),
+                                                               h.limits.get(), h.finite_loss.get()});
+  return h;
+}
+
+// Steps per epoch and in all, as this rank sees them (the loader plans an epoch only when it starts): whole
+// rank-sized batches (or all of them), dealt round-robin, the remainder that does not divide over the ranks
+// skipped.
+void PlanSteps(const TrainerOptions& opt, const TrainingData& d, const DistributedContext& dist, TrainLoopState& s) {
+  const int64_t per_rank = d.loader_options.batch_size;
+  const int64_t clips = d.clips->NumClips();
+  s.batches_per_epoch =
+      (d.loader_options.drop_last ? clips / per_rank : (clips + per_rank - 1) / per_rank) / dist.world_size();
+  s.epochs = opt.epochs;
+  s.planned_steps = opt.max_steps > 0 ? std::min(opt.max_steps, opt.epochs * s.batches_per_epoch)
+                                      : opt.epochs * s.batches_per_epoch;
+  s.start_step = s.progress.step;
+  s.clips_per_step = d.global_batch;
+}
+
 }  // namespace
 
 Trainer::Trainer(Config cfg, std::string run_dir, bool resume, DistributedContext* distributed)
@@ -195,11 +317,9 @@ Trainer::Trainer(Config cfg, std::string run_dir, bool resume, DistributedContex
 
 TrainSummary Trainer::Run() {
   const TrainerOptions opt = ReadOptions<TrainerOptions>(cfg_);
-  const SystemOptions system_options = ReadOptions<SystemOptions>(cfg_);
   const fs::path run(run_dir_);
   const fs::path ckpt_dir = run / "checkpoints";
   const fs::path last_path = ckpt_dir / "last.pt";
-  const fs::path best_path = ckpt_dir / "best.pt";
   // A single process is a world of one: every collective below is then a no-op.
   std::unique_ptr<DistributedContext> single;
   if (distributed_ == nullptr) single = std::make_unique<DistributedContext>(DistributedOptions{});
@@ -215,133 +335,48 @@ TrainSummary Trainer::Run() {
   }
   const std::string config_yaml = cfg_.ToYaml(false);
 
-  // Data.
-  auto train_data = BuildDataset(cfg_, Split::kTrain);
-  const DataOptions data = ReadOptions<DataOptions>(cfg_);
-  RAYFUSION_CHECK(train_data->NumSequences() > 0 && train_data->TotalFrames() > 0, "data.root '", data.root,
-                  "' has no training frames for data.name '", data.name, "' (split '", data.train_split, "')");
-  for (const auto& note : train_data->Notes()) spdlog::info("train data: {}", note);
-  ClipDataset clips(*train_data, SparseSampler(SparseSamplerOptions::FromConfig(cfg_, false)), ReadOptions<ClipOptions>(cfg_));
-  RAYFUSION_CHECK(clips.NumClips() > 0, "no training clip of data.clip.length = ", clips.options().length,
-                  " frames fits in the training sequences (the longest has fewer frames)");
-  PrefetchLoaderOptions loader_options = ReadOptions<PrefetchLoaderOptions>(cfg_);
-  // train.batch_size is the global batch: each rank takes its share, so N ranks train like one process.
-  const int64_t global_batch = loader_options.batch_size;
-  RAYFUSION_CHECK(global_batch <= clips.NumClips(), "train.batch_size = ", global_batch,
-                  " does not fit: the training set has only ", clips.NumClips(), " clips");
-  RAYFUSION_CHECK(global_batch % dist.world_size() == 0, "train.batch_size = ", global_batch,
-                  " (the global batch) does not divide over ", dist.world_size(), " ranks: use a multiple of ",
-                  dist.world_size());
-  loader_options.batch_size = global_batch / dist.world_size();
-  loader_options.rank = dist.rank();
-  loader_options.world_size = dist.world_size();
-  PrefetchLoader loader(clips, loader_options);
-
-  std::unique_ptr<SequenceDataset> val_data;
-  try {
-    val_data = BuildDataset(cfg_, Split::kVal);
-    if (val_data->TotalFrames() == 0) val_data.reset();
-  } catch (const Error& e) {
-    spdlog::warn("no validation split ({}); validation disabled", e.what());
-  }
-  const SparseSampler val_sampler(SparseSamplerOptions::FromConfig(cfg_, true));
-  EvaluationOptions val_options = ReadOptions<EvaluationOptions>(cfg_);
-  val_options.max_frames_total = opt.val_max_frames;
-
-  // Model, optimiser, loss.
-  const torch::Device device(system_options.device == "cuda" ? torch::kCUDA : torch::kCPU);
-  // Seed right before building so that initial weights depend on system.seed alone.
-  torch::manual_seed(system_options.seed);
-  DepthVideoModel model = BuildModel(cfg_);
-  model->to(device);
-  const auto counts = model->ParameterCounts();
-  const bool has_refinement = counts.count("refinement") && counts.at("refinement") > 0;
-  torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(opt.schedule.base_lr).weight_decay(opt.weight_decay));
-  const LrSchedule schedule(opt.schedule);
-  const DepthPlanes planes = DepthPlanes::FromConfig(cfg_);
-  RayFusionLoss loss(planes, ReadOptions<LossWeights>(cfg_));
-  ClipStepOptions clip_options = opt.clip_step;
-  clip_options.has_refinement = has_refinement;
-
-  // The weight average lives on rank 0, which validates and writes the checkpoints.
-  std::optional<WeightAverage> average;
-  std::shared_ptr<DepthVideoModelImpl> averaged_model;
-  if (opt.ema_decay > 0 && is_main) {
-    averaged_model = BuildAveragedModel(cfg_, device);
-    average.emplace(averaged_model, *model, opt.ema_decay);
-  }
-  // What validation, best.pt and the summary judge: the averaged weights where they are kept.
-  DepthVideoModelImpl& judged = averaged_model ? *averaged_model : *model;
-
+  TrainingData data = BuildData(cfg_, opt, dist);
+  Optimisation o = BuildOptimisation(cfg_, opt, is_main);
   TrainLoopState state;
   TrainingProgress& progress = state.progress;
   JsonlLog log(run / "log.jsonl");
-  if (resume_) {
-    RAYFUSION_CHECK(fs::exists(last_path), "cannot resume: ", last_path.string(), " does not exist");
-    const CheckpointInfo info = LoadCheckpoint(last_path.string(), *model, &optimizer, /*restore_rng=*/true);
-    progress = info.progress;
-    if (average && !LoadAveragedWeights(last_path.string(), average->averaged())) {
-      spdlog::warn("{} holds no averaged weights (trained without train.ema_decay): the average starts from its "
-                   "trained weights", last_path.string());
-      average->CopyFrom(*model);
-    }
-    if (is_main) log.TruncateAfter(progress.step);
-    spdlog::info("resumed {} at epoch {}, step {} (batch {} of the epoch)", last_path.string(), progress.epoch,
-                 progress.step, progress.batch_in_epoch);
-  }
+  if (resume_) Resume(last_path, o, log, is_main, progress);
   // What the readers left out or fell back on (skipped frames and why), kept with the run, not only in the
   // console; a resumed run logs its own (the data may have changed).
   if (is_main) {
-    std::vector<std::string> train_notes = train_data->Notes();
-    train_notes.insert(train_notes.end(), clips.notes().begin(), clips.notes().end());  // sequences without GT
+    std::vector<std::string> train_notes = data.train->Notes();
+    train_notes.insert(train_notes.end(), data.clips->notes().begin(), data.clips->notes().end());  // no GT
     log.Write({{"type", "data_notes"}, {"step", progress.step}, {"train", train_notes},
-               {"val", val_data ? val_data->Notes() : std::vector<std::string>{}}});
+               {"val", data.val ? data.val->Notes() : std::vector<std::string>{}}});
   }
   // Same starting weights everywhere (the seed already gives them; this makes it a guarantee).
-  dist.BroadcastParameters(*model);
+  dist.BroadcastParameters(*o.model);
   const bool sync_batchnorm = dist.world_size() > 1 && ReadOptions<DistributedOptions>(cfg_).sync_batchnorm;
   std::optional<ScopedBatchNormReducer> batchnorm_scope;
   if (sync_batchnorm) batchnorm_scope.emplace(dist.MakeBatchNormReducer());
-
-  // Batches per epoch of this rank (the loader plans an epoch only when it starts): whole rank-sized
-  // batches (or all of them), dealt round-robin, the remainder that does not divide over the ranks skipped.
-  const int64_t per_rank = loader_options.batch_size;
-  state.batches_per_epoch = (loader_options.drop_last ? clips.NumClips() / per_rank
-                                                      : (clips.NumClips() + per_rank - 1) / per_rank) /
-                            dist.world_size();
-  state.epochs = opt.epochs;
-  state.planned_steps = opt.max_steps > 0 ? std::min(opt.max_steps, opt.epochs * state.batches_per_epoch)
-                                          : opt.epochs * state.batches_per_epoch;
-  state.start_step = progress.step;
-  state.clips_per_step = global_batch;
+  PlanSteps(opt, data, dist, state);
   state.resumed = resume_;
 
-  // The hooks, in the order they run at each point of the loop (train_loop.h).
   const CheckpointSaver save = [&](const fs::path& path, TrainLoopState& s) {
     s.progress.elapsed_s = s.clock.ElapsedS();
-    SaveCheckpoint(path.string(), *model, model->Name(), &optimizer, s.progress, config_yaml,
-                   average ? &average->averaged() : nullptr);
+    SaveCheckpoint(path.string(), *o.model, o.model->Name(), o.optimizer.get(), s.progress, config_yaml,
+                   o.average ? &o.average->averaged() : nullptr);
   };
   std::function<EvaluationResult()> evaluate;
-  if (val_data) evaluate = [&] { return EvaluateModel(judged, *val_data, val_sampler, val_options); };
-  DistributedCheckHook distributed_check(&dist, model.get(), &log, sync_batchnorm);
-  LogHook log_hook(&log, is_main, opt.log_every_steps, has_refinement, opt.max_time_s);
-  BestCheckpointHook best(save, best_path);
-  ValidationHook validation(&dist, &log, evaluate, {opt.val_every_steps, val_options.metric, average ? "averaged" : "trained"},
-                            {&best});
-  PeriodicCheckpointHook checkpoints(&dist, save, ckpt_dir, opt.checkpoint_every_steps);
-  LimitHook limits(opt.max_steps, opt.max_time_s);
-  FiniteLossHook finite_loss(last_path);
-  TrainLoop loop({&distributed_check, &log_hook, &validation, &checkpoints, &limits, &finite_loss});
-  ClipTrainStep step{loader, *model, optimizer, *loss, planes, clip_options, device, dist, schedule,
-                     average ? &*average : nullptr, opt.grad_clip_norm, opt.max_time_s, &loop};
+  if (data.val)
+    evaluate = [&] { return EvaluateModel(o.Judged(), *data.val, *data.val_sampler, data.val_options); };
+  Hooks hooks = BuildHooks(opt, dist, ckpt_dir, log, save, evaluate, o.average.has_value(), data.val_options.metric,
+                           *o.model, sync_batchnorm, o.has_refinement);
+  ClipTrainStep step{*data.loader, *o.model, *o.optimizer, *o.loss, *o.planes, o.clip_options, o.device, dist,
+                     *o.schedule, o.average ? &*o.average : nullptr, opt.grad_clip_norm, opt.max_time_s,
+                     hooks.loop.get()};
 
   state.clock = TrainClock{progress.elapsed_s, Clock::now()};  // a resumed run's earlier training time counts
-  loop.Run(
+  hooks.loop->Run(
       state,
       [&](int64_t epoch, int64_t batches_done) {
-        loader.StartEpoch(epoch);
-        for (int64_t skip = 0; skip < batches_done; ++skip) loader.Next();  // resume mid-epoch
+        data.loader->StartEpoch(epoch);
+        for (int64_t skip = 0; skip < batches_done; ++skip) data.loader->Next();  // resume mid-epoch
       },
       step);
 

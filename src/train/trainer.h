@@ -1,7 +1,7 @@
 // Training from scratch: clips of T frames with the fused state carried through the clip and the loss
 // summed over its frames; AdamW with the rate of train.lr_schedule (lr_schedule.h); periodic, `last` and best-on-validation
 // checkpoints written atomically; exact resume from `last`; a progress line and a JSONL log. Run wires the data,
-// model and optimiser and runs the clip step in a TrainLoop whose hooks (train_loop.h) do the rest.
+// model and optimiser and runs the clip step in a TrainLoop whose hooks (train/hooks.h) do the rest.
 //
 // Run folder layout:
 //   RUN_DIR/config.yaml            the resolved config (with docs)
@@ -18,7 +18,7 @@
 #include "core/config.h"
 #include "train/clip_step.h"
 #include "train/lr_schedule.h"
-#include "train/train_loop.h"  // TrainLoop, its hooks and CheckFiniteLoss
+#include "train/hooks.h"  // TrainLoop, its hooks and CheckFiniteLoss
 
 namespace rayfusion {
 

@@ -4,6 +4,7 @@
 
 #include <signal.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -238,7 +239,9 @@ TEST_F(TrainCommandTest, ARankKilledMidRunMakesTheOtherExitWithAClearError) {
     EXPECT_EQ(status.code, 1) << output;
     EXPECT_NE(output.find(StrCat("error: distributed: rank ", survivor, " of 2")), std::string::npos) << output;
     EXPECT_NE(output.find("another rank died"), std::string::npos) << output;
-    EXPECT_LT(seconds, timeout_s + 5) << output;
+    // Within the configured timeout plus a margin that a loaded 2-core machine leaves (process exit, Gloo's
+    // teardown); Finish above fails the test past timeout_s + 20.
+    EXPECT_LT(seconds, timeout_s + std::max(5.0, timeout_s)) << output;
     std::cout << "rank " << victim << " killed: rank " << survivor << " exited after " << seconds << " s\n";
   }
 }

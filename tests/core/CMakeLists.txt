@@ -6,3 +6,4 @@ rayfusion_add_test(core_atomic_file_test SRCS atomic_file_test.cc DEPS rayfusion
 rayfusion_add_test(core_file_util_test SRCS file_util_test.cc DEPS rayfusion_core)
 rayfusion_add_test(core_cpu_allocator_test SRCS cpu_allocator_test.cc DEPS rayfusion_core)
 rayfusion_add_test(core_system_info_test SRCS system_info_test.cc DEPS rayfusion_core)
+rayfusion_add_test(core_crc32_test SRCS crc32_test.cc DEPS rayfusion_core)

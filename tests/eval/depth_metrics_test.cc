@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iterator>
+#include <set>
 
 #include "core/config.h"
 #include "core/error.h"
@@ -66,6 +68,34 @@ TEST(DepthMetrics, PooledOverPixelsWeighsEachImageByItsPixels) {
   EXPECT_NEAR(pooled.Mean().mae, 0.25, 1e-12) << "1 m over 4 pixels, not the mean of 1 and 0";
   EXPECT_NEAR(pooled.Mean().rmse, 0.5, 1e-12) << "sqrt(1 m^2 / 4 pixels)";
   EXPECT_EQ(pooled.Mean().valid_pixels, 4);
+}
+
+// The accumulator loops over the one list of metrics: every field is averaged (RMSEs pooled as root mean
+// squares), and the list is in DepthMetric order with distinct keys.
+TEST(DepthMetrics, EveryFieldOfTheListIsAccumulated) {
+  DepthMetrics a, b;
+  a.valid_pixels = 1;
+  b.valid_pixels = 3;
+  std::set<std::string> keys;
+  for (size_t i = 0; i < std::size(kDepthMetricFields); ++i) {
+    const DepthMetricField& f = kDepthMetricFields[i];
+    EXPECT_EQ(static_cast<size_t>(f.metric), i) << f.key;
+    EXPECT_EQ(&FieldOf(f.metric), &f);
+    EXPECT_TRUE(keys.insert(f.key).second) << f.key;
+    a.*f.value = 1.0 + static_cast<double>(i);
+    b.*f.value = 3.0 * (1.0 + static_cast<double>(i));
+  }
+  MetricAccumulator over_images, pooled(MetricAccumulator::Pooling::kPooledOverPixels);
+  for (const DepthMetrics& m : {a, b}) {
+    over_images.Add(m);
+    pooled.Add(m);
+  }
+  for (const DepthMetricField& f : kDepthMetricFields) {
+    const double x = a.*f.value, y = b.*f.value;
+    EXPECT_DOUBLE_EQ(over_images.Mean().*f.value, 0.5 * (x + y)) << f.key;
+    const double pooled_mean = f.root_mean_square ? std::sqrt((x * x + 3 * y * y) / 4) : (x + 3 * y) / 4;
+    EXPECT_DOUBLE_EQ(pooled.Mean().*f.value, pooled_mean) << f.key;
+  }
 }
 
 TEST(DepthMetrics, ZeroPredictionIsFiniteAndNaNIsAnError) {

@@ -199,6 +199,13 @@ TEST(ReportData, WritesTheTablesPerFrameMaeCurvesAndTheMapFramesThePlotScriptRea
   EXPECT_EQ(manifest["figures"]["training_curves"], "training_curves.png");
   EXPECT_EQ(manifest["figures"]["per_frame_mae"], "per_frame_mae.png");
   EXPECT_EQ(manifest["figures"]["metrics"], "metrics.png");
+  // The plotted metrics, from the one list of them (kDepthMetricFields): keys and labels with units.
+  EXPECT_EQ(manifest["metrics"], json::parse(R"([{"key": "mae", "label": "MAE (m)"}, {"key": "rmse", "label": "RMSE (m)"},
+      {"key": "imae", "label": "iMAE (1/m)"}, {"key": "irmse", "label": "iRMSE (1/m)"}])"));
+  const std::string table_md = ReadTextFile(out / "table.md");
+  EXPECT_NE(table_md.find("| method | MAE (m) | RMSE (m) | iMAE (1/m) | iRMSE (1/m) | REL | delta<1.25 | frames | s/frame |"),
+            std::string::npos)
+      << table_md;
   ASSERT_EQ(manifest["maps"].size(), 1u) << "the images/ folders are found without --images";
   const json& frame = manifest["maps"][0];
   EXPECT_EQ(frame["stem"], "seq_a_0");

@@ -17,6 +17,7 @@
 #include <sstream>
 #include <typeinfo>
 
+#include "core/crc32.h"
 #include "core/error.h"
 #include "core/subprocess.h"
 #include "support/testing.h"
@@ -48,17 +49,6 @@ void WriteBytes(const fs::path& path, const std::string& bytes) {
 
 bool IsPng(const std::string& b) { return b.size() > 8 && b.compare(0, 8, "\x89PNG\r\n\x1a\n") == 0; }
 
-uint32_t Crc32(const std::string& bytes) {
-  uint32_t table[256];
-  for (uint32_t n = 0; n < 256; ++n) {
-    uint32_t c = n;
-    for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    table[n] = c;
-  }
-  uint32_t crc = 0xFFFFFFFFu;
-  for (unsigned char b : bytes) crc = table[(crc ^ b) & 0xFF] ^ (crc >> 8);
-  return crc ^ 0xFFFFFFFFu;
-}
 
 void PutBe(std::string& s, size_t at, uint64_t v, int bytes) {
   for (int i = 0; i < bytes; ++i) s[at + i] = static_cast<char>((v >> (8 * (bytes - 1 - i))) & 0xFF);

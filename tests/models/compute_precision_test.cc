@@ -8,6 +8,7 @@
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
 #include "models/unet3d.h"
+#include "support/fusion_gate_test_util.h"
 #include "train/config_tree.h"
 
 namespace rayfusion {
@@ -188,6 +189,8 @@ TEST(ComputePrecision, ModelInferenceInBf16CarriesABf16StateAndStaysCloseToFp32)
   torch::manual_seed(8);
   Config cfg = DefaultConfig();
   const DepthVideoModel model = BuildModel(cfg);
+  // Open, as after training: closed (the initial value), the carried state would change no output.
+  ASSERT_GT(testing::OpenFusionGates(*model), 0);
   model->eval();
   torch::NoGradGuard no_grad;
   // Small sideways moves: the alignment resamples the state.
@@ -211,6 +214,15 @@ TEST(ComputePrecision, ModelInferenceInBf16CarriesABf16StateAndStaysCloseToFp32)
     EXPECT_TRUE(torch::isfinite(bf16[i].depth_m).all().item<bool>());
     const double mean_abs_diff = (bf16[i].depth_m - fp32[i].depth_m).abs().mean().item<double>();
     EXPECT_LT(mean_abs_diff, 0.02 * fp32[i].depth_m.abs().mean().item<double>()) << "frame " << i;
+  }
+  // The carried state matters in bf16: the last frame with it differs from the same frame alone by far more
+  // than bf16's own error on it (cut the state and the two would be equal).
+  {
+    ComputePrecisionGuard guard(ComputePrecision::kBf16);
+    const StepOutput alone = model->Step(frames[2], FusionState{});
+    const double state_effect = (bf16[2].depth_m - alone.depth_m).abs().mean().item<double>();
+    const double bf16_error = (bf16[2].depth_m - fp32[2].depth_m).abs().mean().item<double>();
+    EXPECT_GT(state_effect, 3.0 * bf16_error) << "state effect " << state_effect << " m, bf16 error " << bf16_error << " m";
   }
   // An fp32 state into a bf16 step, and a bf16 state into an fp32 step.
   StepOutput mixed;

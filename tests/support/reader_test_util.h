@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/config.h"
+#include "core/crc32.h"
 #include "core/error.h"
 #include "geometry/pose.h"
 #include "support/testing.h"
@@ -67,17 +68,6 @@ inline Pose TestPose(double angle_rad, const cv::Vec3d& t) {
 }
 
 // --- A minimal png encoder (stored deflate blocks) for 16-bit grayscale, as PIL writes 'I;16'. ---
-inline uint32_t Crc32(const std::string& bytes) {
-  uint32_t table[256];
-  for (uint32_t n = 0; n < 256; ++n) {
-    uint32_t c = n;
-    for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    table[n] = c;
-  }
-  uint32_t crc = 0xFFFFFFFFu;
-  for (unsigned char b : bytes) crc = table[(crc ^ b) & 0xFF] ^ (crc >> 8);
-  return crc ^ 0xFFFFFFFFu;
-}
 
 inline void PutBe32(std::string& out, uint32_t v) {
   for (int s = 24; s >= 0; s -= 8) out.push_back(static_cast<char>((v >> s) & 0xFF));

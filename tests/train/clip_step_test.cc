@@ -6,6 +6,7 @@
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "models/model_registry.h"
+#include "support/fusion_gate_test_util.h"
 #include "train/config_tree.h"
 
 namespace rayfusion {
@@ -36,13 +37,16 @@ struct Gradients {
 
 class ClipStepTest : public ::testing::Test {
  protected:
-  void Build(std::vector<std::string> overrides) {
+  // `open_gates`: the fusion gates as after training (testing::OpenFusionGates); closed (their initial
+  // value), the carried state changes no output and passes no gradient.
+  void Build(std::vector<std::string> overrides, bool open_gates = false) {
     Config cfg = DefaultConfig();
     overrides.push_back("model.spn.iterations=2");
     overrides.push_back("model.depth_max_m=6");
     cfg.MergeOverrides(overrides);
     torch::manual_seed(5);
     model_ = BuildModel(cfg);
+    if (open_gates) ASSERT_GT(testing::OpenFusionGates(*model_), 0);
     model_->train();
     planes_ = std::make_unique<DepthPlanes>(DepthPlanes::FromConfig(cfg));
     loss_ = RayFusionLoss(*planes_, ReadOptions<LossWeights>(cfg));
@@ -93,7 +97,7 @@ class ClipStepTest : public ::testing::Test {
 };
 
 TEST_F(ClipStepTest, RecomputingEachFrameGivesTheGradientsOfTheWholeGraph) {
-  Build({});
+  Build({}, /*open_gates=*/true);
   ClipStepOptions plain, recompute;
   recompute.recompute = Recompute::kFrame;
   const Gradients a = Run(plain);
@@ -101,13 +105,17 @@ TEST_F(ClipStepTest, RecomputingEachFrameGivesTheGradientsOfTheWholeGraph) {
   ExpectSame(a, b, "recompute=frame");
   EXPECT_EQ(a.result.fused, (std::vector<bool>{false, true, true}));
   EXPECT_EQ(b.result.frame_terms.size(), 3u);
-  // The gradient crosses frames: detaching the state changes it.
+  // The gradient crosses frames: detaching the state changes it, by far more than rounding (with the state
+  // cut, e.g. detached inside the step, the two would agree to ~1e-7 of the largest gradient).
   ClipStepOptions detached;
   detached.detach_state = true;
   const Gradients c = Run(detached);
-  double difference = 0.0;
-  for (size_t i = 0; i < a.grads.size(); ++i) difference = std::max(difference, (a.grads[i] - c.grads[i]).abs().max().item<double>());
-  EXPECT_GT(difference, 0.0);
+  double difference = 0.0, largest = 0.0;
+  for (size_t i = 0; i < a.grads.size(); ++i) {
+    difference = std::max(difference, (a.grads[i] - c.grads[i]).abs().max().item<double>());
+    largest = std::max(largest, a.grads[i].abs().max().item<double>());
+  }
+  EXPECT_GT(difference, 1e-3 * largest) << "largest gradient " << largest;
 }
 
 TEST_F(ClipStepTest, RecomputationReplaysTheDropoutDraws) {

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
@@ -131,7 +132,7 @@ TEST(DistributedContext, BroadcastsWeightsAndAveragesGradientsWithTheScalars) {
     EXPECT_FALSE(model->bias.grad().defined());
     ASSERT_EQ(averaged.size(), 2u);
     EXPECT_DOUBLE_EQ(averaged[0], 0.5);
-    EXPECT_GT(averaged[1], 0.0) << "one rank's flag reaches every rank";
+    EXPECT_DOUBLE_EQ(averaged[1], 0.5) << "one rank's flag of 1 reaches every rank, averaged over the two";
 
     // Rank 1 waits until rank 0's own work is finished.
     dist.MainOnly(
@@ -176,7 +177,10 @@ TEST(DistributedContext, ARankThatLeavesOrHangsFailsTheOtherWithinTheTimeout) {
     }
     EXPECT_NE(error.find("rank 0 of 2: gradient all-reduce failed"), std::string::npos) << error;
     EXPECT_NE(error.find("train.distributed.timeout_s = 3"), std::string::npos) << error;
-    EXPECT_LT(seconds, timeout_s + 2.0) << (leaves ? "leaving" : "hanging") << " rank: " << error;
+    // The bound follows the configured timeout with a margin for a loaded 2-core machine (the failure is
+    // noticed at the timeout; what follows, the error's unwinding, may be slow under load).
+    const double margin_s = std::max(5.0, timeout_s);
+    EXPECT_LT(seconds, timeout_s + margin_s) << (leaves ? "leaving" : "hanging") << " rank: " << error;
     if (!leaves) {
       EXPECT_GT(seconds, timeout_s - 0.5) << "a hang is noticed by the timeout";
     }

@@ -1,5 +1,7 @@
 #include "train/train_loop.h"
 
+#include "train/hooks.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
