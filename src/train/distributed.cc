@@ -145,9 +145,11 @@ DistributedContext::~DistributedContext() = default;
 
 namespace {
 [[noreturn]] void CollectiveFailed(const DistributedOptions& o, const char* what, const std::exception& e) {
-  Fail("distributed: rank ", o.rank, " of ", o.world_size, ": ", what,
-       " failed (another rank died, or did not answer within train.distributed.timeout_s = ", o.timeout_s,
-       " s): ", e.what());
+  // Of two ranks, the one that failed is the other: name it.
+  const std::string who = o.world_size == 2 ? StrCat("the peer, rank ", 1 - o.rank, ",") : std::string("another rank");
+  Fail("distributed: rank ", o.rank, " of ", o.world_size, ": ", what, " failed (", who,
+       " died, its link went down, or it did not answer within train.distributed.timeout_s = ", o.timeout_s,
+       " s; group at ", o.master_addr, ":", o.master_port, "): ", e.what());
 }
 }  // namespace
 

@@ -3,9 +3,11 @@
 #include <gtest/gtest.h>
 
 #include <signal.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
 #include <cmath>
 #include <filesystem>
 #include <iomanip>
@@ -238,12 +240,148 @@ TEST_F(TrainCommandTest, ARankKilledMidRunMakesTheOtherExitWithAClearError) {
     EXPECT_EQ(status.signal, 0) << output;
     EXPECT_EQ(status.code, 1) << output;
     EXPECT_NE(output.find(StrCat("error: distributed: rank ", survivor, " of 2")), std::string::npos) << output;
-    EXPECT_NE(output.find("another rank died"), std::string::npos) << output;
+    EXPECT_NE(output.find(StrCat("the peer, rank ", victim, ", died")), std::string::npos) << output;
     // Within the configured timeout plus a margin that a loaded 2-core machine leaves (process exit, Gloo's
     // teardown); Finish above fails the test past timeout_s + 20.
     EXPECT_LT(seconds, timeout_s + std::max(5.0, timeout_s)) << output;
     std::cout << "rank " << victim << " killed: rank " << survivor << " exited after " << seconds << " s\n";
   }
+}
+
+// Two hosts on this machine: two network namespaces joined by a veth pair on a private /30 of their own,
+// each holding one rank (`ip netns exec`), rank 0's address as MASTER_ADDR and GLOO_SOCKET_IFNAME each
+// side's interface: the same commands as on two real hosts, over a real network link that can be cut.
+// Needs root and iproute2; the namespaces and the link are removed in every outcome.
+class TwoHosts {
+ public:
+  TwoHosts() {
+    const std::string tag = std::to_string(::getpid() % 100000);
+    for (int side = 0; side < 2; ++side) {
+      ns_[side] = StrCat("rf_host", side, "_", tag);
+      if_[side] = StrCat("rfv", side, "_", tag);  // <= 15 characters
+      addr_[side] = StrCat("10.213.", ::getpid() % 250, ".", side + 1);
+    }
+    if (::geteuid() != 0) {
+      error_ = "not root: creating network namespaces needs CAP_NET_ADMIN";
+      return;
+    }
+    if (!fs::exists(kIp)) {
+      error_ = StrCat(kIp, " is missing (Debian package iproute2)");
+      return;
+    }
+    const std::vector<std::string> setup = {
+        StrCat("netns add ", ns_[0]), StrCat("netns add ", ns_[1]),
+        StrCat("link add ", if_[0], " type veth peer name ", if_[1]),
+        StrCat("link set ", if_[0], " netns ", ns_[0]), StrCat("link set ", if_[1], " netns ", ns_[1]),
+        StrCat("-n ", ns_[0], " addr add ", addr_[0], "/30 dev ", if_[0]),
+        StrCat("-n ", ns_[1], " addr add ", addr_[1], "/30 dev ", if_[1]),
+        StrCat("-n ", ns_[0], " link set lo up"), StrCat("-n ", ns_[1], " link set lo up"),
+        StrCat("-n ", ns_[0], " link set ", if_[0], " up"), StrCat("-n ", ns_[1], " link set ", if_[1], " up")};
+    for (const std::string& command : setup)
+      if (!Ip(command)) {
+        error_ = StrCat("`ip ", command, "` failed (network namespaces not allowed here?)");
+        return;
+      }
+  }
+  ~TwoHosts() {
+    for (int side = 0; side < 2; ++side) Ip(StrCat("netns del ", ns_[side]));  // the veth ends go with them
+  }
+  const std::string& error() const { return error_; }
+  const std::string& ns(int side) const { return ns_[side]; }
+  const std::string& ifname(int side) const { return if_[side]; }
+  const std::string& addr(int side) const { return addr_[side]; }
+  bool SetLink(int side, bool up) { return Ip(StrCat("-n ", ns_[side], " link set ", if_[side], up ? " up" : " down")); }
+  static constexpr const char* kIp = "/usr/sbin/ip";
+
+ private:
+  static bool Ip(const std::string& args) { return std::system(StrCat(kIp, " ", args, " >/dev/null 2>&1").c_str()) == 0; }
+  std::string ns_[2], if_[2], addr_[2], error_;
+};
+
+// The two-host run (a) ends at the one-host two-rank run's weights; (b) cutting the link mid-run makes both
+// ranks exit with an error naming the collective and the peer within the timeout and a margin, and rank 0's
+// last.pt loads; (c) both ranks resumed over the link again reach the uninterrupted run's weights.
+TEST_F(TrainCommandTest, TwoHostsOverAVethLinkTrainAsOneHostAndSurviveTheLinkGoingDown) {
+  TwoHosts hosts;
+  if (!hosts.error().empty()) GTEST_SKIP() << "two-host test skipped: " << hosts.error();
+  testing::TempDir dir;
+  const double timeout_s = 8;
+  const std::vector<std::string> common = {"train.batch_size=2", "train.max_steps=12", "train.checkpoint_every_steps=2",
+                                           "train.distributed.timeout_s=8"};
+  // Rank r of a two-host run in its namespace.
+  auto start_on_host = [&](const std::vector<std::string>& train_args, int r, const fs::path& log, const std::string& port) {
+    SubprocessOptions o;
+    o.argv = {TwoHosts::kIp, "netns", "exec", hosts.ns(r), testing::RayfusionBinary()};
+    o.argv.insert(o.argv.end(), train_args.begin(), train_args.end());
+    o.env = {{"RANK", std::to_string(r)}, {"WORLD_SIZE", "2"}, {"MASTER_ADDR", hosts.addr(0)},
+             {"MASTER_PORT", port}, {"GLOO_SOCKET_IFNAME", hosts.ifname(r)}};
+    o.output_path = log.string();
+    return std::make_unique<Subprocess>(o);
+  };
+  auto run_two_hosts = [&](const std::vector<std::string>& train_args, const std::string& name, const std::string& port) {
+    std::vector<std::unique_ptr<Subprocess>> ranks;
+    for (int r = 0; r < 2; ++r) ranks.push_back(start_on_host(train_args, r, dir / StrCat(name, r, ".txt"), port));
+    return ranks;
+  };
+
+  // (a) One host, two ranks on 127.0.0.1, against two hosts over the link.
+  std::vector<std::string> one_host = TrainArgs(dir / "one_host", common);
+  one_host.insert(one_host.begin() + 1, {"--nproc", "2"});
+  auto local = Start(one_host, dir / "one_host.txt");
+  ASSERT_TRUE(Finish(*local, dir / "one_host.txt", 180).ok()) << Output(dir / "one_host.txt");
+  {
+    auto ranks = run_two_hosts(TrainArgs(dir / "two_hosts", common), "two_hosts", "29517");
+    for (int r = 0; r < 2; ++r) {
+      const fs::path log = dir / StrCat("two_hosts", r, ".txt");
+      ASSERT_TRUE(Finish(*ranks[r], log, 180).ok()) << Output(log);
+    }
+  }
+  EXPECT_NE(Output(dir / "two_hosts0.txt").find(StrCat("joined the Gloo group at ", hosts.addr(0), ":29517")),
+            std::string::npos)
+      << Output(dir / "two_hosts0.txt");
+  const auto uninterrupted = Weights(dir / "two_hosts" / "checkpoints" / "last.pt");
+  const double hosts_vs_local = MaxDifference(Weights(dir / "one_host" / "checkpoints" / "last.pt"), uninterrupted);
+  EXPECT_LT(hosts_vs_local, 1e-5) << "two hosts against one host with two ranks, 12 steps";
+
+  // (b) The link goes down after a few steps: both ranks notice within the timeout.
+  auto ranks = run_two_hosts(TrainArgs(dir / "cut", common), "cut", "29518");
+  ASSERT_TRUE(WaitUntil([&] { return Records(dir / "cut", "train").size() >= 3; }, 90)) << Output(dir / "cut0.txt");
+  ASSERT_FALSE(ranks[0]->Poll()) << "the run ended before the link was cut: make it longer";
+  ASSERT_TRUE(hosts.SetLink(1, false));
+  const auto cut_at = Clock::now();
+  for (int r = 0; r < 2; ++r) {
+    const fs::path log = dir / StrCat("cut", r, ".txt");
+    const ExitStatus status = Finish(*ranks[r], log, timeout_s + 60);
+    const double seconds = std::chrono::duration<double>(Clock::now() - cut_at).count();
+    const std::string output = Output(log);
+    EXPECT_EQ(status.signal, 0) << output;
+    EXPECT_NE(status.code, 0) << output;
+    EXPECT_NE(output.find(StrCat("error: distributed: rank ", r, " of 2")), std::string::npos) << output;
+    EXPECT_NE(output.find("all-reduce"), std::string::npos) << "the collective: " << output;
+    EXPECT_NE(output.find(StrCat("the peer, rank ", 1 - r)), std::string::npos) << "the peer: " << output;
+    EXPECT_LT(seconds, 2 * timeout_s + std::max(10.0, timeout_s)) << output;
+    std::cout << "link down: rank " << r << " exited after " << seconds << " s\n";
+  }
+  const fs::path cut_last = dir / "cut" / "checkpoints" / "last.pt";
+  const int64_t cut_step = ReadCheckpointInfo(cut_last.string()).progress.step;
+  EXPECT_GE(cut_step, 2);
+  EXPECT_LT(cut_step, 12);
+  EXPECT_FALSE(Weights(cut_last).empty()) << "rank 0's last.pt loads";
+
+  // (c) The link back up, both ranks resumed: the uninterrupted run's weights.
+  ASSERT_TRUE(hosts.SetLink(1, true));
+  {
+    auto resumed = run_two_hosts({"train", "--resume", (dir / "cut").string()}, "resume", "29519");
+    for (int r = 0; r < 2; ++r) {
+      const fs::path log = dir / StrCat("resume", r, ".txt");
+      ASSERT_TRUE(Finish(*resumed[r], log, 180).ok()) << Output(log);
+    }
+  }
+  EXPECT_NE(Output(dir / "resume0.txt").find(StrCat("step ", cut_step)), std::string::npos) << Output(dir / "resume0.txt");
+  const double resumed_vs_uninterrupted = MaxDifference(Weights(cut_last), uninterrupted);
+  EXPECT_LT(resumed_vs_uninterrupted, 1e-5);
+  std::cout << "two hosts vs one host: max |dw| = " << hosts_vs_local << "; link cut at step " << cut_step
+            << ", resumed: max |dw| = " << resumed_vs_uninterrupted << "\n";
 }
 
 // A run killed with SIGKILL (after at least one checkpoint) and resumed loses only the steps since its
