@@ -42,6 +42,13 @@ class FdOutBuf : public std::streambuf {
 
   int error() const { return error_; }
 
+  // Writes what is buffered and flushes the file to the disk; returns the errno of a failed fsync (0 = fine).
+  int SyncToDisk() {
+    if (fd_ < 0) return EBADF;
+    Drain();
+    return ::fsync(fd_) == 0 ? 0 : errno;
+  }
+
   // Writes what is buffered and closes the descriptor; returns the errno of a failed close (0 = fine).
   int Close() {
     if (fd_ < 0) return 0;
@@ -155,7 +162,7 @@ void PendingFile::Commit() {
   done_ = true;
 }
 
-void AtomicWriteFile(const fs::path& path, const std::function<void(std::ostream& out)>& write) {
+void AtomicWriteFile(const fs::path& path, const std::function<void(std::ostream& out)>& write, Durability durability) {
   PendingFile file(path);
   const int fd = ::open(file.temp_path().c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
   if (fd < 0) file.FailWith("cannot create a temporary file in its folder: " + ErrnoText(errno));
@@ -175,20 +182,58 @@ void AtomicWriteFile(const fs::path& path, const std::function<void(std::ostream
   } catch (...) {
     writer_error = "unknown exception while writing";
   }
+  const bool durable = durability == Durability::kFsync;
+  const int sync_error = durable && buffer.error() == 0 && writer_error.empty() ? buffer.SyncToDisk() : 0;
   const int close_error = buffer.Close();
   // The errno of a failed write explains the rest (a serializer's own error about it, a failed stream).
   if (buffer.error() != 0) file.FailWith(ErrnoText(buffer.error()));
   if (!writer_error.empty()) file.FailWith(writer_error);
   if (!out.good()) file.FailWith("the output stream failed");
+  if (sync_error != 0) file.FailWith("flushing it to the disk (fsync) failed: " + ErrnoText(sync_error));
   if (close_error != 0) file.FailWith("closing the file failed: " + ErrnoText(close_error));
   file.Commit();
+  if (durable) SyncFolder(path.has_parent_path() ? path.parent_path() : fs::path("."));
 }
 
-void AtomicWriteFile(const fs::path& path, const std::string& content) {
-  AtomicWriteFile(path, [&](std::ostream& out) { out.write(content.data(), static_cast<std::streamsize>(content.size())); });
+void AtomicWriteFile(const fs::path& path, const std::string& content, Durability durability) {
+  AtomicWriteFile(
+      path, [&](std::ostream& out) { out.write(content.data(), static_cast<std::streamsize>(content.size())); },
+      durability);
 }
 
-void AtomicCopyFile(const fs::path& from, const fs::path& to) {
+void SyncFolder(const fs::path& folder) {
+  const int fd = ::open(folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  RAYFUSION_CHECK(fd >= 0, folder.string(), ": cannot open the folder to flush it to the disk: ", ErrnoText(errno));
+  const int rc = ::fsync(fd);
+  const int sync_errno = errno;
+  ::close(fd);
+  RAYFUSION_CHECK(rc == 0, folder.string(), ": flushing the folder to the disk (fsync) failed: ", ErrnoText(sync_errno));
+}
+
+void AppendLineDurably(const fs::path& path, const std::string& line) {
+  const bool created = !fs::exists(path);
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0666);
+  RAYFUSION_CHECK(fd >= 0, "cannot append to ", path.string(), ": ", ErrnoText(errno));
+  const std::string text = line + "\n";
+  const char* data = text.data();
+  size_t left = text.size();
+  int error = 0;
+  while (left > 0 && error == 0) {
+    const ssize_t n = ::write(fd, data, left);
+    if (n < 0) {
+      if (errno != EINTR) error = errno;
+      continue;
+    }
+    data += n;
+    left -= static_cast<size_t>(n);
+  }
+  if (error == 0 && ::fsync(fd) != 0) error = errno;
+  ::close(fd);
+  RAYFUSION_CHECK(error == 0, "cannot append to ", path.string(), ": ", ErrnoText(error));
+  if (created) SyncFolder(path.has_parent_path() ? path.parent_path() : fs::path("."));
+}
+
+void AtomicCopyFile(const fs::path& from, const fs::path& to, Durability durability) {
   std::ifstream in(from, std::ios::binary);
   RAYFUSION_CHECK(in.is_open(), from.string(), ": cannot open for reading: ", ErrnoText(errno));
   AtomicWriteFile(to, [&](std::ostream& out) {
@@ -198,7 +243,7 @@ void AtomicCopyFile(const fs::path& from, const fs::path& to) {
       out.write(chunk.data(), in.gcount());
     }
     RAYFUSION_CHECK(!in.bad(), from.string(), ": read error while copying it to ", to.string());
-  });
+  }, durability);
 }
 
 ScopedWriteFault::ScopedWriteFault(int64_t bytes, int error_number) {

@@ -288,7 +288,8 @@ void SaveCheckpoint(const std::string& path, const torch::nn::Module& model, con
   archive.write("rng_state", CpuRngState());
   // Through the one atomic writer: a failed write (disk full, read-only folder) is an error naming `path`
   // and the errno text, and the previous file at `path` stays as it was.
-  AtomicWriteFile(path, [&](std::ostream& out) { archive.save_to(out); });
+  // fsynced: a checkpoint is what a resume trusts, after a kill or a power loss alike.
+  AtomicWriteFile(path, [&](std::ostream& out) { archive.save_to(out); }, Durability::kFsync);
 }
 
 CheckpointWeights ParseCheckpointWeights(const std::string& name) {

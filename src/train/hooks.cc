@@ -29,14 +29,11 @@ void JsonlLog::TruncateAfter(int64_t step) {
       // A line cut by a crash: drop it.
     }
   }
-  AtomicWriteFile(path_, kept);
+  AtomicWriteFile(path_, kept, Durability::kFsync);
 }
 
 void JsonlLog::Write(const json& record) {
-  std::ofstream out(path_, std::ios::app);
-  RAYFUSION_CHECK(out.good(), "cannot append to ", path_.string());
-  out << record.dump() << "\n";
-  out.flush();
+  AppendLineDurably(path_, record.dump());  // a line that is written is on the disk
 }
 
 namespace {
@@ -163,7 +160,7 @@ void PeriodicCheckpointHook::Save(TrainLoopState& s) {
   const fs::path last = LastPath();
   save_(last, s);
   const fs::path snap = dir_ / StrCat("step_", s.progress.step, ".pt");
-  AtomicCopyFile(last, snap);  // never a partial snapshot under its final name
+  AtomicCopyFile(last, snap, Durability::kFsync);  // never a partial snapshot under its final name
   snapshots_.push_back(snap);
   while (snapshots_.size() > 2) {
     fs::remove(snapshots_.front());

@@ -22,7 +22,8 @@ namespace rayfusion {
 
 class DistributedContext;
 
-// Appends one JSON line and flushes, so a crash loses at most the line being written.
+// Appends one JSON line and fsyncs it (AppendLineDurably), so a crash or a power loss loses at most the line
+// being written.
 class JsonlLog {
  public:
   explicit JsonlLog(std::filesystem::path path) : path_(std::move(path)) {}

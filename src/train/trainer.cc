@@ -335,12 +335,19 @@ TrainSummary Trainer::Run() {
   }
   const std::string config_yaml = cfg_.ToYaml(false);
 
+  // Killed before its first checkpoint was written, a run resumes from the start (its log begins again).
+  const bool resuming = resume_ && fs::exists(last_path);
+  if (resume_ && !resuming) {
+    spdlog::warn("{}: no checkpoint was written yet ({} is missing): training starts from step 0", run_dir_,
+                 last_path.string());
+    if (is_main) fs::remove(run / "log.jsonl");
+  }
   TrainingData data = BuildData(cfg_, opt, dist);
   Optimisation o = BuildOptimisation(cfg_, opt, is_main);
   TrainLoopState state;
   TrainingProgress& progress = state.progress;
   JsonlLog log(run / "log.jsonl");
-  if (resume_) Resume(last_path, o, log, is_main, progress);
+  if (resuming) Resume(last_path, o, log, is_main, progress);
   // What the readers left out or fell back on (skipped frames and why), kept with the run, not only in the
   // console; a resumed run logs its own (the data may have changed).
   if (is_main) {
@@ -355,7 +362,7 @@ TrainSummary Trainer::Run() {
   std::optional<ScopedBatchNormReducer> batchnorm_scope;
   if (sync_batchnorm) batchnorm_scope.emplace(dist.MakeBatchNormReducer());
   PlanSteps(opt, data, dist, state);
-  state.resumed = resume_;
+  state.resumed = resuming;
 
   const CheckpointSaver save = [&](const fs::path& path, TrainLoopState& s) {
     s.progress.elapsed_s = s.clock.ElapsedS();

@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <iomanip>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -382,6 +383,71 @@ TEST_F(TrainCommandTest, TwoHostsOverAVethLinkTrainAsOneHostAndSurviveTheLinkGoi
   EXPECT_LT(resumed_vs_uninterrupted, 1e-5);
   std::cout << "two hosts vs one host: max |dw| = " << hosts_vs_local << "; link cut at step " << cut_step
             << ", resumed: max |dw| = " << resumed_vs_uninterrupted << "\n";
+}
+
+// Kill -9 at the moments that matter: inside the first checkpoint write (no checkpoint yet), inside a later
+// last.pt write, inside a step snapshot's copy and inside a validation pass. Each time: no file under a
+// checkpoint's name is partial (every *.pt there loads), the resume starts, and it ends at the weights of
+// the uninterrupted run bit for bit.
+TEST_F(TrainCommandTest, KilledInsideACheckpointWriteASnapshotOrAValidationResumesToTheSameWeights) {
+  testing::TempDir dir;
+  const std::vector<std::string> common = {"train.batch_size=2", "train.max_steps=8", "train.checkpoint_every_steps=2",
+                                           "train.val_every_steps=4", "train.val_max_frames=4"};
+  auto full = Start(TrainArgs(dir / "full", common), dir / "full.txt");
+  ASSERT_TRUE(Finish(*full, dir / "full.txt", 180).ok()) << Output(dir / "full.txt");
+  const auto reference = Weights(dir / "full" / "checkpoints" / "last.pt");
+
+  // A hidden temporary file of the atomic writer (core/atomic_file.h) named after `stem` in `folder`.
+  auto writing = [](const fs::path& folder, const std::string& stem) {
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(folder, ec)) {
+      const std::string name = e.path().filename().string();
+      if (name.rfind("." + stem, 0) == 0 && name.find(".tmp") != std::string::npos) return true;
+    }
+    return false;
+  };
+  struct Moment {
+    std::string name;
+    std::function<bool(const fs::path& run)> now;  // true at the moment to kill
+  };
+  const std::vector<Moment> moments = {
+      {"first last.pt write", [&](const fs::path& run) { return writing(run / "checkpoints", "last"); }},
+      {"later last.pt write",
+       [&](const fs::path& run) { return fs::exists(run / "checkpoints" / "step_2.pt") && writing(run / "checkpoints", "last"); }},
+      {"step snapshot", [&](const fs::path& run) { return writing(run / "checkpoints", "step_"); }},
+      // The log hook writes step 4's record just before the validation hook runs that step's validation.
+      {"validation pass", [&](const fs::path& run) { return Records(run, "train").size() >= 4; }}};
+  for (size_t m = 0; m < moments.size(); ++m) {
+    const Moment& moment = moments[m];
+    const fs::path run = dir / StrCat("run", m);
+    // The writes take milliseconds: poll without sleeping, and try again when the run slipped past.
+    bool caught = false;
+    for (int attempt = 0; attempt < 5 && !caught; ++attempt) {
+      fs::remove_all(run);
+      auto victim = Start(TrainArgs(run, common), dir / StrCat("run", m, ".txt"));
+      while (!victim->Poll() && !(caught = moment.now(run))) {
+      }
+      victim->Signal(SIGKILL);
+      Finish(*victim, dir / StrCat("run", m, ".txt"), 30);
+    }
+    ASSERT_TRUE(caught) << moment.name << ": the run never was at that moment when polled (5 tries)";
+    // No partial file under a checkpoint's name.
+    for (const auto& e : fs::directory_iterator(run / "checkpoints")) {
+      const std::string name = e.path().filename().string();
+      if (name[0] == '.') continue;  // a temporary file: never read as a checkpoint
+      EXPECT_NO_THROW(ReadCheckpointInfo(e.path().string())) << moment.name << ": " << name << " is partial";
+    }
+    const int64_t from = fs::exists(run / "checkpoints" / "last.pt")
+                             ? ReadCheckpointInfo((run / "checkpoints" / "last.pt").string()).progress.step
+                             : 0;
+    auto resumed = Start({"train", "--resume", run.string()}, dir / StrCat("resume", m, ".txt"));
+    ASSERT_TRUE(Finish(*resumed, dir / StrCat("resume", m, ".txt"), 180).ok())
+        << moment.name << ":\n" << Output(dir / StrCat("resume", m, ".txt"));
+    EXPECT_EQ(Records(run, "train").size(), 8u) << moment.name << ": each step logged once";
+    const double difference = MaxDifference(reference, Weights(run / "checkpoints" / "last.pt"));
+    EXPECT_EQ(difference, 0.0) << moment.name << ": resumed from step " << from;
+    std::cout << "killed in the " << moment.name << ", resumed from step " << from << ": max |dw| = " << difference << "\n";
+  }
 }
 
 // A run killed with SIGKILL (after at least one checkpoint) and resumed loses only the steps since its

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cerrno>
+#include <chrono>
+#include <iostream>
 #include <cstring>
 #include <stdexcept>
 #include <thread>
@@ -142,6 +144,42 @@ TEST(AtomicFile, PendingFileCommitsOrLeavesNothing) {
   PendingFile nothing(dir / "mesh.ply");
   ExpectContains(testing::ErrorMessageOf([&] { nothing.Commit(); }), (dir / "mesh.ply").string());
   EXPECT_EQ(FilesIn(dir.path()), 1);
+}
+
+// Durable writes (checkpoints, the training log) give the same bytes and leave no temporary file; their cost
+// against rename-only is printed for a checkpoint-sized file (the README's figure). A line appended durably is
+// whole, in order, and a missing folder is an error naming the file.
+TEST(AtomicFile, DurableWritesAndAppendsGiveTheSameBytesAndTheirCostIsPrinted) {
+  testing::TempDir dir;
+  const std::string payload(24 << 20, 'w');  // about a checkpoint of the walk's recipe
+  double ms[2] = {0, 0};
+  for (const Durability d : {Durability::kRenameOnly, Durability::kFsync}) {
+    const fs::path path = dir / (d == Durability::kFsync ? "durable.pt" : "plain.pt");
+    const auto start = std::chrono::steady_clock::now();
+    for (int i = 0; i < 3; ++i) AtomicWriteFile(path, payload + std::to_string(i), d);
+    ms[d == Durability::kFsync] = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() / 3;
+    EXPECT_EQ(ReadTextFile(path), payload + "2");
+  }
+  AtomicCopyFile(dir / "durable.pt", dir / "copy.pt", Durability::kFsync);
+  EXPECT_EQ(ReadTextFile(dir / "copy.pt"), payload + "2");
+  int files = 0;
+  for (const auto& e : fs::directory_iterator(dir.path())) {
+    EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << e.path();
+    ++files;
+  }
+  EXPECT_EQ(files, 3);
+  std::cout << "24 MiB file: rename-only " << ms[0] << " ms, fsync of file and folder " << ms[1] << " ms\n";
+
+  const fs::path log = dir / "log.jsonl";
+  for (int i = 0; i < 3; ++i) AppendLineDurably(log, "{\"step\": " + std::to_string(i) + "}");
+  EXPECT_EQ(ReadTextFile(log), "{\"step\": 0}\n{\"step\": 1}\n{\"step\": 2}\n");
+  const std::string missing = (dir / "no_such_folder" / "log.jsonl").string();
+  try {
+    AppendLineDurably(missing, "x");
+    ADD_FAILURE() << "appending under a missing folder succeeded";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(missing), std::string::npos) << e.what();
+  }
 }
 
 TEST(AtomicFile, CopyIsExactAndNamesAMissingSource) {
