@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The benchmarks of the README's "Speed" table, one process per measurement (peak RSS is per process):
+# The benchmarks of the "Speed" table of docs/results.md (scripts/results_collect_demo.sh --bench collects
+# out/bench/bench.json), one process per measurement (peak RSS is per process):
 #   1. the machine's sgemm GFLOP/s,
 #   2. per-frame inference time and peak RSS of every variant at 240x320, 384x512 (ScanNet/VOID) and
 #      240x1216 (KITTI), with the fused state carried frame to frame; 384x512 in fp32 and bf16 alternating,

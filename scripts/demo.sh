@@ -35,7 +35,8 @@ for arg in "$@"; do
 done
 [ "$REAL" = 1 ] && [ "$KITTI" = 1 ] && { echo "demo.sh: --real and --kitti are two demos; run one at a time" >&2; exit 2; }
 
-# Real data needs the recipe's 30 minutes (README "Real data"), KITTI its 60; the synthetic rooms 10.
+# Real data needs the recipe's 30 minutes (docs/history/real-data-ablations.md), KITTI its 60; the synthetic
+# rooms 10.
 [ -n "$TRAIN_SECONDS" ] || {
   if [ "$REAL" = 1 ]; then TRAIN_SECONDS=1800; elif [ "$KITTI" = 1 ]; then TRAIN_SECONDS=3600; else TRAIN_SECONDS=600; fi
 }
@@ -79,7 +80,7 @@ CKPT=$OUT/run/checkpoints/best.pt
 [ "$KITTI" = 1 ] && CKPT=$OUT/run/checkpoints/last.pt
 [ -f "$CKPT" ] || CKPT=$OUT/run/checkpoints/last.pt
 
-# KITTI's model rows evaluate without NLSPN's reset to the raw LiDAR (README "KITTI": a single sweep holds
+# KITTI's model rows evaluate without NLSPN's reset to the raw LiDAR (docs/history/kitti.md: a single sweep holds
 # see-through and noisy returns that the ground truth filters; re-imposing them spreads them).
 MODEL_EVAL=()
 [ "$KITTI" = 1 ] && MODEL_EVAL=(model.spn.reset_sparse=false)
