@@ -88,7 +88,7 @@ void LogHook::AfterStep(TrainLoopState& s) {
                frames / std::max(elapsed, 1e-9), wait_ms, FormatDuration(eta), ResidentMemoryMiB());
   json record = {{"type", "train"}, {"step", progress.step}, {"epoch", progress.epoch}, {"lr", progress.lr},
                  {"frames_per_s", frames / std::max(elapsed, 1e-9)}, {"eta_s", eta}, {"elapsed_s", elapsed},
-                 {"loader_wait_ms_per_step", wait_ms}};
+                 {"loader_wait_ms_per_step", wait_ms}, {"rss_mib", ResidentMemoryMiB()}};
   // Where the steps' time went (ms per step since the last log): what the step function measured.
   json phases = json::object();
   for (const auto& [phase, ms] : phase_ms_) phases[phase] = ms / static_cast<double>(std::max<int64_t>(steps_since_log_, 1));
