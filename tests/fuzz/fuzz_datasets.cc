@@ -8,6 +8,7 @@
 #include "data/synthetic_generator.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/reader_test_util.h"
+#include "support/rgbd_benchmark_test_util.h"
 
 namespace rayfusion::fuzz {
 
@@ -194,6 +195,45 @@ FuzzDataset MakeFolderDataset(const fs::path& dir, const std::string& pose_forma
     if (pose_format == "matrix") target.also_valid_counts = {16 + 12};  // the second line a 3x4 pose
     d.targets.push_back(target);
   }
+  return d;
+}
+
+FuzzDataset MakeTumDataset(const fs::path& dir) {
+  FuzzDataset d;
+  d.name = "tum";
+  d.pristine = dir;
+  const std::string seq = "rgbd_dataset_freiburg1_fuzz";  // the fr1 intrinsics preset, for 640x480 frames
+  d.overrides = {"data.name=tum"};
+  const testing::TumTestRecording rec = testing::SimpleTumRecording(2, cv::Size(640, 480));
+  rec.Write(dir / seq);
+  for (size_t i = 0; i < rec.depth_times.size(); ++i) {
+    d.targets.push_back({fs::path(seq) / "rgb" / (testing::TumStamp(rec.rgb_times[i]) + ".png"), FileKind::kColourImage});
+    d.targets.push_back({fs::path(seq) / "depth" / (testing::TumStamp(rec.depth_times[i]) + ".png"), FileKind::kDepthImage});
+  }
+  d.targets.push_back({fs::path(seq) / "rgb.txt", FileKind::kTimestampList});
+  d.targets.push_back({fs::path(seq) / "depth.txt", FileKind::kTimestampList});
+  FileTarget gt{fs::path(seq) / "groundtruth.txt", FileKind::kTimestampList};
+  gt.timestamp_pose_lines = true;
+  d.targets.push_back(gt);
+  return d;
+}
+
+FuzzDataset MakeSevenScenesDataset(const fs::path& dir) {
+  FuzzDataset d;
+  d.name = "sevenscenes";
+  d.pristine = dir;
+  d.overrides = {"data.name=sevenscenes"};
+  testing::WriteSevenScenesSequence(dir / "chess", 1, 2);
+  testing::WriteFile(dir / "chess" / "TrainSplit.txt", "sequence1\n");
+  for (int i = 0; i < 2; ++i) {
+    const fs::path frame = fs::path("chess") / "seq-01" / testing::SevenScenesFrameName(i);
+    d.targets.push_back({frame.string() + ".color.png", FileKind::kColourImage});
+    d.targets.push_back({frame.string() + ".depth.png", FileKind::kDepthImage});
+    d.targets.push_back(FourByFour(frame.string() + ".pose.txt"));
+  }
+  FileTarget split{fs::path("chess") / "TrainSplit.txt", FileKind::kList};
+  split.lines_name_files = false;  // "sequence1" names seq-01
+  d.targets.push_back(split);
   return d;
 }
 

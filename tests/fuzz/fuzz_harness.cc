@@ -305,6 +305,105 @@ void AddListCases(const FileTarget& t, const fs::path& pristine, Rng& rng, std::
   cases.push_back(std::move(dir));
 }
 
+// TUM's timestamped lists: what a recording's files meet (lines cut or unparsable, a missing file,
+// timestamps out of order or repeated) and, for groundtruth.txt, NaN and non-unit quaternions.
+void AddTimestampListCases(const FileTarget& t, const fs::path& pristine, Rng& rng, std::vector<Case>& cases) {
+  const std::vector<std::string> lines = Lines(ReadBytes(pristine / t.rel));
+  std::vector<size_t> data;  // the lines that are not comments
+  for (size_t i = 0; i < lines.size(); ++i)
+    if (!lines[i].empty() && lines[i][0] != '#') data.push_back(i);
+  const fs::path rel = t.rel;
+  auto add = [&](const std::string& what, const std::vector<std::string>& changed, bool may_stay_valid,
+                 std::vector<std::string> also = {}) {
+    Case c;
+    c.name = t.rel.string() + ": " + what;
+    c.rel = rel;
+    const std::string text = JoinLines(changed);
+    c.apply = [rel, text](const fs::path& root) { WriteBytes(root / rel, text); };
+    c.may_stay_valid = may_stay_valid;
+    c.also_names = std::move(also);
+    cases.push_back(std::move(c));
+  };
+  add("empty file", {}, false);
+  if (data.size() < 2) return;
+  auto fields = [](const std::string& line) {
+    std::vector<std::string> f;
+    std::istringstream in(line);
+    for (std::string w; in >> w;) f.push_back(w);
+    return f;
+  };
+  auto join = [](const std::vector<std::string>& f) {
+    std::string s;
+    for (size_t i = 0; i < f.size(); ++i) s += (i ? " " : "") + f[i];
+    return s;
+  };
+  const size_t k = data[rng.Below(data.size())];
+  {
+    std::vector<std::string> changed = lines;
+    changed[k] = lines[k].substr(0, lines[k].size() / 2);
+    // A cut line may still parse (a pose line cut after its timestamp is short; a file name cut names
+    // another file): an error naming the file or a skip naming it.
+    add(StrCat("line ", k + 1, " cut in half"), changed, false, {t.rel.filename().string()});
+  }
+  {
+    std::vector<std::string> changed = lines;
+    std::vector<std::string> f = fields(lines[k]);
+    f[0] = std::string("t") + f[0] + NonNumberByte(rng);
+    changed[k] = join(f);
+    add(StrCat("line ", k + 1, ": unparsable timestamp"), changed, false);
+  }
+  {
+    // Two data lines swapped: the reader may sort them (then the recording reads as it was) or refuse.
+    std::vector<std::string> changed = lines;
+    std::swap(changed[data[0]], changed[data[1]]);
+    add("timestamps out of order", changed, true);
+  }
+  {
+    // A timestamp repeated (with another value): refused, skipped or associated once; never a crash.
+    std::vector<std::string> changed = lines;
+    std::vector<std::string> f0 = fields(lines[data[0]]), f1 = fields(lines[data[1]]);
+    f1[0] = f0[0];
+    changed[data[1]] = join(f1);
+    add("a duplicate timestamp", changed, true);
+  }
+  if (!t.timestamp_pose_lines) {
+    std::vector<std::string> changed = lines;
+    std::vector<std::string> f = fields(lines[k]);
+    const std::string missing = (fs::path(f.back()).parent_path() / "missing_frame.png").string();
+    f.back() = missing;
+    changed[k] = join(f);
+    add(StrCat("line ", k + 1, " names a missing file"), changed, false, {missing});
+    return;
+  }
+  {
+    // Every pose NaN: no frame has a usable pose (a frame without one is skipped or refused, naming the file).
+    std::vector<std::string> changed = lines;
+    for (size_t i : data) {
+      std::vector<std::string> f = fields(lines[i]);
+      if (f.size() >= 8) f[4] = "nan";
+      changed[i] = join(f);
+    }
+    add("every quaternion NaN", changed, false);
+  }
+  {
+    // Quaternions three times unit length: normalised (valid) or refused naming the file.
+    std::vector<std::string> changed = lines;
+    for (size_t i : data) {
+      std::vector<std::string> f = fields(lines[i]);
+      for (size_t j = 4; j < 8 && j < f.size(); ++j) f[j] = StrCat(3.0 * std::stod(f[j]));
+      changed[i] = join(f);
+    }
+    add("quaternions of length 3", changed, true);
+  }
+  {
+    std::vector<std::string> changed = lines;
+    std::vector<std::string> f = fields(lines[k]);
+    f.resize(std::min<size_t>(f.size(), 5));
+    changed[k] = join(f);
+    add(StrCat("line ", k + 1, ": too few values"), changed, false);
+  }
+}
+
 // A spdlog sink that keeps the text of warnings and errors.
 class CaptureSink : public spdlog::sinks::base_sink<std::mutex> {
  public:
@@ -344,6 +443,7 @@ std::vector<Case> MakeCases(const std::vector<FileTarget>& targets, const fs::pa
       case FileKind::kMaskImage: AddImageCases(t, pristine_root, rng, cases); break;
       case FileKind::kNumbers: AddNumberCases(t, pristine_root, rng, cases); break;
       case FileKind::kList: AddListCases(t, pristine_root, rng, cases); break;
+      case FileKind::kTimestampList: AddTimestampListCases(t, pristine_root, rng, cases); break;
     }
   }
   return cases;

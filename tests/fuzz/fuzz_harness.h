@@ -36,6 +36,7 @@ enum class FileKind {
   kMaskImage,    // single-channel png of any depth (VOID validity map)
   kNumbers,      // text of whitespace-separated numbers (pose, K, OXTS, calibration "key: values", poses.txt)
   kList,         // text whose lines name paths or folders (VOID list files, ScanNet split files)
+  kTimestampList,  // TUM's "# comments" then "timestamp values..." lines (rgb.txt, depth.txt, groundtruth.txt)
 };
 
 struct FileTarget {
@@ -49,6 +50,9 @@ struct FileTarget {
   bool size_checked = true;
   // kList: whether a line names a file (VOID) or a folder (a ScanNet scene); the path mutations differ.
   bool lines_name_files = true;
+  // kTimestampList: whether each line's values are a pose "tx ty tz qx qy qz qw" (groundtruth.txt; else a
+  // file name).
+  bool timestamp_pose_lines = false;
   // kNumbers: other counts of numbers that are a valid file too (a 4x4 pose cut after 12 numbers is a valid
   // 3x4 pose), which a truncation must not produce.
   std::vector<size_t> also_valid_counts;

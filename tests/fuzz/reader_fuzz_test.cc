@@ -1,5 +1,5 @@
-// The readers under fuzzing: every file of a small valid dataset of each layout (ScanNet, VOID, KITTI,
-// folder with matrix, TUM and per-frame poses) mutated in every way that fits it, each case read in full
+// The readers under fuzzing: every file of a small valid dataset of each layout (ScanNet, VOID, KITTI, TUM
+// RGB-D, 7-Scenes, folder with matrix, TUM and per-frame poses) mutated in every way that fits it, each case read in full
 // in-process, and a sample of them by `rayfusion data` in a child process (memory-bounded, with a timeout).
 // Each case must end in an error naming the file or in the frame skipped with a warning naming it.
 #include <gtest/gtest.h>
@@ -120,6 +120,16 @@ TEST(ReaderFuzz, Void) {
 TEST(ReaderFuzz, KittiDepthCompletionRawAndOxts) {
   testing::TempDir dir;
   FuzzReader(MakeKittiDataset(dir / "kitti"), 0x1177a, 4);
+}
+
+TEST(ReaderFuzz, TumRgbdWithTimestampedListsAndGroundTruth) {
+  testing::TempDir dir;
+  FuzzReader(MakeTumDataset(dir / "tum"), 0x7a3b, 3, 20);
+}
+
+TEST(ReaderFuzz, SevenScenes) {
+  testing::TempDir dir;
+  FuzzReader(MakeSevenScenesDataset(dir / "sevenscenes"), 0x75ce, 3, 20);
 }
 
 TEST(ReaderFuzz, FolderWithMatrixTumAndPerFramePoses) {
