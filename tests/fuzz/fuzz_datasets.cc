@@ -202,17 +202,17 @@ FuzzDataset MakeTumDataset(const fs::path& dir) {
   FuzzDataset d;
   d.name = "tum";
   d.pristine = dir;
-  const std::string seq = "rgbd_dataset_freiburg1_fuzz";  // the fr1 intrinsics preset, for 640x480 frames
-  d.overrides = {"data.name=tum"};
+  // data.root is the sequence folder itself; the case's folder name holds no camera name, so say it.
+  d.overrides = {"data.name=tum", "data.tum.camera=fr1"};
   const testing::TumTestRecording rec = testing::SimpleTumRecording(2, cv::Size(640, 480));
-  rec.Write(dir / seq);
+  rec.Write(dir);
   for (size_t i = 0; i < rec.depth_times.size(); ++i) {
-    d.targets.push_back({fs::path(seq) / "rgb" / (testing::TumStamp(rec.rgb_times[i]) + ".png"), FileKind::kColourImage});
-    d.targets.push_back({fs::path(seq) / "depth" / (testing::TumStamp(rec.depth_times[i]) + ".png"), FileKind::kDepthImage});
+    d.targets.push_back({fs::path("rgb") / (testing::TumStamp(rec.rgb_times[i]) + ".png"), FileKind::kColourImage});
+    d.targets.push_back({fs::path("depth") / (testing::TumStamp(rec.depth_times[i]) + ".png"), FileKind::kDepthImage});
   }
-  d.targets.push_back({fs::path(seq) / "rgb.txt", FileKind::kTimestampList});
-  d.targets.push_back({fs::path(seq) / "depth.txt", FileKind::kTimestampList});
-  FileTarget gt{fs::path(seq) / "groundtruth.txt", FileKind::kTimestampList};
+  d.targets.push_back({"rgb.txt", FileKind::kTimestampList});
+  d.targets.push_back({"depth.txt", FileKind::kTimestampList});
+  FileTarget gt{"groundtruth.txt", FileKind::kTimestampList};
   gt.timestamp_pose_lines = true;
   d.targets.push_back(gt);
   return d;

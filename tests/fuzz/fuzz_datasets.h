@@ -29,7 +29,7 @@ FuzzDataset MakeKittiDataset(const fs::path& dir);
 // (flattened 4x4 per line), "tum" (t x y z qx qy qz qw) or "files" (poses/<stem>.txt). Only the matrix
 // variant lists every file as a target; the other two list their pose files (the rest is the same).
 FuzzDataset MakeFolderDataset(const fs::path& dir, const std::string& pose_format);
-// TUM RGB-D: one freiburg1 sequence of two 640x480 frames (rgb.txt, depth.txt, groundtruth.txt at 100 Hz).
+// TUM RGB-D: one sequence (data.root) of two 640x480 frames with the freiburg1 camera (rgb.txt, depth.txt, groundtruth.txt at 100 Hz).
 FuzzDataset MakeTumDataset(const fs::path& dir);
 // Microsoft 7-Scenes: one scene, sequence seq-01 of two frames (colour, depth, 4x4 pose) and TrainSplit.txt.
 FuzzDataset MakeSevenScenesDataset(const fs::path& dir);
