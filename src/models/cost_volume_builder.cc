@@ -53,6 +53,22 @@ std::pair<torch::Tensor, torch::Tensor> SparseOccupancyResidual(const torch::Ten
   return {occupancy, occupancy * residual};
 }
 
+namespace {
+
+// Sums over the k x k window around each pixel (zeros outside), from an integral image: the same cost for
+// every k (a 95 px window by pooling read 190 values a pixel). In float64, so that the differences of large
+// running sums keep the float32 inputs' precision.
+torch::Tensor BoxSums(const torch::Tensor& x, int64_t k) {
+  const int64_t r = k / 2, H = x.size(2), W = x.size(3);
+  // One more zero row and column in front: the integral image's "nothing above / left".
+  const torch::Tensor integral =
+      F::pad(x.to(torch::kFloat64), F::PadFuncOptions({r + 1, r, r + 1, r})).cumsum(2).cumsum(3);
+  auto at = [&](int64_t row0, int64_t col0) { return integral.slice(2, row0, row0 + H).slice(3, col0, col0 + W); };
+  return at(k, k) - at(0, k) - at(k, 0) + at(0, 0);
+}
+
+}  // namespace
+
 torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std::vector<int64_t>& windows_px) {
   RAYFUSION_CHECK(sparse_depth_m.dim() == 4 && sparse_depth_m.size(1) == 1,
                   "sparse depth: expected B x 1 x H x W, got ", sparse_depth_m.sizes());
@@ -61,14 +77,11 @@ torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std:
   std::vector<torch::Tensor> channels;
   for (const int64_t k : windows_px) {
     RAYFUSION_CHECK(k >= 1 && k % 2 == 1, "sparse fill: windows must be odd, got ", k);
-    // A k x k box as a k x 1 then a 1 x k pass (2k reads a pixel, not k^2); the mean's divisor cancels.
-    const torch::Tensor rows = F::avg_pool2d(
-        both, F::AvgPool2dFuncOptions({k, 1}).stride(1).padding({k / 2, 0}).count_include_pad(true));
-    const torch::Tensor box = F::avg_pool2d(
-        rows, F::AvgPool2dFuncOptions({1, k}).stride(1).padding({0, k / 2}).count_include_pad(true));
-    const torch::Tensor sum_depth = box.narrow(1, 0, 1), sum_valid = box.narrow(1, 1, 1);
-    const torch::Tensor has_sample = sum_valid > 0.5 / static_cast<double>(k * k);
-    channels.push_back(torch::where(has_sample, sum_depth / sum_valid.clamp_min(1e-12), torch::zeros_like(sum_depth)));
+    const torch::Tensor box = BoxSums(both, k);
+    const torch::Tensor sum_depth = box.narrow(1, 0, 1), count = box.narrow(1, 1, 1);
+    const torch::Tensor has_sample = count > 0.5;  // counts are whole numbers
+    channels.push_back(torch::where(has_sample, sum_depth / count.clamp_min(1.0), torch::zeros_like(sum_depth))
+                           .to(sparse_depth_m.scalar_type()));
     channels.push_back(has_sample.to(sparse_depth_m.scalar_type()));
   }
   return torch::cat(channels, 1);

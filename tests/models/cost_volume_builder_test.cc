@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <limits>
 
 #include "core/config.h"
@@ -150,6 +151,27 @@ TEST(SparseFill, MeanOfTheSamplesInEachWindowAndWhetherItHoldsOne) {
   EXPECT_TRUE(((d == 0) == (flag == 0)).all().item<bool>());
   EXPECT_TRUE(((d == 0) | ((d >= 2.0 - 1e-5) & (d <= 4.0 + 1e-5))).all().item<bool>());
   EXPECT_THROW(SparseFillChannels(sparse, {4}), Error);
+
+  // Against a direct loop over every window, random samples, windows up to larger than the image.
+  torch::manual_seed(4);
+  const torch::Tensor random = torch::where(torch::rand({2, 1, 11, 13}) < 0.15, torch::rand({2, 1, 11, 13}) * 9 + 0.5,
+                                            torch::zeros({2, 1, 11, 13}));
+  const std::vector<int64_t> windows = {1, 5, 15, 31};
+  const torch::Tensor got = SparseFillChannels(random, windows);
+  const auto r = random.accessor<float, 4>();
+  for (size_t w = 0; w < windows.size(); ++w)
+    for (int64_t b = 0; b < 2; ++b)
+      for (int64_t y = 0; y < 11; ++y)
+        for (int64_t x = 0; x < 13; ++x) {
+          const int64_t h = windows[w] / 2;
+          double sum = 0;
+          int count = 0;
+          for (int64_t v = std::max<int64_t>(0, y - h); v <= std::min<int64_t>(10, y + h); ++v)
+            for (int64_t u = std::max<int64_t>(0, x - h); u <= std::min<int64_t>(12, x + h); ++u)
+              if (r[b][0][v][u] > 0) sum += r[b][0][v][u], ++count;
+          EXPECT_NEAR(got[b][2 * w][y][x].item<float>(), count ? sum / count : 0.0, 1e-5) << windows[w] << " " << y << " " << x;
+          EXPECT_EQ(got[b][2 * w + 1][y][x].item<float>(), count ? 1.0f : 0.0f);
+        }
 }
 
 TEST(CostVolumeBuilder, SparseFillWidensTheEncoderInput) {
