@@ -20,22 +20,6 @@
 
 namespace rayfusion {
 
-// q: B x Dq x P x C, k and v: B x Dk x P x C (P rays; the token layout of RayAttention), all float32 or
-// all bf16 (bf16 inference; the output is then bf16, computed in float) on the CPU (any strides; made
-// contiguous), C divisible by `heads`. key_mask: B x Dk x P bool (false = masked
-// key, score -1e9 as in the torch path) or undefined. Returns B x Dq x P x C: per head h, channels
-// [h C/heads, (h+1) C/heads).
-// Limits of RayAttentionCoreCpu (its buffers live on the stack): tokens per ray and channels per head.
-inline constexpr int64_t kMaxAttentionTokens = 128;
-inline constexpr int64_t kMaxAttentionHeadChannels = 64;
-torch::Tensor RayAttentionCoreCpu(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                                  const torch::Tensor& key_mask, int64_t heads, double scale);
-// Gradients {dq, dk, dv} of RayAttentionCoreCpu's output for its gradient grad_out (B x Dq x P x C), same
-// arguments and limits; recomputes the weights ray by ray. Masked keys pass no gradient to q and k.
-std::array<torch::Tensor, 3> RayAttentionCoreBackwardCpu(const torch::Tensor& q, const torch::Tensor& k,
-                                                         const torch::Tensor& v, const torch::Tensor& key_mask,
-                                                         const torch::Tensor& grad_out, int64_t heads, double scale);
-
 // Trilinear sampling with zero padding, as F::grid_sample(volume, grid, bilinear, zeros, align_corners =
 // true) times `valid`, but from voxel coordinates: volume B x C x D x h x w (any layout; read
 // channels-last), coords B x D' x h' x w' x 3 float32 holding (x = column, y = row, z = plane) in voxels

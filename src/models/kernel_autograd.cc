@@ -1,9 +1,5 @@
 #include "models/kernel_autograd.h"
 
-#include <torch/csrc/jit/frontend/tracer.h>
-
-#include <atomic>
-
 #include "core/error.h"
 #include "models/cpu_kernels.h"
 #include "models/full_resolution_kernels.h"
@@ -12,32 +8,8 @@ namespace rayfusion {
 
 namespace {
 
-std::atomic<bool> training_kernels_enabled{true};
-
 using torch::autograd::AutogradContext;
 using torch::autograd::tensor_list;
-
-class RayAttentionCoreFunction : public torch::autograd::Function<RayAttentionCoreFunction> {
- public:
-  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& q, const torch::Tensor& k,
-                               const torch::Tensor& v, const torch::Tensor& key_mask, int64_t heads, double scale) {
-    ctx->save_for_backward({q, k, v});
-    ctx->saved_data["key_mask"] = key_mask;  // an empty tensor = no mask (OrEmpty)
-    ctx->saved_data["heads"] = heads;
-    ctx->saved_data["scale"] = scale;
-    return RayAttentionCoreCpu(q, k, v, key_mask.numel() ? key_mask : torch::Tensor(), heads, scale);
-  }
-
-  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
-    const auto saved = ctx->get_saved_variables();
-    torch::Tensor key_mask = ctx->saved_data["key_mask"].toTensor();
-    if (!key_mask.numel()) key_mask = torch::Tensor();
-    auto [dq, dk, dv] = RayAttentionCoreBackwardCpu(saved[0], saved[1], saved[2], key_mask, grad_outputs[0],
-                                                    ctx->saved_data["heads"].toInt(),
-                                                    ctx->saved_data["scale"].toDouble());
-    return {dq, dk, dv, torch::Tensor(), torch::Tensor(), torch::Tensor()};
-  }
-};
 
 class SampleVolumeFunction : public torch::autograd::Function<SampleVolumeFunction> {
  public:
@@ -150,22 +122,9 @@ torch::Tensor OrEmpty(const torch::Tensor& t, const torch::TensorOptions& option
 
 }  // namespace
 
-void SetCpuTrainingKernelsEnabled(bool enabled) { training_kernels_enabled = enabled; }
-bool CpuTrainingKernelsEnabled() { return training_kernels_enabled; }
+bool UseCpuTrainingKernel(const torch::Tensor& t) { return kernels::TrainingKernelFits(t); }
 
-bool UseCpuTrainingKernel(const torch::Tensor& t) {
-  return training_kernels_enabled && t.device().is_cpu() && t.scalar_type() == torch::kFloat32 &&
-         !torch::jit::tracer::isTracing();
-}
-
-bool UseCpuKernel(const torch::Tensor& t) {
-  return torch::GradMode::is_enabled() ? UseCpuTrainingKernel(t) : UseCpuInferenceKernel(t);
-}
-
-torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                                       const torch::Tensor& key_mask, int64_t heads, double scale) {
-  return RayAttentionCoreFunction::apply(q, k, v, OrEmpty(key_mask, q.options().dtype(torch::kBool)), heads, scale);
-}
+bool UseCpuKernel(const torch::Tensor& t) { return kernels::KernelFits(t); }
 
 torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
                                             const torch::Tensor& valid) {

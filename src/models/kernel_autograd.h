@@ -10,6 +10,7 @@
 
 #include "models/cpu_kernels.h"  // NormActivation
 #include "models/full_resolution_kernels.h"  // NLSPNAffinities
+#include "models/kernels/kernel_path.h"
 
 namespace rayfusion {
 
@@ -22,27 +23,10 @@ bool UseCpuTrainingKernel(const torch::Tensor& t);
 // gradient (the support window's bounds, the sparse volume), whose one kernel serves both.
 bool UseCpuKernel(const torch::Tensor& t);
 
-// system.cpu_training_kernels, process-wide (BuildModel applies it; default on).
-void SetCpuTrainingKernelsEnabled(bool enabled);
-bool CpuTrainingKernelsEnabled();
-
-// Sets system.cpu_training_kernels for a scope (tests compare both paths), restoring it on exit.
-class CpuTrainingKernelsGuard {
- public:
-  explicit CpuTrainingKernelsGuard(bool enabled) : previous_(CpuTrainingKernelsEnabled()) {
-    SetCpuTrainingKernelsEnabled(enabled);
-  }
-  ~CpuTrainingKernelsGuard() { SetCpuTrainingKernelsEnabled(previous_); }
-  CpuTrainingKernelsGuard(const CpuTrainingKernelsGuard&) = delete;
-  CpuTrainingKernelsGuard& operator=(const CpuTrainingKernelsGuard&) = delete;
-
- private:
-  bool previous_;
-};
-
-// RayAttentionCoreCpu (same arguments and limits) with its gradient for q, k and v.
-torch::Tensor RayAttentionCoreWithGrad(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                                       const torch::Tensor& key_mask, int64_t heads, double scale);
+// system.cpu_training_kernels (kernels/kernel_path.h).
+using kernels::CpuTrainingKernelsEnabled;
+using kernels::CpuTrainingKernelsGuard;
+using kernels::SetCpuTrainingKernelsEnabled;
 
 // SampleVolumeTrilinearCpu (same arguments) with its gradient for the volume; coords must not require a
 // gradient (they carry none here).

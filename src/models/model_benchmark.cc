@@ -13,7 +13,7 @@
 #include "core/system_info.h"
 #include "models/model_registry.h"
 #include "models/op_profile.h"
-#include "models/cpu_kernels.h"
+#include "models/kernels/attention.h"
 #include "models/rayfusion_model.h"
 
 namespace rayfusion {
@@ -228,12 +228,13 @@ AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w,
   }
   {
     // The inference kernel the model runs without gradients: no score tensor at all.
+    torch::NoGradGuard no_grad;
     const torch::Tensor q =
         tokens.transpose(1, 2).reshape({rays, planes, channels}).transpose(0, 1).unsqueeze(0).contiguous();
     // Second call timed: the first pays the page faults of its output.
     for (int call = 0; call < 2; ++call) {
       const double start = NowMs();
-      const torch::Tensor out = RayAttentionCoreCpu(q, q, q, {}, heads, scale);
+      const torch::Tensor out = kernels::RayAttentionCore(q, q, q, {}, heads, scale);
       r.per_ray_kernel_ms = NowMs() - start;
     }
   }

@@ -3,8 +3,7 @@
 #include <cmath>
 
 #include "core/error.h"
-#include "models/cpu_kernels.h"
-#include "models/kernel_autograd.h"
+#include "models/kernels/attention.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -37,31 +36,15 @@ torch::Tensor RayAttentionImpl::forward(const torch::Tensor& query, const torch:
                       query.size(2) == key.size(2) && query.size(3) == channels_ && key.size(3) == channels_,
                   "ray attention: expected query B x Dq x P x ", channels_, " and key, value B x Dk x P x ", channels_,
                   ", got ", query.sizes(), ", ", key.sizes(), ", ", value.sizes());
-  const int64_t B = query.size(0), Dq = query.size(1), P = query.size(2), Dk = key.size(1);
   const int64_t dh = channels_ / heads_;
   const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
   torch::Tensor q = TokenLinear(query, q_proj), k = TokenLinear(key, k_proj), v = TokenLinear(value, v_proj);
-  const bool kernel_fits = !(dropout_ > 0.0 && is_training()) && Dq <= kMaxAttentionTokens &&
-                           Dk <= kMaxAttentionTokens && dh <= kMaxAttentionHeadChannels;
-  if (kernel_fits && UseCpuVolumeInferenceKernel(query)) {
-    const torch::Tensor core = RayAttentionCoreCpu(q, k, v, key_mask, heads_, scale);
-    q.reset(), k.reset(), v.reset();  // three volumes fewer alive during the output projection
-    return TokenLinear(core, out_proj);
-  }
-  if (kernel_fits && UseCpuTrainingKernel(query))
-    return TokenLinear(RayAttentionCoreWithGrad(q, k, v, key_mask, heads_, scale), out_proj);
-  // B x L x P x C -> B x P x heads x L x dh: one batch of tiny matrices per ray and head.
-  auto split = [&](const torch::Tensor& x, int64_t L) { return x.view({B, L, P, heads_, dh}).permute({0, 2, 3, 1, 4}); };
-  torch::Tensor scores = torch::matmul(split(q, Dq), split(k, Dk).transpose(-2, -1)) * scale;  // B P heads Dq Dk
-  if (key_mask.defined()) {
-    scores = scores.masked_fill(key_mask.logical_not().permute({0, 2, 1}).view({B, P, 1, 1, Dk}), -1e9);
-  }
-  torch::Tensor attention = torch::softmax(scores, -1);
-  if (dropout_ > 0.0 && is_training()) attention = torch::dropout(attention, dropout_, true);
-  const torch::Tensor out = torch::matmul(attention, split(v, Dk))  // B P heads Dq dh
-                                .permute({0, 3, 1, 2, 4})
-                                .reshape({B, Dq, P, channels_});
-  return TokenLinear(out, out_proj);
+  // The core as one op (kernels/attention.h): its kernels at inference and in training, the torch ops
+  // otherwise.
+  const torch::Tensor core =
+      kernels::RayAttentionCore(q, k, v, key_mask, heads_, scale, is_training() ? dropout_ : 0.0);
+  q.reset(), k.reset(), v.reset();  // three volumes fewer alive during the output projection
+  return TokenLinear(core, out_proj);
 }
 
 int64_t RayAttentionImpl::ScoreBytes(int64_t num_rays, int64_t num_tokens) const {

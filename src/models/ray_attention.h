@@ -1,8 +1,8 @@
 // Per-ray multi-head attention: each pixel's ray is a sequence of D tokens (one per depth plane) of C
 // channels, and tokens attend only within their ray. Tokens come as B x D x P x C (P = h w rays; the
 // memory of a ChannelsLast3d volume, volume_layout.h TokenView), so the scores take B P heads D^2 floats
-// (D^2 h w), never (D h w)^2. With gradients off on the CPU (inference) the core runs in a kernel that
-// never materialises the scores (cpu_kernels.h); otherwise in torch::matmul + softmax.
+// (D^2 h w), never (D h w)^2. The core is one op (kernels/attention.h): on the CPU, at inference and in
+// training, kernels that never materialise the scores; elsewhere torch::matmul + softmax.
 #pragma once
 
 #include <torch/torch.h>

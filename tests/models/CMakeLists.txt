@@ -4,6 +4,11 @@ rayfusion_add_test(models_test
        nlspn_test.cc rayfusion_model_test.cc
   DEPS rayfusion_models rayfusion_train)  # the config tree (train/config_tree.h)
 
+# The kernel ops (src/models/kernels/), one file per family: each on its vector, scalar and torch-op path.
+rayfusion_add_test(models_kernels_test
+  SRCS kernels/attention_test.cc
+  DEPS rayfusion_models)
+
 # TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
 rayfusion_add_test(models_torchscript_test SRCS torchscript_export_test.cc DEPS rayfusion_models rayfusion_train)
 rayfusion_add_test(models_batch_norm_test SRCS batch_norm_test.cc DEPS rayfusion_models)

@@ -6,77 +6,14 @@
 
 #include "core/error.h"
 #include "models/kernel_autograd.h"
-#include "models/ray_attention.h"
 #include "models/volume_alignment.h"
 #include "models/volume_layout.h"
-#include "support/attention_reference_test_util.h"
 
 namespace rayfusion {
 namespace {
 
 using torch::indexing::Slice;
 
-
-TEST(RayAttentionKernel, MatchesTheTorchOpsWithAndWithoutMask) {
-  torch::manual_seed(3);
-  const int64_t B = 2, P = 151, Dq = 16, Dk = 12, C = 32, heads = 4;
-  const torch::Tensor q = torch::randn({B, Dq, P, C}), k = torch::randn({B, Dk, P, C}), v = torch::randn({B, Dk, P, C});
-  torch::Tensor mask = torch::rand({B, Dk, P}) > 0.4;
-  mask.index_put_({Slice(), 0}, true);
-  mask.index_put_({1, Slice(), 7}, false);  // a ray with every key masked: uniform weights, as the torch path gives
-  for (const torch::Tensor& m : {torch::Tensor(), mask}) {
-    const torch::Tensor expected = ReferenceCore(q, k, v, m, heads, 0.35);
-    const torch::Tensor got = RayAttentionCoreCpu(q, k, v, m, heads, 0.35);
-    ASSERT_EQ(got.sizes(), expected.sizes());
-    EXPECT_LT((got - expected).abs().max().item<float>(), 1e-5);
-  }
-  // Strided (non-contiguous) inputs give the same result.
-  const torch::Tensor qt = q.transpose(1, 2).contiguous().transpose(1, 2);
-  EXPECT_LT((RayAttentionCoreCpu(qt, k, v, mask, heads, 0.35) - ReferenceCore(q, k, v, mask, heads, 0.35))
-                .abs().max().item<float>(), 1e-5);
-  EXPECT_THROW(RayAttentionCoreCpu(q, k, v.narrow(1, 0, 5), mask, heads, 0.35), Error);
-  EXPECT_THROW(RayAttentionCoreCpu(q, k, v, mask, 5, 0.35), Error);
-  EXPECT_THROW(RayAttentionCoreCpu(q, k, v, mask.narrow(2, 0, 5), heads, 0.35), Error);
-}
-
-TEST(RayAttentionKernel, BlockedShapesMatchTheTorchOps) {
-  // D = 8, 16, 32 with 8 channels per head run 16 rays per pass; P = 37 leaves a partial last block.
-  torch::manual_seed(7);
-  for (const int64_t D : {8, 16, 32}) {
-    const int64_t B = 2, P = 37, C = 32, heads = 4;
-    const torch::Tensor q = torch::randn({B, D, P, C}) * 2.0, k = torch::randn({B, D, P, C}), v = torch::randn({B, D, P, C});
-    torch::Tensor mask = torch::rand({B, D, P}) > 0.5;
-    mask.index_put_({0, Slice(), 3}, false);   // every key of a ray masked: uniform weights
-    mask.index_put_({1, Slice(), 36}, false);  // ... in the partial block
-    mask.index_put_({1, Slice(), 20}, true);
-    for (const torch::Tensor& m : {torch::Tensor(), mask}) {
-      const torch::Tensor got = RayAttentionCoreCpu(q, k, v, m, heads, 0.35);
-      EXPECT_LT((got - ReferenceCore(q, k, v, m, heads, 0.35)).abs().max().item<float>(), 1e-5) << "D = " << D;
-    }
-  }
-}
-
-TEST(RayAttentionKernel, UsedOnlyWithoutGradientsAndModuleAgreesEitherWay) {
-  torch::manual_seed(4);
-  RayAttention attention(32, 4, 0.0);
-  const torch::Tensor x = torch::randn({1, 16, 50, 32}), y = torch::randn({1, 16, 50, 32});
-  const torch::Tensor mask = torch::rand({1, 16, 50}) > 0.2;
-  EXPECT_FALSE(UseCpuInferenceKernel(x));  // gradients on: not the inference kernel
-  torch::Tensor with_grad;
-  {
-    CpuTrainingKernelsGuard torch_ops(false);  // nor the one with hand-written gradients: the torch ops
-    with_grad = attention->forward(x, y, y, mask);
-  }
-  EXPECT_TRUE(with_grad.requires_grad());
-  torch::Tensor no_grad;
-  {
-    torch::InferenceMode guard;
-    EXPECT_TRUE(UseCpuInferenceKernel(x));
-    no_grad = attention->forward(x, y, y, mask);
-  }
-  EXPECT_LT((with_grad.detach() - no_grad).abs().max().item<float>(), 1e-5);
-  EXPECT_FALSE(UseCpuInferenceKernel(x.to(torch::kFloat64)));
-}
 
 TEST(VolumeSamplingKernel, MatchesGridSampleWithZeroPaddingAndMask) {
   torch::manual_seed(5);
@@ -171,7 +108,7 @@ TEST(VolumeKernels, Bf16VolumesGiveTheFloatKernelsValues) {
   EXPECT_TRUE(((got - expected).abs() <= expected.abs() * (1.0 / 128) + 1e-6).all().item<bool>());
 }
 
-// bf16 inference's fusion stage: the attention core, the LayerNorm and the alignment's sampling read bf16
+// bf16 inference's fusion stage: the LayerNorm and the alignment's sampling read bf16
 // volumes as they are and write bf16, computing in float. On the same (bf16) values they give the float
 // kernels' results rounded once to bf16: at most half a bf16 step apart (plus float summation order).
 bool WithinOneBf16Rounding(const torch::Tensor& got_bf16, const torch::Tensor& expected_float) {
@@ -179,25 +116,11 @@ bool WithinOneBf16Rounding(const torch::Tensor& got_bf16, const torch::Tensor& e
   return ((got - expected_float).abs() <= expected_float.abs() * (1.0 / 256) + 1e-5).all().item<bool>();
 }
 
-TEST(Bf16FusionKernels, AttentionLayerNormAndSamplingGiveTheFloatKernelsValues) {
+TEST(Bf16FusionKernels, LayerNormAndSamplingGiveTheFloatKernelsValues) {
   torch::manual_seed(12);
   torch::NoGradGuard no_grad;
   auto bf16 = [](const torch::Tensor& t) { return t.to(torch::kBFloat16); };
   auto f32 = [](const torch::Tensor& t) { return t.to(torch::kFloat32); };
-  // Attention: the blocked shape (full and partial ray blocks, with and without a mask) and one the
-  // blocked kernel does not take (5 tokens), which runs on float copies.
-  for (const int64_t D : {16, 5}) {
-    const int64_t B = 2, P = 37, C = 32, heads = 4;
-    const torch::Tensor q = bf16(torch::randn({B, D, P, C}) * 2.0), k = bf16(torch::randn({B, D, P, C})),
-                        v = bf16(torch::randn({B, D, P, C}));
-    const torch::Tensor mask = torch::rand({B, D, P}) > 0.4;
-    for (const torch::Tensor& m : {torch::Tensor(), mask}) {
-      const torch::Tensor got = RayAttentionCoreCpu(q, k, v, m, heads, 0.35);
-      EXPECT_EQ(got.scalar_type(), torch::kBFloat16);
-      EXPECT_TRUE(WithinOneBf16Rounding(got, RayAttentionCoreCpu(f32(q), f32(k), f32(v), m, heads, 0.35))) << "D = " << D;
-    }
-    EXPECT_THROW(RayAttentionCoreCpu(q, f32(k), v, mask, heads, 0.35), Error);  // types differ
-  }
   // LayerNorm of x + residual, and of x alone.
   const torch::Tensor x = bf16(torch::randn({5, 7, 32}) * 3 + 1), r = bf16(torch::randn({5, 7, 32}));
   const torch::Tensor w = torch::randn({32}), b = torch::randn({32});

@@ -6,118 +6,15 @@
 #include "geometry/depth_planes.h"
 #include "models/batch_norm.h"
 #include "models/cpu_kernels.h"
-#include "models/ray_attention.h"
 #include "models/volume_alignment.h"
 #include "models/volume_layout.h"
-#include "support/attention_reference_test_util.h"
 
 namespace rayfusion {
 namespace {
 
 using torch::indexing::Slice;
 
-struct Grads {
-  torch::Tensor out, dq, dk, dv;
-};
-
-Grads AttentionAndGrads(bool kernel, const torch::Tensor& q0, const torch::Tensor& k0, const torch::Tensor& v0,
-          const torch::Tensor& mask, int64_t heads, double scale, const torch::Tensor& upstream) {
-  const torch::Tensor q = q0.clone().requires_grad_(), k = k0.clone().requires_grad_(), v = v0.clone().requires_grad_();
-  const torch::Tensor out = kernel ? RayAttentionCoreWithGrad(q, k, v, mask, heads, scale)
-                                   : ReferenceCore(q, k, v, mask, heads, scale);
-  const auto g = torch::autograd::grad({(out * upstream).sum()}, {q, k, v});
-  return {out.detach(), g[0], g[1], g[2]};
-}
-
 double MaxDiff(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); }
-
-// Every shape class the forward kernel special-cases (blocked D = 8 / 16 / 32 with 8 channels per head;
-// the general path for other D, Dq != Dk and other head widths), with and without a key mask, a ray
-// whose keys are all masked, and strided inputs.
-TEST(RayAttentionWithGrad, ForwardAndGradientsMatchTheTorchOps) {
-  struct Shape {
-    int64_t B, Dq, Dk, P, C, heads;
-  };
-  for (const Shape& s : {Shape{2, 16, 16, 37, 32, 4}, Shape{1, 8, 8, 20, 16, 2}, Shape{1, 32, 32, 17, 8, 1},
-                         Shape{2, 5, 7, 23, 12, 2}, Shape{1, 16, 16, 19, 48, 3}}) {
-    torch::manual_seed(s.Dq * 100 + s.C);
-    const torch::Tensor q = torch::randn({s.B, s.Dq, s.P, s.C}), k = torch::randn({s.B, s.Dk, s.P, s.C}),
-                        v = torch::randn({s.B, s.Dk, s.P, s.C}), up = torch::randn({s.B, s.Dq, s.P, s.C});
-    torch::Tensor mask = torch::rand({s.B, s.Dk, s.P}) > 0.3;
-    mask.index_put_({0, Slice(), 3}, false);  // a ray with every key masked: uniform weights, no score gradient
-    for (const torch::Tensor& m : {torch::Tensor(), mask}) {
-      const Grads ref = AttentionAndGrads(false, q, k, v, m, s.heads, 0.4, up), got = AttentionAndGrads(true, q, k, v, m, s.heads, 0.4, up);
-      const std::string what = "Dq " + std::to_string(s.Dq) + " Dk " + std::to_string(s.Dk) + " C " +
-                               std::to_string(s.C) + (m.defined() ? " masked" : "");
-      EXPECT_LT(MaxDiff(got.out, ref.out), 1e-5) << what;
-      EXPECT_LT(MaxDiff(got.dq, ref.dq), 1e-4) << what;
-      EXPECT_LT(MaxDiff(got.dk, ref.dk), 1e-4) << what;
-      EXPECT_LT(MaxDiff(got.dv, ref.dv), 1e-4) << what;
-      EXPECT_GT(got.dq.abs().max().item<double>(), 1e-3) << what;  // the comparison is not of zeros
-    }
-  }
-  // Strided q (as TokenLinear's views can be) and a strided upstream gradient.
-  torch::manual_seed(9);
-  const torch::Tensor q = torch::randn({1, 20, 16, 32}).transpose(1, 2), k = torch::randn({1, 16, 20, 32}),
-                      v = torch::randn({1, 16, 20, 32}), up = torch::randn({1, 32, 20, 16}).permute({0, 3, 2, 1});
-  const Grads ref = AttentionAndGrads(false, q, k, v, {}, 4, 0.35, up), got = AttentionAndGrads(true, q, k, v, {}, 4, 0.35, up);
-  EXPECT_LT(MaxDiff(got.dq, ref.dq), 1e-4);
-  EXPECT_LT(MaxDiff(got.dk, ref.dk), 1e-4);
-  EXPECT_LT(MaxDiff(got.dv, ref.dv), 1e-4);
-}
-
-// Finite differences of a scalar of the output (in double, from float kernels: central differences with
-// a step large enough for float rounding), independent of the torch reference.
-TEST(RayAttentionWithGrad, GradientMatchesFiniteDifferences) {
-  torch::manual_seed(3);
-  const torch::Tensor q = torch::randn({1, 16, 4, 16}), k = torch::randn({1, 16, 4, 16}),
-                      v = torch::randn({1, 16, 4, 16}), up = torch::randn({1, 16, 4, 16});
-  const torch::Tensor mask = torch::rand({1, 16, 4}) > 0.25;
-  const Grads got = AttentionAndGrads(true, q, k, v, mask, 2, 0.5, up);
-  auto objective = [&](const torch::Tensor& qq, const torch::Tensor& kk, const torch::Tensor& vv) {
-    torch::NoGradGuard no_grad;
-    return (RayAttentionCoreWithGrad(qq, kk, vv, mask, 2, 0.5).to(torch::kFloat64) * up.to(torch::kFloat64))
-        .sum()
-        .item<double>();
-  };
-  const double eps = 1e-2;
-  for (int input = 0; input < 3; ++input) {
-    const torch::Tensor& analytic = input == 0 ? got.dq : input == 1 ? got.dk : got.dv;
-    for (int64_t flat : {0L, 37L, 129L, 511L, 1000L}) {
-      torch::Tensor x[3] = {q.clone(), k.clone(), v.clone()};
-      x[input].view(-1)[flat] += eps;
-      const double plus = objective(x[0], x[1], x[2]);
-      x[input].view(-1)[flat] -= 2 * eps;
-      const double minus = objective(x[0], x[1], x[2]);
-      const double numeric = (plus - minus) / (2 * eps), a = analytic.view(-1)[flat].item<double>();
-      EXPECT_NEAR(a, numeric, 2e-3 + 2e-2 * std::abs(numeric)) << "input " << input << " element " << flat;
-    }
-  }
-}
-
-// The module trains through the kernel while gradients are on, and its parameter gradients are those of
-// the torch ops; with system.cpu_training_kernels off it runs the torch ops.
-TEST(RayAttentionWithGrad, ModuleParameterGradientsAgreeWithTheTorchOps) {
-  torch::manual_seed(4);
-  RayAttention attention(32, 4, 0.0);
-  const torch::Tensor x = torch::randn({1, 16, 50, 32}), y = torch::randn({1, 16, 50, 32});
-  const torch::Tensor mask = torch::rand({1, 16, 50}) > 0.2;
-  auto parameter_grads = [&](bool kernels) {
-    SetCpuTrainingKernelsEnabled(kernels);
-    EXPECT_EQ(UseCpuTrainingKernel(x), kernels);
-    attention->zero_grad();
-    attention->forward(x, y, y, mask).pow(2).sum().backward();
-    std::vector<torch::Tensor> grads;
-    for (const auto& p : attention->parameters()) grads.push_back(p.grad().clone());
-    return grads;
-  };
-  const auto torch_ops = parameter_grads(false), kernel = parameter_grads(true);
-  ASSERT_EQ(torch_ops.size(), kernel.size());
-  for (size_t i = 0; i < kernel.size(); ++i)
-    EXPECT_LT(MaxDiff(kernel[i], torch_ops[i]), 1e-3 * (1.0 + torch_ops[i].abs().max().item<double>())) << i;
-  EXPECT_FALSE(UseCpuTrainingKernel(x.to(torch::kFloat64)));
-  EXPECT_TRUE(CpuTrainingKernelsEnabled());
-}
 
 // The alignment's trilinear sampling: the volume gradient of the kernel is grid_sample's (zeros padding,
 // align_corners, times the valid mask), for coordinates inside, on the border and outside the grid, on a
@@ -214,12 +111,6 @@ TEST(CatUpsampledNearestWithGrad, ForwardAndGradientsMatchTheTorchOps) {
     }
   }
   EXPECT_THROW(CatUpsampledNearestBackwardCpu(torch::randn({1, 4, 2, 2, 2}), 2, {1, 3, 1, 1, 1}), Error);
-}
-
-TEST(RayAttentionWithGrad, BadShapesAreRefused) {
-  const torch::Tensor q = torch::randn({1, 16, 4, 16}).requires_grad_(), k = torch::randn({1, 16, 4, 16});
-  EXPECT_THROW(RayAttentionCoreWithGrad(q, k, k.narrow(1, 0, 5), {}, 2, 0.5), Error);
-  EXPECT_THROW(RayAttentionCoreWithGrad(q, k, k, {}, 3, 0.5), Error);
 }
 
 }  // namespace
