@@ -153,13 +153,16 @@ TEST(AtomicFile, DurableWritesAndAppendsGiveTheSameBytesAndTheirCostIsPrinted) {
   testing::TempDir dir;
   const std::string payload(24 << 20, 'w');  // about a checkpoint of the walk's recipe
   double ms[2] = {0, 0};
-  for (const Durability d : {Durability::kRenameOnly, Durability::kFsync}) {
-    const fs::path path = dir / (d == Durability::kFsync ? "durable.pt" : "plain.pt");
-    const auto start = std::chrono::steady_clock::now();
-    for (int i = 0; i < 3; ++i) AtomicWriteFile(path, payload + std::to_string(i), d);
-    ms[d == Durability::kFsync] = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() / 3;
-    EXPECT_EQ(ReadTextFile(path), payload + "2");
-  }
+  AtomicWriteFile(dir / "warm_up.pt", payload);  // the first write pays for the page cache's growth
+  fs::remove(dir / "warm_up.pt");
+  for (int round = 0; round < 3; ++round)  // interleaved, so that neither mode gets the quieter moments
+    for (const Durability d : {Durability::kRenameOnly, Durability::kFsync}) {
+      const fs::path path = dir / (d == Durability::kFsync ? "durable.pt" : "plain.pt");
+      const auto start = std::chrono::steady_clock::now();
+      AtomicWriteFile(path, payload + std::to_string(round), d);
+      ms[d == Durability::kFsync] += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() / 3;
+      EXPECT_EQ(ReadTextFile(path), payload + std::to_string(round));
+    }
   AtomicCopyFile(dir / "durable.pt", dir / "copy.pt", Durability::kFsync);
   EXPECT_EQ(ReadTextFile(dir / "copy.pt"), payload + "2");
   int files = 0;

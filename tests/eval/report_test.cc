@@ -200,8 +200,8 @@ TEST(ReportData, WritesTheTablesPerFrameMaeCurvesAndTheMapFramesThePlotScriptRea
   EXPECT_EQ(manifest["figures"]["per_frame_mae"], "per_frame_mae.png");
   EXPECT_EQ(manifest["figures"]["metrics"], "metrics.png");
   // The plotted metrics, from the one list of them (kDepthMetricFields): keys and labels with units.
-  EXPECT_EQ(manifest["metrics"], json::parse(R"([{"key": "mae", "label": "MAE (m)"}, {"key": "rmse", "label": "RMSE (m)"},
-      {"key": "imae", "label": "iMAE (1/m)"}, {"key": "irmse", "label": "iRMSE (1/m)"}])"));
+  EXPECT_EQ(manifest["metrics"], json::parse(R"json([{"key": "mae", "label": "MAE (m)"}, {"key": "rmse", "label": "RMSE (m)"},
+      {"key": "imae", "label": "iMAE (1/m)"}, {"key": "irmse", "label": "iRMSE (1/m)"}])json"));
   const std::string table_md = ReadTextFile(out / "table.md");
   EXPECT_NE(table_md.find("| method | MAE (m) | RMSE (m) | iMAE (1/m) | iRMSE (1/m) | REL | delta<1.25 | frames | s/frame |"),
             std::string::npos)
