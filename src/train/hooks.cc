@@ -169,6 +169,17 @@ void PeriodicCheckpointHook::Save(TrainLoopState& s) {
   s.last_checkpoint = last.string();
 }
 
+void LimitHook::BeforeTrain(TrainLoopState& s) {
+  // The checkpoint's own training time, the same on every rank (a rank's clock would not be): every rank
+  // takes the same decision.
+  const bool out_of_steps = max_steps_ > 0 && s.progress.step >= max_steps_;
+  const bool out_of_time = max_time_s_ > 0 && s.clock.before_s >= max_time_s_;
+  if (out_of_steps || out_of_time) {
+    s.stop = true;
+    s.stop_reason = out_of_steps ? "train.max_steps" : "train.max_time_s";
+  }
+}
+
 bool LimitHook::StopVote(const TrainLoopState& s) const { return max_time_s_ > 0 && s.elapsed_s >= max_time_s_; }
 
 void LimitHook::AfterStep(TrainLoopState& s) {

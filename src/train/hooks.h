@@ -135,6 +135,8 @@ class PeriodicCheckpointHook : public TrainHook {
 class LimitHook : public TrainHook {
  public:
   LimitHook(int64_t max_steps, double max_time_s) : max_steps_(max_steps), max_time_s_(max_time_s) {}
+  // A resumed run whose budget is already spent trains no step at all.
+  void BeforeTrain(TrainLoopState& s) override;
   bool StopVote(const TrainLoopState& s) const override;
   void AfterStep(TrainLoopState& s) override;
 

@@ -342,8 +342,11 @@ void AddTimestampListCases(const FileTarget& t, const fs::path& pristine, Rng& r
     std::vector<std::string> changed = lines;
     changed[k] = lines[k].substr(0, lines[k].size() / 2);
     // A cut line may still parse (a pose line cut after its timestamp is short; a file name cut names
-    // another file): an error naming the file or a skip naming it.
-    add(StrCat("line ", k + 1, " cut in half"), changed, false, {t.rel.filename().string()});
+    // another file): an error naming the list or a skip naming it or the file the cut line now names.
+    std::vector<std::string> also = {t.rel.filename().string()};
+    const std::vector<std::string> cut_fields = fields(changed[k]);
+    if (!t.timestamp_pose_lines && cut_fields.size() >= 2) also.push_back(cut_fields.back());
+    add(StrCat("line ", k + 1, " cut in half"), changed, false, also);
   }
   {
     std::vector<std::string> changed = lines;
