@@ -20,20 +20,6 @@
 
 namespace rayfusion {
 
-// Trilinear sampling with zero padding, as F::grid_sample(volume, grid, bilinear, zeros, align_corners =
-// true) times `valid`, but from voxel coordinates: volume B x C x D x h x w (any layout; read
-// channels-last), coords B x D' x h' x w' x 3 float32 holding (x = column, y = row, z = plane) in voxels
-// of `volume`, valid B x D' x h' x w' bool (false = output 0). Returns B x C x D' x h' x w' ChannelsLast3d,
-// bf16 for a bf16 volume (read as it is, summed in float), else float32.
-torch::Tensor SampleVolumeTrilinearCpu(const torch::Tensor& volume, const torch::Tensor& coords,
-                                       const torch::Tensor& valid);
-// The gradient of SampleVolumeTrilinearCpu's result for the volume (of sizes volume_sizes), given the
-// result's gradient grad_out (B x C x D' x h' x w'): every valid voxel's gradient spread over its 8
-// corners with the sampling weights. Returns B x C x D x h x w, ChannelsLast3d. (No gradient for the
-// coordinates: the alignment's come from poses and intrinsics.)
-torch::Tensor SampleVolumeTrilinearBackwardCpu(const torch::Tensor& grad_out, const torch::Tensor& coords,
-                                               const torch::Tensor& valid, at::IntArrayRef volume_sizes);
-
 // NLSPN's propagation (nlspn.h), `iterations` times: depth <- centre * depth + sum_k affinity_k *
 // bilinear(depth at (pos_x_k, pos_y_k), border padding), then depth <- sparse where sparse > 0 (when
 // sparse_depth_m is defined). depth_m, centre, sparse_depth_m: B x 1 x H x W; affinity, pos_x, pos_y

@@ -11,24 +11,6 @@ namespace {
 using torch::autograd::AutogradContext;
 using torch::autograd::tensor_list;
 
-class SampleVolumeFunction : public torch::autograd::Function<SampleVolumeFunction> {
- public:
-  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& volume, const torch::Tensor& coords,
-                               const torch::Tensor& valid) {
-    ctx->saved_data["coords"] = coords;
-    ctx->saved_data["valid"] = valid;
-    ctx->saved_data["volume_sizes"] = volume.sizes().vec();
-    return SampleVolumeTrilinearCpu(volume, coords, valid);
-  }
-
-  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
-    const std::vector<int64_t> sizes = ctx->saved_data["volume_sizes"].toIntVector();
-    return {SampleVolumeTrilinearBackwardCpu(grad_outputs[0], ctx->saved_data["coords"].toTensor(),
-                                             ctx->saved_data["valid"].toTensor(), sizes),
-            torch::Tensor(), torch::Tensor()};
-  }
-};
-
 class CatUpsampledNearestFunction : public torch::autograd::Function<CatUpsampledNearestFunction> {
  public:
   static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& skip, const torch::Tensor& coarse) {
@@ -125,12 +107,6 @@ torch::Tensor OrEmpty(const torch::Tensor& t, const torch::TensorOptions& option
 bool UseCpuTrainingKernel(const torch::Tensor& t) { return kernels::TrainingKernelFits(t); }
 
 bool UseCpuKernel(const torch::Tensor& t) { return kernels::KernelFits(t); }
-
-torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
-                                            const torch::Tensor& valid) {
-  RAYFUSION_CHECK(!coords.requires_grad(), "volume sampling with gradient: the coordinates must not need one");
-  return SampleVolumeFunction::apply(volume, coords, valid);
-}
 
 torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch::Tensor& coarse) {
   return CatUpsampledNearestFunction::apply(skip, coarse);

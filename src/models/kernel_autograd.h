@@ -28,11 +28,6 @@ using kernels::CpuTrainingKernelsEnabled;
 using kernels::CpuTrainingKernelsGuard;
 using kernels::SetCpuTrainingKernelsEnabled;
 
-// SampleVolumeTrilinearCpu (same arguments) with its gradient for the volume; coords must not require a
-// gradient (they carry none here).
-torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
-                                            const torch::Tensor& valid);
-
 // CatUpsampledNearestCpu (same arguments) with its gradient for the skip and the coarse volume.
 torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch::Tensor& coarse);
 

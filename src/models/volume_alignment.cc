@@ -1,12 +1,10 @@
 #include "models/volume_alignment.h"
 
 #include "core/error.h"
-#include "models/cpu_kernels.h"
-#include "models/kernel_autograd.h"
+#include "models/kernels/trilinear_sampling.h"
 
 namespace rayfusion {
 
-namespace F = torch::nn::functional;
 using torch::indexing::Slice;
 
 torch::Tensor QuarterIntrinsics(const torch::Tensor& K) {
@@ -70,32 +68,10 @@ AlignedVolume AlignVolume(const torch::Tensor& previous, const torch::Tensor& pr
   const torch::Tensor valid = in_front & inside(u_prev, w) & inside(v_prev, h) & inside(i_prev, D);
 
   const torch::Tensor mask = valid.view({B, 1, D, h, w}).to(opts.dtype());
-  const bool geometry_has_grad = u_prev.requires_grad() || v_prev.requires_grad() || i_prev.requires_grad();
-  // The inference kernel also samples a bf16 volume (the fused state of bf16 inference) as it is.
-  const bool inference_kernel = UseCpuVolumeInferenceKernel(previous);
-  if (inference_kernel || (UseCpuTrainingKernel(previous) && !geometry_has_grad)) {
-    const torch::Tensor coords = torch::stack({u_prev, v_prev, i_prev}, -1).view({B, D, h, w, 3});
-    const torch::Tensor keep = valid.view({B, D, h, w});
-    if (inference_kernel) return {SampleVolumeTrilinearCpu(previous, coords, keep), mask};
-    return {SampleVolumeTrilinearWithGrad(previous, coords, keep), mask};
-  }
-  // align_corners = true: normalised -1 / +1 are the centres of the first / last voxel, so c -> 2c/(n-1)-1
-  // maps integer voxel coordinates exactly. Invalid voxels are sent far outside (zeros padding).
-  auto normalise = [](const torch::Tensor& c, int64_t size) {
-    return c * (2.0 / static_cast<double>(std::max<int64_t>(size - 1, 1))) - 1.0;
-  };
-  const torch::Tensor far = torch::full_like(z, -3.0);
-  const torch::Tensor grid = torch::stack({torch::where(valid, normalise(u_prev, w), far),
-                                           torch::where(valid, normalise(v_prev, h), far),
-                                           torch::where(valid, normalise(i_prev, D), far)},
-                                          -1)
-                                 .view({B, D, h, w, 3})
-                                 .to(opts.dtype());
-  const torch::Tensor sampled = F::grid_sample(
-      previous, grid,
-      F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true));
-  // Zeros padding alone leaves partial values at the frustum border: the mask makes "outside" exactly 0.
-  return {sampled * mask, mask};
+  // One op (kernels/trilinear_sampling.h): the kernels on the CPU, grid_sample times the mask otherwise.
+  auto grid_of = [&](const torch::Tensor& c) { return c.view({B, D, h, w}); };
+  return {kernels::SampleVolumeTrilinear(previous, grid_of(u_prev), grid_of(v_prev), grid_of(i_prev), grid_of(valid)),
+          mask};
 }
 
 }  // namespace rayfusion

@@ -6,7 +6,6 @@
 #include "geometry/depth_planes.h"
 #include "models/batch_norm.h"
 #include "models/cpu_kernels.h"
-#include "models/volume_alignment.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -15,63 +14,6 @@ namespace {
 using torch::indexing::Slice;
 
 double MaxDiff(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); }
-
-// The alignment's trilinear sampling: the volume gradient of the kernel is grid_sample's (zeros padding,
-// align_corners, times the valid mask), for coordinates inside, on the border and outside the grid, on a
-// contiguous and a channels-last volume.
-TEST(VolumeSamplingWithGrad, VolumeGradientMatchesGridSample) {
-  torch::manual_seed(5);
-  const int64_t B = 2, C = 5, D = 6, h = 7, w = 9;
-  const torch::Tensor coords = torch::stack({torch::rand({B, 4, 5, 3}) * (w + 1) - 1.0, torch::rand({B, 4, 5, 3}) * (h + 1) - 1.0,
-                                             torch::rand({B, 4, 5, 3}) * (D + 1) - 1.0}, -1);
-  const torch::Tensor valid = torch::rand({B, 4, 5, 3}) > 0.2;
-  auto normalise = [](const torch::Tensor& c, int64_t n) { return c * (2.0 / (n - 1)) - 1.0; };
-  const torch::Tensor grid = torch::stack({normalise(coords.select(-1, 0), w), normalise(coords.select(-1, 1), h),
-                                           normalise(coords.select(-1, 2), D)}, -1);
-  const torch::Tensor upstream = torch::randn({B, C, 4, 5, 3});
-  namespace F = torch::nn::functional;
-  const torch::Tensor volume0 = torch::randn({B, C, D, h, w});
-  const torch::Tensor reference_volume = volume0.clone().requires_grad_();
-  const torch::Tensor expected = F::grid_sample(reference_volume, grid, F::GridSampleFuncOptions()
-                                                                            .mode(torch::kBilinear)
-                                                                            .padding_mode(torch::kZeros)
-                                                                            .align_corners(true)) *
-                                 valid.unsqueeze(1);
-  (expected * upstream).sum().backward();
-  for (const torch::Tensor& layout : {volume0, volume0.contiguous(at::MemoryFormat::ChannelsLast3d)}) {
-    const torch::Tensor volume = layout.clone().requires_grad_();
-    const torch::Tensor got = SampleVolumeTrilinearWithGrad(volume, coords, valid);
-    EXPECT_LT(MaxDiff(got.detach(), expected.detach()), 1e-5);
-    (got * upstream).sum().backward();
-    EXPECT_LT(MaxDiff(volume.grad(), reference_volume.grad()), 1e-5);
-    EXPECT_GT(volume.grad().abs().max().item<double>(), 0.1);
-  }
-  EXPECT_THROW(SampleVolumeTrilinearWithGrad(volume0, coords.clone().requires_grad_(), valid), Error);
-}
-
-// Through the whole alignment: the previous volume's gradient is the same on the kernel and the torch path.
-TEST(VolumeSamplingWithGrad, AlignmentGradientIsTheSameOnBothPaths) {
-  torch::manual_seed(6);
-  const DepthPlanes planes(0.5, 8.0, 16);
-  const torch::Tensor previous0 = torch::randn({1, 4, 16, 10, 12});
-  const torch::Tensor K = torch::tensor({{11.0, 0.0, 5.5}, {0.0, 11.0, 4.5}, {0.0, 0.0, 1.0}}).unsqueeze(0);
-  torch::Tensor moved = torch::eye(4).unsqueeze(0);
-  moved.index_put_({0, 0, 3}, 0.3);
-  moved.index_put_({0, 2, 3}, -0.2);
-  const torch::Tensor upstream = torch::randn({1, 4, 16, 10, 12});
-  auto gradient = [&](bool kernels) {
-    CpuTrainingKernelsGuard guard(kernels);
-    const torch::Tensor previous = previous0.clone().requires_grad_();
-    const AlignedVolume aligned = AlignVolume(previous, torch::eye(4).unsqueeze(0), moved, K, planes);
-    (aligned.volume * upstream).sum().backward();
-    return std::make_pair(aligned.volume.detach(), previous.grad());
-  };
-  const auto [torch_volume, torch_grad] = gradient(false);
-  const auto [kernel_volume, kernel_grad] = gradient(true);
-  EXPECT_LT(MaxDiff(kernel_volume, torch_volume), 1e-4);
-  EXPECT_LT(MaxDiff(kernel_grad, torch_grad), 1e-4);
-  EXPECT_GT(torch_grad.abs().max().item<double>(), 0.1);
-}
 
 // The decoder's upsample-and-concatenate: forward and both gradients as the torch ops (UpsampleNearestVolume
 // + CatChannels), for the kernel's shape classes: every axis doubled, an axis kept, a ratio that is
