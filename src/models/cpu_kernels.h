@@ -20,27 +20,6 @@
 
 namespace rayfusion {
 
-// NLSPN's propagation (nlspn.h), `iterations` times: depth <- centre * depth + sum_k affinity_k *
-// bilinear(depth at (pos_x_k, pos_y_k), border padding), then depth <- sparse where sparse > 0 (when
-// sparse_depth_m is defined). depth_m, centre, sparse_depth_m: B x 1 x H x W; affinity, pos_x, pos_y
-// (pixel coordinates of the 8 neighbours): B x 8 x H x W. As the torch ops of NLSPNImpl::forward,
-// without a B x 8 x H x W sampling grid per iteration.
-// With `iterates`, also returns every step's input depth (iterations x B x 1 x H x W) for the backward.
-torch::Tensor NLSPNPropagateCpu(const torch::Tensor& depth_m, const torch::Tensor& affinity, const torch::Tensor& centre,
-                                const torch::Tensor& pos_x, const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
-                                int64_t iterations, torch::Tensor* iterates = nullptr);
-
-// Gradients of NLSPNPropagateCpu's result for its gradient grad_out (B x 1 x H x W), from the iterates it
-// returned: of the initial depth, affinity, centre and the neighbour positions (none for the sparse
-// depth, an input). A coordinate that border padding clamps passes no gradient, as grid_sample's.
-struct NLSPNPropagationGrads {
-  torch::Tensor depth, affinity, centre, pos_x, pos_y;
-};
-NLSPNPropagationGrads NLSPNPropagateBackwardCpu(const torch::Tensor& iterates, const torch::Tensor& affinity,
-                                                const torch::Tensor& centre, const torch::Tensor& pos_x,
-                                                const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
-                                                const torch::Tensor& grad_out);
-
 // cat(skip, nearest-upsampled coarse) along channels, as CatChannels({skip, UpsampleNearestVolume(coarse,
 // skip's D x h x w)}) (volume_layout.h) with ATen's nearest source indices, in one pass that writes the
 // B x (Cs + Cc) x D x h x w ChannelsLast3d result directly: the U-Net decoder's input without the

@@ -10,39 +10,6 @@
 
 namespace rayfusion {
 
-// The range of `coarse_m` and of the valid sparse samples (`sparse_depth_m` > 0) over the window_px x
-// window_px window (odd; clipped at the image border) around each pixel, all B x 1 x H x W: as
-// ClampToLocalSupport's max pooling (nlspn.h) in one pass, the window's maximum separably (a column pass
-// into a row buffer, then the row). A NaN in coarse_m propagates to the bounds of its windows, as
-// max_pool2d's does.
-struct LocalSupportBounds {
-  torch::Tensor lower_m, upper_m;
-};
-LocalSupportBounds LocalSupportBoundsCpu(const torch::Tensor& coarse_m, const torch::Tensor& sparse_depth_m,
-                                         int64_t window_px);
-
-// NLSPN's TGASS affinities and neighbour positions (NLSPNImpl::forward) from the conv output `guidance`
-// (B x 24 x H x W, any layout, read channels-last as the convs write it: channels 2k, 2k + 1 the offset
-// (dy, dx) of neighbour k in pixels, 16 + k its raw affinity), the confidence (B x 1 x H x W, sampled
-// bilinearly at each neighbour with zeros outside the image) and gamma: a_k = tanh(raw_k) / (8 gamma +
-// 1e-8) * confidence(p_k), divided by max(1, sum |a_k|), centre = 1 - sum a_k. Returns the weights as
-// B x 9 x H x W (8 neighbours, then the centre) and the neighbours' pixel coordinates pos_x, pos_y
-// (B x 8 x H x W), without the sampling grid and the ~15 full-resolution temporaries of the torch ops.
-struct NLSPNAffinities {
-  torch::Tensor weights, pos_x, pos_y;
-};
-NLSPNAffinities NLSPNAffinitiesCpu(const torch::Tensor& guidance, const torch::Tensor& confidence, double gamma);
-// Gradients of NLSPNAffinitiesCpu's outputs for their gradients (each may be undefined = 0), recomputing
-// the forward per pixel: of the guidance (channels-last), the confidence and gamma. As the torch ops'
-// (grid_sample's zero-padding derivative, abs' sign(0) = 0, clamp_min's gradient at sum |a| = 1).
-struct NLSPNAffinityGrads {
-  torch::Tensor guidance, confidence;
-  double gamma = 0.0;
-};
-NLSPNAffinityGrads NLSPNAffinitiesBackwardCpu(const torch::Tensor& guidance, const torch::Tensor& confidence,
-                                              double gamma, const torch::Tensor& grad_weights,
-                                              const torch::Tensor& grad_pos_x, const torch::Tensor& grad_pos_y);
-
 // DepthRegression's head at inference, from its 3 x 3 x 3 conv run as one 3 x 3 conv2d over the D planes
 // whose 48 output channels are the conv's three depth taps of the 16 logits (`plane_taps`, B D x 48 x h x
 // w, plane-major as PlaneView, float or bf16, any layout, read channels-last; block j = depth index j of

@@ -2,7 +2,6 @@
 
 #include "core/error.h"
 #include "models/cpu_kernels.h"
-#include "models/full_resolution_kernels.h"
 
 namespace rayfusion {
 
@@ -52,56 +51,6 @@ class BatchNormActivationFunction : public torch::autograd::Function<BatchNormAc
   }
 };
 
-class NLSPNPropagateFunction : public torch::autograd::Function<NLSPNPropagateFunction> {
- public:
-  static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& depth_m, const torch::Tensor& affinity,
-                               const torch::Tensor& centre, const torch::Tensor& pos_x, const torch::Tensor& pos_y,
-                               const torch::Tensor& sparse_depth_m, int64_t iterations) {
-    const torch::Tensor sparse = sparse_depth_m.numel() ? sparse_depth_m : torch::Tensor();
-    torch::Tensor iterates;
-    torch::Tensor out = NLSPNPropagateCpu(depth_m, affinity, centre, pos_x, pos_y, sparse, iterations, &iterates);
-    // The steps' inputs (iterations x B x H x W floats: ~3 MiB at 176 x 256) instead of autograd's
-    // per-step graph of B x 8 x H x W grids, samples and products.
-    ctx->saved_data["iterates"] = iterates;
-    ctx->saved_data["sparse"] = sparse_depth_m;
-    ctx->save_for_backward({affinity, centre, pos_x, pos_y});
-    return out;
-  }
-
-  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
-    const auto saved = ctx->get_saved_variables();
-    torch::Tensor sparse = ctx->saved_data["sparse"].toTensor();
-    if (!sparse.numel()) sparse = torch::Tensor();
-    const NLSPNPropagationGrads g = NLSPNPropagateBackwardCpu(ctx->saved_data["iterates"].toTensor(), saved[0],
-                                                              saved[1], saved[2], saved[3], sparse, grad_outputs[0]);
-    return {g.depth, g.affinity, g.centre, g.pos_x, g.pos_y, torch::Tensor(), torch::Tensor()};
-  }
-};
-
-class NLSPNAffinityFunction : public torch::autograd::Function<NLSPNAffinityFunction> {
- public:
-  static tensor_list forward(AutogradContext* ctx, const torch::Tensor& guidance, const torch::Tensor& confidence,
-                             const torch::Tensor& gamma) {
-    const double g = gamma.item<double>();
-    NLSPNAffinities a = NLSPNAffinitiesCpu(guidance, confidence, g);
-    // The inputs only (24 + 1 maps): the backward recomputes each pixel's taps and tanh.
-    ctx->save_for_backward({guidance, confidence, gamma});
-    return {a.weights, a.pos_x, a.pos_y};
-  }
-
-  static tensor_list backward(AutogradContext* ctx, tensor_list grad_outputs) {
-    const auto saved = ctx->get_saved_variables();
-    const NLSPNAffinityGrads g = NLSPNAffinitiesBackwardCpu(saved[0], saved[1], saved[2].item<double>(),
-                                                            grad_outputs[0], grad_outputs[1], grad_outputs[2]);
-    return {g.guidance, g.confidence, torch::full_like(saved[2], g.gamma)};
-  }
-};
-
-// Function::apply needs defined tensors: an empty one stands for "none".
-torch::Tensor OrEmpty(const torch::Tensor& t, const torch::TensorOptions& options) {
-  return t.defined() ? t : torch::empty({0}, options);
-}
-
 }  // namespace
 
 bool UseCpuTrainingKernel(const torch::Tensor& t) { return kernels::TrainingKernelFits(t); }
@@ -118,20 +67,6 @@ torch::Tensor BatchNormActivationWithGrad(const torch::Tensor& x, const torch::T
   RAYFUSION_CHECK(batch_mean != nullptr && batch_var != nullptr, "BatchNorm with gradient: no place for the statistics");
   return BatchNormActivationFunction::apply(x, weight, bias, eps, static_cast<int64_t>(activation), batch_mean,
                                             batch_var);
-}
-
-NLSPNAffinities NLSPNAffinitiesWithGrad(const torch::Tensor& guidance, const torch::Tensor& confidence,
-                                        const torch::Tensor& gamma) {
-  const tensor_list out = NLSPNAffinityFunction::apply(guidance, confidence, gamma);
-  return {out[0], out[1], out[2]};
-}
-
-torch::Tensor NLSPNPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
-                                     const torch::Tensor& centre, const torch::Tensor& pos_x,
-                                     const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
-                                     int64_t iterations) {
-  return NLSPNPropagateFunction::apply(depth_m, affinity, centre, pos_x, pos_y,
-                                       OrEmpty(sparse_depth_m, depth_m.options()), iterations);
 }
 
 }  // namespace rayfusion

@@ -9,7 +9,6 @@
 #include <torch/torch.h>
 
 #include "models/cpu_kernels.h"  // NormActivation
-#include "models/full_resolution_kernels.h"  // NLSPNAffinities
 #include "models/kernels/kernel_path.h"
 
 namespace rayfusion {
@@ -36,17 +35,5 @@ torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch
 torch::Tensor BatchNormActivationWithGrad(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
                                           double eps, NormActivation activation, torch::Tensor* batch_mean,
                                           torch::Tensor* batch_var);
-
-// NLSPNAffinitiesCpu (full_resolution_kernels.h) with its gradient for the guidance, the confidence and
-// gamma (a 1-element tensor).
-NLSPNAffinities NLSPNAffinitiesWithGrad(const torch::Tensor& guidance, const torch::Tensor& confidence,
-                                        const torch::Tensor& gamma);
-
-// NLSPNPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
-// initial depth, affinity, centre and neighbour positions.
-torch::Tensor NLSPNPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
-                                     const torch::Tensor& centre, const torch::Tensor& pos_x,
-                                     const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
-                                     int64_t iterations);
 
 }  // namespace rayfusion

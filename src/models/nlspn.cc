@@ -1,19 +1,12 @@
 #include "models/nlspn.h"
 
-#include <limits>
-
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "models/compute_precision.h"
-#include "models/cpu_kernels.h"
-#include "models/full_resolution_kernels.h"
-#include "models/kernel_autograd.h"
+#include "models/kernels/nlspn.h"
 
 namespace rayfusion {
-
-namespace F = torch::nn::functional;
-using torch::indexing::Slice;
 
 void NLSPNOptions::Bind(OptionBinder& b) {
   b.Int("model.spn.iterations", &iterations, "NLSPN propagation iterations (paper/NLSPN: 18)", 0, 1000);
@@ -35,30 +28,9 @@ void NLSPNOptions::Bind(OptionBinder& b) {
 
 torch::Tensor ClampToLocalSupport(const torch::Tensor& refined_m, const torch::Tensor& coarse_m,
                                   const torch::Tensor& sparse_depth_m, int64_t window_px) {
-  RAYFUSION_CHECK(window_px > 0 && window_px % 2 == 1, "support window of ", window_px, " px: must be odd and > 0");
-  torch::Tensor lower, upper;
-  if (UseCpuKernel(coarse_m) && sparse_depth_m.device().is_cpu()) {  // no gradient: training too
-    torch::NoGradGuard no_grad;
-    LocalSupportBounds bounds = LocalSupportBoundsCpu(coarse_m.detach(), sparse_depth_m, window_px);
-    lower = std::move(bounds.lower_m);
-    upper = std::move(bounds.upper_m);
-  } else {
-    torch::NoGradGuard no_grad;  // bounds only: the clamp guards, it teaches nothing
-    const torch::Tensor coarse = coarse_m.detach();
-    const torch::Tensor valid = sparse_depth_m > 0;
-    const double inf = std::numeric_limits<double>::infinity();
-    // The four window maxima (of D_t, the samples, and of their negatives for the minima) as the channels
-    // of one pooling, separably: a window x 1 then a 1 x window pass (max is exact either way).
-    const torch::Tensor maps = torch::cat({coarse, torch::where(valid, sparse_depth_m, -inf), -coarse,
-                                           torch::where(valid, -sparse_depth_m, -inf)}, 1);
-    const int64_t r = window_px / 2;
-    const torch::Tensor maxima =
-        F::max_pool2d(F::max_pool2d(maps, F::MaxPool2dFuncOptions({window_px, 1}).stride(1).padding({r, 0})),
-                      F::MaxPool2dFuncOptions({1, window_px}).stride(1).padding({0, r}));
-    upper = torch::maximum(maxima.narrow(1, 0, 1), maxima.narrow(1, 1, 1));
-    lower = -torch::maximum(maxima.narrow(1, 2, 1), maxima.narrow(1, 3, 1));
-  }
-  return torch::clamp(refined_m, lower, upper);  // gradient 1 on the bounds too (ties are common: D'_t = D_t at start)
+  // Bounds only (kernels/nlspn.h): the clamp guards, it teaches nothing.
+  const kernels::SupportBounds bounds = kernels::LocalSupportBounds(coarse_m, sparse_depth_m, window_px);
+  return torch::clamp(refined_m, bounds.lower_m, bounds.upper_m);  // gradient 1 on the bounds too (ties are common: D'_t = D_t at start)
 }
 
 torch::Tensor PlaneConfidence(const torch::Tensor& probabilities, const torch::Tensor& depth_m,
@@ -91,8 +63,6 @@ NLSPNImpl::NLSPNImpl(const NLSPNOptions& options) : options_(options) {
 torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tensor& confidence,
                                  const torch::Tensor& rgb, const torch::Tensor& sparse_depth_m) {
   RAYFUSION_CHECK(depth_m.dim() == 4 && depth_m.size(1) == 1, "NLSPN: depth must be B x 1 x H x W, got ", depth_m.sizes());
-  const int64_t B = depth_m.size(0), H = depth_m.size(2), W = depth_m.size(3);
-  const auto opts = depth_m.options();
   // normalized: the depths enter the convs relative to the frame's mean depth (scale-free); plain: metres.
   torch::Tensor features;
   if (options_.guidance == "plain") {
@@ -114,65 +84,12 @@ torch::Tensor NLSPNImpl::forward(const torch::Tensor& depth_m, const torch::Tens
   const torch::Tensor hidden = PrecisionConvActivation(
       conv2, PrecisionConvActivation(conv1, guidance, ConvActivation::kRelu), ConvActivation::kRelu);
   const torch::Tensor out = PrecisionConv(conv_out, hidden).to(features.scalar_type());
-  torch::Tensor affinity, centre, pos_x, pos_y, grid;
-  auto options_with = [](auto padding) {
-    return F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(padding).align_corners(true);
-  };
-  auto neighbours = [&](const torch::Tensor& image, const F::GridSampleFuncOptions& o) {  // B x 1 x H x W -> B x 8 x H x W
-    return F::grid_sample(image, grid, o).view({B, 8, H, W});
-  };
-  if (UseCpuKernel(depth_m)) {
-    NLSPNAffinities a = UseCpuInferenceKernel(depth_m) ? NLSPNAffinitiesCpu(out, confidence, gamma.item<double>())
-                                                       : NLSPNAffinitiesWithGrad(out, confidence, gamma);
-    affinity = a.weights.narrow(1, 0, 8);
-    centre = a.weights.narrow(1, 8, 1);
-    pos_x = std::move(a.pos_x);
-    pos_y = std::move(a.pos_y);
-    last_affinity_ = a.weights.detach();
-  } else {
-    const torch::Tensor guidance = out.contiguous();  // NCHW: read per channel
-    const torch::Tensor offsets = guidance.index({Slice(), Slice(0, 16)}).view({B, 8, 2, H, W});  // (dy, dx)
-    const torch::Tensor raw_affinity = guidance.index({Slice(), Slice(16, 24)});
-    // Sampling grid of the 8 neighbours at their offsets: B x 8H x W x 2 (x, y normalised, align_corners).
-    static const int kDy[8] = {-1, -1, -1, 0, 0, 1, 1, 1};
-    static const int kDx[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
-    const torch::Tensor base_y = torch::tensor(std::vector<float>(kDy, kDy + 8), opts).view({1, 8, 1, 1});
-    const torch::Tensor base_x = torch::tensor(std::vector<float>(kDx, kDx + 8), opts).view({1, 8, 1, 1});
-    const torch::Tensor ys = torch::arange(H, opts).view({1, 1, H, 1});
-    const torch::Tensor xs = torch::arange(W, opts).view({1, 1, 1, W});
-    pos_y = ys + base_y + offsets.select(2, 0);  // B x 8 x H x W
-    pos_x = xs + base_x + offsets.select(2, 1);
-    const double sx = 2.0 / static_cast<double>(std::max<int64_t>(W - 1, 1));
-    const double sy = 2.0 / static_cast<double>(std::max<int64_t>(H - 1, 1));
-    grid = torch::stack({pos_x * sx - 1.0, pos_y * sy - 1.0}, -1).view({B, 8 * H, W, 2});
-    // TGASS. Outside the image the confidence is 0 (such a neighbour gets no weight).
-    affinity = torch::tanh(raw_affinity) / (gamma * 8.0 + 1e-8);
-    affinity = affinity * neighbours(confidence, options_with(torch::kZeros));
-    const torch::Tensor abs_sum = affinity.abs().sum(1, true).clamp_min(1.0);
-    affinity = affinity / abs_sum;
-    centre = 1.0 - affinity.sum(1, true);
-    last_affinity_ = torch::cat({affinity, centre}, 1).detach();
-  }
-  // Outside the image the propagated depth is the border's: zeros there would pull every border pixel
-  // towards 0 m over the iterations (near-zero depths that blow up iMAE / iRMSE) whenever an offset
-  // reaches past the edge.
-  const auto border_outside = options_with(torch::kBorder);
-
-  torch::Tensor depth;
-  if (UseCpuInferenceKernel(depth_m)) {
-    depth = NLSPNPropagateCpu(depth_m, affinity, centre, pos_x, pos_y,
-                              options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
-  } else if (UseCpuTrainingKernel(depth_m)) {
-    depth = NLSPNPropagateWithGrad(depth_m, affinity, centre, pos_x, pos_y,
-                                   options_.reset_sparse ? sparse_depth_m : torch::Tensor(), options_.iterations);
-  } else {
-    depth = depth_m;
-    const torch::Tensor fixed = sparse_depth_m > 0;
-    for (int64_t k = 0; k < options_.iterations; ++k) {
-      depth = centre * depth + (affinity * neighbours(depth, border_outside)).sum(1, true);
-      if (options_.reset_sparse) depth = torch::where(fixed, sparse_depth_m, depth);
-    }
-  }
+  // TGASS and the propagation, each one op (kernels/nlspn.h): the kernels on the CPU, the torch ops otherwise.
+  kernels::NlspnAffinityMaps a = kernels::NlspnAffinities(out, confidence, gamma);
+  last_affinity_ = a.weights.detach();
+  torch::Tensor depth = kernels::NlspnPropagate(depth_m, a.weights.narrow(1, 0, 8), a.weights.narrow(1, 8, 1), a.pos_x,
+                                                a.pos_y, options_.reset_sparse ? sparse_depth_m : torch::Tensor(),
+                                                options_.iterations, a.grid);
   if (options_.support_window_px > 0)
     depth = ClampToLocalSupport(depth, depth_m, sparse_depth_m, options_.support_window_px);
   return depth;

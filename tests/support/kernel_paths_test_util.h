@@ -70,9 +70,9 @@ torch::Tensor RunNoGrad(KernelPath path, Fn&& fn) {
 }
 
 // Every path's output and gradients within `out_tol` / `grad_tol` (relative to 1 + max |reference|) of
-// the torch ops' and of each other's.
+// the torch ops' and of each other's; `grad_tols`, where given, per gradient.
 inline void ExpectPathsAgree(const std::vector<OutAndGrads>& by_path, double out_tol, double grad_tol,
-                             const std::string& what) {
+                             const std::string& what, const std::vector<double>& grad_tols = {}) {
   ASSERT_EQ(by_path.size(), 3u);
   const char* names[] = {"vector", "scalar", "torch ops"};
   for (size_t p = 0; p < 2; ++p) {
@@ -81,7 +81,8 @@ inline void ExpectPathsAgree(const std::vector<OutAndGrads>& by_path, double out
       EXPECT_TRUE(Near(by_path[p].out, by_path[q].out, out_tol)) << "output";
       ASSERT_EQ(by_path[p].grads.size(), by_path[q].grads.size());
       for (size_t i = 0; i < by_path[p].grads.size(); ++i)
-        EXPECT_TRUE(Near(by_path[p].grads[i], by_path[q].grads[i], grad_tol)) << "gradient " << i;
+        EXPECT_TRUE(Near(by_path[p].grads[i], by_path[q].grads[i], i < grad_tols.size() ? grad_tols[i] : grad_tol))
+            << "gradient " << i;
     }
   }
 }
