@@ -3,7 +3,6 @@
 #include <mutex>
 
 #include "core/error.h"
-#include "models/kernel_autograd.h"
 
 namespace rayfusion {
 
@@ -17,24 +16,6 @@ std::vector<int64_t> ReduceDims(const torch::Tensor& x) {
   std::vector<int64_t> dims{0};
   for (int64_t d = 2; d < x.dim(); ++d) dims.push_back(d);
   return dims;
-}
-
-// Torch's update of the running statistics from a training batch of `count` values per channel with mean
-// `batch_mean` and biased variance `batch_var`: the running variance takes the unbiased one; momentum < 0 =
-// cumulative average (1 / num_batches_tracked, counted here). Undefined buffers: nothing is kept.
-void UpdateRunningStatistics(torch::Tensor& running_mean, torch::Tensor& running_var, torch::Tensor& num_batches_tracked,
-                             double momentum, const torch::Tensor& batch_mean, const torch::Tensor& batch_var,
-                             double count) {
-  if (!running_mean.defined() || !running_var.defined()) return;
-  torch::NoGradGuard no_grad;
-  double factor = momentum;
-  if (num_batches_tracked.defined()) {
-    num_batches_tracked += 1;
-    if (momentum < 0) factor = 1.0 / num_batches_tracked.item<double>();
-  }
-  if (factor < 0) factor = 0.0;  // no momentum and no counter: torch leaves the stats unchanged too
-  running_mean.mul_(1 - factor).add_(batch_mean.to(running_mean.scalar_type()), factor);
-  running_var.mul_(1 - factor).add_((batch_var * (count / (count - 1))).to(running_var.scalar_type()), factor);
 }
 
 // C -> 1 x C x 1 x ... for broadcasting against x.
@@ -188,17 +169,19 @@ void SyncBatchNormNdImpl<SpatialDims>::pretty_print(std::ostream& stream) const 
          << ", momentum=" << momentum << ")";
 }
 
-torch::Tensor BatchNormActivation(const torch::Tensor& x, SyncBatchNorm2dImpl& bn, NormActivation activation) {
-  if (bn.is_training() && !ActiveBatchNormReducer() && torch::GradMode::is_enabled() && UseCpuTrainingKernel(x) &&
-      bn.momentum >= 0 && x.dim() == 4 && x.is_contiguous(at::MemoryFormat::ChannelsLast) && x.numel() > x.size(1)) {
-    torch::Tensor mean, var;
-    const torch::Tensor y = BatchNormActivationWithGrad(x, bn.weight, bn.bias, bn.eps, activation, &mean, &var);
-    UpdateRunningStatistics(bn.running_mean, bn.running_var, bn.num_batches_tracked, bn.momentum, mean, var,
-                            static_cast<double>(x.numel() / x.size(1)));
-    return y;
+void UpdateRunningStatistics(torch::Tensor& running_mean, torch::Tensor& running_var, torch::Tensor& num_batches_tracked,
+                             double momentum, const torch::Tensor& batch_mean, const torch::Tensor& batch_var,
+                             double count) {
+  if (!running_mean.defined() || !running_var.defined()) return;
+  torch::NoGradGuard no_grad;
+  double factor = momentum;
+  if (num_batches_tracked.defined()) {
+    num_batches_tracked += 1;
+    if (momentum < 0) factor = 1.0 / num_batches_tracked.item<double>();
   }
-  torch::Tensor y = bn.forward(x);
-  return activation == NormActivation::kElu ? torch::elu_(y) : y.relu_();
+  if (factor < 0) factor = 0.0;  // no momentum and no counter: torch leaves the stats unchanged too
+  running_mean.mul_(1 - factor).add_(batch_mean.to(running_mean.scalar_type()), factor);
+  running_var.mul_(1 - factor).add_((batch_var * (count / (count - 1))).to(running_var.scalar_type()), factor);
 }
 
 template class SyncBatchNormNdImpl<2>;

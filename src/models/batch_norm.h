@@ -17,7 +17,7 @@
 
 #include <memory>
 
-#include "models/cpu_kernels.h"  // NormActivation
+#include "models/kernels/batch_norm_activation.h"  // NormActivation
 
 namespace rayfusion {
 
@@ -76,10 +76,12 @@ TORCH_MODULE(SyncBatchNorm2d);
 using SyncBatchNorm3dImpl = SyncBatchNormNdImpl<3>;
 TORCH_MODULE(SyncBatchNorm3d);
 
-// act(bn(x)) for a 4-D x, act ELU (alpha 1) or ReLU: while training on the CPU without a reducer, on a
-// channels-last x (the layout of the volumes' plane and ray views; others would be copied), one
-// kernel with a hand-written gradient (cpu_kernels.h BatchNormActivationCpu; the running statistics and
-// num_batches_tracked updated as torch's BatchNorm does); otherwise bn.forward and the in-place activation.
-torch::Tensor BatchNormActivation(const torch::Tensor& x, SyncBatchNorm2dImpl& bn, NormActivation activation);
+// Torch's update of the running statistics from a training batch of `count` values per channel with mean
+// `batch_mean` and biased variance `batch_var`: the running variance takes the unbiased one; momentum < 0 =
+// cumulative average (1 / num_batches_tracked, counted here). Undefined buffers: nothing is kept. (For the
+// batch norm + activation op, kernels/batch_norm_activation.h.)
+void UpdateRunningStatistics(torch::Tensor& running_mean, torch::Tensor& running_var, torch::Tensor& num_batches_tracked,
+                             double momentum, const torch::Tensor& batch_mean, const torch::Tensor& batch_var,
+                             double count);
 
 }  // namespace rayfusion

@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "core/system_info.h"
+#include "models/kernels/kernel_path.h"
 
 namespace rayfusion {
 
@@ -112,7 +113,7 @@ torch::Tensor PrecisionConv2dActivation(const torch::Tensor& x, const torch::Ten
                                         const torch::Tensor& accumulate) {
   // Cast only for the fused conv: with gradients on (training in bf16) the cast would be wasted, and
   // PrecisionConv2d casts for itself.
-  if (FusedConvAvailable() && UseCpuVolumeInferenceKernel(x)) {
+  if (FusedConvAvailable() && kernels::InferenceOnlyForm(x)) {
     const torch::ScalarType type = ConvComputeType(x, weight);
     const torch::Tensor xc = x.to(type), wc = weight.to(type);
     if (FusedConv2dApplies(xc, wc, options)) {

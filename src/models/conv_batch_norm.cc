@@ -2,11 +2,16 @@
 
 #include "core/error.h"
 #include "models/compute_precision.h"
-#include "models/cpu_kernels.h"
+#include "models/kernels/batch_norm_activation.h"
+#include "models/kernels/kernel_path.h"
 
 namespace rayfusion {
 
 namespace F = torch::nn::functional;
+
+bool FoldsBatchNorm(const torch::Tensor& x, const SyncBatchNorm2dImpl& bn) {
+  return !bn.is_training() && kernels::InferenceOnlyForm(x);
+}
 
 std::pair<torch::Tensor, torch::Tensor> InferenceScaleShift(const SyncBatchNorm2dImpl& bn) {
   const torch::Tensor scale = bn.weight * torch::rsqrt(bn.running_var + bn.eps);
@@ -28,10 +33,6 @@ std::pair<torch::Tensor, F::Conv2dFuncOptions> Folded(const torch::Tensor& x, co
   // Both operands channels-last when the input is: LibTorch's fastest conv2d on this kind of machine.
   if (x.is_contiguous(at::MemoryFormat::ChannelsLast)) folded = folded.contiguous(at::MemoryFormat::ChannelsLast);
   return {folded, options.bias(shift)};
-}
-
-bool FoldsBatchNorm(const torch::Tensor& x, const SyncBatchNorm2dImpl& bn) {
-  return !bn.is_training() && UseCpuVolumeInferenceKernel(x);
 }
 
 }  // namespace
@@ -62,7 +63,7 @@ torch::Tensor ConvBatchNorm(const torch::Tensor& x, const torch::nn::Conv2dImpl&
 
 torch::Tensor ConvBatchNormActivation(const torch::Tensor& x, const torch::Tensor& weight, F::Conv2dFuncOptions options,
                                       SyncBatchNorm2dImpl& bn, NormActivation activation) {
-  if (bn.is_training()) return BatchNormActivation(PrecisionConv2d(x, weight, options), bn, activation);
+  if (bn.is_training()) return kernels::BatchNormActivation(PrecisionConv2d(x, weight, options), bn, activation);
   CheckConvBatchNorm(weight, bn);
   if (!FoldsBatchNorm(x, bn)) {
     torch::Tensor y = bn.forward(PrecisionConv2d(x, weight, options));

@@ -55,26 +55,6 @@ torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume);
 // vectorised with the attention's exp; other tensors get torch::elu_. For inference (no autograd record).
 torch::Tensor& EluInPlaceCpu(torch::Tensor& t);
 
-// Training-mode BatchNorm (batch statistics, biased variance, eps) of N x C x H x W then an activation,
-// in one pass for the statistics and one for the output, channels-last: the pseudo-3D convolutions' BN +
-// ELU and the encoder's BN + ReLU while training. ELU is alpha 1. Returns the ChannelsLast result and the
-// per-channel mean and 1 / sqrt(var + eps) (the backward's and the running statistics' inputs).
-enum class NormActivation { kElu, kRelu };
-struct BatchNormActivationResult {
-  torch::Tensor y, mean, invstd, var;  // var: biased batch variance
-};
-BatchNormActivationResult BatchNormActivationCpu(const torch::Tensor& x, const torch::Tensor& weight,
-                                                 const torch::Tensor& bias, double eps, NormActivation activation);
-// Gradients of BatchNormActivationCpu's y for grad_y, from its input x and output y (the activation's
-// derivative is read off y: 1 where y > 0, else y + 1 for ELU and 0 for ReLU).
-struct BatchNormActivationGrads {
-  torch::Tensor x, weight, bias;
-};
-BatchNormActivationGrads BatchNormActivationBackwardCpu(const torch::Tensor& grad_y, const torch::Tensor& x,
-                                                        const torch::Tensor& y, const torch::Tensor& mean,
-                                                        const torch::Tensor& invstd, const torch::Tensor& weight,
-                                                        NormActivation activation);
-
 // True when the kernels may replace the torch ops for `t`: CPU float32, gradients off and not being
 // traced (so the result needs no graph).
 bool UseCpuInferenceKernel(const torch::Tensor& q);

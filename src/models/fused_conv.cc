@@ -8,6 +8,7 @@
 #include <unordered_map>
 
 #include "core/error.h"
+#include "models/cpu_kernels.h"
 
 #if RAYFUSION_HAVE_ONEDNN
 #include <oneapi/dnnl/dnnl.hpp>

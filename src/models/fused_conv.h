@@ -11,7 +11,7 @@
 
 #include <string>
 
-#include "models/cpu_kernels.h"  // NormActivation
+#include "models/kernels/batch_norm_activation.h"  // NormActivation
 
 namespace rayfusion {
 

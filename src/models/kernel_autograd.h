@@ -8,7 +8,6 @@
 
 #include <torch/torch.h>
 
-#include "models/cpu_kernels.h"  // NormActivation
 #include "models/kernels/kernel_path.h"
 
 namespace rayfusion {
@@ -29,11 +28,5 @@ using kernels::SetCpuTrainingKernelsEnabled;
 
 // CatUpsampledNearestCpu (same arguments) with its gradient for the skip and the coarse volume.
 torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch::Tensor& coarse);
-
-// BatchNormActivationCpu (same arguments) with its gradient for x, weight and bias; the batch's mean and
-// biased variance (for the running statistics) in *batch_mean and *batch_var.
-torch::Tensor BatchNormActivationWithGrad(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
-                                          double eps, NormActivation activation, torch::Tensor* batch_mean,
-                                          torch::Tensor* batch_var);
 
 }  // namespace rayfusion

@@ -3,7 +3,7 @@
 #include "core/error.h"
 #include "models/compute_precision.h"
 #include "models/conv_batch_norm.h"
-#include "models/cpu_kernels.h"
+#include "models/kernels/batch_norm_activation.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -65,10 +65,10 @@ torch::Tensor Pseudo3dConvImpl::ForwardBlocks(const std::vector<torch::Tensor>& 
   torch::Tensor volume_weight = torch::cat(volume_weights, 1), map_weight = torch::cat(map_weights, 1);
   const F::Conv2dFuncOptions options = F::Conv2dFuncOptions().padding({1, 1});
   torch::Tensor y;  // (B D) x Co x h x w
-  if (bn1->is_training() || !UseCpuVolumeInferenceKernel(volume)) {
+  if (!FoldsBatchNorm(volume, *bn1)) {
     const torch::Tensor per_plane = PrecisionConv2d(PlaneView(volume), volume_weight.contiguous(at::MemoryFormat::ChannelsLast), options);
     const torch::Tensor shared = PrecisionConv2d(map, map_weight.contiguous(at::MemoryFormat::ChannelsLast), options);
-    y = BatchNormActivation((per_plane.unflatten(0, {B, D}) + shared.unsqueeze(1)).flatten(0, 1), *bn1,
+    y = kernels::BatchNormActivation((per_plane.unflatten(0, {B, D}) + shared.unsqueeze(1)).flatten(0, 1), *bn1,
                             NormActivation::kElu);
   } else {
     // bn1 folded into both convs (conv_batch_norm.h), its shift the map conv's bias: one add per voxel.

@@ -7,6 +7,7 @@ rayfusion_add_test(models_test
 # The kernel ops (src/models/kernels/), one file per family: each on its vector, scalar and torch-op path.
 rayfusion_add_test(models_kernels_test
   SRCS kernels/attention_test.cc kernels/trilinear_sampling_test.cc kernels/nlspn_test.cc
+       kernels/batch_norm_activation_test.cc
   DEPS rayfusion_models)
 
 # TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
