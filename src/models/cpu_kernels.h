@@ -20,23 +20,6 @@
 
 namespace rayfusion {
 
-// cat(skip, nearest-upsampled coarse) along channels, as CatChannels({skip, UpsampleNearestVolume(coarse,
-// skip's D x h x w)}) (volume_layout.h) with ATen's nearest source indices, in one pass that writes the
-// B x (Cs + Cc) x D x h x w ChannelsLast3d result directly: the U-Net decoder's input without the
-// upsampled volume, its channels-last copies and the concatenation copy (~50 ms at 384 x 512). Float or
-// bf16 volumes, both of one type.
-torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip, const torch::Tensor& coarse);
-
-// Gradients of CatUpsampledNearestCpu for its gradient grad_out (B x (Cs + Cc) x D x h x w): the skip's is
-// the first Cs channels, the coarse volume's (B x Cc x Dc x hc x wc, `coarse_sizes`) the sum of the
-// gradients of the fine voxels that copied each coarse voxel (as upsample_nearest3d's backward). Both
-// ChannelsLast3d; one pass over grad_out per part, each coarse row summed by one task (no atomics).
-struct CatUpsampledNearestGrads {
-  torch::Tensor skip, coarse;
-};
-CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& grad_out, int64_t skip_channels,
-                                                        at::IntArrayRef coarse_sizes);
-
 // LayerNorm over the last dim C of x + residual (residual undefined = x alone), with the affine weight and
 // bias (C): the fusion's "norm(x + sublayer(x))" in one pass for C a multiple of 16 up to 64 (the torch ops
 // otherwise, as for other devices and dtypes). LibTorch's LayerNorm ran 32-channel rows at ~6 GB/s (7.8 ms
@@ -44,16 +27,6 @@ CatUpsampledNearestGrads CatUpsampledNearestBackwardCpu(const torch::Tensor& gra
 // float; the residual is cast to x's type). For inference (no autograd record).
 torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
                               const torch::Tensor& bias, double eps);
-
-// MaxPoolVolume2 (volume_layout.h) of a float or bf16 CPU volume in one pass over its channels-last voxels:
-// B x C x ceil(D/2) x ceil(h/2) x ceil(w/2), ChannelsLast3d; NaN propagates as in max_pool2d. The two
-// poolings of the torch ops (the depth one on a ray view, which LibTorch copies first) took ~8 ms per
-// 384 x 512 frame. For inference (no indices, no autograd record).
-torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume);
-
-// ELU (alpha 1) in place on a float or bf16 CPU tensor whose elements are dense in memory (any memory format),
-// vectorised with the attention's exp; other tensors get torch::elu_. For inference (no autograd record).
-torch::Tensor& EluInPlaceCpu(torch::Tensor& t);
 
 // True when the kernels may replace the torch ops for `t`: CPU float32, gradients off and not being
 // traced (so the result needs no graph).

@@ -8,7 +8,8 @@
 #include <unordered_map>
 
 #include "core/error.h"
-#include "models/cpu_kernels.h"
+#include "models/kernels/kernel_path.h"
+#include "models/kernels/volume_ops.h"
 
 #if RAYFUSION_HAVE_ONEDNN
 #include <oneapi/dnnl/dnnl.hpp>
@@ -24,7 +25,7 @@ ConvActivation ConvActivationOf(NormActivation activation) {
 
 torch::Tensor& ActivateInPlace(torch::Tensor& y, ConvActivation activation) {
   if (activation == ConvActivation::kRelu) return y.relu_();
-  if (activation == ConvActivation::kElu) return UseCpuVolumeInferenceKernel(y) ? EluInPlaceCpu(y) : torch::elu_(y);
+  if (activation == ConvActivation::kElu) return kernels::EluInPlace(y);
   return y;
 }
 
@@ -179,7 +180,7 @@ std::string FusedConvLibrary() {
 }
 
 bool FusedConv2dApplies(const torch::Tensor& x, const torch::Tensor& weight, const F::Conv2dFuncOptions& options) {
-  return UseCpuVolumeInferenceKernel(x) && x.dim() == 4 && weight.dim() == 4 &&
+  return kernels::InferenceOnlyForm(x) && x.dim() == 4 && weight.dim() == 4 &&
          weight.scalar_type() == x.scalar_type() && weight.device().is_cpu() && options.groups() == 1 &&
          ExplicitPadding(options) != nullptr && x.size(1) == weight.size(1) && x.numel() > 0;
 }

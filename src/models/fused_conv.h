@@ -4,7 +4,8 @@
 // passes took ~30 ms of a ~355 ms bf16 frame, being memory-bound (README Benchmarks). LibTorch 1.13 runs its
 // convolutions on the same oneDNN (Debian's libdnnl 2.6, which it links) but does not expose post-ops, so
 // this calls oneDNN directly. Inference only: no autograd record, no tracer support; the model uses it
-// where UseCpuVolumeInferenceKernel holds and keeps F::conv2d + the activation for training and export.
+// where an inference-only form may run (kernels/kernel_path.h InferenceOnlyForm) and keeps F::conv2d + the
+// activation for training and export.
 #pragma once
 
 #include <torch/torch.h>
@@ -18,8 +19,8 @@ namespace rayfusion {
 enum class ConvActivation { kNone, kElu, kRelu };
 ConvActivation ConvActivationOf(NormActivation activation);
 
-// The activation applied to y in place, as the separate pass the fused conv saves: EluInPlaceCpu where
-// it applies (inference), else the torch op (which autograd records).
+// The activation applied to y in place, as the separate pass the fused conv saves: the ELU op
+// (kernels/volume_ops.h: its kernel at inference, else the torch op, which autograd records) or ReLU.
 torch::Tensor& ActivateInPlace(torch::Tensor& y, ConvActivation activation);
 
 // Whether this build calls oneDNN directly (libdnnl-dev found when it was configured).
@@ -28,7 +29,7 @@ bool FusedConvAvailable();
 std::string FusedConvLibrary();
 
 // Whether FusedConv2dCpu runs this conv: built with oneDNN, CPU, x 4-D float32 or bf16 and the weight of
-// the same type, one group, explicit padding, and no gradients or tracing (UseCpuVolumeInferenceKernel).
+// the same type, one group, explicit padding, and no gradients or tracing (kernels::InferenceOnlyForm).
 bool FusedConv2dApplies(const torch::Tensor& x, const torch::Tensor& weight,
                         const torch::nn::functional::Conv2dFuncOptions& options);
 

@@ -26,7 +26,4 @@ using kernels::CpuTrainingKernelsEnabled;
 using kernels::CpuTrainingKernelsGuard;
 using kernels::SetCpuTrainingKernelsEnabled;
 
-// CatUpsampledNearestCpu (same arguments) with its gradient for the skip and the coarse volume.
-torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch::Tensor& coarse);
-
 }  // namespace rayfusion

@@ -2,6 +2,7 @@
 
 #include "core/error.h"
 #include "models/compute_precision.h"
+#include "models/kernels/volume_ops.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -53,14 +54,14 @@ torch::Tensor UNet3dImpl::ForwardBlocks(std::vector<torch::Tensor> parts) {
   for (size_t i = 1; i < first_level.size(); ++i) y = first_level[i]->as<Pseudo3dConvImpl>()->forward(y);
   skips.push_back(y);
   for (size_t l = 1; l < encoders->size(); ++l) {
-    y = RunLevel(*encoders[l]->as<torch::nn::Sequential>(), MaxPoolVolume2(y));
+    y = RunLevel(*encoders[l]->as<torch::nn::Sequential>(), kernels::MaxPoolVolume2(y));
     skips.push_back(y);
   }
   skips.pop_back();  // the deepest level's output is y itself
   for (size_t j = 0; j < decoders->size(); ++j) {
     torch::Tensor skip = std::move(skips.back());
     skips.pop_back();
-    torch::Tensor input = CatSkipAndUpsampled(skip, y);
+    torch::Tensor input = kernels::CatSkipAndUpsampled(skip, y);
     skip.reset();
     y.reset();
     y = RunLevel(*decoders[j]->as<torch::nn::Sequential>(), std::move(input));

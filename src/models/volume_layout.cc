@@ -2,8 +2,6 @@
 
 #include "core/error.h"
 #include "models/compute_precision.h"
-#include "models/cpu_kernels.h"
-#include "models/kernel_autograd.h"
 
 namespace rayfusion {
 
@@ -60,19 +58,6 @@ torch::Tensor FromTokenView(const torch::Tensor& tokens, int64_t h, int64_t w) {
   return t.view({t.size(0), t.size(1), h, w, t.size(3)}).permute({0, 4, 1, 2, 3});
 }
 
-torch::Tensor MaxPoolVolume2(const torch::Tensor& volume) {
-  CheckVolume(volume, "MaxPoolVolume2");
-  if (UseCpuVolumeInferenceKernel(volume)) return MaxPoolVolume2Cpu(volume);
-  const int64_t B = volume.size(0), h = volume.size(3), w = volume.size(4);
-  // Max over 2x2x2 = max over the 2x2 (h, w) window of each plane, then over pairs of planes; ceil mode
-  // keeps the odd last row / column / plane in both.
-  const torch::Tensor spatial = FromPlaneView(
-      F::max_pool2d(PlaneView(volume), F::MaxPool2dFuncOptions(2).ceil_mode(true)), B);
-  const int64_t h2 = (h + 1) / 2, w2 = (w + 1) / 2;
-  const torch::Tensor depth = F::max_pool2d(RayView(spatial), F::MaxPool2dFuncOptions({2, 1}).ceil_mode(true));
-  return FromRayView(depth, h2, w2);
-}
-
 torch::Tensor UpsampleNearestVolume(const torch::Tensor& volume, const std::vector<int64_t>& size_dhw) {
   RAYFUSION_CHECK(size_dhw.size() == 3, "volume upsampling: need D, h, w, got ", size_dhw.size(), " sizes");
   const int64_t B = volume.size(0), D = volume.size(2);
@@ -97,18 +82,6 @@ torch::Tensor CatChannels(const std::vector<torch::Tensor>& parts) {
     last.push_back(p.permute({0, 2, 3, 4, 1}));
   }
   return torch::cat(last, -1).permute({0, 4, 1, 2, 3});
-}
-
-torch::Tensor CatSkipAndUpsampled(const torch::Tensor& skip, const torch::Tensor& coarse) {
-  CheckVolume(skip, "CatSkipAndUpsampled");
-  CheckVolume(coarse, "CatSkipAndUpsampled");
-  if (UseCpuVolumeInferenceKernel(skip) && skip.scalar_type() == coarse.scalar_type()) {
-    return CatUpsampledNearestCpu(skip, coarse);
-  }
-  if (UseCpuTrainingKernel(skip) && coarse.scalar_type() == torch::kFloat32) {
-    return CatUpsampledNearestWithGrad(skip, coarse);
-  }
-  return CatChannels({skip, UpsampleNearestVolume(coarse, {skip.size(2), skip.size(3), skip.size(4)})});
 }
 
 torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& weight, const torch::Tensor& bias) {

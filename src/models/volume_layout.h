@@ -5,7 +5,8 @@
 // (measured 2-4x on 2 cores), and the per-ray tokens of ray fusion are the same memory seen as
 // B x D x (h w) x C (TokenView). The helpers below keep that layout through pooling, upsampling and
 // concatenation, which LibTorch would otherwise silently turn back into NCDHW copies. All are plain
-// differentiable torch ops (training and TorchScript tracing see ordinary ops).
+// differentiable torch ops (training and TorchScript tracing see ordinary ops); the U-Net's max pool and
+// upsample-and-concatenate, which have kernels, are ops in kernels/volume_ops.h.
 #pragma once
 
 #include <torch/torch.h>
@@ -32,15 +33,10 @@ torch::Tensor TokenView(const torch::Tensor& volume);
 // Inverse of TokenView: contiguous B x D x (h w) x C -> B x C x D x h x w ChannelsLast3d (no copy).
 torch::Tensor FromTokenView(const torch::Tensor& tokens, int64_t h, int64_t w);
 
-// max_pool3d(kernel 2, stride 2, ceil_mode) of a volume, ChannelsLast3d in and out.
-torch::Tensor MaxPoolVolume2(const torch::Tensor& volume);
 // Nearest upsampling (F::interpolate kNearest) to D x h x w, ChannelsLast3d in and out.
 torch::Tensor UpsampleNearestVolume(const torch::Tensor& volume, const std::vector<int64_t>& size_dhw);
 // torch::cat(parts, 1) of volumes, giving a ChannelsLast3d volume (one copy, as cat always makes).
 torch::Tensor CatChannels(const std::vector<torch::Tensor>& parts);
-// CatChannels({skip, UpsampleNearestVolume(coarse, skip's D x h x w)}): the U-Net decoder's input; one
-// pass at inference (CatUpsampledNearestCpu).
-torch::Tensor CatSkipAndUpsampled(const torch::Tensor& skip, const torch::Tensor& coarse);
 // A 1x1x1 Conv3d (weight C_out x C_in x 1 x 1 x 1, optional bias) as a matrix product over channels;
 // ChannelsLast3d out.
 torch::Tensor PointwiseConv3d(const torch::Tensor& volume, const torch::Tensor& weight, const torch::Tensor& bias);

@@ -36,32 +36,6 @@ TEST(AddLayerNormKernel, MatchesTheTorchOps) {
   EXPECT_FALSE(y[0].isnan().any().item<bool>() || y[2].isnan().any().item<bool>());
 }
 
-// The volume kernels on bf16 (bf16 inference's U-Net): max pool and upsample-concatenate move the same
-// values as on float, and ELU is torch's bf16 ELU within one bf16 rounding step.
-TEST(VolumeKernels, Bf16VolumesGiveTheFloatKernelsValues) {
-  torch::manual_seed(6);
-  torch::NoGradGuard no_grad;
-  torch::Tensor v = torch::randn({1, 5, 5, 7, 6}).to(torch::kBFloat16).contiguous(at::MemoryFormat::ChannelsLast3d);
-  v.index_put_({0, 2, 1, 3, 4}, std::numeric_limits<float>::quiet_NaN());
-  const torch::Tensor pooled = MaxPoolVolume2Cpu(v), pooled_float = MaxPoolVolume2Cpu(v.to(torch::kFloat32));
-  EXPECT_EQ(pooled.scalar_type(), torch::kBFloat16);
-  EXPECT_TRUE(pooled.is_contiguous(at::MemoryFormat::ChannelsLast3d));
-  EXPECT_TRUE(torch::isnan(pooled[0][2][0][1][2]).item<bool>());  // NaN propagates
-  EXPECT_TRUE(torch::nan_to_num(pooled.to(torch::kFloat32), 7.0).equal(torch::nan_to_num(pooled_float, 7.0)));
-  const torch::Tensor coarse = torch::randn({1, 3, 3, 4, 3}).to(torch::kBFloat16);
-  const torch::Tensor skip = torch::nan_to_num(v, 0.0);
-  const torch::Tensor cat = CatUpsampledNearestCpu(skip, coarse);
-  EXPECT_EQ(cat.scalar_type(), torch::kBFloat16);
-  EXPECT_TRUE(cat.to(torch::kFloat32).equal(CatUpsampledNearestCpu(skip.to(torch::kFloat32), coarse.to(torch::kFloat32))));
-  EXPECT_THROW(CatUpsampledNearestCpu(skip, coarse.to(torch::kFloat32)), Error);  // types differ
-  torch::Tensor x = (torch::randn({3, 1000}) * 4).to(torch::kBFloat16);
-  const torch::Tensor expected = torch::elu(x.to(torch::kFloat32)).to(torch::kBFloat16).to(torch::kFloat32);
-  EluInPlaceCpu(x);
-  EXPECT_EQ(x.scalar_type(), torch::kBFloat16);
-  const torch::Tensor got = x.to(torch::kFloat32);
-  EXPECT_TRUE(((got - expected).abs() <= expected.abs() * (1.0 / 128) + 1e-6).all().item<bool>());
-}
-
 // bf16 inference's fusion stage: the LayerNorm reads bf16
 // volumes as they are and write bf16, computing in float. On the same (bf16) values they give the float
 // kernels' results rounded once to bf16: at most half a bf16 step apart (plus float summation order).

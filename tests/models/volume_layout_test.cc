@@ -44,19 +44,10 @@ TEST(VolumeLayout, ViewsOfABatchOfOneSuggestChannelsLast) {
   EXPECT_TRUE(IsChannelsLast3d(FromRayView(RayView(v), 4, 6)));
 }
 
-TEST(VolumeLayout, PoolUpsampleCatAndPointwiseConvMatchTheNcdhwOps) {
+TEST(VolumeLayout, UpsampleCatAndPointwiseConvMatchTheNcdhwOps) {
   torch::manual_seed(1);
   for (const auto& size : {std::vector<int64_t>{2, 3, 8, 6, 10}, std::vector<int64_t>{1, 4, 5, 7, 9}}) {
     const torch::Tensor x = torch::randn(size);
-    const torch::Tensor pooled = MaxPoolVolume2(ToChannelsLast3d(x));
-    EXPECT_TRUE(pooled.equal(F::max_pool3d(x, F::MaxPool3dFuncOptions(2).ceil_mode(true))));
-    EXPECT_TRUE(IsChannelsLast3d(pooled));
-    {
-      torch::NoGradGuard no_grad;  // the inference kernel (cpu_kernels.h), odd sizes included
-      const torch::Tensor kernel = MaxPoolVolume2(ToChannelsLast3d(x));
-      EXPECT_TRUE(kernel.equal(pooled));
-      EXPECT_TRUE(IsChannelsLast3d(kernel));
-    }
     const std::vector<int64_t> up_size = {size[2] + 3, size[3] * 2 - 1, size[4] + 1};
     const torch::Tensor up = UpsampleNearestVolume(ToChannelsLast3d(x), up_size);
     EXPECT_TRUE(up.equal(F::interpolate(x, F::InterpolateFuncOptions().size(up_size).mode(torch::kNearest))));
@@ -67,24 +58,6 @@ TEST(VolumeLayout, PoolUpsampleCatAndPointwiseConvMatchTheNcdhwOps) {
     EXPECT_TRUE(IsChannelsLast3d(cat));
     const torch::Tensor w = torch::randn({7, size[1], 1, 1, 1}), b = torch::randn({7});
     EXPECT_LT(MaxDiff(PointwiseConv3d(ToChannelsLast3d(x), w, b), F::conv3d(x, w, F::Conv3dFuncOptions().bias(b))), 1e-5);
-  }
-}
-
-TEST(VolumeLayout, SkipAndUpsampledConcatenationIsTheSameOnBothPaths) {
-  torch::manual_seed(3);
-  // Doubling, equal and uneven ratios per axis (ATen's three cases of nearest source indices).
-  for (const auto& [coarse_dhw, fine_dhw] :
-       {std::pair<std::vector<int64_t>, std::vector<int64_t>>{{4, 3, 5}, {8, 6, 10}}, {{3, 4, 4}, {5, 7, 4}}}) {
-    const torch::Tensor skip = torch::randn({2, 3, fine_dhw[0], fine_dhw[1], fine_dhw[2]});
-    const torch::Tensor coarse = torch::randn({2, 4, coarse_dhw[0], coarse_dhw[1], coarse_dhw[2]});
-    const torch::Tensor expected =
-        torch::cat({skip, F::interpolate(coarse, F::InterpolateFuncOptions().size(fine_dhw).mode(torch::kNearest))}, 1);
-    const torch::Tensor torch_path = CatSkipAndUpsampled(ToChannelsLast3d(skip), ToChannelsLast3d(coarse).requires_grad_());
-    EXPECT_TRUE(torch_path.equal(expected));
-    torch::InferenceMode guard;
-    const torch::Tensor kernel = CatSkipAndUpsampled(skip, ToChannelsLast3d(coarse));
-    EXPECT_TRUE(kernel.equal(expected));
-    EXPECT_TRUE(IsChannelsLast3d(kernel));
   }
 }
 
