@@ -20,14 +20,6 @@
 
 namespace rayfusion {
 
-// LayerNorm over the last dim C of x + residual (residual undefined = x alone), with the affine weight and
-// bias (C): the fusion's "norm(x + sublayer(x))" in one pass for C a multiple of 16 up to 64 (the torch ops
-// otherwise, as for other devices and dtypes). LibTorch's LayerNorm ran 32-channel rows at ~6 GB/s (7.8 ms
-// per 384 x 512 volume of tokens) plus the add's own pass. float32, or bf16 in and out (the statistics in
-// float; the residual is cast to x's type). For inference (no autograd record).
-torch::Tensor AddLayerNormCpu(const torch::Tensor& x, const torch::Tensor& residual, const torch::Tensor& weight,
-                              const torch::Tensor& bias, double eps);
-
 // True when the kernels may replace the torch ops for `t`: CPU float32, gradients off and not being
 // traced (so the result needs no graph).
 bool UseCpuInferenceKernel(const torch::Tensor& q);

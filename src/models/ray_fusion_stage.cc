@@ -3,7 +3,8 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
-#include "models/cpu_kernels.h"
+#include "models/kernels/add_layer_norm.h"
+#include "models/kernels/kernel_path.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -13,11 +14,9 @@ namespace F = torch::nn::functional;
 namespace {
 constexpr int64_t kFfnPlanesPerChunk = 4;  // planes per feed-forward pass at inference
 
-// norm(x + sublayer): one pass at inference (cpu_kernels.h), the torch ops otherwise.
+// norm(x + sublayer), one op (kernels/add_layer_norm.h): one pass at inference, the torch ops otherwise.
 torch::Tensor AddNorm(torch::nn::LayerNormImpl& norm, const torch::Tensor& x, const torch::Tensor& sublayer) {
-  if (UseCpuVolumeInferenceKernel(x) && norm.options.normalized_shape().size() == 1 && norm.options.elementwise_affine())
-    return AddLayerNormCpu(x, sublayer, norm.weight, norm.bias, norm.options.eps());
-  return norm.forward(x + sublayer);
+  return kernels::AddLayerNorm(x, sublayer, norm.options.normalized_shape(), norm.weight, norm.bias, norm.options.eps());
 }
 
 }  // namespace
@@ -103,7 +102,7 @@ torch::Tensor RayFusionImpl::FuseRays(torch::Tensor current_tokens, torch::Tenso
     auto ffn = [&](const torch::Tensor& x) {
       return AddNorm(*norm_ffn, x, TokenLinear(TokenLinear(x, ffn1, /*elu=*/true), ffn2));
     };
-    if (UseCpuVolumeInferenceKernel(fused) && D > kFfnPlanesPerChunk) {
+    if (kernels::InferenceOnlyForm(fused) && D > kFfnPlanesPerChunk) {
       // Inference: a few planes at a time, written back in place. The hidden B x D x P x ffn_channels tensor
       // (96 MiB at 384 x 512) was the largest of the step; per 4 planes it is 24 MiB.
       fused = fused.contiguous();

@@ -1,5 +1,5 @@
 rayfusion_add_test(models_test
-  SRCS conv_batch_norm_test.cc cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_stage_test.cc cpu_kernels_test.cc compute_precision_test.cc fused_conv_test.cc volume_layout_test.cc op_profile_test.cc
+  SRCS conv_batch_norm_test.cc cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_stage_test.cc compute_precision_test.cc fused_conv_test.cc volume_layout_test.cc op_profile_test.cc
        depth_regression_test.cc
        nlspn_test.cc rayfusion_model_test.cc
   DEPS rayfusion_models rayfusion_train)  # the config tree (train/config_tree.h)
@@ -8,6 +8,7 @@ rayfusion_add_test(models_test
 rayfusion_add_test(models_kernels_test
   SRCS kernels/attention_test.cc kernels/trilinear_sampling_test.cc kernels/nlspn_test.cc
        kernels/batch_norm_activation_test.cc kernels/volume_ops_test.cc
+       kernels/add_layer_norm_test.cc
   DEPS rayfusion_models)
 
 # TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
