@@ -8,8 +8,6 @@
 
 #include <torch/torch.h>
 
-#include "models/cpu_kernels.h"  // NormActivation
-#include "models/full_resolution_kernels.h"  // NLSPNAffinities
 #include "models/kernels/kernel_path.h"
 
 namespace rayfusion {
@@ -27,31 +25,5 @@ bool UseCpuKernel(const torch::Tensor& t);
 using kernels::CpuTrainingKernelsEnabled;
 using kernels::CpuTrainingKernelsGuard;
 using kernels::SetCpuTrainingKernelsEnabled;
-
-// SampleVolumeTrilinearCpu (same arguments) with its gradient for the volume; coords must not require a
-// gradient (they carry none here).
-torch::Tensor SampleVolumeTrilinearWithGrad(const torch::Tensor& volume, const torch::Tensor& coords,
-                                            const torch::Tensor& valid);
-
-// CatUpsampledNearestCpu (same arguments) with its gradient for the skip and the coarse volume.
-torch::Tensor CatUpsampledNearestWithGrad(const torch::Tensor& skip, const torch::Tensor& coarse);
-
-// BatchNormActivationCpu (same arguments) with its gradient for x, weight and bias; the batch's mean and
-// biased variance (for the running statistics) in *batch_mean and *batch_var.
-torch::Tensor BatchNormActivationWithGrad(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
-                                          double eps, NormActivation activation, torch::Tensor* batch_mean,
-                                          torch::Tensor* batch_var);
-
-// NLSPNAffinitiesCpu (full_resolution_kernels.h) with its gradient for the guidance, the confidence and
-// gamma (a 1-element tensor).
-NLSPNAffinities NLSPNAffinitiesWithGrad(const torch::Tensor& guidance, const torch::Tensor& confidence,
-                                        const torch::Tensor& gamma);
-
-// NLSPNPropagateCpu (same arguments; sparse_depth_m undefined = no reset) with its gradient for the
-// initial depth, affinity, centre and neighbour positions.
-torch::Tensor NLSPNPropagateWithGrad(const torch::Tensor& depth_m, const torch::Tensor& affinity,
-                                     const torch::Tensor& centre, const torch::Tensor& pos_x,
-                                     const torch::Tensor& pos_y, const torch::Tensor& sparse_depth_m,
-                                     int64_t iterations);
 
 }  // namespace rayfusion
