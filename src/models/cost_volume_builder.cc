@@ -3,8 +3,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
-#include "models/full_resolution_kernels.h"
-#include "models/kernel_autograd.h"
+#include "models/kernels/sparse_volume.h"
 #include "models/volume_layout.h"
 
 namespace rayfusion {
@@ -79,25 +78,15 @@ torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const Dep
   RAYFUSION_CHECK(sparse_depth_m.size(2) % 4 == 0 && sparse_depth_m.size(3) % 4 == 0,
                   "sparse volume: H and W must be multiples of 4, got ", sparse_depth_m.size(2), " x ",
                   sparse_depth_m.size(3));
-  // The sparse depth is an input (no gradient): the kernel serves training too.
-  if (mode == "unshuffle" && UseCpuKernel(sparse_depth_m) && !sparse_depth_m.requires_grad())
-    return SparseVolumeUnshuffleCpu(sparse_depth_m, planes.depth_min_m(), planes.step_m(), planes.size());
-  auto [occupancy, residual] = SparseOccupancyResidual(sparse_depth_m, planes);
-  const int64_t B = occupancy.size(0), D = occupancy.size(1);
-  const int64_t h = occupancy.size(2) / 4, w = occupancy.size(3) / 4;
-  if (mode == "pool") {
-    const torch::Tensor occ_max = F::max_pool2d(occupancy, F::MaxPool2dFuncOptions(4));
-    const torch::Tensor count = F::avg_pool2d(occupancy, F::AvgPool2dFuncOptions(4)) * 16.0;
-    const torch::Tensor res_mean = F::avg_pool2d(residual, F::AvgPool2dFuncOptions(4)) * 16.0 / count.clamp_min(1.0);
-    return torch::stack({occ_max, res_mean}, 1);  // B x 2 x D x h x w
-  }
-  RAYFUSION_CHECK(mode == "unshuffle", "model.cost_volume.sparse_downsample: unknown mode '", mode,
+  // One op (kernels/sparse_volume.h): its kernel with or without gradients (the sparse depth is an input).
+  if (mode == "unshuffle") return kernels::SparseVolumeUnshuffle(sparse_depth_m, planes);
+  RAYFUSION_CHECK(mode == "pool", "model.cost_volume.sparse_downsample: unknown mode '", mode,
                   "'; known: unshuffle, pool");
-  // pixel_unshuffle of B x D x H x W gives channel d*16 + k: per plane, the 16 pixels of the block.
-  auto per_plane = [&](const torch::Tensor& v) {
-    return torch::pixel_unshuffle(v, 4).view({B, D, 16, h, w}).permute({0, 2, 1, 3, 4});
-  };
-  return torch::cat({per_plane(occupancy), per_plane(residual)}, 1);  // B x 32 x D x h x w
+  auto [occupancy, residual] = SparseOccupancyResidual(sparse_depth_m, planes);
+  const torch::Tensor occ_max = F::max_pool2d(occupancy, F::MaxPool2dFuncOptions(4));
+  const torch::Tensor count = F::avg_pool2d(occupancy, F::AvgPool2dFuncOptions(4)) * 16.0;
+  const torch::Tensor res_mean = F::avg_pool2d(residual, F::AvgPool2dFuncOptions(4)) * 16.0 / count.clamp_min(1.0);
+  return torch::stack({occ_max, res_mean}, 1);  // B x 2 x D x h x w
 }
 
 CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, const DepthPlanes& planes)

@@ -1,14 +1,9 @@
 #include "models/depth_regression.h"
 
 #include "core/error.h"
-#include "models/compute_precision.h"
-#include "models/cpu_kernels.h"
-#include "models/full_resolution_kernels.h"
-#include "models/volume_layout.h"
+#include "models/kernels/plane_softmax.h"
 
 namespace rayfusion {
-
-namespace F = torch::nn::functional;
 
 torch::Tensor ExpectedDepth(const torch::Tensor& probabilities, const torch::Tensor& plane_depths_m) {
   RAYFUSION_CHECK(probabilities.dim() == 4 && probabilities.size(1) == plane_depths_m.numel(),
@@ -30,27 +25,13 @@ DepthRegressionImpl::DepthRegressionImpl(int64_t channels, const DepthPlanes& pl
 }
 
 DepthRegressionImpl::Output DepthRegressionImpl::forward(const torch::Tensor& volume) {
+  // One op (kernels/plane_softmax.h): the conv as a conv2d of the planes and the softmax kernel at
+  // inference, the 3D conv and the torch ops otherwise.
+  kernels::PlaneSoftmaxMaps s = kernels::PlaneSoftmax(volume, conv, planes_);
   Output out;
-  if (UseCpuVolumeInferenceKernel(volume)) {  // a float32 or (bf16 inference) bf16 volume
-    // The 3D conv as one conv2d of the planes (full_resolution_kernels.h): kernel depth j's 16 x C x 3 x 3
-    // slice as output channels 16 j .. 16 j + 15.
-    const torch::Tensor w = conv->weight;
-    const torch::Tensor plane_weight =
-        w.permute({2, 0, 1, 3, 4}).reshape({3 * w.size(0), w.size(1), 3, 3}).contiguous(at::MemoryFormat::ChannelsLast);
-    // bf16 inference: the taps stay bf16 (the kernel reads them so), one full-resolution cast fewer.
-    const torch::Tensor planes = PlaneView(volume);
-    const torch::Tensor taps = PrecisionConv2d(InferenceInBf16(planes) ? planes.to(torch::kBFloat16) : planes,
-                                               plane_weight, F::Conv2dFuncOptions().padding(1));
-    PlaneSoftmax s = PlaneSoftmaxCpu(taps, volume.size(0), planes_.DepthsTensor(volume.options().dtype(torch::kFloat32)));
-    out.probabilities = std::move(s.probabilities);
-    out.depth_m = std::move(s.depth_m);
-    out.max_probability = std::move(s.max_probability);
-    return out;
-  }
-  // NCDHW for the full 3x3x3 conv: LibTorch's Conv3d is fast in that layout (17 ms against 137 ms
-  // channels-last at 384x512) and slow on a ChannelsLast3d input.
-  out.probabilities = torch::softmax(ShufflePlaneLogits(PrecisionConv(conv, volume.contiguous())), 1);
-  out.depth_m = ExpectedDepth(out.probabilities, planes_.DepthsTensor(volume.options()));
+  out.probabilities = std::move(s.probabilities);
+  out.depth_m = std::move(s.depth_m);
+  out.max_probability = std::move(s.max_probability);
   return out;
 }
 

@@ -102,7 +102,7 @@ struct AttentionMemoryResult {
   double per_ray_rss_delta_mib = 0.0;    // resident memory while the scores are alive, minus before
   double whole_volume_rss_delta_mib = 0.0;
   double per_ray_ms = 0.0;         // torch ops (as in training), scores materialised
-  double per_ray_kernel_ms = 0.0;  // the inference kernel (cpu_kernels.h), no score tensor
+  double per_ray_kernel_ms = 0.0;  // the inference kernel (kernels/attention.h), no score tensor
   double whole_volume_ms = 0.0;
   std::string ToJson() const;
 };

@@ -5,7 +5,7 @@
 #include "core/config.h"
 #include "core/option_binder.h"
 #include "models/compute_precision.h"
-#include "models/kernel_autograd.h"
+#include "models/kernels/kernel_path.h"
 #include "models/rayfusion_model.h"
 
 namespace rayfusion {
@@ -40,7 +40,7 @@ void ModelBuildOptions::Bind(OptionBinder& b) {
   b.Str("model.name", &name,
         "model from the model registry: rayfusion | rayfusion_no_spn | rayfusion_single_view | rayfusion_no_fusion | rayfusion_convgru");
   b.Bool("system.cpu_training_kernels", &cpu_training_kernels,
-         "train through the hand-written CPU kernels with hand-written gradients (src/models/kernel_autograd.h) "
+         "train through the hand-written CPU kernels with hand-written gradients (src/models/kernels/kernel_path.h) "
          "where they apply; false = LibTorch's ops, as eager PyTorch runs them");
   b.Choice("system.precision", &precision,
            "arithmetic of the convolutions and linears (src/models/compute_precision.h): bf16 runs them through "
@@ -58,7 +58,7 @@ void DeclareModelOptions(OptionBinder& b) {
 
 DepthVideoModel BuildModel(const Config& cfg) {
   const ModelBuildOptions o = ReadOptions<ModelBuildOptions>(cfg);
-  SetCpuTrainingKernelsEnabled(o.cpu_training_kernels);
+  kernels::SetCpuTrainingKernelsEnabled(o.cpu_training_kernels);
   SetComputePrecision(ParseComputePrecision(o.precision));
   return ModelRegistry().Build(o.name, cfg);
 }

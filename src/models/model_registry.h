@@ -13,7 +13,7 @@ class Config;
 class OptionBinder;
 
 // What BuildModel reads besides the variant's model.* (core/option_binder.h): model.name and the
-// process-wide arithmetic, system.cpu_training_kernels (models/kernel_autograd.h) and system.precision
+// process-wide arithmetic, system.cpu_training_kernels (models/kernels/kernel_path.h) and system.precision
 // (models/compute_precision.h).
 struct ModelBuildOptions {
   std::string name = "rayfusion";

@@ -8,7 +8,7 @@ rayfusion_add_test(models_test
 rayfusion_add_test(models_kernels_test
   SRCS kernels/attention_test.cc kernels/trilinear_sampling_test.cc kernels/nlspn_test.cc
        kernels/batch_norm_activation_test.cc kernels/volume_ops_test.cc
-       kernels/add_layer_norm_test.cc
+       kernels/add_layer_norm_test.cc kernels/plane_softmax_test.cc kernels/sparse_volume_test.cc
   DEPS rayfusion_models)
 
 # TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.

@@ -7,7 +7,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
-#include "models/kernel_autograd.h"
+#include "models/kernels/kernel_path.h"
 #include "train/config_tree.h"
 
 namespace rayfusion {
@@ -43,7 +43,7 @@ TEST(SparseVolume, UnshufflePutsEachBlockPixelInItsOwnChannel) {
   EXPECT_THROW(SparseVolumeQuarter(torch::zeros({1, 1, 6, 8}), planes, "unshuffle"), Error);
 }
 
-// The sparse volume kernel (full_resolution_kernels.h, used with or without gradients) against the torch
+// The sparse volume kernel (kernels/sparse_volume.h, used with or without gradients) against the torch
 // ops, for two batches, samples below d_min and beyond d_max, and NaN / negative entries (no sample).
 TEST(SparseVolume, KernelMatchesTheTorchOps) {
   torch::manual_seed(3);
@@ -56,7 +56,7 @@ TEST(SparseVolume, KernelMatchesTheTorchOps) {
   sparse[1][0][4][5] = -2.0;
   torch::Tensor reference;
   {
-    CpuTrainingKernelsGuard torch_ops(false);  // gradients on, kernels off: the torch ops
+    kernels::CpuTrainingKernelsGuard torch_ops(false);  // gradients on, kernels off: the torch ops
     // (The torch ops turn a NaN sample into NaN residuals on every plane, 0 * NaN; the kernel skips it.)
     reference = SparseVolumeQuarter(torch::nan_to_num(sparse, 0.0), planes, "unshuffle");
   }

@@ -7,7 +7,6 @@
 #include "core/error.h"
 #include "core/system_info.h"
 #include "models/compute_precision.h"
-#include "models/full_resolution_kernels.h"
 
 namespace rayfusion {
 namespace {
@@ -45,8 +44,8 @@ TEST(DepthRegression, ModuleOutputsDepthInRangeAndNormalisedProbabilities) {
   EXPECT_LE(out.depth_m.max().item<float>(), 6.0f);
 }
 
-// Inference runs the plane softmax kernel (full_resolution_kernels.h): the torch ops' probabilities and
-// depth, for two batches and D = 16 and 5 planes, and logits with a NaN keep it to that pixel.
+// Inference runs the plane softmax kernel (kernels/plane_softmax.h): the torch ops' probabilities and
+// depth, for two batches and D = 16 and 5 planes.
 TEST(DepthRegression, InferenceKernelMatchesTheTorchOps) {
   torch::manual_seed(4);
   for (int64_t D : {16, 5}) {
@@ -62,30 +61,12 @@ TEST(DepthRegression, InferenceKernelMatchesTheTorchOps) {
     EXPECT_FALSE(reference.max_probability.defined());
     EXPECT_TRUE(torch::equal(fast.max_probability, std::get<0>(fast.probabilities.max(1, true)))) << D;
   }
-  // Taps of B D = 4 planes (batch 1), 48 channels, 2 x 3 cells; a NaN tap poisons its pixel on the planes
-  // that read it: sub-pixel 5, the plane-2 centre tap (channel 16 + 5) of cell (1, 0).
-  torch::Tensor taps = torch::randn({4, 48, 2, 3});
-  taps[2][16 + 5][1][0] = std::numeric_limits<float>::quiet_NaN();
-  const PlaneSoftmax s = PlaneSoftmaxCpu(taps, 1, torch::linspace(1, 4, 4));
-  const torch::Tensor nan = s.depth_m.isnan();
-  EXPECT_EQ(nan.sum().item<int64_t>(), 1);
-  EXPECT_TRUE(nan[0][0][5][1].item<bool>());
-  EXPECT_EQ(s.probabilities.isnan().sum().item<int64_t>(), 4);
-  EXPECT_THROW(PlaneSoftmaxCpu(taps, 3, torch::linspace(1, 4, 4)), Error);
 }
 
-// bf16 taps (bf16 inference keeps the regression conv's output bf16) give exactly the float kernel's result
-// on the same rounded values, in float outputs; and the module in bf16 inference stays close to fp32.
-TEST(DepthRegression, PlaneSoftmaxReadsBf16TapsAsTheirFloatValues) {
+// The module in bf16 inference (the regression conv's output stays bf16, the kernel reads it so) stays
+// close to fp32.
+TEST(DepthRegression, Bf16InferenceStaysCloseToFp32) {
   torch::manual_seed(6);
-  const torch::Tensor taps = (torch::randn({2 * 5, 48, 3, 4}) * 3).to(torch::kBFloat16);
-  const torch::Tensor depths = torch::linspace(1, 5, 5);
-  const PlaneSoftmax from_bf16 = PlaneSoftmaxCpu(taps, 2, depths);
-  const PlaneSoftmax from_float = PlaneSoftmaxCpu(taps.to(torch::kFloat32), 2, depths);
-  EXPECT_EQ(from_bf16.probabilities.scalar_type(), torch::kFloat32);
-  EXPECT_TRUE(torch::equal(from_bf16.probabilities, from_float.probabilities));
-  EXPECT_TRUE(torch::equal(from_bf16.depth_m, from_float.depth_m));
-  EXPECT_TRUE(torch::equal(from_bf16.max_probability, from_float.max_probability));
   if (GetSystemInfo().bf16 == "no") GTEST_SKIP() << "no AVX-512: no bf16 inference to compare";
   const DepthPlanes planes(0.5, 6.0, 16);
   DepthRegression regression(8, planes);

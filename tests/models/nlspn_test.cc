@@ -6,7 +6,7 @@
 #include <limits>
 
 #include "core/error.h"
-#include "models/kernel_autograd.h"
+#include "models/kernels/kernel_path.h"
 
 namespace rayfusion {
 namespace {
@@ -66,14 +66,14 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
     const torch::Tensor conf = torch::rand({2, 1, 13, 18}), rgb = torch::rand({2, 3, 13, 18});
     torch::Tensor reference;
     {
-      CpuTrainingKernelsGuard torch_ops(false);
+      kernels::CpuTrainingKernelsGuard torch_ops(false);
       reference = spn->forward(depth, conf, rgb, sparse);  // gradients on, training kernels off: torch ops
     }
     const torch::Tensor reference_affinity = spn->last_affinity().clone();
     ASSERT_TRUE(reference.requires_grad());
     torch::InferenceMode guard;
     const torch::Tensor fast = spn->forward(depth, conf, rgb, sparse);
-    // The affinity kernel's weights (full_resolution_kernels.h), the centre's included.
+    // The affinity kernel's weights (kernels/nlspn.h), the centre's included.
     ASSERT_EQ(spn->last_affinity().sizes(), reference_affinity.sizes());
     EXPECT_LT((spn->last_affinity() - reference_affinity).abs().max().item<float>(), 1e-5f);
     // Relative: with these random weights 18 steps amplify the depth up to ~1000 m (the propagation is not
@@ -83,7 +83,7 @@ TEST(NLSPN, InferenceKernelMatchesTheTorchOps) {
   }
 }
 
-// Training through the propagation kernel (kernel_autograd.h) gives the torch ops' output and gradients
+// Training through the propagation kernel (kernels/nlspn.h) gives the torch ops' output and gradients
 // for every parameter (offsets, affinities, gamma) and for the input depth and confidence.
 TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
   torch::manual_seed(11);
@@ -111,7 +111,7 @@ TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
     const torch::Tensor conf0 = torch::rand({2, 1, 13, 18}), rgb = torch::rand({2, 3, 13, 18});
     const torch::Tensor upstream = torch::randn({2, 1, 13, 18});
     auto run = [&](bool kernels) {
-      CpuTrainingKernelsGuard guard(kernels);
+      kernels::CpuTrainingKernelsGuard guard(kernels);
       spn->zero_grad();
       const torch::Tensor depth = depth0.clone().requires_grad_(), conf = conf0.clone().requires_grad_();
       const torch::Tensor out = spn->forward(depth, conf, rgb, sparse);
@@ -229,8 +229,8 @@ TEST(ClampToLocalSupport, BoundsAreTheWindowExtremaOfTheCoarseDepthAndSamples) {
   const torch::Tensor sparse = torch::where(torch::rand({B, 1, H, W}) < 0.03, torch::rand({B, 1, H, W}) * 8 + 0.5,
                                             torch::zeros({B, 1, H, W}));
   const torch::Tensor wild = torch::rand({B, 1, H, W}) * 12 - 1;
-  for (bool kernel : {true, false}) {  // full_resolution_kernels.h's bounds, then the torch ops' pooling
-  CpuTrainingKernelsGuard path(kernel);
+  for (bool kernel : {true, false}) {  // kernels/nlspn.h's bounds kernel, then the torch ops' pooling
+  kernels::CpuTrainingKernelsGuard path(kernel);
   const torch::Tensor out = ClampToLocalSupport(wild, coarse, sparse, window);
   const auto c = coarse.accessor<float, 4>(), s = sparse.accessor<float, 4>(), x = wild.accessor<float, 4>();
   const auto o = out.accessor<float, 4>();
@@ -268,7 +268,7 @@ TEST(ClampToLocalSupport, KernelBoundsMatchThePoolingIncludingNaN) {
   for (int64_t window : {1, 3, 5, 21}) {
     torch::Tensor reference;
     {
-      CpuTrainingKernelsGuard torch_ops(false);
+      kernels::CpuTrainingKernelsGuard torch_ops(false);
       reference = ClampToLocalSupport(wild, coarse, sparse, window);
     }
     const torch::Tensor kernel = ClampToLocalSupport(wild, coarse, sparse, window);

@@ -1,5 +1,5 @@
-// Test helper: the per-ray attention core written with plain torch ops, the reference the CPU kernels
-// (cpu_kernels_test.cc) and their gradients (kernel_autograd_test.cc, through autograd) are checked against.
+// Test helper: the per-ray attention core written with plain torch ops, an independent reference the
+// attention op's paths (tests/models/kernels/attention_test.cc) are checked against.
 #pragma once
 
 #include <torch/torch.h>
