@@ -6,7 +6,7 @@ rayfusion_add_test(models_test
 
 # The kernel ops (src/models/kernels/), one file per family: each on its vector, scalar and torch-op path.
 rayfusion_add_test(models_kernels_test
-  SRCS kernels/attention_test.cc kernels/trilinear_sampling_test.cc kernels/nlspn_test.cc
+  SRCS kernels/kernel_path_test.cc kernels/attention_test.cc kernels/trilinear_sampling_test.cc kernels/nlspn_test.cc
        kernels/batch_norm_activation_test.cc kernels/volume_ops_test.cc
        kernels/add_layer_norm_test.cc kernels/plane_softmax_test.cc kernels/sparse_volume_test.cc
   DEPS rayfusion_models)

@@ -214,14 +214,33 @@ torch::Tensor CatUpsampledNearestCpu(const torch::Tensor& skip_in, const torch::
   const bool vector = path == KernelPath::kVector;
   at::parallel_for(0, s.B * s.D * s.h, 16, [&](int64_t begin, int64_t end) {
     if (skip.scalar_type() == torch::kBFloat16) {
-      (vector ? &CatRows<uint16_t> : &CatRowsScalar<uint16_t>)(s, Bf16Bits(skip), Bf16Bits(coarse), source_x,
-                                                                Bf16Bits(out), begin, end);
+      (vector ? CatRows<uint16_t> : CatRowsScalar<uint16_t>)(s, Bf16Bits(skip), Bf16Bits(coarse), source_x,
+                                                              Bf16Bits(out), begin, end);
     } else {
-      (vector ? &CatRows<float> : &CatRowsScalar<float>)(s, skip.data_ptr<float>(), coarse.data_ptr<float>(), source_x,
-                                                          out.data_ptr<float>(), begin, end);
+      (vector ? CatRows<float> : CatRowsScalar<float>)(s, skip.data_ptr<float>(), coarse.data_ptr<float>(), source_x,
+                                                        out.data_ptr<float>(), begin, end);
     }
   });
   return out;
+}
+
+// One task's voxels or elements of the max pool and the ELU on the path's loop, for either element type.
+template <typename T>
+void PoolVoxels(bool vector, const T* in, T* out, int64_t C, int64_t D, int64_t h, int64_t w, int64_t begin,
+                int64_t end, float* acc) {
+  if (vector) {
+    MaxPoolVoxels(in, out, C, D, h, w, begin, end, acc);
+  } else {
+    MaxPoolVoxelsScalar(in, out, C, D, h, w, begin, end, acc);
+  }
+}
+template <typename T>
+void EluElements(bool vector, T* x, int64_t begin, int64_t end) {
+  if (vector) {
+    EluRange(x, begin, end);
+  } else {
+    EluRangeScalar(x, begin, end);
+  }
 }
 
 torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume, KernelPath path) {
@@ -235,15 +254,9 @@ torch::Tensor MaxPoolVolume2Cpu(const torch::Tensor& volume, KernelPath path) {
   at::parallel_for(0, out.numel() / C, 256, [&](int64_t begin, int64_t end) {
     std::vector<float> acc(static_cast<size_t>(C));
     if (v.scalar_type() == torch::kBFloat16) {
-      const auto pool = vector ? static_cast<void (*)(const uint16_t*, uint16_t*, int64_t, int64_t, int64_t, int64_t,
-                                                      int64_t, int64_t, float*)>(&MaxPoolVoxels)
-                               : &MaxPoolVoxelsScalar<uint16_t>;
-      pool(Bf16Bits(v), Bf16Bits(out), C, D, h, w, begin, end, acc.data());
+      PoolVoxels(vector, Bf16Bits(v), Bf16Bits(out), C, D, h, w, begin, end, acc.data());
     } else {
-      const auto pool = vector ? static_cast<void (*)(const float*, float*, int64_t, int64_t, int64_t, int64_t, int64_t,
-                                                      int64_t, float*)>(&MaxPoolVoxels)
-                               : &MaxPoolVoxelsScalar<float>;
-      pool(v.data_ptr<float>(), out.data_ptr<float>(), C, D, h, w, begin, end, acc.data());
+      PoolVoxels(vector, v.data_ptr<float>(), out.data_ptr<float>(), C, D, h, w, begin, end, acc.data());
     }
   });
   return out;
@@ -255,11 +268,9 @@ torch::Tensor& EluInPlaceCpu(torch::Tensor& t, KernelPath path) {
   const bool vector = path == KernelPath::kVector;
   at::parallel_for(0, t.numel(), 32768, [&](int64_t begin, int64_t end) {
     if (t.scalar_type() == torch::kBFloat16) {
-      (vector ? static_cast<void (*)(uint16_t*, int64_t, int64_t)>(&EluRange) : &EluRangeScalar<uint16_t>)(
-          Bf16Bits(t), begin, end);
+      EluElements(vector, Bf16Bits(t), begin, end);
     } else {
-      (vector ? static_cast<void (*)(float*, int64_t, int64_t)>(&EluRange) : &EluRangeScalar<float>)(
-          t.data_ptr<float>(), begin, end);
+      EluElements(vector, t.data_ptr<float>(), begin, end);
     }
   });
   return t;
