@@ -259,9 +259,9 @@ Optimisation BuildOptimisation(const Config& cfg, const TrainerOptions& opt, boo
   return o;
 }
 
-// Continues from last.pt: weights, optimiser, RNG, progress and the average; the log loses the steps after it.
+// Continues from last.pt (Run calls it only when the file exists): weights, optimiser, RNG, progress and the
+// average; the log loses the steps after it.
 void Resume(const fs::path& last_path, Optimisation& o, JsonlLog& log, bool is_main, TrainingProgress& progress) {
-  RAYFUSION_CHECK(fs::exists(last_path), "cannot resume: ", last_path.string(), " does not exist");
   const CheckpointInfo info = LoadCheckpoint(last_path.string(), *o.model, o.optimizer.get(), /*restore_rng=*/true);
   progress = info.progress;
   if (o.average && !LoadAveragedWeights(last_path.string(), o.average->averaged())) {
