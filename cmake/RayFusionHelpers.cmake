@@ -1,6 +1,10 @@
 # CMake helpers: one line adds a library, a test or an executable (COLMAP style).
 
 set(RAYFUSION_WARNING_FLAGS -Wall -Wextra -Wno-unused-parameter)
+# Every object is position-independent, so that the static layer libraries can go into the installed shared
+# library (librayfusion.so, src/api/). Set as a flag rather than the POSITION_INDEPENDENT_CODE property: that
+# gives executables -fPIE, and GCC refuses a precompiled header built with other PIC settings.
+set(RAYFUSION_CODE_FLAGS -fPIC)
 
 macro(rayfusion_setup_ccache)
   if(RAYFUSION_USE_CCACHE)
@@ -16,7 +20,7 @@ macro(rayfusion_setup_ccache)
 endmacro()
 
 function(_rayfusion_common_target_setup target)
-  target_compile_options(${target} PRIVATE ${RAYFUSION_WARNING_FLAGS})
+  target_compile_options(${target} PRIVATE ${RAYFUSION_WARNING_FLAGS} ${RAYFUSION_CODE_FLAGS})
   target_link_libraries(${target} PRIVATE OpenMP::OpenMP_CXX)  # same flags as the PCH (see CMakeLists.txt)
   if(TARGET rayfusion_pch AND NOT "${target}" STREQUAL "rayfusion_pch")
     target_precompile_headers(${target} REUSE_FROM rayfusion_pch)
@@ -36,7 +40,7 @@ macro(rayfusion_setup_pch)
   # The libraries whose headers are precompiled; every target reusing the PCH gets their compile requirements
   # (_rayfusion_common_target_setup).
   target_link_libraries(rayfusion_pch PUBLIC ${TORCH_LIBRARIES} yaml-cpp spdlog::spdlog nlohmann_json::nlohmann_json ${OpenCV_LIBS})
-  target_compile_options(rayfusion_pch PRIVATE ${RAYFUSION_WARNING_FLAGS})
+  target_compile_options(rayfusion_pch PRIVATE ${RAYFUSION_WARNING_FLAGS} ${RAYFUSION_CODE_FLAGS})
   target_link_libraries(rayfusion_pch PRIVATE OpenMP::OpenMP_CXX)
   target_precompile_headers(rayfusion_pch PRIVATE <torch/torch.h> <opencv2/core.hpp> <spdlog/spdlog.h>
                             <yaml-cpp/yaml.h> <nlohmann/json.hpp>)

@@ -20,7 +20,7 @@ target_include_directories(rayfusion_eval PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/ge
 add_library(rayfusion_tsdf STATIC tsdf_reconstruction.cc)
 target_include_directories(rayfusion_tsdf PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(rayfusion_tsdf PUBLIC rayfusion_geometry opencv_core PRIVATE rayfusion_core)
-target_compile_options(rayfusion_tsdf PRIVATE ${RAYFUSION_WARNING_FLAGS})
+target_compile_options(rayfusion_tsdf PRIVATE ${RAYFUSION_WARNING_FLAGS} ${RAYFUSION_CODE_FLAGS})
 if(RAYFUSION_HAVE_OPEN3D)
   target_link_libraries(rayfusion_tsdf PRIVATE Open3D::Open3D)
   target_compile_definitions(rayfusion_tsdf PRIVATE RAYFUSION_HAVE_OPEN3D)
