@@ -1,8 +1,8 @@
-# The real-data recipe (README "Real data"), on the HoloLens 2 walk of ../shared/data (ScanNet export layout,
+# The real-data recipe (docs/history/real-data-ablations.md), on the HoloLens 2 walk of ../shared/data (ScanNet export layout,
 # one 200-frame recording, 540x360, dense time-of-flight depth as ground truth, 300 random GT samples per
 # frame as the sparse input): frames resized to 270x180 at load, train on frames 0-139, validate on 140-149,
 # evaluate on the held-out frames 150-199 (about 4 m of walk the model never saw). What it sets and why is
-# the outcome of the ablations in the README (issue 12). Point data.root at your own ScanNet-layout export
+# the outcome of the ablations in docs/history/real-data-ablations.md. Point data.root at your own ScanNet-layout export
 # (and data.train_frames / val_frames / test_frames at its frames) to train on your data.
 #   build/rayfusion train --config configs/hololens.yaml --output out/hololens/run train.max_time_s=1800
 #   build/rayfusion eval  --config configs/hololens.yaml --checkpoint out/hololens/run/checkpoints/last.pt --output out/hololens/eval
@@ -19,7 +19,7 @@ data:
     factor: 0.5           # 270x180: a CPU step at a quarter of the pixels; K is scaled with the frames
   clip:
     # 2-frame clips with the state detached (train.detach_state): 1451 steps in 30 minutes here beat the
-    # 3-frame clips' fewer steps (README "Real data": 28.4 / 29.0 mm then; with the gated fusion, now the default, 26.1 mm fused / 28.9 single-view on frames 150-199).
+    # 3-frame clips' fewer steps (docs/history/real-data-ablations.md: 28.4 / 29.0 mm then; with the gated fusion, now the default, 26.1 mm fused / 28.9 single-view on frames 150-199).
     length: 2
     stride: 1
   augment:
@@ -28,7 +28,7 @@ data:
     crop_width: 256
     hflip: false
     color_jitter: 0.0
-    # Density augmentation (README "Sparsity"): half of the clips keep a share of their 300 points drawn
+    # Density augmentation (docs/history/sparsity.md): half of the clips keep a share of their 300 points drawn
     # log-uniformly in [0.1, 1] (30-300 points), so that one checkpoint serves sparser and varying inputs.
     sparse_density_min: 0.1
     sparse_density_prob: 0.5

@@ -1,4 +1,4 @@
-# The real-KITTI recipe (README "KITTI"): KITTI raw drive 2011_09_26_drive_0009_sync in the depth-completion
+# The real-KITTI recipe (docs/history/kitti.md): KITTI raw drive 2011_09_26_drive_0009_sync in the depth-completion
 # layout (../shared/data/kitti_gt: both colour cameras, the frame's own LiDAR sweep as the sparse input, about
 # 4 % of pixels; the benchmark-style accumulated ground truth, about 25 %), frames resized to 621x188 at load.
 # Trains on stems 5-35 of both cameras (frame indices 0-30), validates and evaluates on stems 36-45 (indices
@@ -9,7 +9,7 @@
 #   build/rayfusion eval  --config configs/kitti_real.yaml --checkpoint out/kitti/run/checkpoints/last.pt --output out/kitti/eval \
 #                         model.spn.reset_sparse=false
 # Training keeps NLSPN's reset to the sparse input on (the default, what was measured); evaluating without it
-# scores better on KITTI (README "KITTI": a single raw sweep holds see-through and noisy returns that the
+# scores better on KITTI (docs/history/kitti.md: a single raw sweep holds see-through and noisy returns that the
 # benchmark's ground truth filters, and re-imposing them spreads them): 484.8 against 504.0 mm MAE.
 _base_: kitti.yaml
 data:

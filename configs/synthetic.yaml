@@ -11,7 +11,7 @@ data:
     num_points: 100       # about 0.8 % of a 96x128 frame, like 300 points of a 240x320 ScanNet frame (0.4 %)
   clip:
     # 4-frame clips train the fused state three frames deep, closer to the 40-frame videos it is evaluated
-    # on (on 2-frame clips fusion lost to single-view in the 10-minute demo; README "Measured").
+    # on (on 2-frame clips fusion lost to single-view in the 10-minute demo; docs/history/measured.md).
     length: 4
     stride: 2
   augment:

@@ -15,17 +15,23 @@
 #      bf16 (where the CPU has AVX-512), ours through LibTorch's ops only (system.cpu_training_kernels=false)
 #      and the eager PyTorch twin's step (same network, losses, AdamW, clip, batch) in its own process,
 #   9. `rayfusion train` end to end over a fixed number of steps at both crops, fp32 and bf16, in rounds
-#      interleaved with the eager twin's step.
+#      interleaved with the eager twin's step,
+#  10. cost against size: inference and one training step (2-frame clip, batch 1) at 120x160, 240x320,
+#      384x512 and 240x1216 with D = 16 and 32 planes, time and peak RSS per pixel and per plane-pixel, and
+#      their plot (out/bench/cost_vs_size.png, scripts/plot_cost_vs_size.py).
 # Prints the tables and writes everything to out/bench/bench.json.
-#   scripts/bench.sh [--quick] [BUILD_DIR]     (--quick: 384x512 and the profile only)
+#   scripts/bench.sh [--quick | --sizes] [BUILD_DIR]
+#     --quick: 384x512 and the profile only; --sizes: sgemm and section 10 only
 set -euo pipefail
 cd "$(dirname "$0")/.."
 QUICK=0
+SIZES_ONLY=0
 BUILD_DIR=build
 for arg in "$@"; do
   case "$arg" in
     --quick) QUICK=1 ;;
-    -*) echo "usage: scripts/bench.sh [--quick] [BUILD_DIR]" >&2; exit 2 ;;
+    --sizes) SIZES_ONLY=1 ;;
+    -*) echo "usage: scripts/bench.sh [--quick | --sizes] [BUILD_DIR]" >&2; exit 2 ;;
     *) BUILD_DIR=$arg ;;
   esac
 done
@@ -48,6 +54,21 @@ run() {  # run KIND ARGS...: one measurement, its JSON line tagged with KIND
 }
 
 run sgemm --sgemm
+# 10. Cost against size (also alone: --sizes).
+cost_vs_size() {
+  for d in 16 32; do
+    for size in 120x160 240x320 384x512 240x1216; do
+      run size_inference --variant rayfusion --height "${size%x*}" --width "${size#*x}" --planes "$d" --frames 3
+      run size_train --train-step --height "${size%x*}" --width "${size#*x}" --planes "$d" --clip 2 --batch 1 --frames 2
+    done
+  done
+}
+if [[ $SIZES_ONLY = 1 ]]; then
+  cost_vs_size
+  python3 scripts/plot_cost_vs_size.py "$LINES" "$OUT/cost_vs_size.png"
+  mv "$LINES" "$OUT/cost_vs_size.jsonl"
+  exit 0
+fi
 BF16=$("$BIN" info --json 2> /dev/null | python3 -c "import json, sys; print(json.load(sys.stdin)['system']['bf16'])" || echo no)
 SIZES="240x320 384x512 240x1216"
 VARIANTS="rayfusion rayfusion_no_spn rayfusion_single_view rayfusion_no_fusion rayfusion_convgru"
@@ -152,7 +173,9 @@ PY
     done
   done
 done
+[[ $QUICK = 0 ]] && cost_vs_size
 run sgemm --sgemm  # again at the end: the machine's rate may drift during the run
+[[ $QUICK = 0 ]] && python3 scripts/plot_cost_vs_size.py "$LINES" "$OUT/cost_vs_size.png"
 
 python3 - "$LINES" "$OUT/bench.json" <<'PY'
 import json, os, platform, sys

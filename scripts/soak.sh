@@ -3,7 +3,7 @@
 #   1. 2,000 training steps on the synthetic config (batch 1), the resident memory logged every 100 steps
 #      (log.jsonl "rss_mib"),
 #   2. an evaluation over one generated 1,000-frame sequence (fused state carried the whole way), and
-#   3. `rayfusion infer` over the same 1,000 frames (depth pngs written for each),
+#   3. `rayfusion infer` over the same 1,000 frames laid out as a folder recording (depth pngs written),
 # each process's resident and peak memory sampled from /proc every 2 s. Writes out/soak/*.csv and
 # out/soak/soak.png and prints, per curve, the first and last values after warm-up (the first 20 %) and the
 # least-squares slope in MiB per 1,000 steps or frames; a slope above 1 % of the RSS per 1,000 is flagged.
@@ -61,8 +61,20 @@ $RF generate --config configs/synthetic.yaml --output "$OUT/long" synthetic.num_
 run_sampled eval $RF eval --config configs/synthetic.yaml --checkpoint "$OUT/run/checkpoints/last.pt" \
   --output "$OUT/eval" data.root="$OUT/long" eval.max_pose_jump_m=100
 
-echo "== 3/3 rayfusion infer over the same $FRAMES frames (the dataset's test split, written as pngs)"
+echo "== 3/3 rayfusion infer over the same $FRAMES frames as a folder recording (a user's layout), pngs written"
+# The folder layout over the generated test scene's own files: rgb/, gt/ and poses/ link to its colour, depth
+# and pose folders, sparse/ to its depth too (the 300 points are drawn from it by data.eval_sparse), and K.txt
+# is its depth intrinsics' 3x3.
+SCENE=$(ls -d "$OUT"/long/scans/synth_test_* | head -1)
+REC=$OUT/recording
+mkdir -p "$REC"
+ln -s "$(realpath "$SCENE/color")" "$REC/rgb"
+ln -s "$(realpath "$SCENE/depth")" "$REC/gt"
+ln -s "$(realpath "$SCENE/depth")" "$REC/sparse"
+ln -s "$(realpath "$SCENE/pose")" "$REC/poses"
+head -3 "$SCENE/intrinsic/intrinsic_depth.txt" | awk '{print $1, $2, $3}' > "$REC/K.txt"
 run_sampled infer $RF infer --config configs/synthetic.yaml --checkpoint "$OUT/run/checkpoints/last.pt" \
-  --split test --output "$OUT/infer" data.root="$OUT/long" eval.max_pose_jump_m=100
+  --output "$OUT/infer" data.name=folder data.root="$REC" data.eval_sparse.policy=random_points \
+  data.eval_sparse.num_points=300 eval.max_pose_jump_m=100
 
 /usr/bin/env python3 scripts/soak_report.py "$OUT"

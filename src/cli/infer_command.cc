@@ -25,7 +25,7 @@ struct InferFlags {
 }  // namespace
 
 void AddInferCommand(CLI::App& app) {
-  auto* cmd = app.add_subcommand("infer", "Complete the depth of a recording and write depth pngs (see README, 'Inference')");
+  auto* cmd = app.add_subcommand("infer", "Complete the depth of a recording and write depth pngs (see docs/evaluation.md)");
   auto f = std::make_shared<InferFlags>();
   AddConfigOptions(cmd, &f->config);
   cmd->add_option("--checkpoint", f->checkpoint, "trained checkpoint (its embedded config is the base when --config is omitted)");

@@ -52,7 +52,7 @@ void ExtendResumedBudget(Config& cfg, const std::string& run_dir, double more_se
 }  // namespace
 
 void AddTrainCommand(CLI::App& app) {
-  auto* cmd = app.add_subcommand("train", "Train a model on a dataset (resumable; see README, 'Training')");
+  auto* cmd = app.add_subcommand("train", "Train a model on a dataset (resumable; see docs/training.md)");
   auto options = std::make_shared<ConfigOptions>();
   auto output = std::make_shared<std::string>();
   auto resume = std::make_shared<std::string>();

@@ -5,7 +5,7 @@
 // frame a step touches no new pages. Small blocks go to c10's default allocator. "Large" starts at
 // glibc's default mmap threshold, 128 KiB: with it at 1 MiB, the 384x512 single-channel maps (768 KiB)
 // came from glibc fresh each time, and a division over one took 1.4 ms instead of 0.04 (a bf16 frame's
-// elementwise ops 401 -> 356 ms of self time summed over all ops, README Benchmarks).
+// elementwise ops 401 -> 356 ms of self time summed over all ops, docs/history/speed-log.md).
 #pragma once
 
 #include <cstdint>

@@ -108,7 +108,7 @@ void SystemOptions::Bind(OptionBinder& b) {
   b.Bool("system.flush_denormals", &flush_denormals,
          "treat floats below 1.2e-38 as zero (x86 FTZ + DAZ on every compute thread): an op on such a "
          "denormal can cost a CPU many times an ordinary one; training ran faster with them flushed "
-         "(README Benchmarks)");
+         "(docs/history/speed-log.md)");
 }
 
 namespace {
@@ -161,7 +161,7 @@ void ApplySystemConfig(const Config& cfg) {
   if (o.device == "cuda") {
     RAYFUSION_CHECK(torch::cuda::is_available(),
                     "config key 'system.device' is cuda but this LibTorch build has no CUDA device; "
-                    "use system.device=cpu or build against a CUDA LibTorch (see README)");
+                    "use system.device=cpu or build against a CUDA LibTorch (see docs/install.md)");
   }
 }
 

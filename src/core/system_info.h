@@ -28,7 +28,7 @@ struct SystemOptions {
 // Denormal floats (magnitude below 1.2e-38) read and written as zero on this thread and on every thread
 // of the OpenMP team LibTorch computes with (x86 MXCSR FTZ and DAZ): an op on a denormal can cost an x86
 // core many times an ordinary one (microcode assists), and `rayfusion train` ran 5-25 % faster with them
-// flushed in 6 of 8 alternating rounds, as fast in the other 2 (README Benchmarks). Set by
+// flushed in 6 of 8 alternating rounds, as fast in the other 2 (docs/history/speed-log.md). Set by
 // ApplySystemConfig from system.flush_denormals (default on). Returns false where the CPU has no such
 // mode (non-x86) and `on` was asked.
 bool SetFlushDenormals(bool on);
@@ -39,7 +39,7 @@ bool FlushDenormals();
 // gives every thread that starts a parallel region its own team of system.threads threads, and after each
 // op those teams spin-wait on the cores the training step's team computes on. With the loader's 2 workers
 // on 2 cores, `rayfusion train` at 176x256 took ~1010 ms per step against ~890 with them running serially,
-// for ~5 ms of loading work per step (README Benchmarks). Returns the team size this thread had.
+// for ~5 ms of loading work per step (docs/history/speed-log.md). Returns the team size this thread had.
 int UseSerialComputeOnThisThread();
 
 struct SystemInfo {

@@ -28,7 +28,7 @@ struct ClipOptions {
   // Sparse thinning of the fused frames (every frame of a clip after its first): with this probability a
   // frame keeps only `fused_sparse_keep` of its sparse samples. A network ignores an input the others make
   // redundant; with the current frame's samples sometimes scarce, the loss rewards taking depth from the
-  // fused state (README "Real data"). 0 = off.
+  // fused state (docs/history/real-data-ablations.md). 0 = off.
   double fused_sparse_drop = 0.0;
   double fused_sparse_keep = 0.2;  // share of the samples a thinned frame keeps, (0, 1]
   // Density augmentation: with probability `sparse_density_prob` a clip keeps a share s of every frame's

@@ -1,5 +1,6 @@
 #include "data/folder_reader.h"
 
+#include <cmath>
 #include <map>
 
 #include "core/config.h"
@@ -24,6 +25,8 @@ struct PoseEntry {
 std::string PoseFromEntry(const PoseEntry& entry, const std::string& format, Pose* pose) {
   const std::vector<double>& v = entry.values;
   if (format == "tum") {
+    // The timestamp is not used (lines match frames in order), but a non-finite one is a corrupt line.
+    if (!std::isfinite(v[0])) return StrCat(entry.source, ": invalid TUM pose: timestamp ", v[0], " is not finite");
     try {
       *pose = Pose::FromQuaternion(v[4], v[5], v[6], v[7], cv::Vec3d(v[1], v[2], v[3]), entry.source);
     } catch (const Error& e) {
@@ -151,6 +154,8 @@ void ListRecording(const fs::path& dir, const FolderOptions& options, DatasetInd
   const Intrinsics K = ReadKTxt(dir / "K.txt");
   const FolderFiles files = ListFolderFiles(dir);
   FolderPoses poses;
+  RAYFUSION_CHECK(!fs::exists(dir / "poses.txt") || fs::is_regular_file(dir / "poses.txt"),
+                  (dir / "poses.txt").string(), " is not a file");
   if (fs::is_regular_file(dir / "poses.txt")) {
     poses = ReadPosesTxt(dir / "poses.txt", files, options.pose_format);
   } else if (fs::is_directory(dir / "poses")) {

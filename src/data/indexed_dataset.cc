@@ -55,6 +55,10 @@ std::vector<std::string> DatasetIndex::SplitSequences(const std::vector<std::str
                                                       const fs::path& where,
                                                       const std::function<std::string(const std::string&)>& why_unusable) {
   const fs::path split_file = options_.root / options_.split_name;
+  // A missing split file falls back to every sequence (with a warning); something else at its path (a
+  // folder) is a mistake to name, not a file to pass over.
+  RAYFUSION_CHECK(options_.split_name.empty() || !fs::exists(split_file) || fs::is_regular_file(split_file),
+                  split_file.string(), " (", options_.split_key, "=", options_.split_name, ") is not a file");
   if (!options_.split_name.empty() && fs::is_regular_file(split_file)) {
     std::vector<std::string> names;
     for (const TextLine& line : ReadTextLines(split_file)) {
@@ -118,7 +122,7 @@ void DatasetIndex::CheckNotEmpty(const std::string& message) const {
 }
 
 void LoadColourAndDepthPngs(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f) {
-  f->rgb = ReadRgbImage(frame.rgb);
+  f->rgb = ReadRgbImageOfSize(frame.rgb, ReadPngSize(frame.sparse_depth), frame.sparse_depth);
   f->sparse_depth_m = ReadDepthMetresOfSize(frame.sparse_depth, sequence.sparse_units_per_metre, f->rgb, frame.rgb);
   if (!frame.gt_depth.empty())
     f->gt_depth_m = ReadDepthMetresOfSize(frame.gt_depth, sequence.gt_units_per_metre, f->rgb, frame.rgb);

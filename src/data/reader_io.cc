@@ -337,11 +337,31 @@ const char* DepthName(int depth) {
 
 }  // namespace
 
-cv::Mat ReadRgbImage(const fs::path& path) {
-  const cv::Mat bgr = Decode(ReadBytes(path, "colour image"), cv::IMREAD_COLOR, path, "colour image");
+namespace {
+
+cv::Mat DecodeRgb(const std::vector<uchar>& bytes, const fs::path& path) {
+  const cv::Mat bgr = Decode(bytes, cv::IMREAD_COLOR, path, "colour image");
   RAYFUSION_CHECK(bgr.type() == CV_8UC3, path.string(), ": colour image decoded to an unexpected type");
   cv::Mat rgb;
   cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  return rgb;
+}
+
+}  // namespace
+
+cv::Mat ReadRgbImage(const fs::path& path) { return DecodeRgb(ReadBytes(path, "colour image"), path); }
+
+cv::Mat ReadRgbImageOfSize(const fs::path& path, cv::Size expected, const fs::path& expected_from) {
+  const std::vector<uchar> bytes = ReadBytes(path, "colour image");
+  // Checked on the header, so that a colour image far larger than its depth map (a 8000 x 6000 photo in a
+  // 640 x 480 recording) costs its file's bytes, not its decoded pixels.
+  const auto [claimed_w, claimed_h] = ClaimedSize(bytes);
+  RAYFUSION_CHECK(claimed_w < 0 || (claimed_w == expected.width && claimed_h == expected.height), path.string(),
+                  " is ", claimed_w, "x", claimed_h, " (its header) but ", expected_from.string(), " is ",
+                  expected.width, "x", expected.height, ": they must have the same size (refused before decoding)");
+  cv::Mat rgb = DecodeRgb(bytes, path);
+  RAYFUSION_CHECK(rgb.size() == expected, path.string(), " is ", rgb.cols, "x", rgb.rows, " but ",
+                  expected_from.string(), " is ", expected.width, "x", expected.height, ": they must have the same size");
   return rgb;
 }
 

@@ -116,6 +116,10 @@ std::vector<std::filesystem::path> ListDirectories(const std::filesystem::path& 
 
 // Colour image (png or jpg) as CV_8UC3 in RGB order. 16-bit colour is scaled to 8 bits.
 cv::Mat ReadRgbImage(const std::filesystem::path& path);
+// ReadRgbImage of a colour image that must have the size `expected` of the depth map `expected_from`: a
+// header that claims another size is an error naming both files before the pixels are decoded.
+cv::Mat ReadRgbImageOfSize(const std::filesystem::path& path, cv::Size expected,
+                           const std::filesystem::path& expected_from);
 
 // A single-channel depth-like png (CV_16U, or CV_32S / CV_32F where the decoder gives those), undecoded
 // values. 8-bit or multi-channel images are errors naming the file: depth needs 16 bits.

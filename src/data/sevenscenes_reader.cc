@@ -69,7 +69,9 @@ std::vector<fs::path> SplitSequences(const fs::path& scene, DatasetIndex* index)
     if (IsSequenceFolder(d)) all.push_back(d);
   if (opt.split_name.empty()) return all;
   const fs::path split_file = scene / (opt.split_name == "train" ? "TrainSplit.txt" : "TestSplit.txt");
-  if (!fs::is_regular_file(split_file)) {
+  RAYFUSION_CHECK(!fs::exists(split_file) || fs::is_regular_file(split_file), split_file.string(), " (",
+                  opt.split_key, "=", opt.split_name, ") is not a file");
+  if (!fs::exists(split_file)) {
     index->Warn(StrCat("split file ", split_file.string(), " (", opt.split_key, "=", opt.split_name,
                        ") does not exist: using all ", all.size(), " sequences of ", scene.string()));
     return all;
@@ -131,8 +133,7 @@ void LoadSevenScenesImages(const IndexedSequence& sequence, const IndexedFrame& 
   CheckImageSize(frame.gt_depth, raw_depth.size());
   raw_depth.convertTo(f->gt_depth_m, CV_32F, 1.0 / sequence.gt_units_per_metre);
   f->gt_depth_m.setTo(0.0f, raw_depth == kInvalidDepth);
-  f->rgb = ReadRgbImage(frame.rgb);
-  CheckImageSize(frame.rgb, f->rgb.size());
+  f->rgb = ReadRgbImageOfSize(frame.rgb, raw_depth.size(), frame.gt_depth);
 }
 
 }  // namespace

@@ -276,8 +276,8 @@ void LoadTumImages(const IndexedSequence& sequence, const IndexedFrame& frame, F
                   raw_depth.rows, " but the sequence's depth (", sequence.frames.front().gt_depth.string(), ", ",
                   sequence.K_source, ") is ", sequence.depth_size.width, "x", sequence.depth_size.height);
   raw_depth.convertTo(f->gt_depth_m, CV_32F, 1.0 / sequence.gt_units_per_metre);
-  f->rgb = ReadRgbImage(frame.rgb);
-  CheckSameSize(f->gt_depth_m, frame.gt_depth, f->rgb, frame.rgb);  // depth is registered to colour: one size, one K
+  // Depth is registered to colour: one size, one K.
+  f->rgb = ReadRgbImageOfSize(frame.rgb, f->gt_depth_m.size(), frame.gt_depth);
 }
 
 }  // namespace

@@ -98,7 +98,7 @@ void ListSequence(const std::string& id, const std::vector<size_t>& lines, const
 
 // Decodes one indexed frame: colour, ground truth, sparse depth masked by the validity map.
 void LoadVoidImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f) {
-  f->rgb = ReadRgbImage(frame.rgb);
+  f->rgb = ReadRgbImageOfSize(frame.rgb, ReadPngSize(frame.gt_depth), frame.gt_depth);
   f->gt_depth_m = ReadDepthMetresOfSize(frame.gt_depth, sequence.gt_units_per_metre, f->rgb, frame.rgb);
   f->sparse_depth_m = ReadDepthMetresOfSize(frame.sparse_depth, sequence.sparse_units_per_metre, f->rgb, frame.rgb);
   const cv::Mat valid = ReadValidityMask(frame.validity_map);

@@ -106,6 +106,11 @@ void EvaluationOptions::Bind(OptionBinder& b) {
          "before refinement, to see what each stage contributes)",
          {{"refined", false}, {"coarse", true}});
   b.Strs("eval.baselines", &baselines, "reference baselines evaluated beside the model: nearest | ip_basic");
+  b.Int("eval.max_frame_pixels", &max_frame_pixels,
+        "largest frame (width x height, pixels) the model is run on; a larger one is an error naming the frame before "
+        "any memory is spent on it (the step's memory grows with the pixels: 384x512 peaks near 0.45 GiB in fp32); "
+        "resize such recordings with data.resize.*",
+        1, kUnbounded);
   b.Real("eval.max_pose_jump_m", &max_pose_jump_m, "a frame whose camera moved more than this from the previous one runs single-view, metres", 0.0, kUnbounded);
   b.Int("system.seed", &seed);  // core/system_info.h
 }
@@ -154,6 +159,11 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
       frames_since_reset = 0;
     }
     ++frames_since_reset;
+    const int64_t pixels = int64_t{frame.rgb.cols} * frame.rgb.rows;
+    RAYFUSION_CHECK(pixels <= options.max_frame_pixels, "sequence '", frame.sequence_id, "' frame ", frame.frame_id,
+                    " is ", frame.rgb.cols, "x", frame.rgb.rows, " (", pixels, " pixels), more than eval.max_frame_pixels = ",
+                    options.max_frame_pixels, ": refused before running the model on it (resize the recording with "
+                    "data.resize.factor or data.resize.width / height, or raise the limit)");
     FrameBatch batch = ToDevice(MakeFrameBatch({frame}), device);
     FusionState previous = options.single_view ? FusionState() : state;
     if (previous.defined()) {

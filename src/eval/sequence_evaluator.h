@@ -29,6 +29,7 @@ struct EvaluationOptions {
   int64_t state_reset_every = 0;        // restart the fused state every N frames of a sequence (0 = never)
   bool coarse_output = false;           // score the regression D_t instead of the refined depth (eval.output)
   double max_pose_jump_m = 1.0;         // a larger camera jump from the previous frame runs single-view
+  int64_t max_frame_pixels = int64_t{1} << 22;  // a larger frame is refused before the model allocates for it
   uint64_t seed = 0;                    // seeds the sparse sampling of evaluation frames
   std::vector<std::string> baselines;   // eval.baselines (declared; no command reads it today)
   // eval.* (the metric's too) and system.seed (core/option_binder.h).

@@ -1,7 +1,7 @@
 // system.precision: the arithmetic type of the convolutions (and of the linears, which run as 1x1
 // convolutions, TokenLinear). bf16 runs them through oneDNN's bf16 kernels, 3-5x faster than fp32 for the
-// network's convolutions forward and backward on a CPU with AVX-512 BF16 (../shared/docs/engineering-notes.md,
-// issue 15). In training their inputs and outputs stay fp32 (cast at each call), so normalisation, softmax,
+// network's convolutions forward and backward on a CPU with AVX-512 BF16 (docs/history/speed-log.md). In
+// training their inputs and outputs stay fp32 (cast at each call), so normalisation, softmax,
 // the depth regression, NLSPN's propagation, the alignment, the attention core, the losses and the
 // optimiser (and its fp32 weights) stay fp32. At inference (InferenceInBf16) the volumes stay bf16 from
 // conv to conv instead: through the cost volume's U-Net, the whole fusion stage (its tokens; the attention
@@ -49,7 +49,7 @@ class ComputePrecisionGuard {
 // Within its scope this thread's convolutions run in fp32 whatever system.precision says: for the layers
 // whose input bf16 would quantise too coarsely. The RGB-D encoder's first conv reads the sparse depth in
 // metres, and bf16's 8-bit mantissa rounds 10 m to 4 cm steps (an fp32-trained model lost 10 % MAE in
-// bf16 before this; README Real data). Backward follows what forward ran.
+// bf16 before this; docs/history/real-data-ablations.md). Backward follows what forward ran.
 class Fp32Scope {
  public:
   Fp32Scope();

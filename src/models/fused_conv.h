@@ -1,7 +1,7 @@
 // A 2D convolution with its bias, an optional accumulation into an existing output and an optional ELU or
 // ReLU, as one oneDNN primitive (post-ops): the activation is applied while the conv's output tile is still
 // in registers, instead of a separate pass that reads and writes the whole output again. At 384 x 512 those
-// passes took ~30 ms of a ~355 ms bf16 frame, being memory-bound (README Benchmarks). LibTorch 1.13 runs its
+// passes took ~30 ms of a ~355 ms bf16 frame, being memory-bound (docs/history/speed-log.md). LibTorch 1.13 runs its
 // convolutions on the same oneDNN (Debian's libdnnl 2.6, which it links) but does not expose post-ops, so
 // this calls oneDNN directly. Inference only: no autograd record, no tracer support; the model uses it
 // where an inference-only form may run (kernels/kernel_path.h InferenceOnlyForm) and keeps F::conv2d + the

@@ -29,7 +29,7 @@ struct NLSPNOptions {
   // The refined depth is kept within what supports it near each pixel: the range of D_t and of the sparse
   // samples over a window of this many pixels (odd; 0 = off). Propagation with negative affinities
   // extrapolates and, over 18 steps, can drive isolated pixels towards d_min (near-zero depths that dominate
-  // iMAE / iRMSE) far from anything D_t or the samples say (README Real data).
+  // iMAE / iRMSE) far from anything D_t or the samples say (docs/history/real-data-ablations.md).
   int64_t support_window_px = 17;
   // model.spn.* (core/option_binder.h).
   void Bind(OptionBinder& b);

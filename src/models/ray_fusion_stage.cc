@@ -27,7 +27,7 @@ void RayFusionOptions::Bind(OptionBinder& b) {
   b.Int("model.fusion.ffn_channels", &ffn_channels, "hidden channels of the feed-forward after attention (0 = none)", 0, 4096);
   b.Int("model.fusion.conv_layers", &conv_layers, "3D conv layers applied to both volumes before attention", 0, 16);
   b.Real("model.fusion.dropout", &dropout, "attention dropout probability (training only)", 0.0, 1.0);
-  // Both on since 2026-12-17 (README "Real data": fused 26.1 mm against single-view 28.9 on the real walk).
+  // Both on since 2026-12-17 (docs/history/real-data-ablations.md: fused 26.1 mm against single-view 28.9 on the real walk).
   b.Bool("model.fusion.previous_residual", &previous_residual,
          "add a same-plane linear path from the aligned previous ray (W SA_{t-1}) to the cross-attention's residual");
   b.Bool("model.fusion.gated", &gated,

@@ -33,13 +33,13 @@ struct RayFusionOptions {
   // A same-plane path from the aligned previous ray into the cross-attention's residual: CA_t + W SA_{t-1}
   // (plane i to plane i; alignment puts one 3D point on one plane index in both volumes). Attention that
   // starts near uniform over the 16 planes passes only a ray summary until it has learnt to look at the
-  // same plane; this path carries plane-specific depth from the first step (README "Real data").
+  // same plane; this path carries plane-specific depth from the first step (docs/history/real-data-ablations.md).
   bool previous_residual = true;
   // Gated cross-attention: CA = SA_t + g * (Attn(SA_t, SA_{t-1}, SA_{t-1}) [+ W SA_{t-1}]), g a per-channel
   // gate that starts at 0 and no norm after the sum (the feed-forward's norm follows). At initialisation
   // the fused path is then exactly the single-view path (CA := SA_t), so what the previous frame brings is
   // added only as far as training finds it helps, instead of the post-norm residual perturbing every fused
-  // ray from the first step (README "Real data": fusion that pays).
+  // ray from the first step (docs/history/real-data-ablations.md: fusion that pays).
   bool gated = true;
   // model.fusion.* and model.cost_volume.out_channels (core/option_binder.h).
   void Bind(OptionBinder& b);

@@ -1,4 +1,4 @@
-// What a training step shows beyond its losses (issue 12's instrumented real-data runs): per frame of the
+// What a training step shows beyond its losses (the instrumented real-data runs of docs/history/real-data-ablations.md): per frame of the
 // clip, how peaked the plane probabilities are, whether the refinement collapses depth to the bottom of
 // the plane range or strays far from the regression; per stage, the gradient norm. Written to log.jsonl
 // on every logged step, so a run that does not learn shows where it stalls.

@@ -4,7 +4,7 @@
 // Why: on a real recording, checkpoints of one run a few hundred steps apart differ by 1-2 mm MAE (as much
 // as fusion gains), because AdamW's last steps move the weights along the noise of single-clip batches.
 // Averaging the weights of the last ~1/(1-decay) steps removes most of that noise at no training cost
-// (README "Real data": the averaged against the trained weights of the same run).
+// (docs/history/real-data-ablations.md: the averaged against the trained weights of the same run).
 //
 //   averaged <- d * averaged + (1 - d) * trained,   d = min(decay, (1 + step) / (10 + step))
 //

@@ -187,8 +187,11 @@ TEST(ReaderListing, FolderIndexIsBuiltWithoutDecodingAnImage) {
     EXPECT_FALSE(f.has_pose);
     EXPECT_DOUBLE_EQ(f.K.fx_px, 14.0);
   }
-  // Decoding happens when a frame is loaded, and a bad file is an error naming it there.
+  // Decoding happens when a frame is loaded, and a bad file is an error naming it there: the sparse map's
+  // header first (the colour image must have its size, checked before the colour is decoded), then the colour.
   const FolderReader reader(cfg, Split::kTrain);
+  ExpectErrorContaining([&] { reader.LoadFrame(0, 1); }, {(dir / "sparse" / "f2.png").string(), "not a png"});
+  ASSERT_TRUE(cv::imwrite((dir / "sparse" / "f2.png").string(), cv::Mat(11, 15, CV_16U, cv::Scalar(1000))));
   ExpectErrorContaining([&] { reader.LoadFrame(0, 1); }, {(dir / "rgb" / "f2.png").string(), "colour image"});
 }
 
