@@ -65,7 +65,7 @@ cost_vs_size() {
 }
 if [[ $SIZES_ONLY = 1 ]]; then
   cost_vs_size
-  python3 scripts/plot_cost_vs_size.py "$LINES" "$OUT/cost_vs_size.png"
+  /usr/bin/python3 scripts/plot_cost_vs_size.py "$LINES" "$OUT/cost_vs_size.png"
   mv "$LINES" "$OUT/cost_vs_size.jsonl"
   exit 0
 fi
@@ -175,7 +175,7 @@ PY
 done
 [[ $QUICK = 0 ]] && cost_vs_size
 run sgemm --sgemm  # again at the end: the machine's rate may drift during the run
-[[ $QUICK = 0 ]] && python3 scripts/plot_cost_vs_size.py "$LINES" "$OUT/cost_vs_size.png"
+[[ $QUICK = 0 ]] && /usr/bin/python3 scripts/plot_cost_vs_size.py "$LINES" "$OUT/cost_vs_size.png"
 
 python3 - "$LINES" "$OUT/bench.json" <<'PY'
 import json, os, platform, sys

@@ -77,4 +77,4 @@ run_sampled infer $RF infer --config configs/synthetic.yaml --checkpoint "$OUT/r
   --output "$OUT/infer" data.name=folder data.root="$REC" data.eval_sparse.policy=random_points \
   data.eval_sparse.num_points=300 eval.max_pose_jump_m=100
 
-/usr/bin/env python3 scripts/soak_report.py "$OUT"
+/usr/bin/python3 scripts/soak_report.py "$OUT"
