@@ -351,47 +351,50 @@ def span(ns):
     return ", ".join(parts)
 
 
+def run_table(header, rows, cells, notes=True):
+    """A table of runs: each row's own cells (cells(run)), then its date, commit and command number; then the
+    footnotes. Every table of results.md and the README is drawn by this one renderer."""
+    body = [cells(r) + [r["date"], r["commit"], f"[{n}]"] for n, r in enumerate(rows, 1)]
+    return table_lines(header + ["date", "commit", "command" if notes else "cmd"], body) + footnotes(rows, notes)
+
+
+def metric_cells(run, units):
+    """MAE, RMSE, iMAE and iRMSE of a run (or of one of its bands) in the table's units, as shown."""
+    dd, di = digits(units)
+    v = metric_values(run, units)
+    return [num(v["mae"], dd), num(v["rmse"], dd), num(v["imae"], di), num(v["irmse"], di)]
+
+
+def metric_header(units, form="{} ({})"):
+    """The four metrics' column heads with their units: "MAE (mm)", or "MAE mm" with form="{} {}"."""
+    d, i = DIST_UNIT[units], INV_UNIT[units]
+    return [form.format(name, unit) for name, unit in (("MAE", d), ("RMSE", d), ("iMAE", i), ("iRMSE", i))]
+
+
 def render_metrics_full(t, rows):
     u = t["units"]
-    dd, di = digits(u)
-    d, i = DIST_UNIT[u], INV_UNIT[u]
-    header = ["row", f"MAE ({d})", f"RMSE ({d})", f"iMAE ({i})", f"iRMSE ({i})", "REL", "δ<1.25", "δ<1.25²",
-              "δ<1.25³", "frames", "s/frame", "peak RSS (MiB)", "date", "commit", "command"]
-    body = []
-    for n, r in enumerate(rows, 1):
-        v = metric_values(r, u)
-        body.append([r["row"], num(v["mae"], dd), num(v["rmse"], dd), num(v["imae"], di), num(v["irmse"], di),
-                     num(r.get("rel"), 4), num(r.get("delta1"), 4), num(r.get("delta2"), 4),
-                     num(r.get("delta3"), 4), str(r.get("frames", "-")), num(r.get("time_per_frame_s"), 3),
-                     num(r.get("peak_rss_mib"), 0), r["date"], r["commit"], f"[{n}]"])
-    lines = table_lines(header, body) + footnotes(rows)
+    header = ["row"] + metric_header(u) + ["REL", "δ<1.25", "δ<1.25²", "δ<1.25³", "frames", "s/frame", "peak RSS (MiB)"]
+    lines = run_table(header, rows, lambda r: [r["row"]] + metric_cells(r, u) + [
+        num(r.get("rel"), 4), num(r.get("delta1"), 4), num(r.get("delta2"), 4), num(r.get("delta3"), 4),
+        str(r.get("frames", "-")), num(r.get("time_per_frame_s"), 3), num(r.get("peak_rss_mib"), 0)])
     banded = [(n, r) for n, r in enumerate(rows, 1) if r.get("distance_bands")]
     if banded:
         lines += ["", "By distance band (pooled over each band's pixels in all frames):", ""]
-        bheader = ["row", "band", f"MAE ({d})", f"RMSE ({d})", f"iMAE ({i})", f"iRMSE ({i})", "REL", "δ<1.25",
-                   "frames", "valid pixels"]
+        bheader = ["row", "band"] + metric_header(u) + ["REL", "δ<1.25", "frames", "valid pixels"]
         bbody = []
         for n, r in banded:
             for b in r["distance_bands"]:
-                v = metric_values(dict(b, units=r["units"]), u)
-                bbody.append([f"{r['row']} [{n}]", band_label(b["range_m"]), num(v["mae"], dd), num(v["rmse"], dd),
-                              num(v["imae"], di), num(v["irmse"], di), num(b.get("rel"), 4),
-                              num(b.get("delta1"), 4), str(b.get("frames", "-")), str(b.get("valid_pixels", "-"))])
+                bbody.append([f"{r['row']} [{n}]", band_label(b["range_m"])] +
+                             metric_cells(dict(b, units=r["units"]), u) +
+                             [num(b.get("rel"), 4), num(b.get("delta1"), 4), str(b.get("frames", "-")),
+                              str(b.get("valid_pixels", "-"))])
         lines += table_lines(bheader, bbody)
     return lines
 
 
 def render_metrics_compact(t, rows):
     u = t["units"]
-    dd, di = digits(u)
-    d, i = DIST_UNIT[u], INV_UNIT[u]
-    header = ["", f"MAE {d}", f"RMSE {d}", f"iMAE {i}", f"iRMSE {i}", "date", "commit", "cmd"]
-    body = []
-    for n, r in enumerate(rows, 1):
-        v = metric_values(r, u)
-        body.append([r["row"], num(v["mae"], dd), num(v["rmse"], dd), num(v["imae"], di), num(v["irmse"], di),
-                     r["date"], r["commit"], f"[{n}]"])
-    return table_lines(header, body) + footnotes(rows, notes=False)
+    return run_table([""] + metric_header(u, "{} {}"), rows, lambda r: [r["row"]] + metric_cells(r, u), notes=False)
 
 
 def bench_summary(doc):
@@ -446,32 +449,35 @@ def ratio(x):
     return f"{x:.2f}x" if x is not None else "-"
 
 
+def bench_cells(r):
+    s = bench_summary(r)
+    m = s["machine"]
+    machine = f"{m.get('cpu', '-')}, {m.get('cores', '-')} cores, {m.get('threads', '-')} threads"
+    prof = "-" if s["profile_ms"] is None else (
+        f"{s['profile_ms']:.0f}" + (f" ({s['profile_gflops']:.0f})" if s["profile_gflops"] is not None else ""))
+    return [r["row"], machine, num(s["sgemm"], 0), ms_list(s["inf_fp32"]), ms_list(s["inf_bf16"]),
+            f"{num(s['rss_fp32'], 0)} / {num(s['rss_bf16'], 0)}", prof, num(s["twin_ms"], 0),
+            f"{ms_list(s['e2e_176x256_fp32'])} / {ms_list(s['e2e_176x256_bf16'])}",
+            f"{ratio(s['e2e_176x256_fp32_vs'])} / {ratio(s['e2e_176x256_bf16_vs'])}",
+            f"{ms_list(s['e2e_384x512_fp32'])} / {ms_list(s['e2e_384x512_bf16'])}",
+            f"{ratio(s['e2e_384x512_fp32_vs'])} / {ratio(s['e2e_384x512_bf16_vs'])}"]
+
+
 def render_bench_full(t, rows):
     header = ["row", "machine", "sgemm GFLOP/s", "384x512 fp32 ms/frame", "384x512 bf16 ms/frame",
               "peak RSS fp32 / bf16 MiB", "profiled frame ms (GFLOP/s)", "eager twin ms/frame",
               "train 176x256 fp32 / bf16 ms/step", "vs twin fp32 / bf16", "train 384x512 fp32 / bf16 ms/step",
-              "vs twin fp32 / bf16", "date", "commit", "command"]
-    body, variants, steps = [], [], []
+              "vs twin fp32 / bf16"]
+    variants, steps = [], []
     for n, r in enumerate(rows, 1):
         s = bench_summary(r)
-        m = s["machine"]
-        machine = f"{m.get('cpu', '-')}, {m.get('cores', '-')} cores, {m.get('threads', '-')} threads"
-        prof = "-" if s["profile_ms"] is None else (
-            f"{s['profile_ms']:.0f}" + (f" ({s['profile_gflops']:.0f})" if s["profile_gflops"] is not None else ""))
-        body.append([r["row"], machine, num(s["sgemm"], 0), ms_list(s["inf_fp32"]), ms_list(s["inf_bf16"]),
-                     f"{num(s['rss_fp32'], 0)} / {num(s['rss_bf16'], 0)}", prof, num(s["twin_ms"], 0),
-                     f"{ms_list(s['e2e_176x256_fp32'])} / {ms_list(s['e2e_176x256_bf16'])}",
-                     f"{ratio(s['e2e_176x256_fp32_vs'])} / {ratio(s['e2e_176x256_bf16_vs'])}",
-                     f"{ms_list(s['e2e_384x512_fp32'])} / {ms_list(s['e2e_384x512_bf16'])}",
-                     f"{ratio(s['e2e_384x512_fp32_vs'])} / {ratio(s['e2e_384x512_bf16_vs'])}",
-                     r["date"], r["commit"], f"[{n}]"])
         for v in s["variants"]:
             size = f"{v[1]}x{v[2]}" + (f" D={v[3]}" if v[3] != 16 else "") + \
                    (f" ({v[4]} allocator)" if v[4] != "caching" else "")
             variants.append([f"[{n}]", v[0], size, f"{v[5]:.0f}", num(v[6], 0)])
         for st in s["train_steps"]:
             steps.append([f"[{n}]", f"{st[0]}x{st[1]}", f"{st[2]} x {st[3]}", st[4], f"{st[5]:.0f}", num(st[6], 0)])
-    lines = table_lines(header, body) + footnotes(rows)
+    lines = run_table(header, rows, bench_cells)
     if variants:
         lines += ["", "Inference per variant (fused state carried frame to frame, fp32):", ""]
         lines += table_lines(["run", "variant", "size", "ms/frame", "peak RSS MiB"], variants)
@@ -483,14 +489,13 @@ def render_bench_full(t, rows):
 
 def render_bench_compact(t, rows):
     header = ["", "sgemm GFLOP/s", "384x512 fp32 ms", "384x512 bf16 ms", "eager twin ms",
-              "train 176x256 fp32 ms/step (vs twin)", "date", "commit", "cmd"]
-    body = []
-    for n, r in enumerate(rows, 1):
+              "train 176x256 fp32 ms/step (vs twin)"]
+
+    def cells(r):
         s = bench_summary(r)
-        body.append([r["row"], num(s["sgemm"], 0), ms_list(s["inf_fp32"]), ms_list(s["inf_bf16"]),
-                     num(s["twin_ms"], 0), f"{ms_list(s['e2e_176x256_fp32'])} ({ratio(s['e2e_176x256_fp32_vs'])})",
-                     r["date"], r["commit"], f"[{n}]"])
-    return table_lines(header, body) + footnotes(rows, notes=False)
+        return [r["row"], num(s["sgemm"], 0), ms_list(s["inf_fp32"]), ms_list(s["inf_bf16"]), num(s["twin_ms"], 0),
+                f"{ms_list(s['e2e_176x256_fp32'])} ({ratio(s['e2e_176x256_fp32_vs'])})"]
+    return run_table(header, rows, cells, notes=False)
 
 
 def single_what(r):
@@ -513,14 +518,13 @@ def single_what(r):
 
 
 def render_single_full(t, rows):
-    header = ["row", "measurement", "median ms", "peak RSS MiB", "stages / phases (ms)", "date", "commit", "command"]
-    body = []
-    for n, r in enumerate(rows, 1):
+    header = ["row", "measurement", "median ms", "peak RSS MiB", "stages / phases (ms)"]
+
+    def cells(r):
         parts = r.get("stage_ms") or r.get("phase_ms") or {}
         stages = ", ".join(f"{k} {v:.0f}" for k, v in parts.items()) if isinstance(parts, dict) else "-"
-        body.append([r["row"], single_what(r), num(r.get("median_ms"), 0), num(r.get("peak_rss_mib"), 0),
-                     stages or "-", r["date"], r["commit"], f"[{n}]"])
-    return table_lines(header, body) + footnotes(rows)
+        return [r["row"], single_what(r), num(r.get("median_ms"), 0), num(r.get("peak_rss_mib"), 0), stages or "-"]
+    return run_table(header, rows, cells)
 
 
 FULL = {"metrics": render_metrics_full, "bench": render_bench_full, "bench_single": render_single_full}
