@@ -81,7 +81,7 @@ endif()
 rayfusion_setup_pch()
 
 # The layers, bottom-up: src/<layer> builds the library, tests/<layer> tests it.
-set(RAYFUSION_LAYERS core geometry data models train eval cli)
+set(RAYFUSION_LAYERS core geometry data models eval config train bench cli)
 add_subdirectory(src)
 add_subdirectory(apps)
 add_subdirectory(tests)

@@ -75,6 +75,15 @@ function(rayfusion_add_test name)
     DISCOVERY_TIMEOUT 60)
 endfunction()
 
+# rayfusion_add_tests(PREFIX layer_ DEPS lib1 TESTS foo_test bar_test)  -> layer_foo_test from foo_test.cc, ...:
+# the tests of one layer that link the same libraries, one rayfusion_add_test each.
+function(rayfusion_add_tests)
+  cmake_parse_arguments(ARG "" "PREFIX" "DEPS;TESTS" ${ARGN})
+  foreach(test ${ARG_TESTS})
+    rayfusion_add_test(${ARG_PREFIX}${test} SRCS ${test}.cc DEPS ${ARG_DEPS})
+  endforeach()
+endfunction()
+
 # rayfusion_add_executable(NAME SRCS main.cc DEPS lib1)
 function(rayfusion_add_executable name)
   cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})

@@ -305,7 +305,7 @@ def rayfusion_loss(coarse, refined, prob, gt, has_refinement):
 
 
 def train_step_benchmark(a, model, params, use_spn):
-    """The training step of RunTrainStepBenchmark (src/train/train_step_benchmark.cc): a clip of --clip frames
+    """The training step of RunTrainStepBenchmark (src/bench/train_step_benchmark.cc): a clip of --clip frames
     carrying the state (not detached), the losses summed over the clip, one backward, AdamW (lr 1e-3, weight
     decay 1e-4), on random frames with ~1 % sparse points; BatchNorm in training mode."""
     model.train()

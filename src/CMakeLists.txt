@@ -1,4 +1,4 @@
-# Libraries, bottom-up: core -> geometry -> data, models -> train, eval -> cli. Apps stay thin.
+# Libraries, bottom-up: core -> geometry -> data, models -> eval -> config -> train -> bench -> cli. Apps stay thin.
 foreach(layer ${RAYFUSION_LAYERS})
   add_subdirectory(${layer})
 endforeach()

@@ -7,10 +7,10 @@
 //   --attention-memory   per-ray against whole-volume attention on an H/4 x W/4 x D volume
 #include <iostream>
 
+#include "bench/model_benchmark.h"
+#include "bench/train_step_benchmark.h"
 #include "cli/command.h"
 #include "core/error.h"
-#include "models/model_benchmark.h"
-#include "train/train_step_benchmark.h"
 
 namespace rayfusion::cli {
 

@@ -4,9 +4,9 @@
 
 #include <iostream>
 
+#include "config/config_tree.h"
 #include "core/error.h"
 #include "core/system_info.h"
-#include "train/config_tree.h"
 
 namespace rayfusion::cli {
 

@@ -11,13 +11,13 @@
 #include <thread>
 
 #include "cli/command.h"
+#include "config/config_tree.h"
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "core/system_info.h"
 #include "data/prefetch_loader.h"
-#include "train/distributed.h"
 #include "train/checkpoint.h"
-#include "train/config_tree.h"
+#include "train/distributed.h"
 #include "train/launcher.h"
 #include "train/trainer.h"
 

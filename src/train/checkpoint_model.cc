@@ -4,6 +4,7 @@
 
 #include <chrono>
 
+#include "config/config_tree.h"
 #include "core/config_source.h"
 #include "core/error.h"
 #include "core/option_binder.h"
@@ -12,18 +13,10 @@
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
 #include "train/checkpoint.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 
 namespace fs = std::filesystem;
-
-void CheckpointLoadOptions::Bind(OptionBinder& b) {
-  b.Choice("eval.weights", &weights,
-           "weights eval, infer and export load from a checkpoint: averaged (the weight average of "
-           "train.ema_decay where the checkpoint has one, else the trained weights) | trained",
-           {"averaged", "trained"});
-}
 
 namespace {
 

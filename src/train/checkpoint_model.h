@@ -11,16 +11,9 @@
 #include "core/config.h"
 #include "models/depth_video_model.h"
 #include "models/torchscript_export.h"
+#include "train/train_options.h"
 
 namespace rayfusion {
-
-class OptionBinder;
-
-// eval.weights (core/option_binder.h): which weights of a checkpoint eval, infer and export load.
-struct CheckpointLoadOptions {
-  std::string weights = "averaged";  // averaged | trained (train/checkpoint.h ParseCheckpointWeights)
-  void Bind(OptionBinder& b);
-};
 
 // Without a config file: defaults, then `embedded_yaml` (a config stored in a checkpoint or an export, named
 // `source` in errors), then `overrides`. With one: defaults, the file, then `overrides`, and then every

@@ -105,21 +105,6 @@ void Record(ClipStepResult& r, const FrameResult& f, const torch::Tensor& gt_m, 
 
 }  // namespace
 
-Recompute ParseRecompute(const std::string& name) {
-  if (name == "none") return Recompute::kNone;
-  if (name == "frame") return Recompute::kFrame;
-  Fail("train.recompute '", name, "' unknown: none | frame");
-}
-
-void ClipStepOptions::Bind(OptionBinder& b) {
-  b.Bool("train.detach_state", &detach_state, "detach the fused state between the frames of a clip (truncate backprop through time)");
-  b.Enum("train.recompute", &recompute,
-         "with the state not detached: frame = keep only each frame's inputs and run it again in backward "
-         "(the memory of about one frame for one more forward per frame) | none = keep the clip's graph "
-         "(train/clip_step.h; a detached state always frees each frame's graph at once)",
-         {{"none", Recompute::kNone}, {"frame", Recompute::kFrame}});
-}
-
 ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl& loss, const DepthPlanes& planes,
                                    const std::vector<StepInput>& frames, const std::vector<torch::Tensor>& gt_m,
                                    const ClipStepOptions& options, bool diagnose) {

@@ -21,22 +21,9 @@
 #include "models/depth_video_model.h"
 #include "train/losses.h"
 #include "train/step_diagnostics.h"
+#include "train/train_options.h"
 
 namespace rayfusion {
-
-class OptionBinder;
-
-enum class Recompute { kNone, kFrame };
-// "none" | "frame" (train.recompute); anything else is an error listing them.
-Recompute ParseRecompute(const std::string& name);
-
-struct ClipStepOptions {
-  bool detach_state = false;           // train.detach_state
-  Recompute recompute = Recompute::kNone;  // train.recompute
-  bool has_refinement = true;          // the model has an SPN: its L1 term is part of the loss
-  // train.detach_state, train.recompute (core/option_binder.h).
-  void Bind(OptionBinder& b);
-};
 
 struct ClipStepResult {
   std::map<std::string, double> terms;        // loss terms summed over the frames ("total", "l1", "ce", ...)

@@ -1,32 +1,5 @@
-// The config tree: every option of the project, declared by the options structs' bindings
-// (core/option_binder.h) layer by layer, in pipeline order: system, data, synthetic, model, train, eval, infer.
-// It lives in the train library because that is the top library below the CLI (it depends on every other
-// layer), so that core never calls up into the layers above it.
-//
-// Adding an option: a field with its default in the options struct, and one line in the struct's Bind
-// (key, field, doc with its unit, range or choices). A new struct: its Bind, and one DeclareOptions<T> line
-// in its layer's Declare...Options (data/data_options.h, models/model_registry.h, eval/eval_options.h,
-// DeclareTrainOptions below). `rayfusion info --all-keys` and a run's config.yaml list the tree.
+// The config tree moved to its own layer (config/config_tree.h). This include path stays for the fuzz
+// harness (tests/fuzz/), which another branch is changing; include config/config_tree.h in new code.
 #pragma once
 
-#include <string>
-#include <vector>
-
-#include "core/config.h"
-
-namespace rayfusion {
-
-class OptionBinder;
-
-// Declares train.* and eval.weights: TrainerOptions (with the schedule's and the clip step's keys),
-// LossWeights, DistributedOptions and CheckpointLoadOptions.
-void DeclareTrainOptions(OptionBinder& b);
-
-// The full tree of defaults (built once; returns a copy).
-Config DefaultConfig();
-
-// DefaultConfig(), then `config_file` (if not empty, with `_base_` inheritance), then `overrides`
-// ("a.b=value").
-Config LoadConfig(const std::string& config_file, const std::vector<std::string>& overrides = {});
-
-}  // namespace rayfusion
+#include "config/config_tree.h"

@@ -24,18 +24,6 @@ namespace rayfusion {
 
 namespace {
 
-// The integer value of environment variable `name`, or `fallback` when unset.
-int EnvInt(const char* name, int fallback, int lo, int hi) {
-  const char* v = std::getenv(name);
-  if (v == nullptr) return fallback;
-  char* end = nullptr;
-  errno = 0;
-  const long value = std::strtol(v, &end, 10);
-  RAYFUSION_CHECK(*v != '\0' && end != nullptr && *end == '\0' && errno == 0 && value >= lo && value <= hi,
-                  "environment variable ", name, "='", v, "' is not an integer in [", lo, ", ", hi, "]");
-  return static_cast<int>(value);
-}
-
 std::vector<torch::Tensor> ParametersAndBuffers(torch::nn::Module& model, bool include_buffers) {
   std::vector<torch::Tensor> all = model.parameters();
   if (include_buffers)
@@ -44,39 +32,6 @@ std::vector<torch::Tensor> ParametersAndBuffers(torch::nn::Module& model, bool i
 }
 
 }  // namespace
-
-void DistributedOptions::Bind(OptionBinder& b) {
-  // Distributed data-parallel training (rayfusion train --nproc N, or RANK / WORLD_SIZE / MASTER_ADDR /
-  // MASTER_PORT in the environment) on c10d Gloo. train.batch_size stays the global batch: each rank takes
-  // batch_size / world_size clips per step.
-  b.Real("train.distributed.timeout_s", &timeout_s,
-         "distributed: seconds a rank waits for the others (rendezvous and every collective) before failing", 1.0, kUnbounded);
-  b.Real("train.distributed.main_wait_s", &main_wait_s,
-         "distributed: seconds ranks > 0 wait for rank 0's validation and final checkpoint (rank 0 dying ends the "
-         "wait at once)", 1.0, kUnbounded);
-  b.Bool("train.distributed.sync_batchnorm", &sync_batchnorm,
-         "distributed: BatchNorm statistics over the global batch (N ranks x b clips train like one process with "
-         "N*b); false = per rank, saving one all-reduce per BatchNorm layer and pass");
-}
-
-DistributedOptions DistributedOptions::FromEnvironment(const Config& cfg) {
-  DistributedOptions o = ReadOptions<DistributedOptions>(cfg);
-  o.world_size = EnvInt("WORLD_SIZE", 1, 1, 65536);
-  if (o.world_size == 1) return o;
-  RAYFUSION_CHECK(std::getenv("RANK") != nullptr, "WORLD_SIZE=", o.world_size,
-                  " is set but RANK is not: set RANK (0..", o.world_size - 1, ") for each process, or unset WORLD_SIZE");
-  o.rank = EnvInt("RANK", 0, 0, o.world_size - 1);
-  o.local_rank = EnvInt("LOCAL_RANK", o.rank, 0, 65535);
-  o.local_world_size = EnvInt("LOCAL_WORLD_SIZE", 1, 1, 65536);
-  const char* addr = std::getenv("MASTER_ADDR");
-  RAYFUSION_CHECK(addr != nullptr && *addr != '\0', "WORLD_SIZE=", o.world_size,
-                  " is set but MASTER_ADDR is not: set it to the host of rank 0 (127.0.0.1 on one machine)");
-  o.master_addr = addr;
-  RAYFUSION_CHECK(std::getenv("MASTER_PORT") != nullptr, "WORLD_SIZE=", o.world_size,
-                  " is set but MASTER_PORT is not: set it to a free TCP port on rank 0's host");
-  o.master_port = EnvInt("MASTER_PORT", 0, 1, 65535);
-  return o;
-}
 
 #ifdef RAYFUSION_WITH_DISTRIBUTED
 

@@ -16,30 +16,9 @@
 #include <vector>
 
 #include "models/batch_norm.h"
+#include "train/train_options.h"
 
 namespace rayfusion {
-
-class Config;
-class OptionBinder;
-
-struct DistributedOptions {
-  int rank = 0;                           // RANK
-  int world_size = 1;                     // WORLD_SIZE
-  int local_rank = 0;                     // LOCAL_RANK (optional; for information)
-  int local_world_size = 1;               // LOCAL_WORLD_SIZE: ranks on this host (splits the cores)
-  std::string master_addr = "127.0.0.1";  // MASTER_ADDR: host of rank 0's TCPStore
-  int master_port = 29500;                // MASTER_PORT
-  double timeout_s = 60.0;                // train.distributed.timeout_s: rendezvous and collectives, seconds
-  double main_wait_s = 3600.0;            // train.distributed.main_wait_s: waiting for rank 0's own work, seconds
-  bool sync_batchnorm = true;             // train.distributed.sync_batchnorm: BatchNorm over the global batch
-
-  // train.distributed.* (core/option_binder.h).
-  void Bind(OptionBinder& b);
-  // From RANK / WORLD_SIZE / MASTER_ADDR / MASTER_PORT / LOCAL_RANK / LOCAL_WORLD_SIZE and the
-  // train.distributed section. Unset WORLD_SIZE (or 1) = a single process. Missing or malformed values are
-  // errors naming the variable.
-  static DistributedOptions FromEnvironment(const Config& cfg);
-};
 
 // True when this binary was built with Gloo (RAYFUSION_WITH_DISTRIBUTED).
 bool DistributedAvailable();

@@ -53,12 +53,6 @@ torch::Tensor SoftLabelCrossEntropyImpl::forward(const torch::Tensor& probabilit
   return MaskedMean(per_pixel, (gt_m > 0).to(probabilities.dtype()));
 }
 
-void LossWeights::Bind(OptionBinder& b) {
-  b.Real("train.loss.l1_weight", &l1, "weight of L1 on the regressed depth D_t", 0.0, kUnbounded);
-  b.Real("train.loss.ce_weight", &ce, "weight of the soft-label cross-entropy on P_t", 0.0, kUnbounded);
-  b.Real("train.loss.spn_l1_weight", &spn_l1, "weight of L1 on the refined depth D'_t", 0.0, kUnbounded);
-}
-
 RayFusionLossImpl::RayFusionLossImpl(const DepthPlanes& planes, const LossWeights& weights) : weights_(weights) {
   l1_ = register_module("l1", MaskedL1Loss());
   ce_ = register_module("ce", SoftLabelCrossEntropy(planes));

@@ -10,10 +10,9 @@
 #include <string>
 
 #include "geometry/depth_planes.h"
+#include "train/train_options.h"
 
 namespace rayfusion {
-
-class OptionBinder;
 
 // Mean |depth - gt| over pixels with gt > 0. Shapes B x 1 x H x W (or any equal shapes).
 class MaskedL1LossImpl : public torch::nn::Module {
@@ -37,14 +36,6 @@ class SoftLabelCrossEntropyImpl : public torch::nn::Module {
   DepthPlanes planes_;
 };
 TORCH_MODULE(SoftLabelCrossEntropy);
-
-struct LossWeights {
-  double l1 = 1.0;      // on the regressed depth D_t
-  double ce = 1.0;      // on P_t
-  double spn_l1 = 1.0;  // on the refined depth D'_t (ignored when the model has no SPN)
-  // train.loss.* (core/option_binder.h).
-  void Bind(OptionBinder& b);
-};
 
 struct LossTerms {
   torch::Tensor total;                    // scalar, differentiable

@@ -9,20 +9,6 @@
 
 namespace rayfusion {
 
-void LrScheduleOptions::Bind(OptionBinder& b) {
-  b.Real("train.lr", &base_lr, "AdamW learning rate (paper: 1e-3)", 0.0, 10.0);
-  b.Ints("train.lr_milestones", &milestones_epochs, "epochs at which the learning rate is multiplied by lr_gamma", 0, 1000000);
-  b.Real("train.lr_gamma", &gamma, "learning-rate factor at each milestone (paper: 0.5)", 0.0, 1.0);
-  b.Choice("train.lr_schedule", &kind,
-           "multistep (paper: x lr_gamma at each of lr_milestones) | cosine (half a cosine from lr to lr * "
-           "lr_min_factor over the run's budget: max_steps, epochs or max_time_s, whichever ends it first)",
-           {"multistep", "cosine"});
-  b.Real("train.lr_min_factor", &min_factor, "cosine schedule: the final rate as a fraction of train.lr", 0.0, 1.0);
-  b.Real("train.lr_decay_start", &decay_start,
-         "cosine schedule: share of the run's budget trained at train.lr before the cosine decay begins", 0.0, 0.999);
-  b.Int("train.lr_warmup_steps", &warmup_steps, "linear ramp of the rate from lr / N to lr over the first N steps (0 = none)", 0, kUnbounded);
-}
-
 LrSchedule::LrSchedule(LrScheduleOptions options) : options_(std::move(options)) {
   RAYFUSION_CHECK(options_.kind == "multistep" || options_.kind == "cosine", "train.lr_schedule = '", options_.kind,
                   "': expected multistep or cosine");

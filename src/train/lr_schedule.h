@@ -13,25 +13,9 @@
 
 #include <torch/torch.h>
 
-#include <string>
-#include <vector>
+#include "train/train_options.h"
 
 namespace rayfusion {
-
-class OptionBinder;
-
-struct LrScheduleOptions {
-  std::string kind = "multistep";          // multistep | cosine
-  double base_lr = 1e-3;
-  std::vector<int64_t> milestones_epochs = {10, 15, 20, 25};  // multistep
-  double gamma = 0.5;                      // multistep: factor at each milestone
-  double min_factor = 0.01;                // cosine: the final rate is base_lr * min_factor
-  double decay_start = 0.0;                // cosine: share of the budget run at base_lr before the decay
-  int64_t warmup_steps = 0;
-  // train.lr, train.lr_schedule, train.lr_milestones, train.lr_gamma, train.lr_min_factor, train.lr_decay_start,
-  // train.lr_warmup_steps (core/option_binder.h).
-  void Bind(OptionBinder& b);
-};
 
 // Where training stands.
 struct SchedulePoint {

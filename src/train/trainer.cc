@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 
+#include "config/config_tree.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "core/option_binder.h"
@@ -24,13 +25,13 @@
 #include "models/batch_norm.h"
 #include "models/model_registry.h"
 #include "train/checkpoint.h"
-#include "train/config_tree.h"
+#include "train/clip_step.h"
 #include "train/cpu_rng_state.h"
 #include "train/distributed.h"
+#include "train/hooks.h"
 #include "train/losses.h"
 #include "train/lr_schedule.h"
 #include "train/step_diagnostics.h"
-#include "train/hooks.h"
 #include "train/train_loop.h"
 #include "train/weight_average.h"
 
@@ -39,25 +40,6 @@ namespace rayfusion {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 using nlohmann::json;
-
-void TrainerOptions::Bind(OptionBinder& b) {
-  b.Int("train.epochs", &epochs, "passes over the training clips", 1, 1000000);
-  b.Int("train.max_steps", &max_steps, "stop after this many optimiser steps (0 = run all epochs)", 0, kUnbounded);
-  b.Real("train.max_time_s", &max_time_s, "stop (with a checkpoint) after this wall time in seconds (0 = no limit)", 0.0, kUnbounded);
-  b.Real("train.weight_decay", &weight_decay, "AdamW weight decay (paper: 1e-4)", 0.0, 10.0);
-  schedule.Bind(b);
-  b.Real("train.ema_decay", &ema_decay,
-         "keep an exponential moving average of the weights with this decay per step (0 = off; 0.995 averages "
-         "about the last 200 steps); saved in checkpoints as their averaged weights, which validation, best.pt "
-         "and eval.weights=averaged use (README Real data: 32.4 -> 28.4 mm on the held-out frames of one run)",
-         0.0, 0.99999);
-  b.Real("train.grad_clip_norm", &grad_clip_norm, "clip the global gradient norm to this value (0 = off)", 0.0, kUnbounded);
-  clip_step.Bind(b);
-  b.Int("train.log_every_steps", &log_every_steps, "steps between progress lines / JSONL log records", 1, kUnbounded);
-  b.Int("train.val_every_steps", &val_every_steps, "steps between validations (0 = only at the end)", 0, kUnbounded);
-  b.Int("train.val_max_frames", &val_max_frames, "frames evaluated per validation (0 = whole split)", 0, kUnbounded);
-  b.Int("train.checkpoint_every_steps", &checkpoint_every_steps, "steps between periodic checkpoints", 1, kUnbounded);
-}
 
 Config LoadRunConfig(const std::string& run_dir, const std::vector<std::string>& overrides) {
   const fs::path path = fs::path(run_dir) / "config.yaml";
@@ -312,6 +294,54 @@ void PlanSteps(const TrainerOptions& opt, const TrainingData& d, const Distribut
 
 }  // namespace
 
+namespace {
+
+// Refuses to train over an existing run unless resuming; rank 0 creates the folder and writes config.yaml.
+// Returns whether there is a checkpoint to resume from: killed before its first checkpoint was written, a
+// run resumes from the start (its log begins again).
+bool PrepareRunFolder(const Config& cfg, const fs::path& run, bool resume, bool is_main) {
+  const fs::path ckpt_dir = run / "checkpoints";
+  const fs::path last_path = ckpt_dir / "last.pt";
+  if (!resume) {
+    RAYFUSION_CHECK(!fs::exists(last_path), run.string(), " already holds a run (", last_path.string(),
+                    "); use --resume ", run.string(), " to continue it or choose another --output");
+  }
+  if (is_main) {
+    EnsureDirectory(ckpt_dir);
+    cfg.Save((run / "config.yaml").string());
+  }
+  const bool resuming = resume && fs::exists(last_path);
+  if (resume && !resuming) {
+    spdlog::warn("{}: no checkpoint was written yet ({} is missing): training starts from step 0", run.string(),
+                 last_path.string());
+    if (is_main) fs::remove(run / "log.jsonl");
+  }
+  return resuming;
+}
+
+// What the readers left out or fell back on (skipped frames and why), kept with the run, not only in the
+// console; a resumed run logs its own (the data may have changed).
+void LogDataNotes(const TrainingData& data, int64_t step, JsonlLog& log) {
+  std::vector<std::string> train_notes = data.train->Notes();
+  train_notes.insert(train_notes.end(), data.clips->notes().begin(), data.clips->notes().end());  // no GT
+  log.Write({{"type", "data_notes"}, {"step", step}, {"train", train_notes},
+             {"val", data.val ? data.val->Notes() : std::vector<std::string>{}}});
+}
+
+TrainSummary Summarise(const TrainLoopState& state, const fs::path& last_path) {
+  TrainSummary summary;
+  summary.epochs_completed = state.epochs_completed;
+  summary.first_val_mae = state.first_val_mae;
+  summary.last_val_mae = state.last_val_mae;
+  summary.stopped_early = state.stopped_early;
+  summary.last_checkpoint = last_path.string();
+  summary.steps = state.progress.step;
+  summary.best_val_mae = state.progress.best_val_mae;
+  return summary;
+}
+
+}  // namespace
+
 Trainer::Trainer(Config cfg, std::string run_dir, bool resume, DistributedContext* distributed)
     : cfg_(std::move(cfg)), run_dir_(std::move(run_dir)), resume_(resume), distributed_(distributed) {}
 
@@ -325,37 +355,15 @@ TrainSummary Trainer::Run() {
   if (distributed_ == nullptr) single = std::make_unique<DistributedContext>(DistributedOptions{});
   DistributedContext& dist = distributed_ != nullptr ? *distributed_ : *single;
   const bool is_main = dist.is_main();
-  if (!resume_) {
-    RAYFUSION_CHECK(!fs::exists(last_path), run_dir_, " already holds a run (", last_path.string(),
-                    "); use --resume ", run_dir_, " to continue it or choose another --output");
-  }
-  if (is_main) {
-    EnsureDirectory(ckpt_dir);
-    cfg_.Save((run / "config.yaml").string());
-  }
+  const bool resuming = PrepareRunFolder(cfg_, run, resume_, is_main);
   const std::string config_yaml = cfg_.ToYaml(false);
-
-  // Killed before its first checkpoint was written, a run resumes from the start (its log begins again).
-  const bool resuming = resume_ && fs::exists(last_path);
-  if (resume_ && !resuming) {
-    spdlog::warn("{}: no checkpoint was written yet ({} is missing): training starts from step 0", run_dir_,
-                 last_path.string());
-    if (is_main) fs::remove(run / "log.jsonl");
-  }
   TrainingData data = BuildData(cfg_, opt, dist);
   Optimisation o = BuildOptimisation(cfg_, opt, is_main);
   TrainLoopState state;
   TrainingProgress& progress = state.progress;
   JsonlLog log(run / "log.jsonl");
   if (resuming) Resume(last_path, o, log, is_main, progress);
-  // What the readers left out or fell back on (skipped frames and why), kept with the run, not only in the
-  // console; a resumed run logs its own (the data may have changed).
-  if (is_main) {
-    std::vector<std::string> train_notes = data.train->Notes();
-    train_notes.insert(train_notes.end(), data.clips->notes().begin(), data.clips->notes().end());  // no GT
-    log.Write({{"type", "data_notes"}, {"step", progress.step}, {"train", train_notes},
-               {"val", data.val ? data.val->Notes() : std::vector<std::string>{}}});
-  }
+  if (is_main) LogDataNotes(data, progress.step, log);
   // Same starting weights everywhere (the seed already gives them; this makes it a guarantee).
   dist.BroadcastParameters(*o.model);
   const bool sync_batchnorm = dist.world_size() > 1 && ReadOptions<DistributedOptions>(cfg_).sync_batchnorm;
@@ -387,16 +395,8 @@ TrainSummary Trainer::Run() {
       },
       step);
 
-  TrainSummary summary;
-  summary.epochs_completed = state.epochs_completed;
-  summary.first_val_mae = state.first_val_mae;
-  summary.last_val_mae = state.last_val_mae;
-  summary.stopped_early = state.stopped_early;
-  summary.last_checkpoint = last_path.string();
-  summary.steps = progress.step;
-  summary.best_val_mae = progress.best_val_mae;
   spdlog::info("training done: {} steps, last checkpoint {}", progress.step, last_path.string());
-  return summary;
+  return Summarise(state, last_path);
 }
 
 }  // namespace rayfusion

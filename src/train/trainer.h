@@ -16,32 +16,12 @@
 #include <vector>
 
 #include "core/config.h"
-#include "train/clip_step.h"
-#include "train/lr_schedule.h"
 #include "train/hooks.h"  // TrainLoop, its hooks and CheckFiniteLoss
+#include "train/train_options.h"
 
 namespace rayfusion {
 
 class DistributedContext;
-class OptionBinder;
-
-struct TrainerOptions {
-  int64_t epochs = 30;
-  int64_t max_steps = 0;           // 0 = all epochs
-  double max_time_s = 0;           // 0 = no limit; training seconds in all, a resumed run's earlier ones included
-  double weight_decay = 1e-4;
-  LrScheduleOptions schedule;      // train.lr (AdamW's rate, schedule.base_lr), train.lr_schedule and its keys
-  ClipStepOptions clip_step;       // train.detach_state, train.recompute (how the clip's graph is held)
-  double grad_clip_norm = 0;       // 0 = off
-  double ema_decay = 0.995;        // weight average per step (train/weight_average.h); 0 = none kept
-  int64_t log_every_steps = 10;
-  int64_t val_every_steps = 200;   // 0 = only at the end
-  int64_t val_max_frames = 50;     // 0 = whole split
-  int64_t checkpoint_every_steps = 100;
-  // train.* but train.batch_size (data/prefetch_loader.h), train.loss.* (LossWeights) and train.distributed.*
-  // (core/option_binder.h).
-  void Bind(OptionBinder& b);
-};
 
 struct TrainSummary {
   int64_t steps = 0;                 // optimiser steps done in total (including before a resume)

@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/file_util.h"
 #include "core/subprocess.h"
@@ -24,7 +25,6 @@
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
-#include "train/config_tree.h"
 #include "train/launcher.h"
 
 namespace rayfusion {

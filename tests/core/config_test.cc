@@ -3,9 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include "config/config_tree.h"
 #include "core/file_util.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

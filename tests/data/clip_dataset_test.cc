@@ -3,13 +3,13 @@
 #include <algorithm>
 #include <set>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "geometry/projection.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

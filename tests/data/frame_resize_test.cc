@@ -9,12 +9,12 @@
 #include <set>
 #include <utility>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/option_binder.h"
 #include "geometry/projection.h"
 #include "support/reader_test_util.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

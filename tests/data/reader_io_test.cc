@@ -4,10 +4,10 @@
 
 #include <algorithm>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "data/indexed_dataset.h"
 #include "support/reader_test_util.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

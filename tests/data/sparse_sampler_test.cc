@@ -3,12 +3,12 @@
 #include <set>
 #include <thread>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "data/synthetic_generator.h"
 #include "support/reader_test_util.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

@@ -4,6 +4,7 @@
 
 #include <filesystem>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
@@ -11,7 +12,6 @@
 #include "geometry/projection.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

@@ -5,10 +5,10 @@
 #include <algorithm>
 #include <tuple>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "support/reader_test_util.h"
 #include "support/rgbd_benchmark_test_util.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

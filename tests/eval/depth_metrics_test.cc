@@ -6,12 +6,12 @@
 #include <iterator>
 #include <set>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "support/reader_test_util.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

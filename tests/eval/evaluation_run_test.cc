@@ -2,13 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "models/model_registry.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

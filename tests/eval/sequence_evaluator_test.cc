@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/option_binder.h"
 #include "data/sparse_sampler.h"
@@ -9,7 +10,6 @@
 #include "support/fusion_gate_test_util.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

@@ -3,9 +3,9 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

@@ -1,8 +1,8 @@
 rayfusion_add_test(models_test
-  SRCS conv_batch_norm_test.cc cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_stage_test.cc compute_precision_test.cc fused_conv_test.cc volume_layout_test.cc op_profile_test.cc
+  SRCS conv_batch_norm_test.cc cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_stage_test.cc compute_precision_test.cc fused_conv_test.cc volume_layout_test.cc
        depth_regression_test.cc
        nlspn_test.cc rayfusion_model_test.cc
-  DEPS rayfusion_models rayfusion_train)  # the config tree (train/config_tree.h)
+  DEPS rayfusion_models rayfusion_config)  # the config tree (config/config_tree.h)
 
 # The kernel ops (src/models/kernels/), one file per family: each on its vector, scalar and torch-op path.
 rayfusion_add_test(models_kernels_test
@@ -12,8 +12,8 @@ rayfusion_add_test(models_kernels_test
   DEPS rayfusion_models)
 
 # TorchScript export of the step (the C++ tracer) and the loaded file as a DepthVideoModel.
-rayfusion_add_test(models_torchscript_test SRCS torchscript_export_test.cc DEPS rayfusion_models rayfusion_train)
+rayfusion_add_test(models_torchscript_test SRCS torchscript_export_test.cc DEPS rayfusion_models rayfusion_config)
 rayfusion_add_test(models_batch_norm_test SRCS batch_norm_test.cc DEPS rayfusion_models)
 # The alignment on generated frames as the dataset readers return them (pose and K conventions end to end).
 rayfusion_add_test(models_alignment_data_test SRCS volume_alignment_data_test.cc DEPS rayfusion_models rayfusion_data
-                   rayfusion_train)
+                   rayfusion_config)

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/system_info.h"
@@ -9,7 +10,6 @@
 #include "models/rayfusion_model.h"
 #include "models/unet3d.h"
 #include "support/fusion_gate_test_util.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

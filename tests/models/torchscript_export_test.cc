@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <fstream>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
@@ -12,7 +13,6 @@
 #include "models/rayfusion_model.h"
 #include "support/fusion_gate_test_util.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

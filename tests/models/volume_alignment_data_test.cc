@@ -5,13 +5,13 @@
 #include <algorithm>
 #include <cstdio>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "data/sequence_dataset.h"
 #include "geometry/depth_planes.h"
 #include "models/volume_alignment.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "cli/command.h"
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/file_util.h"
@@ -19,7 +20,6 @@
 #include "geometry/intrinsics.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 #include "train/trainer.h"
 
 namespace rayfusion::testing {

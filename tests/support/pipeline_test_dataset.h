@@ -6,10 +6,10 @@
 #include <memory>
 #include <string>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "data/sequence_dataset.h"
 #include "data/synthetic_generator.h"
-#include "train/config_tree.h"
 
 namespace rayfusion::testing {
 

@@ -14,12 +14,12 @@
 #include <string>
 #include <vector>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/crc32.h"
 #include "core/error.h"
 #include "geometry/pose.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion::testing {
 

@@ -1,10 +1,4 @@
-rayfusion_add_test(train_losses_test SRCS losses_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_checkpoint_test SRCS checkpoint_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_trainer_test SRCS trainer_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_distributed_test SRCS distributed_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_step_diagnostics_test SRCS step_diagnostics_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_weight_average_test SRCS weight_average_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_checkpoint_model_test SRCS checkpoint_model_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_clip_step_test SRCS clip_step_test.cc DEPS rayfusion_train)
+rayfusion_add_tests(PREFIX train_ DEPS rayfusion_train
+  TESTS losses_test checkpoint_test trainer_test distributed_test step_diagnostics_test weight_average_test
+        checkpoint_model_test clip_step_test)
 rayfusion_add_test(train_loop_test SRCS train_loop_test.cc DEPS rayfusion_train)
-rayfusion_add_test(train_config_tree_test SRCS config_tree_test.cc DEPS rayfusion_train rayfusion_data)

@@ -4,11 +4,11 @@
 
 #include <sstream>
 
+#include "config/config_tree.h"
 #include "core/error.h"
 #include "models/model_registry.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

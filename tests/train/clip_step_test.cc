@@ -2,12 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "models/model_registry.h"
 #include "support/fusion_gate_test_util.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

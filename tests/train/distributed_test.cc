@@ -10,10 +10,10 @@
 #include <mutex>
 #include <thread>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 #include "train/launcher.h"
 
 namespace rayfusion {

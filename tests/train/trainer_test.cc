@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <limits>
 
+#include "config/config_tree.h"
 #include "core/error.h"
 #include "core/file_util.h"
 #include "data/synthetic_generator.h"
@@ -16,7 +17,6 @@
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {

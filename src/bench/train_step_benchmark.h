@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "models/model_benchmark.h"
+#include "bench/model_benchmark.h"
 
 namespace rayfusion {
 

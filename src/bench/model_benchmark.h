@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
+#include "bench/op_profile.h"
 #include "core/config.h"
-#include "models/op_profile.h"
 
 #include <nlohmann/json_fwd.hpp>
 
@@ -23,8 +23,8 @@ double Median(std::vector<double> values);
 // Sets system.threads and system.cpu_allocator of `cfg` and applies them (ApplySystemConfig), exactly as the
 // executables set them: every benchmark starts so.
 void ApplyBenchmarkSystem(Config& cfg, int threads, const std::string& cpu_allocator);
-// The model layer's defaults (system.* and model.*: what BuildModel reads; the whole tree is
-// train/config_tree.h's) with ApplyBenchmarkSystem.
+// The whole tree of defaults (config/config_tree.h's DefaultConfig, as every run starts from) with
+// ApplyBenchmarkSystem.
 Config BenchmarkConfig(int threads, const std::string& cpu_allocator);
 
 // B x 3 x 3 intrinsics of the benchmarks' synthetic camera for H x W frames (fx = fy = 0.9 W, centred).

@@ -1,4 +1,4 @@
-#include "models/model_benchmark.h"
+#include "bench/model_benchmark.h"
 
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
@@ -7,13 +7,14 @@
 #include <chrono>
 #include <cmath>
 
+#include "bench/op_profile.h"
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/cpu_allocator.h"
 #include "core/option_binder.h"
 #include "core/system_info.h"
-#include "models/model_registry.h"
-#include "models/op_profile.h"
 #include "models/kernels/attention.h"
+#include "models/model_registry.h"
 #include "models/rayfusion_model.h"
 
 namespace rayfusion {
@@ -40,10 +41,7 @@ void ApplyBenchmarkSystem(Config& cfg, int threads, const std::string& cpu_alloc
 }
 
 Config BenchmarkConfig(int threads, const std::string& cpu_allocator) {
-  Config cfg;
-  OptionBinder binder(&cfg);
-  DeclareOptions<SystemOptions>(binder);
-  DeclareModelOptions(binder);
+  Config cfg = DefaultConfig();
   ApplyBenchmarkSystem(cfg, threads, cpu_allocator);
   return cfg;
 }
@@ -200,6 +198,29 @@ std::string AttentionMemoryResult::ToJson() const {
   return j.dump();
 }
 
+namespace {
+
+struct MaterialisedAttention {
+  double ms = 0.0;
+  int64_t score_bytes = 0;
+  double rss_delta_mib = 0.0;  // resident memory while the scores and the output are alive, minus before
+};
+
+// Self-attention of `tokens` (..., tokens, dh) with its score tensor materialised, as torch ops run it.
+MaterialisedAttention RunMaterialisedAttention(const torch::Tensor& tokens, double scale) {
+  MaterialisedAttention m;
+  const double rss0 = ResidentMemoryMiB();
+  const double start = NowMs();
+  torch::Tensor scores = torch::softmax(torch::matmul(tokens, tokens.transpose(-2, -1)) * scale, -1);
+  torch::Tensor out = torch::matmul(scores, tokens);
+  m.ms = NowMs() - start;
+  m.score_bytes = scores.numel() * static_cast<int64_t>(scores.element_size());
+  m.rss_delta_mib = ResidentMemoryMiB() - rss0;
+  return m;
+}
+
+}  // namespace
+
 AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w, int64_t planes, int64_t channels,
                                              int64_t heads, int threads, double whole_volume_limit_mib) {
   BenchmarkConfig(threads, "caching");
@@ -217,15 +238,10 @@ AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w,
   const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
   // Warm-up: the first matmul of a process pays one-off initialisation.
   (void)torch::matmul(tokens.narrow(0, 0, 1), tokens.narrow(0, 0, 1).transpose(-2, -1));
-  {
-    const double rss0 = ResidentMemoryMiB();
-    const double start = NowMs();
-    torch::Tensor scores = torch::softmax(torch::matmul(tokens, tokens.transpose(-2, -1)) * scale, -1);
-    torch::Tensor out = torch::matmul(scores, tokens);
-    r.per_ray_ms = NowMs() - start;
-    r.per_ray_score_bytes = scores.numel() * static_cast<int64_t>(scores.element_size());
-    r.per_ray_rss_delta_mib = ResidentMemoryMiB() - rss0;
-  }
+  const MaterialisedAttention per_ray = RunMaterialisedAttention(tokens, scale);
+  r.per_ray_ms = per_ray.ms;
+  r.per_ray_score_bytes = per_ray.score_bytes;
+  r.per_ray_rss_delta_mib = per_ray.rss_delta_mib;
   {
     // The inference kernel the model runs without gradients: no score tensor at all.
     torch::NoGradGuard no_grad;
@@ -244,13 +260,10 @@ AttentionMemoryResult MeasureAttentionMemory(int64_t volume_h, int64_t volume_w,
     r.whole_volume_ran = true;
     // All D h w tokens of the volume in one sequence: 1 x heads x (D h w) x dh.
     const torch::Tensor whole = tokens.permute({1, 0, 2, 3}).reshape({1, heads, rays * planes, dh});
-    const double rss0 = ResidentMemoryMiB();
-    const double start = NowMs();
-    torch::Tensor scores = torch::softmax(torch::matmul(whole, whole.transpose(-2, -1)) * scale, -1);
-    torch::Tensor out = torch::matmul(scores, whole);
-    r.whole_volume_ms = NowMs() - start;
-    r.whole_volume_score_bytes = scores.numel() * static_cast<int64_t>(scores.element_size());
-    r.whole_volume_rss_delta_mib = ResidentMemoryMiB() - rss0;
+    const MaterialisedAttention volume = RunMaterialisedAttention(whole, scale);
+    r.whole_volume_ms = volume.ms;
+    r.whole_volume_score_bytes = volume.score_bytes;
+    r.whole_volume_rss_delta_mib = volume.rss_delta_mib;
   }
   return r;
 }

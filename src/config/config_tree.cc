@@ -1,23 +1,13 @@
-#include "train/config_tree.h"
+#include "config/config_tree.h"
 
 #include "core/option_binder.h"
 #include "core/system_info.h"
 #include "data/data_options.h"
 #include "eval/eval_options.h"
 #include "models/model_registry.h"
-#include "train/checkpoint_model.h"
-#include "train/distributed.h"
-#include "train/losses.h"
-#include "train/trainer.h"
+#include "train/train_options.h"
 
 namespace rayfusion {
-
-void DeclareTrainOptions(OptionBinder& b) {
-  DeclareOptions<TrainerOptions>(b);
-  DeclareOptions<LossWeights>(b);
-  DeclareOptions<DistributedOptions>(b);
-  DeclareOptions<CheckpointLoadOptions>(b);
-}
 
 namespace {
 

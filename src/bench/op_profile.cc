@@ -1,4 +1,4 @@
-#include "models/op_profile.h"
+#include "bench/op_profile.h"
 
 #include <ATen/record_function.h>
 

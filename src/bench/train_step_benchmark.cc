@@ -1,4 +1,4 @@
-#include "train/train_step_benchmark.h"
+#include "bench/train_step_benchmark.h"
 
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
@@ -7,17 +7,16 @@
 #include <map>
 #include <vector>
 
+#include "bench/model_benchmark.h"
+#include "bench/op_profile.h"
 #include "core/config.h"
 #include "core/option_binder.h"
 #include "core/system_info.h"
 #include "geometry/depth_planes.h"
-#include "models/model_benchmark.h"
 #include "models/model_registry.h"
-#include "models/op_profile.h"
 #include "train/clip_step.h"
-#include "train/config_tree.h"
 #include "train/losses.h"
-#include "train/trainer.h"
+#include "train/train_options.h"
 
 namespace rayfusion {
 
@@ -38,8 +37,7 @@ std::string TrainStepBenchmarkResult::ToJson() const {
 }
 
 TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& options) {
-  Config cfg = DefaultConfig();
-  ApplyBenchmarkSystem(cfg, options.threads, options.cpu_allocator);
+  Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
   cfg.Set("system.cpu_training_kernels", options.cpu_training_kernels);
   cfg.Set("system.precision", options.precision);

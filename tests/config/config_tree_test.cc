@@ -1,4 +1,4 @@
-#include "train/config_tree.h"
+#include "config/config_tree.h"
 
 #include <gtest/gtest.h>
 
@@ -15,10 +15,7 @@
 #include "eval/sequence_evaluator.h"
 #include "models/model_registry.h"
 #include "models/rayfusion_model.h"
-#include "train/checkpoint_model.h"
-#include "train/distributed.h"
-#include "train/losses.h"
-#include "train/trainer.h"
+#include "train/train_options.h"
 
 namespace rayfusion {
 namespace {
