@@ -130,8 +130,10 @@ TEST(ReportCommand, SaysWhetherFusionBeatsSingleViewAndTheModelsTheBaselines) {
   const auto b = RunRayfusion({"report", nearest, single, better});
   ASSERT_EQ(b.code, 0) << b.err;
   EXPECT_NE(b.out.find("- fusion beats single-view (rayfusion): MAE 0.0900 against 0.0964 m"), std::string::npos) << b.out;
-  // Baselines alone: no findings.
-  EXPECT_EQ(RunRayfusion({"report", nearest, ip}).out.find("- "), std::string::npos);
+  // Baselines alone: the report runs and has no findings.
+  const auto baselines = RunRayfusion({"report", nearest, ip});
+  ASSERT_EQ(baselines.code, 0) << baselines.err;
+  EXPECT_EQ(baselines.out.find("- "), std::string::npos) << baselines.out;
 }
 
 TEST(EvalCommand, ReconstructionWritesMeshesAndAMetricsBlockPerSequence) {
