@@ -59,10 +59,17 @@ void AddInfoCommand(CLI::App& app) {
   auto options = std::make_shared<ConfigOptions>();
   auto json = std::make_shared<bool>(false);
   auto all_keys = std::make_shared<bool>(false);
+  auto variants_markdown = std::make_shared<bool>(false);
   AddConfigOptions(cmd, options.get());
   cmd->add_flag("--json", *json, "print as JSON (keys: config, system, registries, model)");
   cmd->add_flag("--all-keys", *all_keys, "list every config key with its type, range and documentation");
-  cmd->callback([options, json, all_keys]() {
+  cmd->add_flag("--variants-markdown", *variants_markdown,
+                "print the model registry's variants as the Markdown table of docs/architecture.md");
+  cmd->callback([options, json, all_keys, variants_markdown]() {
+    if (*variants_markdown) {
+      std::cout << VariantsMarkdown();
+      return;
+    }
     const Config cfg = ResolveConfig(*options);
     if (*all_keys) {
       PrintAllKeys(cfg);

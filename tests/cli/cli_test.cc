@@ -5,6 +5,8 @@
 #include <string>
 
 #include "cli/command.h"
+#include "core/file_util.h"
+#include "models/fused_conv.h"
 #include "support/cli_testing.h"
 #include "support/testing.h"
 
@@ -21,9 +23,34 @@ TEST(Cli, InfoJsonShowsOverride) {
   EXPECT_NE(r.out.find("\"num_planes\": 32"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("\"libtorch_version\""), std::string::npos);
   EXPECT_NE(r.out.find("\"blas\""), std::string::npos);
-  EXPECT_NE(r.out.find("\"fused_inference_convs\": \"yes (oneDNN "), std::string::npos) << r.out;  // libdnnl-dev: setup.sh
   EXPECT_NE(r.out.find("\"datasets\""), std::string::npos);
   EXPECT_NE(r.out.find("\"total\""), std::string::npos);
+}
+
+// The fused inference convolutions are optional (libdnnl-dev, scripts/setup.sh): a build configured without
+// oneDNN says so in its info and has no library to name.
+TEST(Cli, InfoJsonNamesTheOneDnnLibraryOfTheFusedConvolutions) {
+  const auto r = RunRayfusion({"info", "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  if (!FusedConvAvailable()) {
+    EXPECT_NE(r.out.find("\"fused_inference_convs\": \"no "), std::string::npos) << r.out;
+    GTEST_SKIP() << "built without oneDNN (RAYFUSION_HAVE_ONEDNN off): install libdnnl-dev and reconfigure";
+  }
+  EXPECT_NE(r.out.find("\"fused_inference_convs\": \"yes (oneDNN "), std::string::npos) << r.out;
+}
+
+// docs/architecture.md's variant table is the registry's, pasted between markers: it cannot drift.
+TEST(Cli, TheArchitectureDocsVariantTableIsWhatTheRegistryPrints) {
+  const auto r = RunRayfusion({"info", "--variants-markdown"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("| `rayfusion` | C + F + R + H | 1,147,353 | 1.15 M |"), std::string::npos) << r.out;
+  const std::string doc = ReadTextFile(testing::SourceDir() / "docs" / "architecture.md");
+  const std::string begin = "<!-- variants: rayfusion info --variants-markdown -->\n", end = "<!-- /variants -->";
+  const size_t from = doc.find(begin), to = doc.find(end);
+  ASSERT_NE(from, std::string::npos) << "no " << begin;
+  ASSERT_NE(to, std::string::npos) << "no " << end;
+  EXPECT_EQ(doc.substr(from + begin.size(), to - from - begin.size()), r.out)
+      << "paste `build/rayfusion info --variants-markdown` between the markers of docs/architecture.md";
 }
 
 TEST(Cli, TypoKeyFailsNamingIt) {

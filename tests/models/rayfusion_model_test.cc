@@ -2,11 +2,11 @@
 
 #include <gtest/gtest.h>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "models/model_registry.h"
 #include "support/fusion_gate_test_util.h"
-#include "train/config_tree.h"
 
 namespace rayfusion {
 namespace {
@@ -50,6 +50,18 @@ TEST(ModelRegistry, UnknownNameListsTheKnownOnes) {
     for (const auto& name : ModelRegistry().Names()) EXPECT_NE(what.find(name), std::string::npos) << what;
   }
   EXPECT_EQ(ModelRegistry().Names().size(), 5u);
+}
+
+// The counts the docs print (docs/architecture.md, from `rayfusion info --variants-markdown`) are the
+// registry entries' own: each must be what the built variant has.
+TEST(ModelRegistry, EachVariantBuildsWithItsEntrysParameterCount) {
+  ASSERT_EQ(ModelVariants().size(), ModelRegistry().Names().size());
+  for (const ModelVariant& v : ModelVariants()) {
+    ASSERT_TRUE(ModelRegistry().Contains(v.name)) << v.name;
+    EXPECT_EQ(Build(v.name)->ParameterCounts().at("total"), v.parameters) << v.name;
+    EXPECT_EQ(ModelRegistry().Description(v.name), v.description) << v.name;
+    EXPECT_FALSE(v.stages.empty()) << v.name;
+  }
 }
 
 TEST(ModelRegistry, EveryVariantIsWithinFivePercentOfThePaperBudget) {
