@@ -129,6 +129,53 @@ void CopySamples(const cv::Mat& gt, const std::vector<int>& indices, size_t coun
 
 std::atomic<bool> g_logged_few_valid{false};
 
+// data.sparse.policy=scanlines: num_lines rows of the ground truth (one jitter per frame), each keeping
+// line_keep_fraction of its valid pixels.
+void SampleScanlines(const Frame& frame, const SparseSamplerOptions& options, SplitMix64& rng, cv::Mat& sparse) {
+  const cv::Mat& gt = frame.gt_depth_m;
+  const int lines = static_cast<int>(std::min<int64_t>(options.num_lines, gt.rows));
+  const double spacing = static_cast<double>(gt.rows) / lines;
+  // One jitter per frame (the sensor's pitch wobbles), at most a quarter of the line spacing.
+  const double jitter = rng.Uniform(-0.25, 0.25) * spacing;
+  for (int j = 0; j < lines; ++j) {
+    const int v = std::clamp(static_cast<int>(std::floor((j + 0.5) * spacing + jitter)), 0, gt.rows - 1);
+    std::vector<int> valid = ValidPixels(gt, v, v + 1);
+    const size_t k = static_cast<size_t>(std::llround(valid.size() * options.line_keep_fraction));
+    ChooseFront(valid, k, rng);
+    CopySamples(gt, valid, k, sparse);
+  }
+  RAYFUSION_CHECK(cv::countNonZero(sparse) > 0, DescribeFrame(frame), ": no valid ground-truth pixel on any of the ",
+                  lines, " scanlines");
+}
+
+// data.sparse.policy=keypoints: a seeded choice of num_points image corners on valid ground truth.
+void SampleKeypoints(const Frame& frame, const SparseSamplerOptions& options, SplitMix64& rng, cv::Mat& sparse) {
+  const cv::Mat& gt = frame.gt_depth_m;
+  RAYFUSION_CHECK(frame.rgb.type() == CV_8UC3 && frame.rgb.size() == gt.size(), DescribeFrame(frame),
+                  ": sparse policy 'keypoints' needs an 8-bit colour image of the ground truth's size");
+  cv::Mat gray;
+  cv::cvtColor(frame.rgb, gray, cv::COLOR_RGB2GRAY);
+  // Twice the count of the strongest corners, of which a seeded choice of those on valid ground truth
+  // is kept: a tracker's set varies from frame to frame as tracks are lost and found.
+  std::vector<cv::Point2f> corners;
+  cv::goodFeaturesToTrack(gray, corners, static_cast<int>(std::min<int64_t>(2 * options.num_points, 1 << 20)),
+                          options.keypoint_quality, options.keypoint_min_distance_px);
+  std::vector<int> on_gt;
+  for (const cv::Point2f& c : corners) {
+    const int u = std::clamp(static_cast<int>(std::lround(c.x)), 0, gt.cols - 1);
+    const int v = std::clamp(static_cast<int>(std::lround(c.y)), 0, gt.rows - 1);
+    const float d = gt.at<float>(v, u);
+    if (d > 0.0f && std::isfinite(d)) on_gt.push_back(v * gt.cols + u);
+  }
+  std::sort(on_gt.begin(), on_gt.end());
+  on_gt.erase(std::unique(on_gt.begin(), on_gt.end()), on_gt.end());
+  RAYFUSION_CHECK(!on_gt.empty(), DescribeFrame(frame), ": none of the ", corners.size(),
+                  " image corners found has valid ground truth (a textureless or all-invalid frame)");
+  const size_t k = static_cast<size_t>(options.num_points);
+  ChooseFront(on_gt, k, rng);
+  CopySamples(gt, on_gt, std::min(k, on_gt.size()), sparse);
+}
+
 }  // namespace
 
 cv::Mat KeepShareOfValidPixels(const cv::Mat& depth_m, double share, SplitMix64& rng) {
@@ -198,48 +245,12 @@ void SparseSampler::ApplyPolicy(Frame& frame, uint64_t seed) const {
       RAYFUSION_CHECK(cv::countNonZero(sparse) > 0, DescribeFrame(frame),
                       ": no valid ground-truth pixel to sample sparse depth from");
       break;
-    case SparsePolicy::kScanlines: {
-      const int lines = static_cast<int>(std::min<int64_t>(options_.num_lines, gt.rows));
-      const double spacing = static_cast<double>(gt.rows) / lines;
-      // One jitter per frame (the sensor's pitch wobbles), at most a quarter of the line spacing.
-      const double jitter = rng.Uniform(-0.25, 0.25) * spacing;
-      for (int j = 0; j < lines; ++j) {
-        const int v = std::clamp(static_cast<int>(std::floor((j + 0.5) * spacing + jitter)), 0, gt.rows - 1);
-        std::vector<int> valid = ValidPixels(gt, v, v + 1);
-        const size_t k = static_cast<size_t>(std::llround(valid.size() * options_.line_keep_fraction));
-        ChooseFront(valid, k, rng);
-        CopySamples(gt, valid, k, sparse);
-      }
-      RAYFUSION_CHECK(cv::countNonZero(sparse) > 0, DescribeFrame(frame), ": no valid ground-truth pixel on any of the ",
-                      lines, " scanlines");
+    case SparsePolicy::kScanlines:
+      SampleScanlines(frame, options_, rng, sparse);
       break;
-    }
-    case SparsePolicy::kKeypoints: {
-      RAYFUSION_CHECK(frame.rgb.type() == CV_8UC3 && frame.rgb.size() == gt.size(), DescribeFrame(frame),
-                      ": sparse policy 'keypoints' needs an 8-bit colour image of the ground truth's size");
-      cv::Mat gray;
-      cv::cvtColor(frame.rgb, gray, cv::COLOR_RGB2GRAY);
-      // Twice the count of the strongest corners, of which a seeded choice of those on valid ground truth
-      // is kept: a tracker's set varies from frame to frame as tracks are lost and found.
-      std::vector<cv::Point2f> corners;
-      cv::goodFeaturesToTrack(gray, corners, static_cast<int>(std::min<int64_t>(2 * options_.num_points, 1 << 20)),
-                              options_.keypoint_quality, options_.keypoint_min_distance_px);
-      std::vector<int> on_gt;
-      for (const cv::Point2f& c : corners) {
-        const int u = std::clamp(static_cast<int>(std::lround(c.x)), 0, gt.cols - 1);
-        const int v = std::clamp(static_cast<int>(std::lround(c.y)), 0, gt.rows - 1);
-        const float d = gt.at<float>(v, u);
-        if (d > 0.0f && std::isfinite(d)) on_gt.push_back(v * gt.cols + u);
-      }
-      std::sort(on_gt.begin(), on_gt.end());
-      on_gt.erase(std::unique(on_gt.begin(), on_gt.end()), on_gt.end());
-      RAYFUSION_CHECK(!on_gt.empty(), DescribeFrame(frame), ": none of the ", corners.size(),
-                      " image corners found has valid ground truth (a textureless or all-invalid frame)");
-      const size_t k = static_cast<size_t>(options_.num_points);
-      ChooseFront(on_gt, k, rng);
-      CopySamples(gt, on_gt, std::min(k, on_gt.size()), sparse);
+    case SparsePolicy::kKeypoints:
+      SampleKeypoints(frame, options_, rng, sparse);
       break;
-    }
     case SparsePolicy::kDataset: break;
   }
   frame.sparse_depth_m = sparse;

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <optional>
 
 #include "core/config.h"
 #include "core/error.h"
@@ -156,19 +157,12 @@ struct Ellipse {
 
 }  // namespace
 
-SyntheticScene MakeSyntheticScene(const SyntheticOptions& options, Split split, int64_t index) {
-  SplitMix64 rng(MixSeed(MixSeed(options.seed, SplitCode(split)), static_cast<uint64_t>(index)));
-  SyntheticScene scene;
-  scene.id = SyntheticSceneId(split, index);
-  const cv::Vec3d size(rng.Uniform(options.room_min_m, options.room_max_m),
-                       rng.Uniform(options.room_min_m, options.room_max_m),
-                       rng.Uniform(options.room_min_m, options.room_max_m));
-  scene.room_size_m = size;
-  for (int face = 0; face < 6; ++face) scene.materials.push_back(RandomMaterial(rng, 0.2, 0.8));
-  scene.light_m = {size[0] * rng.Uniform(0.3, 0.7), size[1] * rng.Uniform(0.3, 0.7), size[2] - 0.1};
+namespace {
 
-  // The camera path: an ellipse around the room's centre, a quarter of the room from the walls.
-  const Ellipse path{{size[0] / 2, size[1] / 2}, {size[0] * 0.25, size[1] * 0.25}};
+// The camera path: an ellipse around the room's centre, a quarter of the room from the walls, walked step_m
+// per frame with a gentle yaw sway, pitch nod and height bob.
+void AddCameraPath(const SyntheticOptions& options, const Ellipse& path, const cv::Vec3d& size, SplitMix64& rng,
+                   SyntheticScene& scene) {
   const double eye_height_m = std::min(rng.Uniform(1.2, 1.7), size[2] - 0.4);
   const double direction = rng.Uniform() < 0.5 ? -1.0 : 1.0;
   double phi = rng.Uniform(0, 2 * M_PI);
@@ -190,61 +184,86 @@ SyntheticScene MakeSyntheticScene(const SyntheticOptions& options, Split split, 
     // Advance by step_m of arc length (sub-steps: the speed varies along an ellipse).
     for (int s = 0; s < 8; ++s) phi += direction * (options.step_m / 8) / std::max(path.Speed(phi), 1e-6);
   }
+}
+
+// One attempt at placing a random object on the floor plan, clear of the camera path by `clearance_m`;
+// none when it does not fit there.
+std::optional<SyntheticObject> TryPlaceObject(const Ellipse& path, const cv::Vec3d& size, double clearance_m,
+                                              SplitMix64& rng) {
+  SyntheticObject obj;
+  obj.shape = static_cast<SyntheticShape>(rng.Below(3));
+  double footprint_m = 0;  // radius of a circle holding the object's footprint
+  double half_x = 0, half_y = 0, height = 0;
+  switch (obj.shape) {
+    case SyntheticShape::kBox:
+      half_x = rng.Uniform(0.15, 0.6);
+      half_y = rng.Uniform(0.15, 0.6);
+      height = rng.Uniform(0.3, std::min(2.0, size[2] - 0.2));
+      footprint_m = std::hypot(half_x, half_y);
+      break;
+    case SyntheticShape::kSphere:
+      obj.radius_m = rng.Uniform(0.15, 0.55);
+      footprint_m = obj.radius_m;
+      break;
+    case SyntheticShape::kCylinder:
+      obj.radius_m = rng.Uniform(0.12, 0.45);
+      height = rng.Uniform(0.4, std::min(2.2, size[2] - 0.2));
+      footprint_m = obj.radius_m;
+      break;
+  }
+  if (2 * footprint_m + 0.1 >= std::min(size[0], size[1])) return std::nullopt;
+  const cv::Vec2d xy(rng.Uniform(footprint_m + 0.05, size[0] - footprint_m - 0.05),
+                     rng.Uniform(footprint_m + 0.05, size[1] - footprint_m - 0.05));
+  if (path.Distance(xy) < footprint_m + clearance_m) return std::nullopt;
+  switch (obj.shape) {
+    case SyntheticShape::kBox:
+      obj.min_m = {xy[0] - half_x, xy[1] - half_y, 0.0};
+      obj.max_m = {xy[0] + half_x, xy[1] + half_y, height};
+      break;
+    case SyntheticShape::kSphere: {
+      // On the floor or floating, below the ceiling.
+      const double z = rng.Uniform() < 0.5 ? obj.radius_m : rng.Uniform(obj.radius_m, size[2] - obj.radius_m);
+      obj.centre_m = {xy[0], xy[1], z};
+      break;
+    }
+    case SyntheticShape::kCylinder:
+      obj.centre_m = {xy[0], xy[1], 0.0};
+      obj.min_m = {xy[0] - obj.radius_m, xy[1] - obj.radius_m, 0.0};
+      obj.max_m = {xy[0] + obj.radius_m, xy[1] + obj.radius_m, height};
+      break;
+  }
+  return obj;
+}
+
+}  // namespace
+
+SyntheticScene MakeSyntheticScene(const SyntheticOptions& options, Split split, int64_t index) {
+  SplitMix64 rng(MixSeed(MixSeed(options.seed, SplitCode(split)), static_cast<uint64_t>(index)));
+  SyntheticScene scene;
+  scene.id = SyntheticSceneId(split, index);
+  const cv::Vec3d size(rng.Uniform(options.room_min_m, options.room_max_m),
+                       rng.Uniform(options.room_min_m, options.room_max_m),
+                       rng.Uniform(options.room_min_m, options.room_max_m));
+  scene.room_size_m = size;
+  for (int face = 0; face < 6; ++face) scene.materials.push_back(RandomMaterial(rng, 0.2, 0.8));
+  scene.light_m = {size[0] * rng.Uniform(0.3, 0.7), size[1] * rng.Uniform(0.3, 0.7), size[2] - 0.1};
+
+  const Ellipse path{{size[0] / 2, size[1] / 2}, {size[0] * 0.25, size[1] * 0.25}};
+  AddCameraPath(options, path, size, rng, scene);
 
   // Objects, kept clear of the camera path (so the camera is never inside or against one).
   const double clearance_m = 0.45;
   int64_t rejected = 0;
   for (int64_t k = 0; k < options.num_objects; ++k) {
-    bool placed = false;
-    for (int attempt = 0; attempt < 200 && !placed; ++attempt) {
-      SyntheticObject obj;
-      obj.shape = static_cast<SyntheticShape>(rng.Below(3));
-      double footprint_m = 0;  // radius of a circle holding the object's footprint
-      double half_x = 0, half_y = 0, height = 0;
-      switch (obj.shape) {
-        case SyntheticShape::kBox:
-          half_x = rng.Uniform(0.15, 0.6);
-          half_y = rng.Uniform(0.15, 0.6);
-          height = rng.Uniform(0.3, std::min(2.0, size[2] - 0.2));
-          footprint_m = std::hypot(half_x, half_y);
-          break;
-        case SyntheticShape::kSphere:
-          obj.radius_m = rng.Uniform(0.15, 0.55);
-          footprint_m = obj.radius_m;
-          break;
-        case SyntheticShape::kCylinder:
-          obj.radius_m = rng.Uniform(0.12, 0.45);
-          height = rng.Uniform(0.4, std::min(2.2, size[2] - 0.2));
-          footprint_m = obj.radius_m;
-          break;
-      }
-      if (2 * footprint_m + 0.1 >= std::min(size[0], size[1])) continue;
-      const cv::Vec2d xy(rng.Uniform(footprint_m + 0.05, size[0] - footprint_m - 0.05),
-                         rng.Uniform(footprint_m + 0.05, size[1] - footprint_m - 0.05));
-      if (path.Distance(xy) < footprint_m + clearance_m) continue;
-      switch (obj.shape) {
-        case SyntheticShape::kBox:
-          obj.min_m = {xy[0] - half_x, xy[1] - half_y, 0.0};
-          obj.max_m = {xy[0] + half_x, xy[1] + half_y, height};
-          break;
-        case SyntheticShape::kSphere: {
-          // On the floor or floating, below the ceiling.
-          const double z = rng.Uniform() < 0.5 ? obj.radius_m : rng.Uniform(obj.radius_m, size[2] - obj.radius_m);
-          obj.centre_m = {xy[0], xy[1], z};
-          break;
-        }
-        case SyntheticShape::kCylinder:
-          obj.centre_m = {xy[0], xy[1], 0.0};
-          obj.min_m = {xy[0] - obj.radius_m, xy[1] - obj.radius_m, 0.0};
-          obj.max_m = {xy[0] + obj.radius_m, xy[1] + obj.radius_m, height};
-          break;
-      }
-      obj.material = static_cast<int>(scene.materials.size());
-      scene.materials.push_back(RandomMaterial(rng, 0.05, 0.3));
-      scene.objects.push_back(obj);
-      placed = true;
+    std::optional<SyntheticObject> obj;
+    for (int attempt = 0; attempt < 200 && !obj; ++attempt) obj = TryPlaceObject(path, size, clearance_m, rng);
+    if (!obj) {
+      ++rejected;
+      continue;
     }
-    if (!placed) ++rejected;
+    obj->material = static_cast<int>(scene.materials.size());
+    scene.materials.push_back(RandomMaterial(rng, 0.05, 0.3));
+    scene.objects.push_back(*obj);
   }
   if (rejected > 0)
     spdlog::debug("synthetic {}: {} of {} objects found no free place away from the camera path", scene.id, rejected,
