@@ -82,13 +82,7 @@ TEST(DataCommand, JsonIsOneDocument) {
 // and evaluation sample it), next to the reader's own count (0), and the note of a frame left out.
 TEST(DataCommand, ScanNetLayoutShowsThePolicysSparsePoints) {
   testing::TempDir dir;
-  SyntheticOptions o;
-  o.num_train_sequences = 1;
-  o.num_val_sequences = 1;
-  o.num_test_sequences = 1;
-  o.frames_per_sequence = 4;
-  o.width_px = 40;
-  o.height_px = 30;
+  SyntheticOptions o = testing::TinySyntheticOptions(1, 1, 1, 4, 40, 30);
   o.num_objects = 1;
   GenerateSyntheticDataset(o, dir.path());
   const std::string scene = SyntheticSceneId(Split::kTrain, 0);
@@ -211,8 +205,10 @@ TEST(DataCommand, ErrorsNameTheProblem) {
   r = RunRayfusion({"data", "data.name=nope"});
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("known: "), std::string::npos) << r.err;
+  // An unknown split is a usage error (exit code 2) naming the flag.
   r = RunRayfusion({"data", "--split", "dev"});
-  EXPECT_NE(r.code, 0);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--split"), std::string::npos) << r.err;
 }
 
 TEST(DataCommand, RealScanNetSample) {

@@ -6,6 +6,7 @@
 #include "core/config.h"
 #include "data/synthetic_generator.h"
 #include "geometry/projection.h"
+#include "support/pipeline_test_dataset.h"
 #include "support/reader_test_util.h"
 
 namespace rayfusion {
@@ -214,13 +215,7 @@ TEST(ScanNetReader, BadFilesAreErrorsNamingThem) {
 
 TEST(ScanNetReader, ReadsTheSyntheticGeneratorsOutput) {
   TempDir dir;
-  SyntheticOptions o;
-  o.num_train_sequences = 2;
-  o.num_val_sequences = 1;
-  o.num_test_sequences = 1;
-  o.frames_per_sequence = 4;
-  o.width_px = 48;
-  o.height_px = 36;
+  SyntheticOptions o = testing::TinySyntheticOptions(2, 1, 1, 4, 48, 36);
   o.num_objects = 2;
   GenerateSyntheticDataset(o, dir.path());
   Config cfg = TestConfig(dir.path());

@@ -5,11 +5,12 @@
 #include <algorithm>
 #include <limits>
 
+#include "config/config_tree.h"
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "models/kernels/kernel_path.h"
-#include "train/config_tree.h"
+#include "support/kernel_paths_test_util.h"
 
 namespace rayfusion {
 namespace {
@@ -47,14 +48,9 @@ TEST(SparseVolume, UnshufflePutsEachBlockPixelInItsOwnChannel) {
 // The sparse volume kernel (kernels/sparse_volume.h, used with or without gradients) against the torch
 // ops, for two batches, samples below d_min and beyond d_max, and NaN / negative entries (no sample).
 TEST(SparseVolume, KernelMatchesTheTorchOps) {
-  torch::manual_seed(3);
   const DepthPlanes planes(0.5, 8.0, 16);
-  torch::Tensor sparse = torch::where(torch::rand({2, 1, 24, 20}) < 0.1, torch::rand({2, 1, 24, 20}) * 10,
-                                      torch::zeros({2, 1, 24, 20}));
-  sparse[0][0][0][0] = 0.1;    // below d_min: plane 0
-  sparse[1][0][23][19] = 30.0;  // beyond d_max: plane 15, residual 0.5
+  torch::Tensor sparse = kernels::test::SparseDepthAroundThePlanes();
   sparse[1][0][4][4] = std::numeric_limits<float>::quiet_NaN();
-  sparse[1][0][4][5] = -2.0;
   torch::Tensor reference;
   {
     kernels::CpuTrainingKernelsGuard torch_ops(false);  // gradients on, kernels off: the torch ops

@@ -19,6 +19,19 @@ inline const std::vector<KernelPath>& AllPaths() {
   return paths;
 }
 
+// Sparse depth (2 x 1 x 24 x 20, metres, about 10 % samples, seed 3) for planes 0.5 .. 8 m with samples
+// below d_min (at [0][0][0][0]: plane 0), beyond d_max (at [1][0][23][19]: plane 15, residual 0.5) and a
+// negative entry (at [1][0][4][5]: no sample).
+inline torch::Tensor SparseDepthAroundThePlanes() {
+  torch::manual_seed(3);
+  torch::Tensor sparse = torch::where(torch::rand({2, 1, 24, 20}) < 0.1, torch::rand({2, 1, 24, 20}) * 10,
+                                      torch::zeros({2, 1, 24, 20}));
+  sparse[0][0][0][0] = 0.1;
+  sparse[1][0][23][19] = 30.0;
+  sparse[1][0][4][5] = -2.0;
+  return sparse;
+}
+
 inline double MaxDiff(const torch::Tensor& a, const torch::Tensor& b) {
   return (a.to(torch::kFloat64) - b.to(torch::kFloat64)).abs().max().item<double>();
 }

@@ -17,13 +17,8 @@ using test::Near;
 // batches, samples below d_min and beyond d_max, and negative entries (no sample). (A NaN sample is left
 // out: the kernels skip it, the torch ops turn it into NaN residuals on every plane, 0 * NaN.)
 TEST(SparseVolumeKernels, AllPathsAgree) {
-  torch::manual_seed(3);
   const DepthPlanes planes(0.5, 8.0, 16);
-  torch::Tensor sparse = torch::where(torch::rand({2, 1, 24, 20}) < 0.1, torch::rand({2, 1, 24, 20}) * 10,
-                                      torch::zeros({2, 1, 24, 20}));
-  sparse[0][0][0][0] = 0.1;     // below d_min: plane 0
-  sparse[1][0][23][19] = 30.0;  // beyond d_max: plane 15, residual 0.5
-  sparse[1][0][4][5] = -2.0;
+  torch::Tensor sparse = test::SparseDepthAroundThePlanes();
   std::vector<torch::Tensor> runs;
   for (KernelPath path : AllPaths()) {
     for (bool grad : {false, true}) {
