@@ -292,10 +292,6 @@ void PlanSteps(const TrainerOptions& opt, const TrainingData& d, const Distribut
   s.clips_per_step = d.global_batch;
 }
 
-}  // namespace
-
-namespace {
-
 // Refuses to train over an existing run unless resuming; rank 0 creates the folder and writes config.yaml.
 // Returns whether there is a checkpoint to resume from: killed before its first checkpoint was written, a
 // run resumes from the start (its log begins again).
