@@ -1,6 +1,6 @@
 // The configuration tree: one commented tree of defaults, YAML files that override it (with `_base_`
 // inheritance) and `key.sub=value` command-line overrides, in that order. The tree of defaults is declared
-// by the options structs' bindings (core/option_binder.h) and assembled in train/config_tree.h
+// by the options structs' bindings (core/option_binder.h) and assembled in config/config_tree.h
 // (DefaultConfig, LoadConfig): each option has its key, default, unit, range and doc in one place.
 //
 // Every leaf has a type, a default, a doc string stating its unit, and optionally a range or a set of
@@ -40,7 +40,7 @@ struct ConfigEntry {
 class Config {
  public:
   // `tree` (the declared defaults), then `config_file` (if not empty), then `overrides` ("a.b=value").
-  // train/config_tree.h's LoadConfig does this with the project's whole tree.
+  // config/config_tree.h's LoadConfig does this with the project's whole tree.
   static Config Load(Config tree, const std::string& config_file, const std::vector<std::string>& overrides = {});
 
   // Declares a leaf (used by the option binder's declare mode). Throws if the key exists.

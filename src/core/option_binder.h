@@ -8,7 +8,7 @@
 //
 // The same function serves two modes:
 // - declare, OptionBinder(&tree): each bound key is added to `tree` with the field's current value as its
-//   default, its doc (stating the unit) and its range or choices. The config tree (train/config_tree.h) is
+//   default, its doc (stating the unit) and its range or choices. The config tree (config/config_tree.h) is
 //   declared so from default-constructed structs, layer by layer.
 // - read, OptionBinder(cfg): each field is set from `cfg`'s value, checked against the binding's type, range
 //   and choices (errors name the key and where its value came from). ReadOptions<T>(cfg) is T as `cfg` says.

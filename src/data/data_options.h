@@ -1,6 +1,6 @@
 // The data layer's options (core/option_binder.h): DataOptions, the data.* keys that choose the dataset and
 // cut it, and DeclareDataOptions, which lists every group of the layer (data.*, synthetic.*) for the config
-// tree (train/config_tree.h). The readers' own keys bind next to each reader, the pipeline's next to each
+// tree (config/config_tree.h). The readers' own keys bind next to each reader, the pipeline's next to each
 // stage.
 #pragma once
 

@@ -1,4 +1,4 @@
-// The eval layer's options for the config tree (train/config_tree.h): eval.* and infer.*.
+// The eval layer's options for the config tree (config/config_tree.h): eval.* and infer.*.
 #pragma once
 
 namespace rayfusion {

@@ -24,7 +24,7 @@ struct ModelBuildOptions {
   void Bind(OptionBinder& b);
 };
 
-// Declares the model layer's keys for the config tree (train/config_tree.h): ModelBuildOptions, the planes
+// Declares the model layer's keys for the config tree (config/config_tree.h): ModelBuildOptions, the planes
 // (geometry/depth_planes.h) and RayFusionModelOptions.
 void DeclareModelOptions(OptionBinder& b);
 

@@ -17,7 +17,7 @@
 #include "models/model_registry.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
-#include "train/config_tree.h"
+#include "config/config_tree.h"
 
 namespace rayfusion::fuzz {
 namespace {

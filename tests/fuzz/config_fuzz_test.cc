@@ -12,7 +12,7 @@
 #include "core/error.h"
 #include "fuzz_harness.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
+#include "config/config_tree.h"
 
 namespace rayfusion::fuzz {
 namespace {

@@ -16,7 +16,7 @@
 #include "fuzz_datasets.h"
 #include "fuzz_harness.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
+#include "config/config_tree.h"
 
 namespace rayfusion::fuzz {
 namespace {

@@ -18,6 +18,7 @@
 #include <iostream>
 #include <string>
 
+#include "config/config_tree.h"
 #include "core/error.h"
 #include "data/sequence_dataset.h"
 #include "eval/metrics_record.h"
@@ -25,7 +26,6 @@
 #include "fuzz_harness.h"
 #include "support/cli_testing.h"
 #include "support/testing.h"
-#include "train/config_tree.h"
 
 namespace rayfusion::fuzz {
 namespace {
