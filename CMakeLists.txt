@@ -19,6 +19,7 @@ option(RAYFUSION_WITH_DISTRIBUTED "Build Gloo-based distributed data-parallel tr
 set(RAYFUSION_WITH_OPEN3D AUTO CACHE STRING "Open3D for TSDF 3D reconstruction metrics: AUTO (use if found) | ON (required) | OFF")
 set_property(CACHE RAYFUSION_WITH_OPEN3D PROPERTY STRINGS AUTO ON OFF)
 
+include(GNUInstallDirs)
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(RayFusionHelpers)
 rayfusion_setup_ccache()
@@ -81,7 +82,9 @@ endif()
 rayfusion_setup_pch()
 
 # The layers, bottom-up: src/<layer> builds the library, tests/<layer> tests it.
-set(RAYFUSION_LAYERS core geometry data models train eval cli)
+set(RAYFUSION_LAYERS core geometry data models train eval cli api)
 add_subdirectory(src)
 add_subdirectory(apps)
 add_subdirectory(tests)
+# Installing (cmake --install), the CMake package, pkg-config and the Debian package (cpack -G DEB).
+include(RayFusionInstall)

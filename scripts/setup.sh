@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 PACKAGES=(build-essential cmake ninja-build ccache git pkg-config
           libtorch-dev libopenblas0-pthread libopencv-dev libyaml-cpp-dev libspdlog-dev libfmt-dev
           libgtest-dev libcli11-dev nlohmann-json3-dev libgloo-dev libdnnl-dev
-          libopen3d-dev python3-torch python3-matplotlib  # optional features (TSDF metrics, TorchScript check, report figures) that the tests exercise
+          libopen3d-dev python3-torch python3-matplotlib python3-opencv  # optional features (TSDF metrics, TorchScript check, report figures, the Python example) that the tests exercise
           iproute2)  # `ip netns`: the two-host training test's network namespaces
 
 missing=()

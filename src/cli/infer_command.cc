@@ -38,6 +38,8 @@ void AddInferCommand(CLI::App& app) {
   cmd->add_option("--video", f->run.video_path,
                   "also write one video (mp4v) of all frames: RGB | sparse input | completed depth, colour range of "
                   "infer.color_range (percentile: the first frame's, then fixed)");
+  cmd->add_flag("--npy", f->run.write_npy,
+               "also write npy/<stem>.npy: the depth as float32 metres, unrounded (what the C++ API returns)");
   cmd->add_option("--video-fps", f->run.video_fps, "frame rate of --video (default 10)")->check(CLI::PositiveNumber);
   cmd->callback([f]() {
     RAYFUSION_CHECK(f->checkpoint.empty() != f->torchscript.empty(),

@@ -3,6 +3,7 @@
 rayfusion_add_library(rayfusion_eval
   SRCS depth_metrics.cc interpolation_baselines.cc sequence_evaluator.cc depth_visualization.cc npy_file.cc
        eval_images.cc report.cc depth_video.cc metrics_record.cc evaluation_run.cc inference_run.cc eval_options.cc
+       sequence_stepper.cc
   # opencv_videoio: cv::VideoWriter in depth_video.h, for `rayfusion infer --video` (the top level finds core,
   # imgproc and imgcodecs only; the imported target of every installed OpenCV module is defined by that same
   # find_package).

@@ -16,6 +16,7 @@
 #include "eval/depth_video.h"
 #include "eval/depth_visualization.h"
 #include "eval/metrics_record.h"
+#include "eval/npy_file.h"
 #include "eval/sequence_evaluator.h"
 
 namespace rayfusion {
@@ -52,6 +53,7 @@ nlohmann::json VideoJson(const DepthVideoWriter& video, const InferenceRunOption
 nlohmann::json RunInference(const Config& cfg, DepthVideoModelImpl& model, const InferenceRunOptions& options) {
   const fs::path out(options.output_dir);
   EnsureDirectory(out);
+  if (options.write_npy) EnsureDirectory(out / "npy");
   cfg.Save((out / "config.yaml").string());
   const auto dataset = BuildDataset(cfg, ParseSplit(options.split));
   RAYFUSION_CHECK(dataset->TotalFrames() > 0, "no frames to complete under '", ReadOptions<DataOptions>(cfg).root, "'");
@@ -74,6 +76,7 @@ nlohmann::json RunInference(const Config& cfg, DepthVideoModelImpl& model, const
     std::replace(stem.begin(), stem.end(), '/', '_');
     const cv::Mat pred = DepthTensorToMat(depth);
     WriteInferenceFrame(out, stem, frame, pred, vis);
+    if (options.write_npy) WriteNpyFloat32(out / "npy" / (stem + ".npy"), pred);
     if (video) video->Add(frame.rgb, frame.sparse_depth_m, pred);
     ++done;
     spdlog::debug("infer {}/{}: {} ({} sparse points{}) {:.2f} s", done, total, stem, fr.sparse_points,

@@ -5,6 +5,7 @@
 //   depth/<stem>.png  uint16 depth, value / infer.depth_png_scale = metres (z), 0 = none
 //   color/<stem>.png  colourised depth; error/<stem>.png where the frame has GT
 //   ply/<stem>.ply    a coloured point cloud (infer.write_ply)
+//   npy/<stem>.npy    the depth as float32 metres, exactly as computed (write_npy; NumPy's format)
 //   summary.json      frames, the png convention, time per frame, notes, the video and, where GT exists,
 //                     the metrics against it
 // and, on request, one video of the whole run (RGB | sparse input | completed depth, eval/depth_video.h).
@@ -26,6 +27,7 @@ struct InferenceRunOptions {
   std::string output_dir;   // created when missing
   std::string video_path;   // empty = no video
   double video_fps = 10.0;
+  bool write_npy = false;   // npy/<stem>.npy: what the streaming API returns, bit for bit (no png rounding)
 };
 
 // Runs `model` (an eager model or a TorchScript export) over the split of `cfg`, writes the files above and

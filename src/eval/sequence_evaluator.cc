@@ -12,6 +12,7 @@
 #include "data/sequence_dataset.h"
 #include "data/sparse_sampler.h"
 #include "eval/interpolation_baselines.h"
+#include "eval/sequence_stepper.h"
 
 namespace rayfusion {
 
@@ -140,45 +141,17 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
   const bool was_training = model.is_training();
   model.eval();
   torch::NoGradGuard no_grad;
-  const torch::Device device = ModuleDevice(model);
-  FusionState state;
-  Pose previous_pose;
-  bool previous_pose_valid = false;
-  int64_t fallbacks = 0;
-  int64_t frames_since_reset = 0;
+  SequenceStepper stepper(model, options);
   auto run = [&](const Frame& frame, bool first, FrameResult& fr, torch::Tensor& confidence,
                  std::vector<std::string>& notes) {
-    if (first || (options.state_reset_every > 0 && frames_since_reset == options.state_reset_every)) {
-      state = FusionState();
-      previous_pose_valid = false;
-      frames_since_reset = 0;
+    SteppedFrame stepped = stepper.Step(frame, first);
+    if (!stepped.note.empty()) {
+      spdlog::warn("{}", stepped.note);
+      notes.push_back(stepped.note);
     }
-    ++frames_since_reset;
-    FrameBatch batch = ToDevice(MakeFrameBatch({frame}), device);
-    FusionState previous = options.single_view ? FusionState() : state;
-    if (previous.defined()) {
-      std::string why;
-      if (!frame.has_pose || !previous_pose_valid) {
-        why = "missing pose";
-      } else if (const double jump = cv::norm(frame.cam_to_world.t() - previous_pose.t()); jump > options.max_pose_jump_m) {
-        why = StrCat("pose jump of ", jump, " m > eval.max_pose_jump_m = ", options.max_pose_jump_m);
-      }
-      if (!why.empty()) {
-        const std::string note = StrCat("sequence '", frame.sequence_id, "' frame ", frame.frame_id, ": ", why,
-                                        "; this frame runs single-view");
-        spdlog::warn("{}", note);
-        notes.push_back(note);
-        ++fallbacks;
-        previous = FusionState();
-      }
-    }
-    StepOutput out = model.Step(ToStepInput(batch), previous);
-    fr.fused = previous.defined();
-    state = out.state;
-    previous_pose = frame.cam_to_world;
-    previous_pose_valid = frame.has_pose;
-    confidence = out.confidence;
-    return options.coarse_output ? out.coarse_depth_m : out.depth_m;
+    fr.fused = stepped.fused;
+    confidence = stepped.output.confidence;
+    return stepped.depth_m;
   };
   std::string method = options.coarse_output ? model.Name() + " coarse" : model.Name();
   if (options.single_view) method += " (single-view)";

@@ -7,5 +7,5 @@ rayfusion_add_test(cli_export_command_test SRCS export_command_test.cc DEPS rayf
 rayfusion_add_test(cli_train_command_test SRCS train_command_test.cc DEPS rayfusion_cli)
 # It runs the real binary as separate processes.
 if(TARGET cli_train_command_test)
-  add_dependencies(cli_train_command_test rayfusion)
+  add_dependencies(cli_train_command_test rayfusion_bin)
 endif()

@@ -4,5 +4,5 @@ rayfusion_add_test(fuzz_test
   SRCS fuzz_harness.cc fuzz_datasets.cc reader_fuzz_test.cc checkpoint_fuzz_test.cc config_fuzz_test.cc
   DEPS rayfusion_cli rayfusion_data spdlog::spdlog ${OpenCV_LIBS})
 if(TARGET fuzz_test)
-  add_dependencies(fuzz_test rayfusion)  # the child-process cases run the real binary
+  add_dependencies(fuzz_test rayfusion_bin)  # the child-process cases run the real binary
 endif()
