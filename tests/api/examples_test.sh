@@ -26,8 +26,10 @@ if grep -il 'torch\|yaml-cpp\|spdlog\|rayfusion_core' "$tmp/prefix"/lib/cmake/Ra
   echo "FAIL: a private dependency is in the exported interface"; exit 1
 fi
 # pkg-config resolves the installed paths (relative to the .pc file).
-[ "$(PKG_CONFIG_PATH=$tmp/prefix/lib/pkgconfig pkg-config --cflags-only-I rayfusion | tr ' ' '\n' | grep -c "$tmp/prefix/include")" -ge 1 ] \
-  || { echo "FAIL: pkg-config rayfusion does not point into the prefix"; exit 1; }
+pc() { PKG_CONFIG_PATH=$tmp/prefix/lib/pkgconfig pkg-config "$@" rayfusion; }
+[ "$(realpath "$(pc --variable=includedir)")" = "$(realpath "$tmp/prefix/include")" ] \
+  && [[ "$(pc --libs)" == *-lrayfusion* ]] && [[ "$(pc --cflags)" == *opencv4* ]] \
+  || { echo "FAIL: pkg-config rayfusion: $(pc --cflags --libs)"; exit 1; }
 
 # The example against the prefix only: a fresh CMake project that knows nothing of the source tree.
 cmake -S "$src/examples/cpp" -B "$tmp/example" -G Ninja -DCMAKE_BUILD_TYPE=Release \
