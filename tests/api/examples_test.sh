@@ -20,9 +20,11 @@ for f in lib/librayfusion.so include/rayfusion/depth_completer.h include/rayfusi
          share/rayfusion/configs/base.yaml lib/cmake/RayFusion/RayFusionConfig.cmake lib/pkgconfig/rayfusion.pc; do
   [ -e "$tmp/prefix/$f" ] || { echo "FAIL: the install has no $f"; exit 1; }
 done
-# Nothing internal is installed or exported: no static layer library, no torch in the exported interface.
+# Nothing internal is installed or exported: no static layer library; the interface a consumer compiles and
+# links with (INTERFACE_*) names OpenCV only. (IMPORTED_LINK_DEPENDENT_LIBRARIES lists the private shared
+# libraries for the linker's -rpath-link only.)
 if find "$tmp/prefix" -name 'librayfusion_*.a' | grep -q .; then echo "FAIL: a static layer library was installed"; exit 1; fi
-if grep -il 'torch\|yaml-cpp\|spdlog\|rayfusion_core' "$tmp/prefix"/lib/cmake/RayFusion/RayFusionTargets*.cmake; then
+if grep 'INTERFACE_' "$tmp/prefix"/lib/cmake/RayFusion/RayFusionTargets*.cmake | grep -i 'torch\|yaml\|spdlog\|fmt\|rayfusion_'; then
   echo "FAIL: a private dependency is in the exported interface"; exit 1
 fi
 # pkg-config resolves the installed paths (relative to the .pc file).
