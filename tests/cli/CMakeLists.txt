@@ -4,5 +4,5 @@ rayfusion_add_tests(PREFIX cli_ DEPS rayfusion_cli
   TESTS data_command_test infer_command_test eval_command_test export_command_test train_command_test)
 # It runs the real binary as separate processes.
 if(TARGET cli_train_command_test)
-  add_dependencies(cli_train_command_test rayfusion)
+  add_dependencies(cli_train_command_test rayfusion_bin)
 endif()

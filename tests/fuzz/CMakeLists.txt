@@ -5,5 +5,5 @@ rayfusion_add_test(fuzz_test
        size_bounds_test.cc
   DEPS rayfusion_cli rayfusion_data rayfusion_eval spdlog::spdlog ${OpenCV_LIBS})
 if(TARGET fuzz_test)
-  add_dependencies(fuzz_test rayfusion)  # the child-process cases run the real binary
+  add_dependencies(fuzz_test rayfusion_bin)  # the child-process cases run the real binary
 endif()
