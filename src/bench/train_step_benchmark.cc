@@ -23,6 +23,7 @@ namespace rayfusion {
 std::string TrainStepBenchmarkResult::ToJson() const {
   const TrainStepBenchmarkOptions& o = options;
   nlohmann::json j = {{"variant", o.variant},         {"height_px", o.height_px},   {"width_px", o.width_px},
+                      {"num_planes", o.num_planes},
                       {"clip_length", o.clip_length}, {"batch_size", o.batch_size}, {"threads", at::get_num_threads()},
                       {"cpu_allocator", o.cpu_allocator}, {"cpu_training_kernels", o.cpu_training_kernels},
                       {"precision", o.precision}, {"detach_state", o.detach_state}, {"recompute", o.recompute},
@@ -39,6 +40,7 @@ std::string TrainStepBenchmarkResult::ToJson() const {
 TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& options) {
   Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
   cfg.Set("model.name", options.variant);
+  cfg.Set("model.num_planes", options.num_planes);
   cfg.Set("system.cpu_training_kernels", options.cpu_training_kernels);
   cfg.Set("system.precision", options.precision);
   DepthVideoModel model = BuildModel(cfg);

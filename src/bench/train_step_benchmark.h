@@ -16,6 +16,7 @@ struct TrainStepBenchmarkOptions {
   std::string variant = "rayfusion";
   int64_t height_px = 240;     // training crop height, pixels
   int64_t width_px = 320;      // training crop width, pixels
+  int64_t num_planes = 16;     // D (model.num_planes)
   int64_t clip_length = 3;     // T (data.clip.length)
   int64_t batch_size = 1;      // clips per step (train.batch_size)
   int64_t steps = 2;           // timed steps

@@ -90,6 +90,7 @@ void RunBench(const BenchFlags& f) {
   if (f.train_step) {
     TrainStepBenchmarkOptions t = f.train;
     t.variant = m.variant;
+    t.num_planes = m.num_planes;
     if (size_given) t.height_px = f.height_px, t.width_px = f.width_px;
     t.threads = m.threads;
     t.cpu_allocator = m.cpu_allocator;
