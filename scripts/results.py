@@ -56,7 +56,7 @@ TABLES = [
          about="The walk's checkpoint evaluated with `model.spn.reset_sparse=false` (it trained with the reset "
                "on, the default), at 300, 100 and 30 points: compare with the fused rows of the walk's table.",
          collect="an eval folder of `rayfusion eval ... model.spn.reset_sparse=false`"),
-    dict(id="kitti", kind="metrics", units="mm", readme=True,
+    dict(id="kitti", kind="metrics", units="mm", readme=True, default_condition="the whole sweep",
          title="KITTI (real LiDAR), held-out stems 36-45 of both cameras",
          about="KITTI raw drive 2011_09_26_drive_0009_sync in the depth-completion layout, both colour cameras, "
                "resized to 621x188 at load. The sparse input is each frame's own LiDAR sweep; the benchmark-style "
@@ -94,6 +94,14 @@ TABLES = [
                "`rayfusion train` end to end at 176x256 and 384x512 crops against the twin's step measured in "
                "the same rounds. Times in ms.",
          collect="`scripts/bench.sh`, then `scripts/results_collect_demo.sh --bench`"),
+    dict(id="soak", kind="soak", units=None, readme=True,
+         title="Memory over long runs",
+         about="`scripts/soak.sh` (out/soak/soak.csv): 2,000 training steps on the synthetic config, then "
+               "`rayfusion eval` over one generated 1,000-frame sequence (fused state carried) and `rayfusion "
+               "infer` over the same frames as a folder recording; each process's resident (and peak) memory "
+               "sampled every 2 s. First and last values after warm-up (the first 20 %), and the least-squares "
+               "slope; flat = slope below 1 % of the RSS per 1,000 steps or frames.",
+         collect="`scripts/soak.sh`, then `scripts/results_collect_demo.sh --soak`"),
     dict(id="speed_single", kind="bench_single", units=None, readme=False,
          title="Single speed measurements (rayfusion bench --json)",
          about="One `rayfusion bench --json` measurement per row (median over its timed frames or steps).",
@@ -179,7 +187,39 @@ def table_lines(header, rows):
 
 # ---------------------------------------------------------------------------------------------- collect
 
+SOAK_COLUMNS = ["curve", "unit", "first_mib", "last_mib", "slope_mib_per_1000", "flat"]
+
+
+def read_soak_csv(path):
+    """scripts/soak.sh's soak.csv as a document: {"soak": [one dict a curve]}."""
+    import csv
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as e:
+        raise UserError(f"{path}: cannot read: {e.strerror}")
+    if not rows or rows[0] != SOAK_COLUMNS:
+        raise UserError(f"{path}: not a scripts/soak.sh soak.csv (its header must be {','.join(SOAK_COLUMNS)})")
+    curves = []
+    for n, row in enumerate(rows[1:], 2):
+        if len(row) != len(SOAK_COLUMNS):
+            raise UserError(f"{path}: line {n}: {len(row)} fields, expected {len(SOAK_COLUMNS)}")
+        c = dict(zip(SOAK_COLUMNS, row))
+        try:
+            for k in ("first_mib", "last_mib", "slope_mib_per_1000"):
+                c[k] = float(c[k])
+        except ValueError:
+            raise UserError(f"{path}: line {n}: a non-number among first_mib, last_mib, slope_mib_per_1000")
+        c["flat"] = c["flat"] == "True"
+        curves.append(c)
+    if not curves:
+        raise UserError(f"{path}: no curves")
+    return {"soak": curves}
+
+
 def kind_of(doc):
+    if isinstance(doc, dict) and isinstance(doc.get("soak"), list):
+        return "soak"
     if isinstance(doc, dict) and "runs" in doc and "sgemm_gflops" in doc:
         return "bench"
     if isinstance(doc, dict) and all(k in doc for k in ("mae", "rmse", "imae", "irmse")):
@@ -219,11 +259,11 @@ def cmd_collect(args):
     path = os.path.join(source, "metrics.json") if os.path.isdir(source) else source
     if not os.path.isfile(path):
         raise UserError(f"{path}: no such file (an eval folder with metrics.json, or a JSON file)")
-    doc = load_json(path)
+    doc = read_soak_csv(path) if path.endswith(".csv") else load_json(path)
     kind = kind_of(doc)
     if kind is None:
-        raise UserError(f"{path}: neither a metrics.json, a scripts/bench.sh bench.json nor a rayfusion bench "
-                        "--json result")
+        raise UserError(f"{path}: neither a metrics.json, a scripts/bench.sh bench.json, a rayfusion bench "
+                        "--json result nor a scripts/soak.sh soak.csv")
     if kind != table["kind"]:
         raise UserError(f"{path}: a {kind} file, but table {table['id']} holds {table['kind']} files")
     if kind == "metrics":
@@ -392,7 +432,80 @@ def render_metrics_full(t, rows):
     return lines
 
 
+def split_row(label, default):
+    """A row label "method, condition" as (method, condition); a label without a condition has `default`."""
+    method, _, condition = label.partition(", ")
+    return method, condition or default
+
+
+def command_units(command):
+    """A command's words, with an option and its value ("--output DIR") kept as one unit."""
+    words, units = command.split(), []
+    while words:
+        w = words.pop(0)
+        units.append(w + " " + words.pop(0) if w in ("--output", "-o", "--save-images") and words else w)
+    return units
+
+
+def command_change(first, other):
+    """What `other` changes in `first`, in words: the words it adds, its output folder, the words it drops
+    (the image option aside: it does not change a figure)."""
+    a, b = command_units(first), command_units(other)
+    added = [w for w in b if w not in a and not w.startswith(("--output ", "-o "))]
+    dropped = [w for w in a if w not in b and not w.startswith(("--output ", "-o ", "--save-images "))]
+    out = [w.split(" ", 1)[1] for w in b if w.startswith(("--output ", "-o ")) and w not in a]
+    text = f"+ `{' '.join(added)}`" if added else "the same"
+    if dropped:
+        text += f" without `{' '.join(dropped)}`"
+    return text + (f" into `{out[0]}`" if out else "")
+
+
+def pivot_metrics_compact(t, rows, default):
+    """One line a method, one column a condition (MAE and iMAE): a method's commands as its first column's,
+    each other column's as the words it adds to that one."""
+    u = t["units"]
+    dd, di = digits(u)
+    methods, conditions, cell = [], [], {}
+    for r in rows:
+        m, c = split_row(r["row"], default)
+        if m not in methods:
+            methods.append(m)
+        if c not in conditions:
+            conditions.append(c)
+        cell[(m, c)] = r
+    header = [""] + [f"{c}: MAE {DIST_UNIT[u]} (iMAE {INV_UNIT[u]})" for c in conditions] + ["date", "commit", "cmd"]
+    body, notes, trained = [], [""], {}
+    for n, m in enumerate(methods, 1):
+        runs = [cell.get((m, c)) for c in conditions]
+        have = [r for r in runs if r]
+        line = [m]
+        for r in runs:
+            v = metric_values(r, u) if r else None
+            line.append(f"{num(v['mae'], dd)} ({num(v['imae'], di)})" if r else "-")
+        for key in ("date", "commit"):
+            line.append(", ".join(dict.fromkeys(r[key] for r in have)))
+        body.append(line + [f"[{n}]"])
+        first = have[0]
+        others = []
+        for c, r in zip(conditions, runs):
+            if r and r is not first:
+                others.append(f"{c}: {command_change(first['command'], r['command'])}")
+        notes.append(f"{n}. `{first['command']}`" + ("; " + "; ".join(others) if others else ""))
+        for r in have:
+            if r.get("train_command"):
+                trained.setdefault(r["train_command"], []).append(n)
+    for v, ns in trained.items():
+        ns = sorted(set(ns))
+        notes += ["", f"{rows_label(ns)}: the model was trained by `{v}`."]
+    return table_lines(header, body) + notes
+
+
 def render_metrics_compact(t, rows):
+    # Several conditions of the same methods (densities): a method a line, a condition a column.
+    default = t.get("default_condition", "all points")
+    split = [split_row(r["row"], default) for r in rows]
+    if len({c for _, c in split}) > 1 and len({m for m, _ in split}) < len(rows):
+        return pivot_metrics_compact(t, rows, default)
     u = t["units"]
     return run_table([""] + metric_header(u, "{} {}"), rows, lambda r: [r["row"]] + metric_cells(r, u), notes=False)
 
@@ -527,8 +640,18 @@ def render_single_full(t, rows):
     return run_table(header, rows, cells)
 
 
-FULL = {"metrics": render_metrics_full, "bench": render_bench_full, "bench_single": render_single_full}
-COMPACT = {"metrics": render_metrics_compact, "bench": render_bench_compact}
+def render_soak(t, rows):
+    """A curve a line (every run's), with its run's date, commit and command."""
+    header = ["", "first MiB", "last MiB", "slope MiB per 1,000", "flat", "date", "commit", "cmd"]
+    body = [[f"{c['curve']} ({r['row']})" if len(rows) > 1 else c["curve"], num(c["first_mib"], 1),
+             num(c["last_mib"], 1), f"{num(round(c['slope_mib_per_1000'], 2) + 0.0, 2)} per 1,000 {c['unit']}",
+             "yes" if c["flat"] else "**no**", r["date"], r["commit"], f"[{n}]"]
+            for n, r in enumerate(rows, 1) for c in r["soak"]]
+    return table_lines(header, body) + footnotes(rows, notes=False)
+
+
+FULL = {"metrics": render_metrics_full, "bench": render_bench_full, "bench_single": render_single_full, "soak": render_soak}
+COMPACT = {"metrics": render_metrics_compact, "bench": render_bench_compact, "soak": render_soak}
 
 
 def render_results_md(by_table):

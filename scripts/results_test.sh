@@ -135,6 +135,22 @@ want=$(git -C "$ROOT" rev-parse --short HEAD)
 /usr/bin/python3 -c "import json, sys; assert json.load(open(sys.argv[1]))['commit'] == sys.argv[2]" \
   "$RUNS/walk_h.json" "$want" || fail "default commit is not HEAD"
 
+# The same methods at several densities: in the README a method a line and a density a column (MAE and
+# iMAE), each other column's command as what it adds to the first column's.
+"$RESULTS" collect demo_a "$TMP/eval_m" --root "$ROOT" --table demo --row "fused, 300 points" \
+  --command "rayfusion eval --output e300 --save-images 4" --train-command "rayfusion train" --commit 5 > /dev/null
+"$RESULTS" collect demo_b "$TMP/eval_mm" --root "$ROOT" --table demo --row "fused, 30 points" \
+  --command "rayfusion eval --output e30 n=30" --train-command "rayfusion train" --commit 5 > /dev/null
+"$RESULTS" collect demo_c "$TMP/eval_m" --root "$ROOT" --table demo --row "nearest, 300 points" \
+  --command "rayfusion eval --baseline nearest" --commit 5 > /dev/null
+"$RESULTS" render --root "$ROOT" > /dev/null
+has "$RD" "|  | 300 points: MAE m (iMAE 1/m) | 30 points: MAE m (iMAE 1/m) | date | commit | cmd |"
+has "$RD" "| fused | 0.0301 (0.0082) | 0.4849 (0.0053) | "
+has "$RD" "| nearest | 0.0301 (0.0082) | - | "
+has "$RD" "1. \`rayfusion eval --output e300 --save-images 4\`; 30 points: + \`n=30\` into \`e30\`"
+has "$RD" "Row 1: the model was trained by \`rayfusion train\`."
+has "$MD" "| fused, 30 points | 0.4849 |"   # results.md keeps a run a row
+
 # Bad input is refused with exit 1 and nothing written.
 expect_error() {
   local out rc=0

@@ -30,6 +30,10 @@ void CostVolumeOptions::Bind(OptionBinder& b) {
          "odd windows (pixels) of sparse-fill channels for the 2D encoder: per window the mean sparse depth "
          "within it and whether it holds a sample (for very sparse input; empty = off, the paper's encoder)",
          1, 255);
+  b.Choice("model.cost_volume.sparse_prior", &sparse_prior,
+           "nearest-sample prior for very sparse input: none (the paper's cost volume) or nearest (each pixel's "
+           "nearest sample depth and distance enter the 2D encoder, and the U-Net as a tent over the planes)",
+           {"none", "nearest"});
   for (const int64_t k : encoder_sparse_fill_px)
     RAYFUSION_CHECK(k % 2 == 1, "model.cost_volume.encoder_sparse_fill_px: windows must be odd (centred), got ", k);
   RAYFUSION_CHECK(encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
@@ -86,6 +90,58 @@ torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std:
   return torch::cat(channels, 1);
 }
 
+torch::Tensor NearestSamplePrior(const torch::Tensor& sparse_depth_m) {
+  RAYFUSION_CHECK(sparse_depth_m.dim() == 4 && sparse_depth_m.size(1) == 1,
+                  "nearest-sample prior: expected B x 1 x H x W sparse depth, got ", sparse_depth_m.sizes());
+  // Jump flooding (Rong & Tan 2006) in torch ops, so that the prior traces (TorchScript export) and runs on
+  // any device: each pixel keeps the nearest of the seeds its 8 neighbours at distance k hold, for k = the
+  // half size down to 1, and one more pass at k = 1 (JFA+1, which repairs almost every miss).
+  const torch::Tensor depth = sparse_depth_m.detach().to(torch::kFloat32);
+  const int64_t B = depth.size(0), H = depth.size(2), W = depth.size(3);
+  const auto options = depth.options();
+  constexpr double kFar = 1e9;  // the seed coordinate of "no seed yet": its distance dwarfs any real one
+  const torch::Tensor rows = torch::arange(H, options).view({1, 1, H, 1}).expand({B, 1, H, W});
+  const torch::Tensor cols = torch::arange(W, options).view({1, 1, 1, W}).expand({B, 1, H, W});
+  const torch::Tensor is_sample = depth > 0;
+  torch::Tensor seed = torch::cat({torch::where(is_sample, rows, torch::full_like(rows, kFar)),
+                                   torch::where(is_sample, cols, torch::full_like(cols, kFar))}, 1);  // B x 2 x H x W
+  auto squared_distance = [&](const torch::Tensor& s) {
+    return (s.narrow(1, 0, 1) - rows).square() + (s.narrow(1, 1, 1) - cols).square();
+  };
+  torch::Tensor best = squared_distance(seed);
+  std::vector<int64_t> steps;
+  for (int64_t k = 1; k < std::max(H, W); k *= 2) steps.insert(steps.begin(), k);
+  steps.push_back(1);
+  for (const int64_t k : steps) {
+    const torch::Tensor padded = F::pad(seed, F::PadFuncOptions({k, k, k, k}).value(kFar));
+    for (const int64_t dy : {-k, int64_t{0}, k}) {
+      for (const int64_t dx : {-k, int64_t{0}, k}) {
+        if (dy == 0 && dx == 0) continue;
+        const torch::Tensor candidate = padded.narrow(2, k + dy, H).narrow(3, k + dx, W);
+        const torch::Tensor d = squared_distance(candidate);
+        const torch::Tensor closer = d < best;
+        seed = torch::where(closer, candidate, seed);
+        best = torch::where(closer, d, best);
+      }
+    }
+  }
+  const torch::Tensor found = best < kFar;  // false only in a frame without samples
+  const torch::Tensor index = (seed.narrow(1, 0, 1) * static_cast<double>(W) + seed.narrow(1, 1, 1))
+                                  .clamp(0, static_cast<double>(H * W - 1)).to(torch::kLong).flatten(1);
+  const torch::Tensor nearest_depth = depth.flatten(1).gather(1, index).view({B, 1, H, W});
+  const torch::Tensor distance = torch::where(found, best.sqrt() / kPriorDistanceUnitPx,
+                                              torch::full_like(best, kPriorDistanceCap)).clamp_max(kPriorDistanceCap);
+  return torch::cat({torch::where(found, nearest_depth, torch::zeros_like(nearest_depth)), distance}, 1);
+}
+
+torch::Tensor PlaneTent(const torch::Tensor& depth_m, const DepthPlanes& planes) {
+  const int64_t D = planes.size();
+  const torch::Tensor coordinate =
+      ((depth_m - planes.depth_min_m()) / planes.step_m()).clamp(0, static_cast<double>(D - 1)).unsqueeze(2);
+  const torch::Tensor plane_ids = torch::arange(D, depth_m.options()).view({1, 1, D, 1, 1});
+  return (1.0 - (plane_ids - coordinate).abs()).clamp_min(0.0) * (depth_m > 0).to(depth_m.scalar_type()).unsqueeze(2);
+}
+
 torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const DepthPlanes& planes,
                                   const std::string& mode) {
   RAYFUSION_CHECK(sparse_depth_m.size(2) % 4 == 0 && sparse_depth_m.size(3) % 4 == 0,
@@ -107,7 +163,8 @@ CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, c
   encoder = register_module("encoder", RgbdEncoder(options.EncoderInputChannels(), options.encoder_channels, options.image_feature_channels,
                                                            options.encoder_blocks));
   unet = register_module("unet", UNet3d(options.SparseChannels() + encoder->out_channels() +
-                                            (options.plane_depth_channel ? 1 : 0),
+                                            (options.plane_depth_channel ? 1 : 0) +
+                                            (options.sparse_prior == "nearest" ? 2 : 0),
                                         options.unet_channels, options.out_channels));
 }
 
@@ -124,6 +181,11 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
     const torch::Tensor scale = torch::tensor({depth_scale, 1.0}, fill.options()).repeat({K}).view({1, 2 * K, 1, 1});
     encoder_input.push_back(fill * scale);
   }
+  torch::Tensor prior;  // B x 2 x H x W: nearest sample depth (m), distance (kPriorDistanceUnitPx)
+  if (options_.sparse_prior == "nearest") {
+    prior = NearestSamplePrior(sparse_depth_m).to(sparse_depth_m.scalar_type());
+    encoder_input.push_back(prior * torch::tensor({depth_scale, 1.0}, prior.options()).view({1, 2, 1, 1}));
+  }
   const torch::Tensor image_features = encoder->forward(  // B x F x h x w
       torch::cat(encoder_input, 1).contiguous(at::MemoryFormat::ChannelsLast));
   const int64_t D = planes_.size();
@@ -131,6 +193,12 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
   // on a broadcast volume (Pseudo3dConvImpl::ForwardBlocks).
   std::vector<torch::Tensor> parts = {SparseVolumeQuarter(sparse_depth_m, planes_, options_.sparse_downsample),
                                       image_features};
+  if (prior.defined()) {
+    // At 1/4 like the rest: the block's mean prior depth (0 only where the frame has no sample) and distance.
+    const torch::Tensor quarter = F::avg_pool2d(prior, F::AvgPool2dFuncOptions(4));
+    parts.push_back(PlaneTent(quarter.narrow(1, 0, 1), planes_));
+    parts.push_back(quarter.narrow(1, 1, 1).contiguous());
+  }
   if (options_.plane_depth_channel) {
     const torch::Tensor depths = planes_.DepthsTensor(image_features.options()) * depth_scale;  // D
     parts.push_back(depths.view({1, 1, D, 1, 1}).expand(

@@ -41,12 +41,21 @@ struct CostVolumeOptions {
   // channels bring the nearest samples to every pixel (the multi-scale pooling of KBNet-style VOID models).
   // Empty = off (the paper's encoder).
   std::vector<int64_t> encoder_sparse_fill_px;
+  // A nearest-sample prior (none | nearest): each pixel's nearest sample depth and its distance to it
+  // (NearestSamplePrior) enter the 2D encoder beside RGB, and the U-Net as one more volume channel (the
+  // prior depth as a tent over its two nearest planes) and one map (the distance). Far from every sample
+  // (30 points a frame: 20-45 px) the paper's cost volume holds nothing, and a model trained at 300 points
+  // answers worse than nearest fill there, biased near (docs/sparsity.md); the prior gives it nearest
+  // fill's unbiased answer to correct. none = the paper's cost volume.
+  std::string sparse_prior = "none";
   // model.cost_volume.* (core/option_binder.h).
   void Bind(OptionBinder& b);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }
   // Channels of the 2D encoder's input: RGB, the sparse depth, two per sparse-fill window.
-  int64_t EncoderInputChannels() const { return 4 + 2 * static_cast<int64_t>(encoder_sparse_fill_px.size()); }
+  int64_t EncoderInputChannels() const {
+    return 4 + 2 * static_cast<int64_t>(encoder_sparse_fill_px.size()) + (sparse_prior == "nearest" ? 2 : 0);
+  }
 };
 
 // Occupancy and residual of `sparse_depth_m` (B x 1 x H x W, 0 = none) on `planes`, at full resolution:
@@ -63,6 +72,17 @@ torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std:
 // V_o, V_r at 1/4 resolution: B x SparseChannels() x D x H/4 x W/4 (H, W multiples of 4). unshuffle:
 // channel k of V_o (k < 16) is pixel (k / 4, k % 4) of the 4x4 block, then the same 16 for V_r; pool:
 // max of V_o and mean of V_r over the block's occupied pixels.
+// The nearest-sample prior of `sparse_depth_m` (B x 1 x H x W, metres, 0 = none): B x 2 x H x W holding
+// each pixel's nearest sample depth (metres) and its distance to it in units of kPriorDistanceUnitPx, capped
+// at kPriorDistanceCap. A frame without samples: depth 0, distance at the cap. Not differentiable (an input).
+constexpr double kPriorDistanceUnitPx = 32.0;
+constexpr double kPriorDistanceCap = 4.0;
+torch::Tensor NearestSamplePrior(const torch::Tensor& sparse_depth_m);
+
+// The prior's depth (B x 1 x h x w, metres, 0 = none) as a tent over the planes: B x 1 x D x h x w, weight
+// 1 - |i - c| on the two planes around c = (d - d_min) / step (clamped to the planes), 0 where d = 0.
+torch::Tensor PlaneTent(const torch::Tensor& depth_m, const DepthPlanes& planes);
+
 torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const DepthPlanes& planes,
                                   const std::string& mode);
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 
 #include "config/config_tree.h"
@@ -195,6 +196,101 @@ TEST(CostVolumeBuilder, SparseFillWidensTheEncoderInput) {
   Config bad = DefaultConfig();
   bad.Set("model.cost_volume.encoder_sparse_fill_px", std::vector<int64_t>{6});
   EXPECT_THROW(ReadOptions<CostVolumeOptions>(bad), Error);
+}
+
+TEST(NearestSamplePrior, EveryPixelTakesItsNearestSampleAndItsDistance) {
+  torch::Tensor sparse = torch::zeros({2, 1, 20, 30});
+  sparse[0][0][2][3] = 2.0;
+  sparse[0][0][15][25] = 5.0;
+  // Frame 1 has no samples: depth 0, distance at the cap.
+  const torch::Tensor prior = NearestSamplePrior(sparse);
+  ASSERT_EQ(prior.sizes(), (std::vector<int64_t>{2, 2, 20, 30}));
+  auto at = [&](int64_t b, int64_t c, int64_t y, int64_t x) { return prior[b][c][y][x].item<float>(); };
+  EXPECT_EQ(at(0, 0, 2, 3), 2.0f);
+  EXPECT_EQ(at(0, 1, 2, 3), 0.0f);
+  EXPECT_EQ(at(0, 0, 5, 7), 2.0f);
+  EXPECT_NEAR(at(0, 1, 5, 7), 5.0 / kPriorDistanceUnitPx, 1e-6);  // a 3-4-5 triangle
+  EXPECT_EQ(at(0, 0, 19, 29), 5.0f);
+  EXPECT_TRUE((prior[1][0] == 0).all().item<bool>());
+  EXPECT_TRUE((prior[1][1] == static_cast<float>(kPriorDistanceCap)).all().item<bool>());
+
+  // Against the exact nearest sample by brute force, random samples at three densities: the jump flood
+  // finds a sample at the exact nearest distance (to rounding) for all but a few pixels, and is never
+  // more than a pixel off.
+  torch::manual_seed(11);
+  for (const double density : {0.002, 0.02, 0.2}) {
+    const int64_t H = 37, W = 53;
+    const torch::Tensor s = torch::where(torch::rand({1, 1, H, W}) < density, torch::rand({1, 1, H, W}) * 9 + 0.5,
+                                         torch::zeros({1, 1, H, W}));
+    s[0][0][H / 2][W / 2] = 1.5;  // at least one sample
+    const torch::Tensor got = NearestSamplePrior(s);
+    const auto r = s.accessor<float, 4>();
+    int64_t exact = 0;
+    for (int64_t y = 0; y < H; ++y)
+      for (int64_t x = 0; x < W; ++x) {
+        double best = std::numeric_limits<double>::infinity();
+        for (int64_t v = 0; v < H; ++v)
+          for (int64_t u = 0; u < W; ++u)
+            if (r[0][0][v][u] > 0) best = std::min(best, std::hypot(double(v - y), double(u - x)));
+        const double d = got[0][1][y][x].item<double>() * kPriorDistanceUnitPx;
+        if (best / kPriorDistanceUnitPx >= kPriorDistanceCap) continue;
+        EXPECT_GE(d, best - 1e-3) << density << " " << y << " " << x;
+        EXPECT_LE(d, best + 1.0) << density << " " << y << " " << x;
+        if (std::abs(d - best) < 1e-3) ++exact;
+        EXPECT_GT(got[0][0][y][x].item<float>(), 0.0f);
+      }
+    EXPECT_GE(exact, H * W * 99 / 100) << density;
+  }
+}
+
+TEST(NearestSamplePrior, TentOverThePlanesPutsTheDepthBetweenItsTwoPlanes) {
+  const DepthPlanes planes(1.0, 16.0, 16);  // step 1 m
+  torch::Tensor depth = torch::zeros({1, 1, 1, 4});
+  depth[0][0][0][0] = 3.25;  // planes 2 and 3: 0.75 / 0.25
+  depth[0][0][0][1] = 0.2;   // below d_min: plane 0
+  depth[0][0][0][2] = 40.0;  // beyond d_max: plane 15
+  // [0][0][0][3] = 0: no prior, no weight
+  const torch::Tensor tent = PlaneTent(depth, planes);
+  ASSERT_EQ(tent.sizes(), (std::vector<int64_t>{1, 1, 16, 1, 4}));
+  EXPECT_NEAR(tent[0][0][2][0][0].item<float>(), 0.75f, 1e-6);
+  EXPECT_NEAR(tent[0][0][3][0][0].item<float>(), 0.25f, 1e-6);
+  EXPECT_NEAR(tent.select(4, 0).sum().item<float>(), 1.0f, 1e-6);
+  EXPECT_EQ(tent[0][0][0][0][1].item<float>(), 1.0f);
+  EXPECT_EQ(tent[0][0][15][0][2].item<float>(), 1.0f);
+  EXPECT_EQ(tent.select(4, 3).abs().sum().item<float>(), 0.0f);
+}
+
+TEST(CostVolumeBuilder, NearestSamplePriorWidensTheEncoderAndTheUNetAndReachesTheOutput) {
+  Config c = DefaultConfig();
+  c.Set("model.cost_volume.sparse_prior", std::string("nearest"));
+  const DepthPlanes planes = DepthPlanes::FromConfig(c);
+  const CostVolumeOptions options = ReadOptions<CostVolumeOptions>(c);
+  EXPECT_EQ(options.EncoderInputChannels(), 6);
+  torch::manual_seed(3);
+  CostVolumeBuilder builder(options, planes);
+  builder->eval();
+  const torch::Tensor rgb = torch::rand({1, 3, 32, 48});
+  torch::Tensor sparse = torch::zeros({1, 1, 32, 48});
+  sparse[0][0][4][4] = 3.0;
+  const torch::Tensor a = builder->forward(rgb, sparse);
+  EXPECT_EQ(a.sizes(), (std::vector<int64_t>{1, options.out_channels, 16, 8, 12}));
+  EXPECT_TRUE(torch::isfinite(a).all().item<bool>());
+  // The encoder reads 2 more channels, the U-Net's first conv 2 more blocks (the tent and the distance).
+  Config plain = DefaultConfig();
+  CostVolumeBuilder without(ReadOptions<CostVolumeOptions>(plain), DepthPlanes::FromConfig(plain));
+  auto first_weight_inputs = [](CostVolumeBuilder& m, const std::string& prefix) {
+    for (const auto& p : m->named_parameters())
+      if (p.key().rfind(prefix, 0) == 0 && p.value().dim() >= 4) return p.value().size(1);
+    return int64_t{-1};
+  };
+  EXPECT_EQ(first_weight_inputs(builder, "encoder."), 6);
+  EXPECT_EQ(first_weight_inputs(without, "encoder."), 4);
+  EXPECT_EQ(first_weight_inputs(builder, "unet."), first_weight_inputs(without, "unet.") + 2);
+  // The prior follows the sample's depth.
+  sparse[0][0][4][4] = 6.0;
+  EXPECT_GT((builder->forward(rgb, sparse) - a).abs().max().item<float>(), 1e-3);
+  Config bad = DefaultConfig();
+  EXPECT_THROW(bad.MergeOverrides({"model.cost_volume.sparse_prior=bilinear"}); ReadOptions<CostVolumeOptions>(bad), Error);
 }
 
 }  // namespace

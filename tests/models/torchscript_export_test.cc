@@ -34,10 +34,11 @@ StepInput MakeFrame(int64_t t) {
   return in;
 }
 
-std::shared_ptr<RayFusionModelImpl> Build(const std::string& name) {
+std::shared_ptr<RayFusionModelImpl> Build(const std::string& name, const std::vector<std::string>& overrides = {}) {
   Config cfg = DefaultConfig();
   cfg.Set("model.name", name);
   cfg.MergeOverrides({"model.depth_max_m=8", "model.spn.iterations=2"});
+  cfg.MergeOverrides(overrides);
   torch::manual_seed(7);
   auto model = std::dynamic_pointer_cast<RayFusionModelImpl>(BuildModel(cfg));
   testing::OpenFusionGates(*model);  // a closed gate would make the carried state change nothing
@@ -55,8 +56,9 @@ bool PythonHasTorch() { return std::system("/usr/bin/python3 -c 'import torch' >
 
 // Exports `name`, runs three frames eagerly and through the loaded file with the state carried, and
 // writes the inputs and eager outputs to `cases` (torch::pickle_save: torch.load reads it).
-void ExportAndCompare(const std::string& name, const fs::path& dir, double* worst_fused_effect = nullptr) {
-  auto model = Build(name);
+void ExportAndCompare(const std::string& name, const fs::path& dir, double* worst_fused_effect = nullptr,
+                      const std::vector<std::string>& overrides = {}) {
+  auto model = Build(name, overrides);
   const fs::path file = dir / (name + ".pt");
   ExportTorchScript(*model, {kH, kW, 1}, "model:\n  name: " + name + "\n", file);
   auto exported = LoadTorchScriptModel(file.string());
@@ -100,6 +102,12 @@ TEST(TorchScriptExport, ThreeFramesWithTheStateCarriedMatchTheEagerModel) {
   ExportAndCompare("rayfusion", dir.path(), &fused_effect);
   // The carried state must change the result, or the comparison above would not cover fusion.
   EXPECT_GT(fused_effect, 1e-4);
+}
+
+TEST(TorchScriptExport, TheNearestSamplePriorTracesAndFollowsEachFramesSamples) {
+  // Each frame has other samples: a prior frozen at the trace's example frame would differ on frames 1-2.
+  testing::TempDir dir;
+  ExportAndCompare("rayfusion", dir.path(), nullptr, {"model.cost_volume.sparse_prior=nearest"});
 }
 
 TEST(TorchScriptExport, VariantsWithoutOrWithOtherFusionExportWithTheSameSignature) {

@@ -10,3 +10,5 @@ if(Python3_Interpreter_FOUND)
            COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/check_code_shape.py ${PROJECT_SOURCE_DIR}/src)
   add_test(NAME scripts_check_code_shape_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_code_shape_test.sh)
 endif()
+# scripts/error_by_sample_distance.py on fabricated eval folders with known errors per distance bin.
+add_test(NAME scripts_error_by_sample_distance_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/error_by_sample_distance_test.sh)
