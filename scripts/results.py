@@ -640,18 +640,20 @@ def render_single_full(t, rows):
     return run_table(header, rows, cells)
 
 
-def render_soak(t, rows):
-    """A curve a line (every run's), with its run's date, commit and command."""
+def render_soak(t, rows, peaks=True):
+    """A curve a line (every run's), with its run's date, commit and command; peaks=False leaves the peak-RSS
+    curves out (the README's table: they repeat the RSS ones when memory is flat)."""
     header = ["", "first MiB", "last MiB", "slope MiB per 1,000", "flat", "date", "commit", "cmd"]
     body = [[f"{c['curve']} ({r['row']})" if len(rows) > 1 else c["curve"], num(c["first_mib"], 1),
              num(c["last_mib"], 1), f"{num(round(c['slope_mib_per_1000'], 2) + 0.0, 2)} per 1,000 {c['unit']}",
              "yes" if c["flat"] else "**no**", r["date"], r["commit"], f"[{n}]"]
-            for n, r in enumerate(rows, 1) for c in r["soak"]]
+            for n, r in enumerate(rows, 1) for c in r["soak"] if peaks or "peak" not in c["curve"]]
     return table_lines(header, body) + footnotes(rows, notes=False)
 
 
 FULL = {"metrics": render_metrics_full, "bench": render_bench_full, "bench_single": render_single_full, "soak": render_soak}
-COMPACT = {"metrics": render_metrics_compact, "bench": render_bench_compact, "soak": render_soak}
+COMPACT = {"metrics": render_metrics_compact, "bench": render_bench_compact,
+           "soak": lambda t, rows: render_soak(t, rows, peaks=False)}
 
 
 def render_results_md(by_table):
