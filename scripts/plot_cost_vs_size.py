@@ -8,13 +8,12 @@ import json
 import math
 import sys
 
+from figures import pyplot_or_none, slope
+
 
 def fit_exponent(xs, ys):
     """Least-squares slope of log y against log x."""
-    lx, ly = [math.log(x) for x in xs], [math.log(y) for y in ys]
-    mx, my = sum(lx) / len(lx), sum(ly) / len(ly)
-    var = sum((x - mx) ** 2 for x in lx)
-    return sum((x - mx) * (y - my) for x, y in zip(lx, ly)) / var if var > 0 else float("nan")
+    return slope([math.log(x) for x in xs], [math.log(y) for y in ys])
 
 
 def main(lines_path, png_path):
@@ -48,12 +47,8 @@ def main(lines_path, png_path):
     print("|---|---|---|---|")
     for name, d, kt, km in fits:
         print(f"| {name} | {d} | {kt:.2f} | {km:.2f} |")
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("plot_cost_vs_size: matplotlib missing (python3-matplotlib): no plot")
+    plt = pyplot_or_none("plot_cost_vs_size")
+    if plt is None:
         return
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
     for kind, results in rows.items():

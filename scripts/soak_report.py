@@ -7,16 +7,9 @@ import json
 import os
 import sys
 
+from figures import pyplot_or_none, slope
+
 WARMUP = 0.2  # share of each curve left out before the slope is fitted
-
-
-def slope(xs, ys):
-    n = len(xs)
-    if n < 2:
-        return float("nan")
-    mx, my = sum(xs) / n, sum(ys) / n
-    var = sum((x - mx) ** 2 for x in xs)
-    return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / var if var > 0 else float("nan")
 
 
 def after_warmup(xs, ys):
@@ -65,12 +58,8 @@ def main(out):
         w = csv.DictWriter(f, fieldnames=["curve", "unit", "first_mib", "last_mib", "slope_mib_per_1000", "flat"])
         w.writeheader()
         w.writerows(lines)
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("soak_report: matplotlib missing (python3-matplotlib): no plot")
+    plt = pyplot_or_none("soak_report")
+    if plt is None:
         return
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
     for name, unit, xs, ys in curves:
