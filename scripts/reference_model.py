@@ -304,6 +304,14 @@ def rayfusion_loss(coarse, refined, prob, gt, has_refinement):
     return total
 
 
+def report(a, result, summary):
+    """Completes a measurement's `result` with the peak RSS and the torch version, then prints it: one JSON
+    line with --json, else the line summary(result)."""
+    result["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    result["torch_version"] = torch.__version__
+    print(json.dumps(result) if a.json else summary(result))
+
+
 def train_step_benchmark(a, model, params, use_spn):
     """The training step of RunTrainStepBenchmark (src/bench/train_step_benchmark.cc): a clip of --clip frames
     carrying the state (not detached), the losses summed over the clip, one backward, AdamW (lr 1e-3, weight
@@ -340,15 +348,10 @@ def train_step_benchmark(a, model, params, use_spn):
     result = {"impl": "python_eager", "measurement": "train_step", "variant": a.variant, "height_px": H,
               "width_px": W, "clip_length": a.clip, "batch_size": B, "threads": torch.get_num_threads(),
               "parameters": params, "step_ms": step_ms, "median_ms": statistics.median(step_ms),
-              "step_cpu_ms": step_cpu_ms,
-              "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-              "torch_version": torch.__version__}
-    if a.json:
-        print(json.dumps(result))
-    else:
-        print(f"python_eager {a.variant} training step, clip {a.clip} x batch {B} at {H}x{W}, "
-              f"{result['threads']} threads: median {result['median_ms']:.1f} ms/step over {len(step_ms)} steps "
-              f"({', '.join(f'{m:.0f}' for m in step_ms)}), peak RSS {result['peak_rss_mib']:.0f} MiB")
+              "step_cpu_ms": step_cpu_ms}
+    report(a, result, lambda r: f"python_eager {a.variant} training step, clip {a.clip} x batch {B} at {H}x{W}, "
+                                f"{r['threads']} threads: median {r['median_ms']:.1f} ms/step over {len(step_ms)} steps "
+                                f"({', '.join(f'{m:.0f}' for m in step_ms)}), peak RSS {r['peak_rss_mib']:.0f} MiB")
 
 
 def main():
@@ -399,15 +402,10 @@ def main():
               "threads": torch.get_num_threads(), "parameters": params, "frame_ms": frame_ms,
               "median_ms": statistics.median(frame_ms) if frame_ms else 0.0,
               # CPU time of all threads per frame: on a shared machine a steadier figure than wall time.
-              "frame_cpu_ms": frame_cpu_ms,
-              "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-              "torch_version": torch.__version__}
-    if a.json:
-        print(json.dumps(result))
-    else:
-        print(f"python_eager {a.variant} {H}x{W}, {result['threads']} threads, torch {torch.__version__}: "
-              f"{params} parameters, median {result['median_ms']:.1f} ms/frame over {len(frame_ms)} frames "
-              f"({', '.join(f'{m:.0f}' for m in frame_ms)}; CPU {', '.join(f'{m:.0f}' for m in frame_cpu_ms)}), peak RSS {result['peak_rss_mib']:.0f} MiB")
+              "frame_cpu_ms": frame_cpu_ms}
+    report(a, result, lambda r: f"python_eager {a.variant} {H}x{W}, {r['threads']} threads, torch {torch.__version__}: "
+                                f"{params} parameters, median {r['median_ms']:.1f} ms/frame over {len(frame_ms)} frames "
+                                f"({', '.join(f'{m:.0f}' for m in frame_ms)}; CPU {', '.join(f'{m:.0f}' for m in frame_cpu_ms)}), peak RSS {r['peak_rss_mib']:.0f} MiB")
 
 
 if __name__ == "__main__":
