@@ -193,7 +193,7 @@ void FolderOptions::Bind(OptionBinder& b) {
            {"auto", "matrix", "tum"});
 }
 
-DatasetIndex FolderReader::List(const Config& cfg, Split split) {
+DatasetIndex ListFolder(const Config& cfg, Split split) {
   DatasetIndex index("folder", "recording", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
   const FolderOptions options = ReadOptions<FolderOptions>(cfg);
@@ -213,8 +213,5 @@ DatasetIndex FolderReader::List(const Config& cfg, Split split) {
   index.CheckNotEmpty(StrCat(opt.root.string(), ": no recording with usable frames"));
   return index;
 }
-
-FolderReader::FolderReader(const Config& cfg, Split split)
-    : IndexedSequenceDataset(List(cfg, split), &LoadColourAndDepthPngs) {}
 
 }  // namespace rayfusion

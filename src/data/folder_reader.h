@@ -25,8 +25,6 @@
 
 namespace rayfusion {
 
-class OptionBinder;
-
 // data.folder.* (core/option_binder.h).
 struct FolderOptions {
   double sparse_units_per_metre = 1000.0;  // data.folder.sparse_scale
@@ -35,13 +33,10 @@ struct FolderOptions {
   void Bind(OptionBinder& b);
 };
 
-class FolderReader : public IndexedSequenceDataset {
- public:
-  FolderReader(const Config& cfg, Split split);
+// The recording(s) under data.root and their frames (reads K.txt, the poses and the folder listings;
+// decodes no image).
+DatasetIndex ListFolder(const Config& cfg, Split split);
 
-  // The recording(s) under data.root and their frames (reads K.txt, the poses and the folder listings;
-  // decodes no image).
-  static DatasetIndex List(const Config& cfg, Split split);
-};
+using FolderReader = IndexedReader<&ListFolder, &LoadColourAndDepthPngs>;
 
 }  // namespace rayfusion

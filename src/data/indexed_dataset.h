@@ -3,7 +3,7 @@
 // Why it exists: the six readers used to repeat one skeleton (the same members, the same bounds check and
 // opening of LoadFrame, the same pairs of "warn through spdlog, then push the note") and their constructors
 // did all the indexing. Here a reader is two functions instead:
-//   - a listing function (`static DatasetIndex List(cfg, split)`) that finds the sequences, their frames and
+//   - a listing function (`DatasetIndex ListScanNet(cfg, split)`) that finds the sequences, their frames and
 //     each frame's files and pose, and notes what it left out; it decodes no image (it may read text files
 //     and png headers), so it is cheap and testable on its own;
 //   - a loader (an IndexedFrameLoader, below) that decodes one indexed frame's files.
@@ -27,6 +27,8 @@
 #include "geometry/pose.h"
 
 namespace rayfusion {
+
+class OptionBinder;  // the readers' own keys (data.<reader>.*) bind next to each reader
 
 // One frame as listing found it: the files LoadFrame reads and what is known without reading them.
 struct IndexedFrame {
@@ -124,8 +126,7 @@ using IndexedFrameLoader = void (*)(const IndexedSequence& sequence, const Index
 // folder): rgb, then sparse_depth (sparse_units_per_metre), then gt_depth when the frame has one.
 void LoadColourAndDepthPngs(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f);
 
-// A SequenceDataset over an index: the readers derive from it with a thin constructor,
-// `ScanNetReader(cfg, split) : IndexedSequenceDataset(List(cfg, split), &LoadScanNetImages) {}`.
+// A SequenceDataset over an index (what each reader is, through IndexedReader below).
 class IndexedSequenceDataset : public SequenceDataset {
  public:
   IndexedSequenceDataset(DatasetIndex index, IndexedFrameLoader load);
@@ -143,6 +144,15 @@ class IndexedSequenceDataset : public SequenceDataset {
  private:
   DatasetIndex index_;
   IndexedFrameLoader load_;
+};
+
+// A reader: its listing function and its loader joined. Each reader's header declares the two and names
+// the reader, `using ScanNetReader = IndexedReader<&ListScanNet, &LoadScanNetImages>;`, which the dataset
+// registry (sequence_dataset.cc) constructs as `ScanNetReader(cfg, split)`.
+template <DatasetIndex (*kList)(const Config& cfg, Split split), IndexedFrameLoader kLoad>
+class IndexedReader final : public IndexedSequenceDataset {
+ public:
+  IndexedReader(const Config& cfg, Split split) : IndexedSequenceDataset(kList(cfg, split), kLoad) {}
 };
 
 }  // namespace rayfusion

@@ -283,7 +283,7 @@ void KittiOptions::Bind(OptionBinder& b) {
   b.Strs("data.kitti.cameras", &cameras, "KITTI cameras to read (image_02 = left colour, image_03 = right)");
 }
 
-DatasetIndex KittiReader::List(const Config& cfg, Split split) {
+DatasetIndex ListKitti(const Config& cfg, Split split) {
   DatasetIndex index("kitti", "sequence", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
   const KittiOptions kitti = ReadOptions<KittiOptions>(cfg);
@@ -314,8 +314,5 @@ DatasetIndex KittiReader::List(const Config& cfg, Split split) {
   index.CheckNotEmpty(StrCat(split_dir.string(), ": no KITTI sequence with usable frames"));
   return index;
 }
-
-KittiReader::KittiReader(const Config& cfg, Split split)
-    : IndexedSequenceDataset(List(cfg, split), &LoadColourAndDepthPngs) {}
 
 }  // namespace rayfusion

@@ -57,8 +57,6 @@ struct KittiCalibration {
 // `scale` = cos(lat_0 pi / 180) of the sequence's first frame.
 Pose OxtsImuToWorld(const std::vector<double>& packet, double scale);
 
-class OptionBinder;
-
 // data.kitti.* (core/option_binder.h).
 struct KittiOptions {
   std::string raw_root;                                        // empty = <data.root>/raw or data.root
@@ -66,13 +64,10 @@ struct KittiOptions {
   void Bind(OptionBinder& b);
 };
 
-class KittiReader : public IndexedSequenceDataset {
- public:
-  KittiReader(const Config& cfg, Split split);
+// One sequence per (drive, camera) of the split and their frames (reads the calibration, the pose or OXTS
+// files and the folder listings; decodes no image).
+DatasetIndex ListKitti(const Config& cfg, Split split);
 
-  // One sequence per (drive, camera) of the split and their frames (reads the calibration, the pose or OXTS
-  // files and the folder listings; decodes no image).
-  static DatasetIndex List(const Config& cfg, Split split);
-};
+using KittiReader = IndexedReader<&ListKitti, &LoadColourAndDepthPngs>;
 
 }  // namespace rayfusion

@@ -55,6 +55,8 @@ void ListScene(const fs::path& dir, const std::string& id, DatasetIndex* index) 
   index->AddSequence(std::move(scene), sel, [](IndexedSequence& s) { s.depth_size = ReadPngSize(s.frames.front().gt_depth); });
 }
 
+}  // namespace
+
 // Decodes one indexed frame: depth (uint16 mm, the scene's size) and colour resized to it.
 void LoadScanNetImages(const IndexedSequence& scene, const IndexedFrame& frame, Frame* f) {
   const cv::Mat raw_depth = ReadDepthImage(frame.gt_depth);
@@ -72,9 +74,7 @@ void LoadScanNetImages(const IndexedSequence& scene, const IndexedFrame& frame, 
   }
 }
 
-}  // namespace
-
-DatasetIndex ScanNetReader::List(const Config& cfg, Split split) {
+DatasetIndex ListScanNet(const Config& cfg, Split split) {
   DatasetIndex index("scannet", "scene", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
   index.Root("ScanNet root");
@@ -94,8 +94,5 @@ DatasetIndex ScanNetReader::List(const Config& cfg, Split split) {
                              opt.split_key, "=", opt.split_name, ")"));
   return index;
 }
-
-ScanNetReader::ScanNetReader(const Config& cfg, Split split)
-    : IndexedSequenceDataset(List(cfg, split), &LoadScanNetImages) {}
 
 }  // namespace rayfusion

@@ -20,13 +20,12 @@
 
 namespace rayfusion {
 
-class ScanNetReader : public IndexedSequenceDataset {
- public:
-  ScanNetReader(const Config& cfg, Split split);
+// The scenes of `split` and their frames (reads the split file, poses, intrinsic_depth.txt and one depth
+// png header a scene; decodes no image).
+DatasetIndex ListScanNet(const Config& cfg, Split split);
+// Decodes one indexed frame: depth (uint16 mm, the scene's size) and colour resized to it.
+void LoadScanNetImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f);
 
-  // The scenes of `split` and their frames (reads the split file, poses, intrinsic_depth.txt and one depth
-  // png header a scene; decodes no image).
-  static DatasetIndex List(const Config& cfg, Split split);
-};
+using ScanNetReader = IndexedReader<&ListScanNet, &LoadScanNetImages>;
 
 }  // namespace rayfusion

@@ -36,34 +36,26 @@ int64_t SequenceDataset::TotalFrames() const {
   return total;
 }
 
+namespace {
+
+// The registry's factory of a reader.
+template <typename Reader>
+std::unique_ptr<SequenceDataset> Open(const Config& cfg, Split split) {
+  return std::make_unique<Reader>(cfg, split);
+}
+
+}  // namespace
+
 const Registry<std::unique_ptr<SequenceDataset>, Split>& DatasetRegistry() {
   static const auto* registry = [] {
     auto* r = new Registry<std::unique_ptr<SequenceDataset>, Split>("dataset");
     // Built-in readers are added here, explicitly (see readers.cmake).
-    r->Add("scannet", "ScanNetV2 export (scans/<scene>/{color,depth,pose,intrinsic}); also the synthetic data",
-           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
-             return std::make_unique<ScanNetReader>(cfg, split);
-           });
-    r->Add("void", "VOID void_<N> list files (data.void.density)",
-           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
-             return std::make_unique<VoidReader>(cfg, split);
-           });
-    r->Add("kitti", "KITTI depth completion + raw colour, calibration and OXTS poses",
-           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
-             return std::make_unique<KittiReader>(cfg, split);
-           });
-    r->Add("folder", "a user's recording: K.txt, rgb/, sparse/, optional gt/ and poses",
-           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
-             return std::make_unique<FolderReader>(cfg, split);
-           });
-    r->Add("tum", "TUM RGB-D benchmark sequence(s): rgb.txt, depth.txt, groundtruth.txt (data.tum.*)",
-           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
-             return std::make_unique<TumReader>(cfg, split);
-           });
-    r->Add("sevenscenes", "Microsoft 7-Scenes scene(s): seq-XX/frame-XXXXXX.{color,depth}.png, .pose.txt, Train/TestSplit.txt",
-           [](const Config& cfg, Split split) -> std::unique_ptr<SequenceDataset> {
-             return std::make_unique<SevenScenesReader>(cfg, split);
-           });
+    r->Add("scannet", "ScanNetV2 export (scans/<scene>/{color,depth,pose,intrinsic}); also the synthetic data", &Open<ScanNetReader>);
+    r->Add("void", "VOID void_<N> list files (data.void.density)", &Open<VoidReader>);
+    r->Add("kitti", "KITTI depth completion + raw colour, calibration and OXTS poses", &Open<KittiReader>);
+    r->Add("folder", "a user's recording: K.txt, rgb/, sparse/, optional gt/ and poses", &Open<FolderReader>);
+    r->Add("tum", "TUM RGB-D benchmark sequence(s): rgb.txt, depth.txt, groundtruth.txt (data.tum.*)", &Open<TumReader>);
+    r->Add("sevenscenes", "Microsoft 7-Scenes scene(s): seq-XX/frame-XXXXXX.{color,depth}.png, .pose.txt, Train/TestSplit.txt", &Open<SevenScenesReader>);
     return r;
   }();
   return *registry;

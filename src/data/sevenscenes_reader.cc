@@ -43,14 +43,14 @@ std::string SequenceFolderOf(const std::string& line) {
 }
 
 void CheckImageSize(const fs::path& path, cv::Size size) {
-  const cv::Size expected = SevenScenesReader::DatasetImageSize();
+  const cv::Size expected = SevenScenesImageSize();
   RAYFUSION_CHECK(size == expected, path.string(), " is ", size.width, "x", size.height, "; 7-Scenes images are ",
                   expected.width, "x", expected.height, " (its fixed intrinsics fx = fy = 585, cx = 320, cy = 240 are for that size)");
 }
 
 }  // namespace
 
-Intrinsics SevenScenesReader::DatasetIntrinsics() {
+Intrinsics SevenScenesIntrinsics() {
   Intrinsics K;
   K.fx_px = 585.0;
   K.fy_px = 585.0;
@@ -116,7 +116,7 @@ void ListSequence(const std::string& scene_name, const fs::path& dir, DatasetInd
     f.id = name;
     f.gt_depth = dir / (name + ".depth.png");
     f.rgb = dir / (name + ".color.png");
-    f.K = SevenScenesReader::DatasetIntrinsics();
+    f.K = SevenScenesIntrinsics();
     f.cam_to_world = poses[static_cast<size_t>(i)];
     seq.frames.push_back(std::move(f));
   }
@@ -124,6 +124,8 @@ void ListSequence(const std::string& scene_name, const fs::path& dir, DatasetInd
     for (const fs::path& first : {s.frames.front().gt_depth, s.frames.front().rgb}) CheckImageSize(first, ReadPngSize(first));
   });
 }
+
+}  // namespace
 
 // Decodes one indexed frame: depth (uint16 mm, 65535 read as 0) and colour, both 640x480.
 void LoadSevenScenesImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f) {
@@ -136,9 +138,7 @@ void LoadSevenScenesImages(const IndexedSequence& sequence, const IndexedFrame& 
   f->rgb = ReadRgbImageOfSize(frame.rgb, raw_depth.size(), frame.gt_depth);
 }
 
-}  // namespace
-
-DatasetIndex SevenScenesReader::List(const Config& cfg, Split split) {
+DatasetIndex ListSevenScenes(const Config& cfg, Split split) {
   DatasetIndex index("sevenscenes", "sequence", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
   index.Root("7-Scenes folder");
@@ -169,8 +169,5 @@ DatasetIndex SevenScenesReader::List(const Config& cfg, Split split) {
       "few pixels near edges");
   return index;
 }
-
-SevenScenesReader::SevenScenesReader(const Config& cfg, Split split)
-    : IndexedSequenceDataset(List(cfg, split), &LoadSevenScenesImages) {}
 
 }  // namespace rayfusion

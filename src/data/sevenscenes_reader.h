@@ -27,17 +27,16 @@
 
 namespace rayfusion {
 
-class SevenScenesReader : public IndexedSequenceDataset {
- public:
-  SevenScenesReader(const Config& cfg, Split split);
+// The split's seq-XX folders of the scene(s) under data.root and their frames (reads the split files,
+// poses and two png headers a sequence; decodes no image).
+DatasetIndex ListSevenScenes(const Config& cfg, Split split);
+// Decodes one indexed frame: depth (uint16 mm, 65535 read as 0) and colour, both 640x480.
+void LoadSevenScenesImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f);
 
-  // The split's seq-XX folders of the scene(s) under data.root and their frames (reads the split files,
-  // poses and two png headers a sequence; decodes no image).
-  static DatasetIndex List(const Config& cfg, Split split);
+// The fixed intrinsics and image size of 7-Scenes.
+Intrinsics SevenScenesIntrinsics();
+inline cv::Size SevenScenesImageSize() { return cv::Size(640, 480); }
 
-  // The fixed intrinsics and image size of 7-Scenes.
-  static Intrinsics DatasetIntrinsics();
-  static cv::Size DatasetImageSize() { return cv::Size(640, 480); }
-};
+using SevenScenesReader = IndexedReader<&ListSevenScenes, &LoadSevenScenesImages>;
 
 }  // namespace rayfusion

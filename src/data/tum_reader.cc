@@ -267,6 +267,8 @@ void ListSequence(const fs::path& dir, const TumOptions& options, DatasetIndex* 
   });
 }
 
+}  // namespace
+
 // Decodes one indexed frame: depth (uint16, the sequence's size) and the colour registered to it.
 void LoadTumImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f) {
   const cv::Mat raw_depth = ReadDepthImage(frame.gt_depth);
@@ -279,8 +281,6 @@ void LoadTumImages(const IndexedSequence& sequence, const IndexedFrame& frame, F
   // Depth is registered to colour: one size, one K.
   f->rgb = ReadRgbImageOfSize(frame.rgb, f->gt_depth_m.size(), frame.gt_depth);
 }
-
-}  // namespace
 
 void TumOptions::Bind(OptionBinder& b) {
   b.Choice("data.tum.camera", &camera,
@@ -300,7 +300,7 @@ void TumOptions::Bind(OptionBinder& b) {
   b.Real("data.tum.depth_scale", &depth_units_per_metre, "TUM: depth png value per metre (the benchmark: 5000)", 1e-6, kUnbounded);
 }
 
-DatasetIndex TumReader::List(const Config& cfg, Split split) {
+DatasetIndex ListTum(const Config& cfg, Split split) {
   DatasetIndex index("tum", "sequence", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
   const TumOptions options = ReadOptions<TumOptions>(cfg);
@@ -330,7 +330,5 @@ DatasetIndex TumReader::List(const Config& cfg, Split split) {
   index.CheckNotEmpty(StrCat(opt.root.string(), ": no TUM sequence with usable frames"));
   return index;
 }
-
-TumReader::TumReader(const Config& cfg, Split split) : IndexedSequenceDataset(List(cfg, split), &LoadTumImages) {}
 
 }  // namespace rayfusion

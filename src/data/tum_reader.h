@@ -34,8 +34,6 @@
 
 namespace rayfusion {
 
-class OptionBinder;
-
 // data.tum.* (core/option_binder.h).
 struct TumOptions {
   std::string camera = "auto";            // data.tum.camera
@@ -46,13 +44,12 @@ struct TumOptions {
   void Bind(OptionBinder& b);
 };
 
-class TumReader : public IndexedSequenceDataset {
- public:
-  TumReader(const Config& cfg, Split split);
+// The sequence(s) under data.root and their frames: association, interpolated poses, intrinsics (reads the
+// text files and one depth png header a sequence; decodes no image).
+DatasetIndex ListTum(const Config& cfg, Split split);
+// Decodes one indexed frame: depth (uint16, the sequence's size) and the colour registered to it.
+void LoadTumImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f);
 
-  // The sequence(s) under data.root and their frames: association, interpolated poses, intrinsics (reads the
-  // text files and one depth png header a sequence; decodes no image).
-  static DatasetIndex List(const Config& cfg, Split split);
-};
+using TumReader = IndexedReader<&ListTum, &LoadTumImages>;
 
 }  // namespace rayfusion

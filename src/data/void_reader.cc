@@ -96,6 +96,8 @@ void ListSequence(const std::string& id, const std::vector<size_t>& lines, const
   index->AddSequence(std::move(seq), sel);
 }
 
+}  // namespace
+
 // Decodes one indexed frame: colour, ground truth, sparse depth masked by the validity map.
 void LoadVoidImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f) {
   f->rgb = ReadRgbImageOfSize(frame.rgb, ReadPngSize(frame.gt_depth), frame.gt_depth);
@@ -106,13 +108,11 @@ void LoadVoidImages(const IndexedSequence& sequence, const IndexedFrame& frame, 
   f->sparse_depth_m.setTo(0.0f, valid == 0);
 }
 
-}  // namespace
-
 void VoidOptions::Bind(OptionBinder& b) {
   b.Int("data.void.density", &density, "VOID variant: number of sparse points (150 | 500 | 1500)", 150, 1500);
 }
 
-DatasetIndex VoidReader::List(const Config& cfg, Split split) {
+DatasetIndex ListVoid(const Config& cfg, Split split) {
   DatasetIndex index("void", "sequence", ReaderOptions::FromConfig(cfg, split));
   const ReaderOptions& opt = index.options();
   const int64_t density = ReadOptions<VoidOptions>(cfg).density;
@@ -133,7 +133,5 @@ DatasetIndex VoidReader::List(const Config& cfg, Split split) {
   index.CheckNotEmpty(StrCat(base.string(), ": no VOID sequence with usable frames in split ", opt.split_name));
   return index;
 }
-
-VoidReader::VoidReader(const Config& cfg, Split split) : IndexedSequenceDataset(List(cfg, split), &LoadVoidImages) {}
 
 }  // namespace rayfusion

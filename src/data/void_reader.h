@@ -20,21 +20,18 @@
 
 namespace rayfusion {
 
-class OptionBinder;
-
 // data.void.* (core/option_binder.h).
 struct VoidOptions {
   int64_t density = 1500;  // sparse points of the variant: 150 | 500 | 1500
   void Bind(OptionBinder& b);
 };
 
-class VoidReader : public IndexedSequenceDataset {
- public:
-  VoidReader(const Config& cfg, Split split);
+// The sequences of the split's list files and their frames (reads the lists, poses and K.txt files;
+// decodes no image).
+DatasetIndex ListVoid(const Config& cfg, Split split);
+// Decodes one indexed frame: colour, ground truth, sparse depth masked by the validity map.
+void LoadVoidImages(const IndexedSequence& sequence, const IndexedFrame& frame, Frame* f);
 
-  // The sequences of the split's list files and their frames (reads the lists, poses and K.txt files;
-  // decodes no image).
-  static DatasetIndex List(const Config& cfg, Split split);
-};
+using VoidReader = IndexedReader<&ListVoid, &LoadVoidImages>;
 
 }  // namespace rayfusion

@@ -173,7 +173,7 @@ TEST(ReaderListing, FolderIndexIsBuiltWithoutDecodingAnImage) {
     testing::WriteFile(dir / "sparse" / StrCat(stem, ".png"), "not a png either");
   }
   const Config cfg = testing::ReaderConfig("folder", dir.path());
-  const DatasetIndex index = FolderReader::List(cfg, Split::kTrain);
+  const DatasetIndex index = ListFolder(cfg, Split::kTrain);
   ASSERT_EQ(index.NumSequences(), 1);
   const IndexedSequence& seq = index.SequenceAt(0);
   ASSERT_EQ(seq.info.num_frames, 3);
@@ -206,7 +206,7 @@ TEST(ReaderListing, ScanNetIndexReadsOnlyAPngHeader) {
     testing::WritePoseFile(scene / "pose" / StrCat(i, ".txt"), testing::TestPose(0.1 * i, cv::Vec3d(i, 0, 0)));
   }
   const Config cfg = testing::ReaderConfig("scannet", dir.path());
-  const DatasetIndex index = ScanNetReader::List(cfg, Split::kTrain);
+  const DatasetIndex index = ListScanNet(cfg, Split::kTrain);
   ASSERT_EQ(index.NumSequences(), 1);
   const IndexedSequence& seq = index.SequenceAt(0);
   EXPECT_EQ(seq.info.num_frames, 2);
