@@ -30,6 +30,21 @@ std::string FirstLine(const std::string& what) {
   return line;
 }
 
+// ::write(2) of all `size` bytes, again after EINTR and short writes: 0, or the errno that stopped it;
+// *written says how many bytes went out either way.
+int WriteFully(int fd, const char* data, size_t size, size_t* written) {
+  *written = 0;
+  while (*written < size) {
+    const ssize_t n = ::write(fd, data + *written, size - *written);
+    if (n < 0) {
+      if (errno != EINTR) return errno;
+      continue;
+    }
+    *written += static_cast<size_t>(n);
+  }
+  return 0;
+}
+
 // An output stream buffer over a POSIX file descriptor that remembers the errno of the first failed write,
 // so that the error can say why (std::ofstream only says that it failed). After a failure it drops the rest
 // of the bytes but keeps reporting success to the writer: serializers that see a failing stream may throw
@@ -100,14 +115,11 @@ class FdOutBuf : public std::streambuf {
         }
         chunk = std::min<size_t>(chunk, static_cast<size_t>(limit - written_));
       }
-      const ssize_t n = ::write(fd_, data, chunk);
-      if (n < 0) {
-        if (errno != EINTR) error_ = errno;
-        continue;
-      }
-      data += n;
-      size -= static_cast<size_t>(n);
-      written_ += n;
+      size_t done = 0;
+      error_ = WriteFully(fd_, data, chunk, &done);
+      data += done;
+      size -= done;
+      written_ += static_cast<int64_t>(done);
     }
   }
 
@@ -215,18 +227,8 @@ void AppendLineDurably(const fs::path& path, const std::string& line) {
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0666);
   RAYFUSION_CHECK(fd >= 0, "cannot append to ", path.string(), ": ", ErrnoText(errno));
   const std::string text = line + "\n";
-  const char* data = text.data();
-  size_t left = text.size();
-  int error = 0;
-  while (left > 0 && error == 0) {
-    const ssize_t n = ::write(fd, data, left);
-    if (n < 0) {
-      if (errno != EINTR) error = errno;
-      continue;
-    }
-    data += n;
-    left -= static_cast<size_t>(n);
-  }
+  size_t written = 0;
+  int error = WriteFully(fd, text.data(), text.size(), &written);
   if (error == 0 && ::fsync(fd) != 0) error = errno;
   ::close(fd);
   RAYFUSION_CHECK(error == 0, "cannot append to ", path.string(), ": ", ErrnoText(error));
