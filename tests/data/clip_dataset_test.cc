@@ -8,39 +8,30 @@
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "geometry/projection.h"
+#include "support/generated_data_test.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 
 namespace rayfusion {
 namespace {
 
-class ClipDatasetTest : public ::testing::Test {
+class ClipDatasetTest : public testing::GeneratedDataTest<ClipDatasetTest> {
+ public:
+  static SyntheticOptions DataOptions() { return testing::SmallSyntheticOptions(/*train=*/2, /*frames=*/6, 96, 72); }
+
  protected:
-  static void SetUpTestSuite() {
-    dir_ = new testing::TempDir();
-    GenerateSyntheticDataset(testing::SmallSyntheticOptions(/*train=*/2, /*frames=*/6, 96, 72), dir_->path());
-    dataset_ = testing::OpenGenerated(dir_->path()).release();
-  }
-  static void TearDownTestSuite() {
-    delete dataset_;
-    delete dir_;
-  }
   static SparseSampler Points() {
     SparseSamplerOptions o;
     o.num_points = 200;
     return SparseSampler(o);
   }
-  static testing::TempDir* dir_;
-  static SequenceDataset* dataset_;
 };
-testing::TempDir* ClipDatasetTest::dir_ = nullptr;
-SequenceDataset* ClipDatasetTest::dataset_ = nullptr;
 
 TEST_F(ClipDatasetTest, WindowsOverEverySequence) {
   ClipOptions o;
   o.length = 3;
   o.stride = 2;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   // 6 frames: windows start at 0 and 2 (4 + 3 > 6) in each of the 2 sequences.
   ASSERT_EQ(clips.NumClips(), 4);
   EXPECT_EQ(clips.Clip(0).sequence, 0);
@@ -48,10 +39,10 @@ TEST_F(ClipDatasetTest, WindowsOverEverySequence) {
   EXPECT_EQ(clips.Clip(2).sequence, 1);
   EXPECT_EQ(clips.Clip(3).first_frame, 2);
   o.stride = 1;
-  EXPECT_EQ(ClipDataset(*dataset_, Points(), o).NumClips(), 8);
+  EXPECT_EQ(ClipDataset(dataset(), Points(), o).NumClips(), 8);
   o.length = 7;
-  EXPECT_EQ(ClipDataset(*dataset_, Points(), o).NumClips(), 0) << "sequences shorter than a clip give none";
-  EXPECT_THROW(ClipDataset(*dataset_, Points(), o).Clip(0), Error);
+  EXPECT_EQ(ClipDataset(dataset(), Points(), o).NumClips(), 0) << "sequences shorter than a clip give none";
+  EXPECT_THROW(ClipDataset(dataset(), Points(), o).Clip(0), Error);
 }
 
 TEST_F(ClipDatasetTest, ClipFramesAreConsecutiveWithSparseSamples) {
@@ -59,7 +50,7 @@ TEST_F(ClipDatasetTest, ClipFramesAreConsecutiveWithSparseSamples) {
   o.length = 3;
   o.hflip = false;
   o.color_jitter = 0;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   const std::vector<Frame> frames = clips.LoadClip(1, 4);
   ASSERT_EQ(frames.size(), 3u);
   for (int t = 0; t < 3; ++t) {
@@ -83,7 +74,7 @@ TEST_F(ClipDatasetTest, CropAndFlipKeepReprojectionConsistent) {
   o.crop_height_px = 48;
   o.hflip = true;
   o.color_jitter = 0.3;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   bool seen_flip = false, seen_plain = false;
   for (uint64_t seed = 0; seed < 40 && !(seen_flip && seen_plain); ++seed) {
     const ClipAugmentation a = clips.DrawAugmentation(0, seed, 96, 72);
@@ -116,11 +107,11 @@ TEST_F(ClipDatasetTest, AugmentationIsNearestOnDepthAndColourOnly) {
   o.crop_width_px = 50;
   o.crop_height_px = 40;
   o.color_jitter = 0.5;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   for (uint64_t seed = 0; seed < 4; ++seed) {
     const ClipAugmentation a = clips.DrawAugmentation(2, seed, 96, 72);
     const std::vector<Frame> f = clips.LoadClip(2, seed);
-    Frame raw = dataset_->LoadFrame(clips.Clip(2).sequence, clips.Clip(2).first_frame);
+    Frame raw = dataset().LoadFrame(clips.Clip(2).sequence, clips.Clip(2).first_frame);
     cv::Mat expected = raw.gt_depth_m(cv::Rect(a.crop_x0_px, a.crop_y0_px, 50, 40)).clone();
     if (a.hflip) cv::flip(expected, expected, 1);
     EXPECT_EQ(cv::countNonZero(expected != f[0].gt_depth_m), 0) << "GT is cropped/flipped without interpolation";
@@ -135,7 +126,7 @@ TEST_F(ClipDatasetTest, CropLargerThanTheImageIsAnErrorNamingSizes) {
   ClipOptions o;
   o.crop_width_px = 128;
   o.crop_height_px = 48;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   try {
     clips.LoadClip(0, 0);
     FAIL() << "crop larger than the image must fail";
@@ -145,7 +136,7 @@ TEST_F(ClipDatasetTest, CropLargerThanTheImageIsAnErrorNamingSizes) {
     EXPECT_NE(what.find("96x72"), std::string::npos) << what;
   }
   o.crop_height_px = 0;
-  EXPECT_THROW(ClipDataset(*dataset_, Points(), o), Error) << "crop needs both sides";
+  EXPECT_THROW(ClipDataset(dataset(), Points(), o), Error) << "crop needs both sides";
 }
 
 TEST_F(ClipDatasetTest, EvalFramesAreUnaugmentedWithEvalSparsity) {
@@ -153,8 +144,8 @@ TEST_F(ClipDatasetTest, EvalFramesAreUnaugmentedWithEvalSparsity) {
   cfg.Set("data.eval_sparse.policy", std::string("random_points"));
   cfg.Set("data.eval_sparse.num_points", int64_t{50});
   const SparseSampler eval(SparseSamplerOptions::FromConfig(cfg, true));
-  const Frame f = LoadEvalFrame(*dataset_, 1, 3, eval, 0);
-  const Frame raw = dataset_->LoadFrame(1, 3);
+  const Frame f = LoadEvalFrame(dataset(), 1, 3, eval, 0);
+  const Frame raw = dataset().LoadFrame(1, 3);
   EXPECT_EQ(f.width(), 96);
   EXPECT_EQ(cv::countNonZero(f.sparse_depth_m), 50);
   EXPECT_EQ(cv::norm(f.rgb, raw.rgb, cv::NORM_INF), 0.0);
@@ -168,7 +159,7 @@ TEST_F(ClipDatasetTest, FusedSparseThinningLeavesTheFirstFrameAndThinsTheOthers)
   o.color_jitter = 0;
   o.fused_sparse_drop = 1.0;  // every fused frame thinned
   o.fused_sparse_keep = 0.25;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   const std::vector<Frame> frames = clips.LoadClip(1, 4);
   EXPECT_EQ(cv::countNonZero(frames[0].sparse_depth_m), 200) << "the first frame runs single-view: untouched";
   for (int t = 1; t < 3; ++t) {
@@ -178,7 +169,7 @@ TEST_F(ClipDatasetTest, FusedSparseThinningLeavesTheFirstFrameAndThinsTheOthers)
   }
   // The kept samples are the sampler's own (a subset, values unchanged), and the draw is reproducible.
   o.fused_sparse_drop = 0.0;
-  const std::vector<Frame> full = ClipDataset(*dataset_, Points(), o).LoadClip(1, 4);
+  const std::vector<Frame> full = ClipDataset(dataset(), Points(), o).LoadClip(1, 4);
   const cv::Mat kept = frames[1].sparse_depth_m > 0;
   EXPECT_EQ(cv::countNonZero(kept & (full[1].sparse_depth_m <= 0)), 0);
   EXPECT_EQ(cv::norm(frames[1].sparse_depth_m, full[1].sparse_depth_m, cv::NORM_INF, kept), 0.0);
@@ -192,7 +183,7 @@ TEST_F(ClipDatasetTest, BottomCropsKeepTheLastRows) {
   o.crop_height_px = 32;
   o.crop_width_px = 40;
   o.crop_bottom = true;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   std::set<int> x0;
   for (int64_t c = 0; c < clips.NumClips(); ++c) {
     const ClipAugmentation a = clips.DrawAugmentation(c, 3, 96, 72);
@@ -201,11 +192,11 @@ TEST_F(ClipDatasetTest, BottomCropsKeepTheLastRows) {
   }
   EXPECT_GT(x0.size(), 1u) << "columns stay random";
   const std::vector<Frame> frames = clips.LoadClip(0, 3);
-  const Frame raw = dataset_->LoadFrame(0, 0);
+  const Frame raw = dataset().LoadFrame(0, 0);
   EXPECT_DOUBLE_EQ(frames[0].K.cy_px, raw.K.cy_px - 40);
   o.crop_bottom = false;
   std::set<int> y0;
-  ClipDataset random_rows(*dataset_, Points(), o);
+  ClipDataset random_rows(dataset(), Points(), o);
   for (int64_t c = 0; c < random_rows.NumClips(); ++c) y0.insert(random_rows.DrawAugmentation(c, 3, 96, 72).crop_y0_px);
   EXPECT_GT(y0.size(), 1u);
   Config cfg = DefaultConfig();
@@ -221,9 +212,9 @@ TEST_F(ClipDatasetTest, DensityAugmentationThinsWholeClipsByOneLogUniformShare) 
   o.color_jitter = 0;
   o.sparse_density_min = 0.1;
   o.sparse_density_prob = 1.0;
-  ClipDataset clips(*dataset_, Points(), o);
+  ClipDataset clips(dataset(), Points(), o);
   o.sparse_density_min = 1.0;
-  ClipDataset full(*dataset_, Points(), o);
+  ClipDataset full(dataset(), Points(), o);
   std::vector<double> shares;
   for (uint64_t seed = 1; seed <= 6; ++seed)
     for (int64_t c = 0; c < clips.NumClips(); ++c) {
@@ -250,9 +241,9 @@ TEST_F(ClipDatasetTest, DensityAugmentationThinsWholeClipsByOneLogUniformShare) 
   EXPECT_EQ(cv::countNonZero(clips.LoadClip(2, 4)[1].sparse_depth_m != clips.LoadClip(2, 4)[1].sparse_depth_m), 0);
   o.sparse_density_min = 0.1;
   o.sparse_density_prob = 0.0;
-  EXPECT_EQ(cv::countNonZero(ClipDataset(*dataset_, Points(), o).LoadClip(2, 4)[1].sparse_depth_m), 200);
+  EXPECT_EQ(cv::countNonZero(ClipDataset(dataset(), Points(), o).LoadClip(2, 4)[1].sparse_depth_m), 200);
   o.sparse_density_min = 0.0;
-  EXPECT_THROW(ClipDataset(*dataset_, Points(), o), Error);
+  EXPECT_THROW(ClipDataset(dataset(), Points(), o), Error);
 }
 
 TEST(KeepShareOfValidPixels, KeepsTheShareAndNeverEmptiesAFrame) {

@@ -8,6 +8,7 @@
 #include "core/config.h"
 #include "core/error.h"
 #include "core/option_binder.h"
+#include "support/generated_data_test.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 
@@ -16,17 +17,11 @@ namespace {
 
 using ClipKey = std::pair<std::string, int64_t>;  // (sequence, first frame)
 
-class PrefetchLoaderTest : public ::testing::Test {
+class PrefetchLoaderTest : public testing::GeneratedDataTest<PrefetchLoaderTest> {
+ public:
+  static SyntheticOptions DataOptions() { return testing::SmallSyntheticOptions(/*train=*/3, /*frames=*/5, 32, 24); }
+
  protected:
-  static void SetUpTestSuite() {
-    dir_ = new testing::TempDir();
-    GenerateSyntheticDataset(testing::SmallSyntheticOptions(/*train=*/3, /*frames=*/5, 32, 24), dir_->path());
-    dataset_ = testing::OpenGenerated(dir_->path()).release();
-  }
-  static void TearDownTestSuite() {
-    delete dataset_;
-    delete dir_;
-  }
   static ClipDataset Clips(const SequenceDataset& dataset) {
     ClipOptions o;
     o.length = 2;
@@ -54,14 +49,10 @@ class PrefetchLoaderTest : public ::testing::Test {
     }
     return seen;
   }
-  static testing::TempDir* dir_;
-  static SequenceDataset* dataset_;
 };
-testing::TempDir* PrefetchLoaderTest::dir_ = nullptr;
-SequenceDataset* PrefetchLoaderTest::dataset_ = nullptr;
 
 TEST_F(PrefetchLoaderTest, EveryClipOncePerEpochInABoundedWindow) {
-  const ClipDataset clips = Clips(*dataset_);
+  const ClipDataset clips = Clips(dataset());
   ASSERT_EQ(clips.NumClips(), 12);
   PrefetchLoader loader(clips, Options(2));
   const auto seen = Epoch(loader, 0);
@@ -74,7 +65,7 @@ TEST_F(PrefetchLoaderTest, EveryClipOncePerEpochInABoundedWindow) {
 }
 
 TEST_F(PrefetchLoaderTest, SameOrderWithAnyNumberOfWorkersNewShuffleEachEpoch) {
-  const ClipDataset clips = Clips(*dataset_);
+  const ClipDataset clips = Clips(dataset());
   PrefetchLoader sync(clips, Options(0)), threaded(clips, Options(3));
   const auto a0 = Epoch(sync, 0), b0 = Epoch(threaded, 0), a1 = Epoch(sync, 1);
   EXPECT_EQ(a0, b0);
@@ -90,7 +81,7 @@ TEST_F(PrefetchLoaderTest, SameOrderWithAnyNumberOfWorkersNewShuffleEachEpoch) {
 }
 
 TEST_F(PrefetchLoaderTest, ShardsSplitTheBatchesBetweenRanks) {
-  const ClipDataset clips = Clips(*dataset_);
+  const ClipDataset clips = Clips(dataset());
   PrefetchLoaderOptions o = Options(1);
   o.batch_size = 2;  // 6 batches
   o.world_size = 2;
@@ -138,7 +129,7 @@ TEST_F(PrefetchLoaderTest, WorkerErrorReachesTheConsumerNamingTheFile) {
 }
 
 TEST_F(PrefetchLoaderTest, DestructionMidEpochJoinsCleanly) {
-  const ClipDataset clips = Clips(*dataset_);
+  const ClipDataset clips = Clips(dataset());
   const auto start = std::chrono::steady_clock::now();
   for (int i = 0; i < 5; ++i) {
     PrefetchLoaderOptions o = Options(4);
