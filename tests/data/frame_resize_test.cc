@@ -8,6 +8,7 @@
 #include <random>
 #include <set>
 #include <utility>
+#include <vector>
 
 #include "config/config_tree.h"
 #include "core/config.h"
@@ -20,6 +21,19 @@ namespace rayfusion {
 namespace {
 
 using testing::ExpectErrorContaining;
+
+// One depth sample: row v, column u, metres.
+struct Sample {
+  int v, u;
+  float metres;
+};
+
+// A rows x cols float depth map of holes (0) but for `samples`.
+cv::Mat DepthWithSamples(int rows, int cols, const std::vector<Sample>& samples) {
+  cv::Mat depth(rows, cols, CV_32FC1, cv::Scalar(0));
+  for (const Sample& s : samples) depth.at<float>(s.v, s.u) = s.metres;
+  return depth;
+}
 
 std::set<float> Values(const cv::Mat& m) {
   std::set<float> values;
@@ -57,15 +71,14 @@ TEST(ResizeDenseDepth, HalfKeepsSourceValuesNeverAverages) {
 // Factor 1/3: each output pixel's centre is the centre pixel of its 3x3 block, so the nearest valid pixel
 // is the centre, else a 4-neighbour (distance 1) before a corner (distance sqrt 2).
 TEST(ResizeDenseDepth, ThirdTakesValidPixelNearestToTheCentre) {
-  cv::Mat depth(3, 9, CV_32FC1, cv::Scalar(0));
-  // Block 0: centre valid.
-  depth.at<float>(1, 1) = 5.0f;
-  depth.at<float>(0, 0) = 7.0f;
-  // Block 1: centre a hole, a corner and an edge neighbour valid: the neighbour wins.
-  depth.at<float>(0, 3) = 8.0f;
-  depth.at<float>(2, 4) = 9.0f;
-  // Block 2: only a corner.
-  depth.at<float>(2, 8) = 4.0f;
+  const cv::Mat depth = DepthWithSamples(3, 9,
+                                         {// Block 0: centre valid.
+                                          {1, 1, 5.0f}, {0, 0, 7.0f},
+                                          // Block 1: centre a hole, a corner and an edge neighbour valid: the
+                                          // neighbour wins.
+                                          {0, 3, 8.0f}, {2, 4, 9.0f},
+                                          // Block 2: only a corner.
+                                          {2, 8, 4.0f}});
   const cv::Mat out = ResizeDenseDepth(depth, cv::Size(3, 1));
   EXPECT_FLOAT_EQ(out.at<float>(0, 0), 5.0f);
   EXPECT_FLOAT_EQ(out.at<float>(0, 1), 9.0f);
@@ -83,16 +96,14 @@ TEST(ResizeDenseDepth, DoubleTakesNearestSourcePixel) {
 // Two samples in one output pixel: the one nearer its centre (source (2.5, 2.5) for pixel (1, 1)) wins and
 // the count drops by exactly that collision; every other sample keeps its value.
 TEST(ResizeSparseDepth, HalfKeepsEverySampleButCollisions) {
-  cv::Mat sparse(8, 8, CV_32FC1, cv::Scalar(0));
-  sparse.at<float>(0, 0) = 1.0f;
-  sparse.at<float>(7, 7) = 2.0f;
-  sparse.at<float>(0, 7) = 3.0f;
-  sparse.at<float>(2, 2) = 4.0f;  // output (1, 1), distance sqrt(0.5)
-  sparse.at<float>(3, 3) = 5.0f;  // output (1, 1), distance sqrt(0.5): a tie keeps the first in row order
-  sparse.at<float>(4, 5) = 6.0f;  // output (2, 2) ...
-  sparse.at<float>(5, 4) = 7.0f;  // ... both at distance sqrt(0.5): 6 is first in row order
-  sparse.at<float>(6, 1) = 8.0f;  // output (0, 3), centre (0.5, 6.5)
-  sparse.at<float>(7, 0) = 9.0f;  // output (0, 3), same distance; 8 is first
+  const cv::Mat sparse = DepthWithSamples(8, 8,
+                                          {{0, 0, 1.0f}, {7, 7, 2.0f}, {0, 7, 3.0f},
+                                           {2, 2, 4.0f},    // output (1, 1), distance sqrt(0.5)
+                                           {3, 3, 5.0f},    // output (1, 1), distance sqrt(0.5): a tie keeps the first in row order
+                                           {4, 5, 6.0f},    // output (2, 2) ...
+                                           {5, 4, 7.0f},    // ... both at distance sqrt(0.5): 6 is first in row order
+                                           {6, 1, 8.0f},    // output (0, 3), centre (0.5, 6.5)
+                                           {7, 0, 9.0f}});  // output (0, 3), same distance; 8 is first
   const cv::Mat out = ResizeSparseDepth(sparse, cv::Size(4, 4));
   EXPECT_EQ(Samples(out), Samples(sparse) - 3);
   EXPECT_FLOAT_EQ(out.at<float>(0, 0), 1.0f);
@@ -103,9 +114,7 @@ TEST(ResizeSparseDepth, HalfKeepsEverySampleButCollisions) {
   EXPECT_FLOAT_EQ(out.at<float>(3, 0), 8.0f);
 
   // Unequal distances: at 1/3 the centre of output (0, 0) is source (1, 1); (1, 2) is nearer than (0, 0).
-  cv::Mat third(3, 3, CV_32FC1, cv::Scalar(0));
-  third.at<float>(0, 0) = 1.0f;
-  third.at<float>(2, 1) = 2.0f;
+  const cv::Mat third = DepthWithSamples(3, 3, {{0, 0, 1.0f}, {2, 1, 2.0f}});
   EXPECT_FLOAT_EQ(ResizeSparseDepth(third, cv::Size(1, 1)).at<float>(0, 0), 2.0f);
 }
 
@@ -140,11 +149,7 @@ TEST(ResizeSparseDepth, RandomSamplesPreservedUpToCollisions) {
 
 // Enlarging: every sample is kept once (no duplication), in the output pixel nearest its mapped centre.
 TEST(ResizeSparseDepth, DoubleKeepsEachSampleOnce) {
-  cv::Mat sparse(4, 5, CV_32FC1, cv::Scalar(0));
-  sparse.at<float>(0, 0) = 1.0f;
-  sparse.at<float>(0, 1) = 2.0f;
-  sparse.at<float>(3, 4) = 3.0f;
-  sparse.at<float>(2, 2) = 4.0f;
+  const cv::Mat sparse = DepthWithSamples(4, 5, {{0, 0, 1.0f}, {0, 1, 2.0f}, {3, 4, 3.0f}, {2, 2, 4.0f}});
   const cv::Mat out = ResizeSparseDepth(sparse, cv::Size(10, 8));
   EXPECT_EQ(Samples(out), 4);
   // Source centre x maps to 2x + 0.5: the tie goes to pixel 2x + 1.
