@@ -25,6 +25,12 @@ int FilesIn(const fs::path& dir) {
   return n;
 }
 
+// `path` holds `content` and is the only file in its folder (no temporary file left beside it).
+void ExpectOnlyFile(const fs::path& path, const std::string& content) {
+  EXPECT_EQ(ReadTextFile(path), content) << path;
+  EXPECT_EQ(FilesIn(path.parent_path()), 1) << path;
+}
+
 void ExpectContains(const std::string& text, const std::string& part) {
   EXPECT_NE(text.find(part), std::string::npos) << "'" << part << "' not in: " << text;
 }
@@ -34,8 +40,7 @@ TEST(AtomicFile, ReplacesWholeFileAndLeavesNoTemp) {
   const auto path = dir / "sub" / "f.txt";
   AtomicWriteFile(path, "first");
   AtomicWriteFile(path, [](std::ostream& out) { out << "second " << 2; });
-  EXPECT_EQ(ReadTextFile(path), "second 2");
-  EXPECT_EQ(FilesIn(path.parent_path()), 1);
+  ExpectOnlyFile(path, "second 2");
   // A block larger than the stream's buffer, written in one call and byte by byte, arrives whole.
   std::string big(300000, '\0');
   for (size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>(i * 7 + i / 1000);
@@ -46,8 +51,7 @@ TEST(AtomicFile, ReplacesWholeFileAndLeavesNoTemp) {
   });
   EXPECT_EQ(ReadTextFile(path), big);
   AtomicWriteFile(path, "");
-  EXPECT_EQ(ReadTextFile(path), "");
-  EXPECT_EQ(FilesIn(path.parent_path()), 1);
+  ExpectOnlyFile(path, "");
 }
 
 TEST(AtomicFile, AFailedWriteKeepsThePreviousFileAndNamesThePathAndTheReason) {
@@ -119,8 +123,7 @@ TEST(AtomicFile, AnExceptionFromTheWriterLeavesTheTargetAlone) {
     });
   });
   EXPECT_EQ(msg, "own message");
-  EXPECT_EQ(ReadTextFile(path), "previous");
-  EXPECT_EQ(FilesIn(dir.path()), 1);
+  ExpectOnlyFile(path, "previous");
 }
 
 TEST(AtomicFile, PendingFileCommitsOrLeavesNothing) {
@@ -133,8 +136,7 @@ TEST(AtomicFile, PendingFileCommitsOrLeavesNothing) {
     EXPECT_EQ(pending.temp_path().extension(), ".mp4");
     testing::WriteFile(pending.temp_path(), "half a video");
   }  // no Commit: an error on the way
-  EXPECT_EQ(ReadTextFile(path), "old video");
-  EXPECT_EQ(FilesIn(dir.path()), 1);
+  ExpectOnlyFile(path, "old video");
   {
     PendingFile pending(path);
     testing::WriteFile(pending.temp_path(), "new video");
