@@ -27,6 +27,24 @@ class ClipDatasetTest : public testing::GeneratedDataTest<ClipDatasetTest> {
   }
 };
 
+// Clips of `length` frames, randomly cropped to width x height.
+ClipOptions Cropped(int64_t length, int width_px, int height_px) {
+  ClipOptions o;
+  o.length = length;
+  o.crop_width_px = width_px;
+  o.crop_height_px = height_px;
+  return o;
+}
+
+// Clips of `length` frames without flips or colour jitter.
+ClipOptions Unaugmented(int64_t length) {
+  ClipOptions o;
+  o.length = length;
+  o.hflip = false;
+  o.color_jitter = 0;
+  return o;
+}
+
 TEST_F(ClipDatasetTest, WindowsOverEverySequence) {
   ClipOptions o;
   o.length = 3;
@@ -46,10 +64,7 @@ TEST_F(ClipDatasetTest, WindowsOverEverySequence) {
 }
 
 TEST_F(ClipDatasetTest, ClipFramesAreConsecutiveWithSparseSamples) {
-  ClipOptions o;
-  o.length = 3;
-  o.hflip = false;
-  o.color_jitter = 0;
+  ClipOptions o = Unaugmented(3);
   ClipDataset clips(dataset(), Points(), o);
   const std::vector<Frame> frames = clips.LoadClip(1, 4);
   ASSERT_EQ(frames.size(), 3u);
@@ -68,10 +83,7 @@ ReprojectionStats ClipReprojection(const std::vector<Frame>& f) {
 }
 
 TEST_F(ClipDatasetTest, CropAndFlipKeepReprojectionConsistent) {
-  ClipOptions o;
-  o.length = 3;
-  o.crop_width_px = 64;
-  o.crop_height_px = 48;
+  ClipOptions o = Cropped(3, 64, 48);
   o.hflip = true;
   o.color_jitter = 0.3;
   ClipDataset clips(dataset(), Points(), o);
@@ -102,10 +114,7 @@ TEST_F(ClipDatasetTest, CropAndFlipKeepReprojectionConsistent) {
 }
 
 TEST_F(ClipDatasetTest, AugmentationIsNearestOnDepthAndColourOnly) {
-  ClipOptions o;
-  o.length = 2;
-  o.crop_width_px = 50;
-  o.crop_height_px = 40;
+  ClipOptions o = Cropped(2, 50, 40);
   o.color_jitter = 0.5;
   ClipDataset clips(dataset(), Points(), o);
   for (uint64_t seed = 0; seed < 4; ++seed) {
@@ -153,10 +162,7 @@ TEST_F(ClipDatasetTest, EvalFramesAreUnaugmentedWithEvalSparsity) {
 }
 
 TEST_F(ClipDatasetTest, FusedSparseThinningLeavesTheFirstFrameAndThinsTheOthers) {
-  ClipOptions o;
-  o.length = 3;
-  o.hflip = false;
-  o.color_jitter = 0;
+  ClipOptions o = Unaugmented(3);
   o.fused_sparse_drop = 1.0;  // every fused frame thinned
   o.fused_sparse_keep = 0.25;
   ClipDataset clips(dataset(), Points(), o);
@@ -178,10 +184,7 @@ TEST_F(ClipDatasetTest, FusedSparseThinningLeavesTheFirstFrameAndThinsTheOthers)
 }
 
 TEST_F(ClipDatasetTest, BottomCropsKeepTheLastRows) {
-  ClipOptions o;
-  o.length = 2;
-  o.crop_height_px = 32;
-  o.crop_width_px = 40;
+  ClipOptions o = Cropped(2, 40, 32);
   o.crop_bottom = true;
   ClipDataset clips(dataset(), Points(), o);
   std::set<int> x0;
@@ -205,11 +208,8 @@ TEST_F(ClipDatasetTest, BottomCropsKeepTheLastRows) {
 }
 
 TEST_F(ClipDatasetTest, DensityAugmentationThinsWholeClipsByOneLogUniformShare) {
-  ClipOptions o;
-  o.length = 3;
+  ClipOptions o = Unaugmented(3);
   o.stride = 1;
-  o.hflip = false;
-  o.color_jitter = 0;
   o.sparse_density_min = 0.1;
   o.sparse_density_prob = 1.0;
   ClipDataset clips(dataset(), Points(), o);
