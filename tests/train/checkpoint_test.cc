@@ -15,6 +15,13 @@ namespace {
 
 using testing::Tiny;
 
+// Saves `model`'s weights alone (no optimiser, progress or config) as <dir>/ckpt.pt; returns the path.
+std::string SaveWeightsOnly(const testing::TempDir& dir, Tiny& model) {
+  const std::string path = (dir / "ckpt.pt").string();
+  SaveCheckpoint(path, *model, "tiny", nullptr, {}, "");
+  return path;
+}
+
 TEST(Checkpoint, RoundTripRestoresWeightsOptimizerProgressAndRng) {
   testing::TempDir dir;
   const std::string path = (dir / "ckpt.pt").string();
@@ -62,9 +69,8 @@ TEST(Checkpoint, RoundTripRestoresWeightsOptimizerProgressAndRng) {
 
 TEST(Checkpoint, MismatchedModelListsKeysAndShapes) {
   testing::TempDir dir;
-  const std::string path = (dir / "ckpt.pt").string();
   Tiny a(4);
-  SaveCheckpoint(path, *a, "tiny", nullptr, {}, "");
+  const std::string path = SaveWeightsOnly(dir, a);
   Tiny b(6);
   const std::string msg = testing::ErrorMessageOf([&] { LoadCheckpoint(path, *b, nullptr, false); });
   EXPECT_NE(msg.find("fc.weight"), std::string::npos) << msg;
@@ -78,9 +84,8 @@ TEST(Checkpoint, MismatchedModelListsKeysAndShapes) {
 
 TEST(Checkpoint, TruncatedAndMissingFilesNameTheFile) {
   testing::TempDir dir;
-  const std::string path = (dir / "ckpt.pt").string();
   Tiny a;
-  SaveCheckpoint(path, *a, "tiny", nullptr, {}, "");
+  const std::string path = SaveWeightsOnly(dir, a);
   const auto size = std::filesystem::file_size(path);
   std::filesystem::resize_file(path, size / 2);
   Tiny b;
@@ -92,9 +97,8 @@ TEST(Checkpoint, TruncatedAndMissingFilesNameTheFile) {
 
 TEST(Checkpoint, NeverWritesNonFiniteWeightsOverAGoodFile) {
   testing::TempDir dir;
-  const std::string path = (dir / "ckpt.pt").string();
   Tiny a;
-  SaveCheckpoint(path, *a, "tiny", nullptr, {}, "");
+  const std::string path = SaveWeightsOnly(dir, a);
   const auto before = std::filesystem::file_size(path);
   {
     torch::NoGradGuard g;
