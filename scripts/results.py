@@ -25,6 +25,9 @@ import subprocess
 import sys
 import tempfile
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from figures import slope  # noqa: E402 (the scripts folder)
+
 BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
 
@@ -102,6 +105,13 @@ TABLES = [
                "sampled every 2 s. First and last values after warm-up (the first 20 %), and the least-squares "
                "slope; flat = slope below 1 % of the RSS per 1,000 steps or frames.",
          collect="`scripts/soak.sh`, then `scripts/results_collect_demo.sh --soak`"),
+    dict(id="cost_vs_size", kind="sizes", units=None, readme=False,
+         title="Cost against size",
+         about="`scripts/bench.sh --sizes` (out/bench/cost_vs_size.jsonl): per-frame inference (fp32, the fused "
+               "state carried, median of 3 frames) and one training step (2-frame clip, batch 1, median of 2) "
+               "at four sizes and D = 16 and 32 planes; then the exponent k of a log-log fit of time and peak RSS "
+               "against the pixel count (1.0 = linear in the pixels).",
+         collect="`scripts/bench.sh --sizes`, then `scripts/results_collect_demo.sh --sizes`"),
     dict(id="speed_single", kind="bench_single", units=None, readme=False,
          title="Single speed measurements (rayfusion bench --json)",
          about="One `rayfusion bench --json` measurement per row (median over its timed frames or steps).",
@@ -217,7 +227,34 @@ def read_soak_csv(path):
     return {"soak": curves}
 
 
+def read_sizes_jsonl(path):
+    """scripts/bench.sh --sizes' cost_vs_size.jsonl as a document: {"sizes": [one bench result a line]}."""
+    rows = []
+    try:
+        with open(path, encoding="utf-8") as f:
+            for n, line in enumerate(f, 1):
+                if not line.strip():
+                    continue
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError as e:
+                    raise UserError(f"{path}: line {n}: not JSON: {e}")
+                if rec.get("kind") in ("size_inference", "size_train"):
+                    r = dict(rec.get("result", {}), kind=rec["kind"])
+                    for k in ("height_px", "width_px", "num_planes", "median_ms", "peak_rss_mib"):
+                        if not isinstance(r.get(k), (int, float)):
+                            raise UserError(f"{path}: line {n}: no number '{k}'")
+                    rows.append(r)
+    except OSError as e:
+        raise UserError(f"{path}: cannot read: {e.strerror}")
+    if not rows:
+        raise UserError(f"{path}: no size_inference or size_train lines (is it scripts/bench.sh --sizes' output?)")
+    return {"sizes": rows}
+
+
 def kind_of(doc):
+    if isinstance(doc, dict) and isinstance(doc.get("sizes"), list):
+        return "sizes"
     if isinstance(doc, dict) and isinstance(doc.get("soak"), list):
         return "soak"
     if isinstance(doc, dict) and "runs" in doc and "sgemm_gflops" in doc:
@@ -259,7 +296,8 @@ def cmd_collect(args):
     path = os.path.join(source, "metrics.json") if os.path.isdir(source) else source
     if not os.path.isfile(path):
         raise UserError(f"{path}: no such file (an eval folder with metrics.json, or a JSON file)")
-    doc = read_soak_csv(path) if path.endswith(".csv") else load_json(path)
+    doc = (read_soak_csv(path) if path.endswith(".csv") else
+           read_sizes_jsonl(path) if path.endswith(".jsonl") else load_json(path))
     kind = kind_of(doc)
     if kind is None:
         raise UserError(f"{path}: neither a metrics.json, a scripts/bench.sh bench.json, a rayfusion bench "
@@ -651,7 +689,32 @@ def render_soak(t, rows, peaks=True):
     return table_lines(header, body) + footnotes(rows, notes=False)
 
 
-FULL = {"metrics": render_metrics_full, "bench": render_bench_full, "bench_single": render_single_full, "soak": render_soak}
+def render_sizes(t, rows):
+    """Every size and plane count of each run, then the log-log exponents of time and memory in the pixels."""
+    import math
+    names = {"size_inference": "inference, per frame", "size_train": "training step, 2-frame clip"}
+    header = ["measure", "size", "D", "ms", "us / pixel", "ns / plane-pixel", "peak RSS MiB", "date", "commit", "cmd"]
+    body, fits = [], []
+    for n, r in enumerate(rows, 1):
+        groups = {}
+        for x in sorted(r["sizes"], key=lambda x: (x["kind"], x["num_planes"], x["height_px"] * x["width_px"])):
+            px = x["height_px"] * x["width_px"]
+            body.append([names[x["kind"]], f"{x['height_px']}x{x['width_px']}", str(x["num_planes"]),
+                         num(x["median_ms"], 0), num(x["median_ms"] * 1e3 / px, 2),
+                         num(x["median_ms"] * 1e6 / (px * x["num_planes"]), 1), num(x["peak_rss_mib"], 0),
+                         r["date"], r["commit"], f"[{n}]"])
+            groups.setdefault((x["kind"], x["num_planes"]), []).append(x)
+        for (kind, d), xs in groups.items():
+            lp = [math.log(x["height_px"] * x["width_px"]) for x in xs]
+            fits.append([names[kind], str(d), num(slope(lp, [math.log(x["median_ms"]) for x in xs]), 2),
+                         num(slope(lp, [math.log(x["peak_rss_mib"]) for x in xs]), 2), f"[{n}]"])
+    lines = table_lines(header, body) + ["", "Growth with the pixel count (log-log fit):", ""]
+    lines += table_lines(["measure", "D", "time ~ pixels^k, k", "peak RSS ~ pixels^k, k", "cmd"], fits)
+    return lines + footnotes(rows)
+
+
+FULL = {"metrics": render_metrics_full, "bench": render_bench_full, "bench_single": render_single_full, "soak": render_soak,
+        "sizes": render_sizes}
 COMPACT = {"metrics": render_metrics_compact, "bench": render_bench_compact,
            "soak": lambda t, rows: render_soak(t, rows, peaks=False)}
 

@@ -2,13 +2,14 @@
 # Collects what scripts/demo.sh (or scripts/bench.sh) wrote under out/ into docs/results/runs/, under fixed
 # names, with the exact commands demo.sh ran, then renders docs/results.md and the README's results block.
 # Collecting again after a new run replaces the same names (each row keeps its place in its table).
-#   scripts/results_collect_demo.sh [--synthetic | --real | --kitti | --bench | --soak] [--commit C] [--no-bands] [--note TEXT]
+#   scripts/results_collect_demo.sh [--synthetic | --real | --kitti | --bench | --soak | --sizes] [--commit C] [--no-bands] [--note TEXT]
 #                                 [--no-render]
 #     --synthetic (default)  out/demo/eval_*                         -> table demo
 #     --real                 out/real/eval_*[_100pts|_30pts]         -> table walk
 #     --kitti                out/kitti/eval_*[_25pct|_10pct]         -> table kitti
 #     --bench                out/bench/bench.json                    -> table speed
 #     --soak                 out/soak/soak.csv                       -> table soak
+#     --sizes                out/bench/cost_vs_size.jsonl            -> table cost_vs_size
 #     --commit C             the commit whose code made the runs (default: HEAD now)
 #     --no-bands             leave the distance bands out (eval folders written before bands were pooled)
 #     --note TEXT            a note shown under the table for every row collected
@@ -27,11 +28,12 @@ while [ $# -gt 0 ]; do
     --kitti) MODE=kitti ;;
     --bench) MODE=bench ;;
     --soak) MODE=soak ;;
+    --sizes) MODE=sizes ;;
     --commit) [ $# -ge 2 ] || { echo "results_collect_demo.sh: --commit needs a value" >&2; exit 2; }; COMMIT=(--commit "$2"); shift ;;
     --no-bands) BANDS=(--no-bands) ;;
     --note) [ $# -ge 2 ] || { echo "results_collect_demo.sh: --note needs a value" >&2; exit 2; }; NOTE=(--note "$2"); shift ;;
     --no-render) RENDER=0 ;;
-    *) echo "usage: scripts/results_collect_demo.sh [--synthetic | --real | --kitti | --bench | --soak] [--commit C] [--no-bands] [--note TEXT] [--no-render]" >&2; exit 2 ;;
+    *) echo "usage: scripts/results_collect_demo.sh [--synthetic | --real | --kitti | --bench | --soak | --sizes] [--commit C] [--no-bands] [--note TEXT] [--no-render]" >&2; exit 2 ;;
   esac
   shift
 done
@@ -47,6 +49,9 @@ collect() {  # collect NAME DIR TABLE ROW COMMAND [TRAIN_COMMAND]
 if [ "$MODE" = bench ]; then
   scripts/results.sh collect speed_bench out/bench/bench.json --table speed --row "scripts/bench.sh" \
     --command "scripts/bench.sh" ${COMMIT[@]+"${COMMIT[@]}"}
+elif [ "$MODE" = sizes ]; then
+  scripts/results.sh collect cost_vs_size out/bench/cost_vs_size.jsonl --table cost_vs_size \
+    --row "scripts/bench.sh --sizes" --command "scripts/bench.sh --sizes" ${COMMIT[@]+"${COMMIT[@]}"}
 elif [ "$MODE" = soak ]; then
   scripts/results.sh collect soak out/soak/soak.csv --table soak --row "scripts/soak.sh" \
     --command "scripts/soak.sh" ${COMMIT[@]+"${COMMIT[@]}"}

@@ -151,6 +151,18 @@ has "$RD" "1. \`rayfusion eval --output e300 --save-images 4\`; 30 points: + \`n
 has "$RD" "Row 1: the model was trained by \`rayfusion train\`."
 has "$MD" "| fused, 30 points | 0.4849 |"   # results.md keeps a run a row
 
+# scripts/bench.sh --sizes' lines: every size a row, and the log-log exponent (time doubling with the pixels: 1.00).
+printf '%s\n' '{"kind": "sgemm", "result": {"gflops": 200}}' \
+  '{"kind": "size_inference", "result": {"height_px": 100, "width_px": 100, "num_planes": 16, "median_ms": 10, "peak_rss_mib": 100}}' \
+  '{"kind": "size_inference", "result": {"height_px": 200, "width_px": 200, "num_planes": 16, "median_ms": 40, "peak_rss_mib": 100}}' \
+  > "$TMP/sizes.jsonl"
+"$RESULTS" collect sizes_a "$TMP/sizes.jsonl" --root "$ROOT" --table cost_vs_size --row r --command "scripts/bench.sh --sizes" \
+  --commit 6 > /dev/null
+"$RESULTS" render --root "$ROOT" > /dev/null
+has "$MD" "| inference, per frame | 200x200 | 16 | 40 | 1.00 | 62.5 | 100 |"
+has "$MD" "| inference, per frame | 16 | 1.00 | 0.00 | [1] |"
+echo '{"kind": "size_train", "result": {"height_px": 1}}' > "$TMP/bad.jsonl"
+
 # Bad input is refused with exit 1 and nothing written.
 expect_error() {
   local out rc=0
@@ -161,6 +173,7 @@ expect_error "$RESULTS" collect x "$TMP/eval_nounits" --root "$ROOT" --table wal
 expect_error "$RESULTS" collect x "$TMP/eval_m" --root "$ROOT" --table no_such_table --row r --command c --commit 1
 expect_error "$RESULTS" collect x "$TMP/eval_m" --root "$ROOT" --table speed --row r --command c --commit 1
 expect_error "$RESULTS" collect x "$TMP/missing" --root "$ROOT" --table walk --row r --command c --commit 1
+expect_error "$RESULTS" collect x "$TMP/bad.jsonl" --root "$ROOT" --table cost_vs_size --row r --command c --commit 1
 expect_error "$RESULTS" collect "../x" "$TMP/eval_m" --root "$ROOT" --table walk --row r --command c --commit 1
 [ ! -e "$RUNS/x.json" ] || fail "a refused collect wrote runs/x.json"
 printf '# no markers\n' > "$TMP/README.nomarkers"
