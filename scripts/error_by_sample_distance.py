@@ -19,12 +19,8 @@ import json
 import os
 import sys
 
+import cv2  # python3-opencv (scripts/setup.sh installs it)
 import numpy as np
-
-try:
-    import cv2
-except ImportError:  # pragma: no cover - setup.sh installs python3-opencv
-    cv2 = None
 
 
 class UserError(Exception):
@@ -45,14 +41,7 @@ def distance_to_samples(sparse):
     """Euclidean distance (px) of every pixel to its nearest sample; +inf everywhere without samples."""
     if not (sparse > 0).any():
         return np.full(sparse.shape, np.inf)
-    if cv2 is not None:
-        return cv2.distanceTransform((sparse <= 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
-    ys, xs = np.nonzero(sparse > 0)  # brute force: small maps only
-    gy, gx = np.mgrid[0:sparse.shape[0], 0:sparse.shape[1]]
-    d = np.full(sparse.shape, np.inf)
-    for y, x in zip(ys, xs):
-        d = np.minimum(d, np.hypot(gy - y, gx - x))
-    return d
+    return cv2.distanceTransform((sparse <= 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
 
 
 def analyse(dirs, edges):

@@ -17,8 +17,10 @@ atomically (a temporary file in the same folder, then renamed). Units: a metrics
 (`units`: m and 1/m, or mm and 1/km); each table converts to the units it is shown in.
 """
 import argparse
+import csv
 import datetime
 import json
+import math
 import os
 import re
 import subprocess
@@ -202,7 +204,6 @@ SOAK_COLUMNS = ["curve", "unit", "first_mib", "last_mib", "slope_mib_per_1000", 
 
 def read_soak_csv(path):
     """scripts/soak.sh's soak.csv as a document: {"soak": [one dict a curve]}."""
-    import csv
     try:
         with open(path, encoding="utf-8", newline="") as f:
             rows = list(csv.reader(f))
@@ -691,7 +692,6 @@ def render_soak(t, rows, peaks=True):
 
 def render_sizes(t, rows):
     """Every size and plane count of each run, then the log-log exponents of time and memory in the pixels."""
-    import math
     names = {"size_inference": "inference, per frame", "size_train": "training step, 2-frame clip"}
     header = ["measure", "size", "D", "ms", "us / pixel", "ns / plane-pixel", "peak RSS MiB", "date", "commit", "cmd"]
     body, fits = [], []

@@ -164,7 +164,7 @@ CostVolumeBuilderImpl::CostVolumeBuilderImpl(const CostVolumeOptions& options, c
                                                            options.encoder_blocks));
   unet = register_module("unet", UNet3d(options.SparseChannels() + encoder->out_channels() +
                                             (options.plane_depth_channel ? 1 : 0) +
-                                            (options.sparse_prior == "nearest" ? 2 : 0),
+                                            options.PriorChannels(),
                                         options.unet_channels, options.out_channels));
 }
 
@@ -182,7 +182,7 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
     encoder_input.push_back(fill * scale);
   }
   torch::Tensor prior;  // B x 2 x H x W: nearest sample depth (m), distance (kPriorDistanceUnitPx)
-  if (options_.sparse_prior == "nearest") {
+  if (options_.PriorChannels() > 0) {
     prior = NearestSamplePrior(sparse_depth_m).to(sparse_depth_m.scalar_type());
     encoder_input.push_back(prior * torch::tensor({depth_scale, 1.0}, prior.options()).view({1, 2, 1, 1}));
   }

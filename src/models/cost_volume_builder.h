@@ -45,16 +45,18 @@ struct CostVolumeOptions {
   // (NearestSamplePrior) enter the 2D encoder beside RGB, and the U-Net as one more volume channel (the
   // prior depth as a tent over its two nearest planes) and one map (the distance). Far from every sample
   // (30 points a frame: 20-45 px) the paper's cost volume holds nothing, and a model trained at 300 points
-  // answers worse than nearest fill there, biased near (docs/sparsity.md); the prior gives it nearest
+  // answers worse than nearest fill there, biased near (docs/history/sparsity.md); the prior gives it nearest
   // fill's unbiased answer to correct. none = the paper's cost volume.
   std::string sparse_prior = "none";
   // model.cost_volume.* (core/option_binder.h).
   void Bind(OptionBinder& b);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }
-  // Channels of the 2D encoder's input: RGB, the sparse depth, two per sparse-fill window.
+  // Channels the nearest-sample prior adds to the encoder's input and to the U-Net's (0 when off).
+  int64_t PriorChannels() const { return sparse_prior == "nearest" ? 2 : 0; }
+  // Channels of the 2D encoder's input: RGB, the sparse depth, two per sparse-fill window, the prior's.
   int64_t EncoderInputChannels() const {
-    return 4 + 2 * static_cast<int64_t>(encoder_sparse_fill_px.size()) + (sparse_prior == "nearest" ? 2 : 0);
+    return 4 + 2 * static_cast<int64_t>(encoder_sparse_fill_px.size()) + PriorChannels();
   }
 };
 
@@ -69,9 +71,6 @@ std::pair<torch::Tensor, torch::Tensor> SparseOccupancyResidual(const torch::Ten
 // and 1 where it holds one (else 0): B x 2*len(windows_px) x H x W, in the units of `sparse_depth_m`.
 torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std::vector<int64_t>& windows_px);
 
-// V_o, V_r at 1/4 resolution: B x SparseChannels() x D x H/4 x W/4 (H, W multiples of 4). unshuffle:
-// channel k of V_o (k < 16) is pixel (k / 4, k % 4) of the 4x4 block, then the same 16 for V_r; pool:
-// max of V_o and mean of V_r over the block's occupied pixels.
 // The nearest-sample prior of `sparse_depth_m` (B x 1 x H x W, metres, 0 = none): B x 2 x H x W holding
 // each pixel's nearest sample depth (metres) and its distance to it in units of kPriorDistanceUnitPx, capped
 // at kPriorDistanceCap. A frame without samples: depth 0, distance at the cap. Not differentiable (an input).
@@ -83,6 +82,9 @@ torch::Tensor NearestSamplePrior(const torch::Tensor& sparse_depth_m);
 // 1 - |i - c| on the two planes around c = (d - d_min) / step (clamped to the planes), 0 where d = 0.
 torch::Tensor PlaneTent(const torch::Tensor& depth_m, const DepthPlanes& planes);
 
+// V_o, V_r at 1/4 resolution: B x SparseChannels() x D x H/4 x W/4 (H, W multiples of 4). unshuffle:
+// channel k of V_o (k < 16) is pixel (k / 4, k % 4) of the 4x4 block, then the same 16 for V_r; pool:
+// max of V_o and mean of V_r over the block's occupied pixels.
 torch::Tensor SparseVolumeQuarter(const torch::Tensor& sparse_depth_m, const DepthPlanes& planes,
                                   const std::string& mode);
 

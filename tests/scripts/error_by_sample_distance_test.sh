@@ -5,7 +5,7 @@ set -euo pipefail
 HERE=$(cd "$(dirname "$0")/../.." && pwd)
 SCRIPT="$HERE/scripts/error_by_sample_distance.py"
 PY=/usr/bin/python3
-$PY -c "import numpy" 2>/dev/null || { echo "error_by_sample_distance_test: /usr/bin/python3 lacks numpy: skipped"; exit 0; }
+$PY -c "import numpy, cv2" 2>/dev/null || { echo "error_by_sample_distance_test: /usr/bin/python3 lacks numpy or cv2 (python3-opencv): skipped"; exit 0; }
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 fail() { echo "error_by_sample_distance_test: FAIL: $*" >&2; exit 1; }
