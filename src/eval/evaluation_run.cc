@@ -17,6 +17,7 @@
 #include "eval/eval_images.h"
 #include "eval/interpolation_baselines.h"
 #include "eval/sequence_evaluator.h"
+#include "models/sample_accumulation.h"
 #include "eval/tsdf_reconstruction.h"
 
 namespace rayfusion {
@@ -101,7 +102,8 @@ MetricsRecord RunEvaluation(const Config& cfg, const EvaluationRunOptions& optio
     result = EvaluateModel(*model, *dataset, sampler, eval_options, callback);
   } else {
     result = EvaluateBaseline(options.baseline, *dataset, sampler, eval_options,
-                              ReadOptions<DepthPlaneOptions>(cfg).depth_max_m, callback);
+                              ReadOptions<DepthPlaneOptions>(cfg).depth_max_m, callback,
+                              ReadOptions<SampleAccumulationOptions>(cfg));
   }
   MetricsRecord record = MakeMetricsRecord(result, eval_options.metric);
   record.data_notes = dataset->Notes();  // frames the reader left out, and why

@@ -168,9 +168,21 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
 
 EvaluationResult EvaluateBaseline(const std::string& baseline, const SequenceDataset& dataset,
                                   const SparseSampler& sampler, const EvaluationOptions& options, double max_depth_m,
-                                  const FrameCallback& callback) {
-  auto run = [&](const Frame& frame, bool, FrameResult&, torch::Tensor& confidence, std::vector<std::string>&) {
-    const torch::Tensor depth = DepthMatToTensor(RunBaseline(baseline, frame.sparse_depth_m, max_depth_m));
+                                  const FrameCallback& callback, const SampleAccumulationOptions& accumulation) {
+  torch::Tensor samples, previous_cam_to_world;  // the carried samples (sample accumulation only)
+  auto run = [&](const Frame& frame, bool first, FrameResult&, torch::Tensor& confidence, std::vector<std::string>&) {
+    cv::Mat sparse_depth_m = frame.sparse_depth_m;
+    if (accumulation.enabled()) {
+      const FrameBatch batch = MakeFrameBatch({frame});
+      samples = first || !frame.has_pose || !samples.defined()
+                    ? OwnSamples(batch.sparse_depth_m)
+                    : MergeSamples(batch.sparse_depth_m,
+                                   ReprojectSamples(samples, previous_cam_to_world, batch.cam_to_world, batch.K,
+                                                    accumulation.max_age_frames, 0.0, max_depth_m));
+      previous_cam_to_world = batch.cam_to_world;
+      sparse_depth_m = DepthTensorToMat(samples.narrow(1, 0, 1));
+    }
+    const torch::Tensor depth = DepthMatToTensor(RunBaseline(baseline, sparse_depth_m, max_depth_m));
     confidence = torch::ones_like(depth);
     return depth;
   };

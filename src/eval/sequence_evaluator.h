@@ -13,6 +13,7 @@
 #include "data/frame.h"
 #include "eval/depth_metrics.h"
 #include "models/depth_video_model.h"
+#include "models/sample_accumulation.h"
 
 namespace rayfusion {
 
@@ -65,10 +66,13 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
                                const SparseSampler& sampler, const EvaluationOptions& options,
                                const FrameCallback& callback = nullptr);
 
-// Runs an interpolation baseline ("nearest" | "ip_basic") on the same frames.
+// Runs an interpolation baseline ("nearest" | "ip_basic") on the same frames. With `accumulation` on, on
+// the samples a model with the same model.sample_accumulation.* would see (its own reprojection), so that
+// the fused path is compared with nearest fill of the same points.
 EvaluationResult EvaluateBaseline(const std::string& baseline, const SequenceDataset& dataset,
                                   const SparseSampler& sampler, const EvaluationOptions& options,
-                                  double max_depth_m, const FrameCallback& callback = nullptr);
+                                  double max_depth_m, const FrameCallback& callback = nullptr,
+                                  const SampleAccumulationOptions& accumulation = {});
 
 // The model's per-step input from a batch (same tensors, no copy). Here, above both the data and the
 // model layer, so that neither depends on the other.

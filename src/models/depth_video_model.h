@@ -25,6 +25,7 @@ struct FusionState {
   torch::Tensor volume;        // B x C x D x H/4 x W/4: the fused volume V'_t (bf16 in bf16 inference)
   torch::Tensor cam_to_world;  // B x 4 x 4: the pose of the frame the volume lives in
   torch::Tensor valid;         // B, bool: per sample, whether `volume` may be fused (false: single-view)
+  torch::Tensor samples;       // B x 2 x H x W: the accumulated sparse samples (sample_accumulation.h); undefined when off
   bool defined() const { return volume.defined(); }
 };
 

@@ -21,6 +21,10 @@ void RayFusionModelOptions::Bind(OptionBinder& b) {
   cost_volume.Bind(b);  // before ray_fusion, which reads its model.cost_volume.out_channels
   ray_fusion.Bind(b);
   spn.Bind(b);
+  sample_accumulation.Bind(b);
+  b.Bool("model.nearest_fill_gate", &nearest_fill_gate,
+         "a learnt per-pixel fall-back of the regressed depth to the nearest sample's depth, before the refinement "
+         "(false = the paper's regression)");
 }
 
 RayFusionModelOptions RayFusionModelOptions::FromConfig(const Config& cfg, const std::string& name,
@@ -41,6 +45,7 @@ RayFusionModelImpl::RayFusionModelImpl(const RayFusionModelOptions& options)
     conv_gru = register_module("fusion", ConvGruFusion(options.cost_volume.out_channels));
   }
   regression = register_module("regression", DepthRegression(options.cost_volume.out_channels, planes_));
+  if (options.nearest_fill_gate) gate = register_module("nearest_fill_gate", NearestFillGate(planes_));
   if (options.use_spn) spn = register_module("refinement", NLSPN(options.spn));
 }
 
@@ -54,7 +59,7 @@ std::map<std::string, int64_t> RayFusionModelImpl::ParameterCounts() const {
   std::map<std::string, int64_t> counts;
   counts["cost_volume"] = count(cost_volume.get());
   counts["fusion"] = !fusion.is_empty() ? count(fusion.get()) : (!conv_gru.is_empty() ? count(conv_gru.get()) : 0);
-  counts["regression"] = count(regression.get());
+  counts["regression"] = count(regression.get()) + (gate.is_empty() ? 0 : count(gate.get()));  // the gate adjusts D_t
   counts["refinement"] = spn.is_empty() ? 0 : count(spn.get());
   int64_t total = 0;
   for (const auto& p : parameters()) total += p.numel();
@@ -90,7 +95,7 @@ void RayFusionModelImpl::CheckInput(const StepInput& in) const {
 torch::Tensor RayFusionModelImpl::Fuse(torch::Tensor volume, const StepInput& input,
                                        const torch::Tensor& K_quarter, const FusionState& previous) {
   if (options_.fusion == FusionKind::kNone) return volume;
-  const bool use_previous = previous.defined() && options_.fusion != FusionKind::kRaySingleView;
+  const bool use_previous = FusesPrevious(previous);
   torch::Tensor aligned, mask;
   if (use_previous) {
     RAYFUSION_CHECK(previous.volume.sizes() == volume.sizes(), "fusion state: volume ", previous.volume.sizes(),
@@ -111,6 +116,10 @@ torch::Tensor RayFusionModelImpl::Fuse(torch::Tensor volume, const StepInput& in
   }
   if (options_.fusion == FusionKind::kConvGru) return conv_gru->forward(volume, aligned);
   return fusion->forward(std::move(volume), std::move(aligned), mask);  // freed inside once used
+}
+
+bool RayFusionModelImpl::FusesPrevious(const FusionState& previous) const {
+  return previous.defined() && options_.fusion != FusionKind::kNone && options_.fusion != FusionKind::kRaySingleView;
 }
 
 void RayFusionModelImpl::LapStage(const char* stage) {
@@ -138,6 +147,20 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
 
   last_stage_ms_.clear();
   stage_clock_ = std::chrono::steady_clock::now();
+  torch::Tensor samples;  // this frame's carried samples (sample accumulation only)
+  if (options_.sample_accumulation.enabled()) {
+    samples = OwnSamples(input.sparse_depth_m);
+    if (FusesPrevious(previous) && previous.samples.defined()) {
+      torch::Tensor reprojected =
+          ReprojectSamples(previous.samples.to(options), previous.cam_to_world.to(options), input.cam_to_world,
+                           input.K, options_.sample_accumulation.max_age_frames, planes_.depth_min_m(),
+                           planes_.depth_max_m());
+      if (previous.valid.defined())
+        reprojected = reprojected * previous.valid.to(options).view({-1, 1, 1, 1});
+      samples = MergeSamples(input.sparse_depth_m, reprojected);
+      input.sparse_depth_m = samples.index({Slice(), Slice(0, 1)}).contiguous();
+    }
+  }
   torch::Tensor volume = cost_volume->forward(input.rgb, input.sparse_depth_m);
   LapStage("cost_volume");
   const torch::Tensor fused = Fuse(std::move(volume), input, QuarterIntrinsics(input.K), previous);
@@ -150,12 +173,13 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   out.confidence = options_.spn.confidence == "max_prob" && regressed.max_probability.defined()
                        ? regressed.max_probability
                        : PlaneConfidence(regressed.probabilities, regressed.depth_m, planes_, options_.spn.confidence);
+  if (!gate.is_empty()) out.coarse_depth_m = gate->forward(regressed.depth_m, out.confidence, input.sparse_depth_m);
   LapStage("regression");
-  out.depth_m = regressed.depth_m;
+  out.depth_m = out.coarse_depth_m;
   if (!spn.is_empty()) {
     // Propagation with negative affinities extrapolates and, over many iterations, can drive a pixel far
     // outside the planes (even below 0 m): the refined depth is kept within [d_min, d_max].
-    out.depth_m = spn->forward(regressed.depth_m, out.confidence, input.rgb, input.sparse_depth_m)
+    out.depth_m = spn->forward(out.coarse_depth_m, out.confidence, input.rgb, input.sparse_depth_m)
                       .clamp(planes_.depth_min_m(), planes_.depth_max_m());
     LapStage("refinement");
   }
@@ -169,6 +193,7 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   out.state.volume = fused;
   out.state.cam_to_world = input.cam_to_world;
   out.state.valid = torch::ones({input.rgb.size(0)}, options.dtype(torch::kBool));
+  out.state.samples = samples;
   return out;
 }
 

@@ -39,8 +39,10 @@
 #include "models/cost_volume_builder.h"
 #include "models/depth_regression.h"
 #include "models/depth_video_model.h"
+#include "models/nearest_fill_gate.h"
 #include "models/nlspn.h"
 #include "models/ray_fusion_stage.h"
+#include "models/sample_accumulation.h"
 
 namespace rayfusion {
 
@@ -60,6 +62,8 @@ struct RayFusionModelOptions {
   CostVolumeOptions cost_volume;
   RayFusionOptions ray_fusion;
   NLSPNOptions spn;
+  SampleAccumulationOptions sample_accumulation;
+  bool nearest_fill_gate = false;  // a learnt fall-back of D_t to nearest fill (nearest_fill_gate.h); off = the paper's R
   // model.* (core/option_binder.h): model.pad_mode, the planes (documented by geometry's DepthPlaneOptions)
   // and the stages' options; not the name, `fusion` and `use_spn`, which come from the variant.
   void Bind(OptionBinder& b);
@@ -85,6 +89,8 @@ class RayFusionModelImpl : public DepthVideoModelImpl {
   void CheckInput(const StepInput& input) const;
   // Records the time since the previous lap (or the start of Step) as `stage`.
   void LapStage(const char* stage);
+  // Whether this step uses `previous` (its volume and carried samples): a variant with fusion, not single-view.
+  bool FusesPrevious(const FusionState& previous) const;
   torch::Tensor Fuse(torch::Tensor volume, const StepInput& input, const torch::Tensor& K_quarter,
                      const FusionState& previous);
 
@@ -96,6 +102,7 @@ class RayFusionModelImpl : public DepthVideoModelImpl {
   RayFusion fusion{nullptr};
   ConvGruFusion conv_gru{nullptr};
   DepthRegression regression{nullptr};
+  NearestFillGate gate{nullptr};
   NLSPN spn{nullptr};
 };
 

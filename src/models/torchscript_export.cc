@@ -22,7 +22,18 @@ using nlohmann::json;
 namespace {
 
 constexpr const char* kInputNames[] = {"rgb",          "sparse_depth_m",     "K",          "cam_to_world",
-                                       "state_volume", "state_cam_to_world", "state_valid"};
+                                       "state_volume", "state_cam_to_world", "state_valid", "state_samples"};
+
+// The forward's input names: the last (state_samples) only for a model that carries samples.
+std::vector<std::string> InputNames(bool carries_samples) {
+  return std::vector<std::string>(std::begin(kInputNames), std::end(kInputNames) - (carries_samples ? 0 : 1));
+}
+
+std::vector<std::string> OutputNames(bool carries_samples) {
+  std::vector<std::string> names = {"depth_m", "confidence", "state_volume", "state_cam_to_world", "state_valid"};
+  if (carries_samples) names.push_back("state_samples");
+  return names;
+}
 
 std::string UtcNow() {
   const std::time_t now = std::time(nullptr);
@@ -89,6 +100,7 @@ torch::Tensor Element(const c10::IValue& tuple, size_t i) { return tuple.toTuple
 
 std::string TorchScriptMetadata::ToJson() const {
   const int64_t B = batch_size, H = height_px, W = width_px;
+  const bool carries = !state_samples_shape.empty();
   json j = {
       {"format", "rayfusion-torchscript-step"},
       {"format_version", 1},
@@ -105,8 +117,8 @@ std::string TorchScriptMetadata::ToJson() const {
       {"state_volume_shape", state_volume_shape},
       {"exported_at", exported_at},
       {"forward",
-       {{"inputs", std::vector<std::string>(std::begin(kInputNames), std::end(kInputNames))},
-        {"outputs", {"depth_m", "confidence", "state_volume", "state_cam_to_world", "state_valid"}},
+       {{"inputs", InputNames(carries)},
+        {"outputs", OutputNames(carries)},
         {"first_frame", "pass initial_state(): zero volume, identity pose, valid = false (= no previous frame)"}}},
       {"inputs",
        {{"rgb", StrCat(B, " x 3 x ", H, " x ", W, " float32, RGB in [0, 1]")},
@@ -119,6 +131,10 @@ std::string TorchScriptMetadata::ToJson() const {
       {"outputs",
        {{"depth_m", StrCat(B, " x 1 x ", H, " x ", W, " float32 metres")},
         {"confidence", StrCat(B, " x 1 x ", H, " x ", W, " float32 in [0, 1]")}}}};
+  if (carries) {
+    j["state_samples_shape"] = state_samples_shape;
+    j["inputs"]["state_samples"] = "the carried sparse samples (depth m, age in frames) of the previous call";
+  }
   return j.dump(2) + "\n";
 }
 
@@ -135,6 +151,7 @@ TorchScriptMetadata TorchScriptMetadata::FromJson(const std::string& text, const
     m.depth_min_m = j.at("depth_min_m").get<double>();
     m.depth_max_m = j.at("depth_max_m").get<double>();
     m.state_volume_shape = j.at("state_volume_shape").get<std::vector<int64_t>>();
+    m.state_samples_shape = j.value("state_samples_shape", std::vector<int64_t>{});
     m.exported_at = j.value("exported_at", "");
   } catch (const json::exception& e) {
     Fail(source, ": bad ", kTorchScriptMetadataFile, ": ", e.what());
@@ -159,6 +176,8 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
   const StepOutput first = model.Step(example, FusionState());
   const auto f32 = torch::TensorOptions().dtype(torch::kFloat32).device(device);
   const std::vector<int64_t> state_shape = first.state.volume.sizes().vec();
+  const bool carries = first.state.samples.defined();
+  const std::vector<int64_t> samples_shape = carries ? first.state.samples.sizes().vec() : std::vector<int64_t>{};
   torch::jit::Stack inputs = {example.rgb,
                               example.sparse_depth_m,
                               example.K,
@@ -166,10 +185,11 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
                               torch::zeros(state_shape, f32),
                               torch::eye(4, f32).unsqueeze(0).repeat({B, 1, 1}),
                               torch::zeros({B}, f32.dtype(torch::kBool))};
+  if (carries) inputs.push_back(torch::zeros(samples_shape, f32));
 
   auto cu = std::make_shared<torch::jit::CompilationUnit>();
   torch::jit::Module module = MirrorModule(model, "RayFusionStep", cu);
-  auto step = [&model](torch::jit::Stack in) -> torch::jit::Stack {
+  auto step = [&model, carries](torch::jit::Stack in) -> torch::jit::Stack {
     StepInput si;
     si.rgb = in[0].toTensor();
     si.sparse_depth_m = in[1].toTensor();
@@ -179,15 +199,18 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
     state.volume = in[4].toTensor();
     state.cam_to_world = in[5].toTensor();
     state.valid = in[6].toTensor();
+    if (carries) state.samples = in[7].toTensor();
     const StepOutput out = model.Step(si, state);
-    return {TensorTuple({out.depth_m, out.confidence, out.state.volume, out.state.cam_to_world, out.state.valid})};
+    std::vector<torch::Tensor> results = {out.depth_m, out.confidence, out.state.volume, out.state.cam_to_world,
+                                          out.state.valid};
+    if (carries) results.push_back(out.state.samples);
+    return {TensorTuple(results)};
   };
   std::shared_ptr<torch::jit::tracer::TracingState> tracing;
   try {
     tracing = torch::jit::tracer::trace(
                   inputs, step, [](const torch::autograd::Variable&) { return std::string(); }, /*strict=*/true,
-                  /*force_outplace=*/false, &module,
-                  std::vector<std::string>(std::begin(kInputNames), std::end(kInputNames)))
+                  /*force_outplace=*/false, &module, InputNames(carries))
                   .first;
   } catch (const std::exception& e) {
     if (torch::jit::tracer::isTracing()) torch::jit::tracer::abandon();
@@ -200,11 +223,16 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
       c10::QualifiedName(*module.type()->name(), "forward"), graph);
   module.type()->addMethod(forward);
   // The first frame's state, so users need not know the volume's shape.
-  std::string shape;
-  for (int64_t s : state_shape) shape += StrCat(shape.empty() ? "" : ", ", s);
+  auto list = [](const std::vector<int64_t>& sizes) {
+    std::string text;
+    for (int64_t s : sizes) text += StrCat(text.empty() ? "" : ", ", s);
+    return text;
+  };
   module.define(StrCat("def initial_state(self):\n",
-                       "    return (torch.zeros([", shape, "]), torch.eye(4).unsqueeze(0).repeat([", B, ", 1, 1]), ",
-                       "torch.zeros([", B, "]) > 0.0)\n"));  // a bool false per sample (no resolver for torch.bool here)
+                       "    return (torch.zeros([", list(state_shape), "]), torch.eye(4).unsqueeze(0).repeat([", B,
+                       ", 1, 1]), ",
+                       "torch.zeros([", B, "]) > 0.0",  // a bool false per sample (no resolver for torch.bool here)
+                       carries ? StrCat(", torch.zeros([", list(samples_shape), "])") : std::string(), ")\n"));
   module.eval();
   if (was_training) model.train();
 
@@ -217,6 +245,7 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
     metadata->depth_min_m = mo.depth_min_m;
     metadata->depth_max_m = mo.depth_max_m;
     metadata->state_volume_shape = state_shape;
+    metadata->state_samples_shape = samples_shape;
     metadata->exported_at = UtcNow();
   }
   return module;
@@ -242,13 +271,15 @@ TorchScriptMetadata ExportTorchScript(RayFusionModelImpl& model, const TorchScri
           ExampleFrame(options.batch_size, options.height_px, options.width_px, t + 1, metadata.depth_min_m,
                        metadata.depth_max_m, device);
       const StepOutput eager = model.Step(in, eager_state);
-      const c10::IValue traced = module.forward({in.rgb, in.sparse_depth_m, in.K, in.cam_to_world,
-                                                 Element(traced_state, 0), Element(traced_state, 1),
-                                                 Element(traced_state, 2)});
+      std::vector<c10::IValue> args = {in.rgb, in.sparse_depth_m, in.K, in.cam_to_world};
+      const auto& state = traced_state.toTupleRef().elements();
+      args.insert(args.end(), state.begin(), state.end());
+      const c10::IValue traced = module.forward(args);
       worst = std::max({worst, MaxAbsDiff(eager.depth_m, Element(traced, 0)),
                         MaxAbsDiff(eager.confidence, Element(traced, 1))});
       eager_state = eager.state;
-      traced_state = TensorTuple({Element(traced, 2), Element(traced, 3), Element(traced, 4)});
+      const auto& outputs = traced.toTupleRef().elements();
+      traced_state = c10::ivalue::Tuple::create(std::vector<c10::IValue>(outputs.begin() + 2, outputs.end()));
     }
     if (was_training) model.train();
     spdlog::info("export: traced and eager steps differ by at most {:.3g} m over 2 frames", worst);
@@ -290,14 +321,16 @@ StepOutput TorchScriptModelImpl::Step(const StepInput& input, const FusionState&
   torch::NoGradGuard no_grad;
   auto cpu = [](const torch::Tensor& t) { return t.to(torch::kCPU, torch::kFloat32).contiguous(); };
   std::vector<c10::IValue> args = {cpu(input.rgb), cpu(input.sparse_depth_m), cpu(input.K), cpu(input.cam_to_world)};
+  const bool carries = !m.state_samples_shape.empty();
   if (previous.defined()) {
     args.push_back(cpu(previous.volume));
     args.push_back(cpu(previous.cam_to_world));
     args.push_back(previous.valid.defined() ? previous.valid.to(torch::kCPU, torch::kBool)
                                             : torch::ones({B}, torch::kBool));
+    if (carries)
+      args.push_back(previous.samples.defined() ? cpu(previous.samples) : torch::zeros(m.state_samples_shape));
   } else {
-    const c10::IValue initial = module_.run_method("initial_state");
-    for (size_t i = 0; i < 3; ++i) args.push_back(Element(initial, i));
+    for (const c10::IValue& v : module_.run_method("initial_state").toTupleRef().elements()) args.push_back(v);
   }
   const c10::IValue result = module_.forward(args);
   StepOutput out;
@@ -306,6 +339,7 @@ StepOutput TorchScriptModelImpl::Step(const StepInput& input, const FusionState&
   out.state.volume = Element(result, 2);
   out.state.cam_to_world = Element(result, 3);
   out.state.valid = Element(result, 4);
+  if (carries) out.state.samples = Element(result, 5);
   return out;
 }
 

@@ -8,6 +8,8 @@
 // frame" (ray_fusion_stage.h: rays without a valid previous voxel skip cross-attention), so one traced graph
 // serves every frame. Variants without fusion (rayfusion_no_fusion, rayfusion_single_view) keep the same
 // signature: they ignore the state inputs and still return a state, so callers need not tell them apart.
+// A model with sample accumulation (model.sample_accumulation.*) carries its samples too: one more input
+// and output, state_samples (B x 2 x H' x W', sample_accumulation.h), after state_valid.
 // Sizes are constants of the trace; the input size, planes, units and state shapes are stored in the
 // file's extra file "rayfusion.json" (kMetadataFile) and the resolved config in "config.yaml".
 #pragma once
@@ -45,6 +47,7 @@ struct TorchScriptMetadata {
   double depth_min_m = 0.0;
   double depth_max_m = 0.0;
   std::vector<int64_t> state_volume_shape;  // B x C x D x ceil(H/4) x ceil(W/4)
+  std::vector<int64_t> state_samples_shape; // B x 2 x H' x W' (padded size); empty: the model carries no samples
   std::string exported_at;                  // UTC, ISO 8601
   std::string ToJson() const;               // the full document, conventions included
   // Throws naming `source` when a field is missing or of the wrong type.

@@ -91,5 +91,25 @@ TEST(SequenceEvaluator, StateResetEveryNFramesRunsThoseFramesSingleView) {
   EXPECT_EQ(ReadOptions<EvaluationOptions>(s.cfg).state_reset_every, 5);
 }
 
+// Nearest fill of the samples a model with model.sample_accumulation.* sees: the previous frames' samples,
+// reprojected with the poses, join each frame's own, so that on a static generated scene the fill gains.
+TEST(SequenceEvaluator, BaselineWithSampleAccumulationFillsFromThePreviousFramesSamples) {
+  EvaluationSetup s(6);
+  s.cfg.MergeOverrides({"data.eval_sparse.policy=random_points", "data.eval_sparse.num_points=20"});
+  const SparseSampler sampler(SparseSamplerOptions::FromConfig(s.cfg, true));
+  const EvaluationOptions options = ReadOptions<EvaluationOptions>(s.cfg);
+  const EvaluationResult plain = EvaluateBaseline("nearest", *s.dataset, sampler, options, 10.0);
+  Config accumulating = s.cfg;
+  accumulating.MergeOverrides({"model.sample_accumulation.max_age_frames=5"});
+  const EvaluationResult accumulated = EvaluateBaseline("nearest", *s.dataset, sampler, options, 10.0, nullptr,
+                                                        ReadOptions<SampleAccumulationOptions>(accumulating));
+  ASSERT_EQ(accumulated.per_frame.size(), 6u);
+  EXPECT_EQ(accumulated.per_frame[0].sparse_points, 20);
+  EXPECT_DOUBLE_EQ(accumulated.per_frame[0].metrics.mae, plain.per_frame[0].metrics.mae) << "nothing to carry yet";
+  for (size_t i = 1; i < 6; ++i)
+    EXPECT_LT(accumulated.per_frame[i].metrics.mae, plain.per_frame[i].metrics.mae) << "frame " << i;
+  EXPECT_LT(accumulated.mean.mae, 0.9 * plain.mean.mae);
+}
+
 }  // namespace
 }  // namespace rayfusion

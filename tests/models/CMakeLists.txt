@@ -1,6 +1,6 @@
 rayfusion_add_test(models_test
   SRCS conv_batch_norm_test.cc cost_volume_builder_test.cc volume_alignment_test.cc ray_fusion_stage_test.cc compute_precision_test.cc fused_conv_test.cc volume_layout_test.cc
-       depth_regression_test.cc
+       depth_regression_test.cc sample_accumulation_test.cc nearest_fill_gate_test.cc
        nlspn_test.cc rayfusion_model_test.cc
   DEPS rayfusion_models rayfusion_config)  # the config tree (config/config_tree.h)
 

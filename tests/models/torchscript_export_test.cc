@@ -79,6 +79,10 @@ void ExportAndCompare(const std::string& name, const fs::path& dir, double* wors
     EXPECT_LE(MaxAbsDiff(eager.depth_m, traced.depth_m), 1e-5) << name << " frame " << t;
     EXPECT_LE(MaxAbsDiff(eager.confidence, traced.confidence), 1e-5) << name << " frame " << t;
     EXPECT_LE(MaxAbsDiff(eager.state.volume, traced.state.volume), 1e-5) << name << " frame " << t;
+    EXPECT_EQ(eager.state.samples.defined(), traced.state.samples.defined()) << name << " frame " << t;
+    if (eager.state.samples.defined()) {
+      EXPECT_LE(MaxAbsDiff(eager.state.samples, traced.state.samples), 1e-5) << name << " frame " << t;
+    }
     if (t > 0) fused_effect = std::max(fused_effect, MaxAbsDiff(eager.depth_m, model->Step(in, FusionState()).depth_m));
     eager_state = eager.state;
     exported_state = traced.state;
@@ -108,6 +112,20 @@ TEST(TorchScriptExport, TheNearestSamplePriorTracesAndFollowsEachFramesSamples) 
   // Each frame has other samples: a prior frozen at the trace's example frame would differ on frames 1-2.
   testing::TempDir dir;
   ExportAndCompare("rayfusion", dir.path(), nullptr, {"model.cost_volume.sparse_prior=nearest"});
+}
+
+TEST(TorchScriptExport, CarriedSamplesAndTheNearestFillGateTraceWithTheStateSamplesInput) {
+  testing::TempDir dir;
+  const std::vector<std::string> overrides = {"model.sample_accumulation.max_age_frames=5", "model.nearest_fill_gate=true"};
+  double fused_effect = 0.0;
+  ExportAndCompare("rayfusion", dir.path(), &fused_effect, overrides);
+  EXPECT_GT(fused_effect, 1e-4);
+  const TorchScriptMetadata m = LoadTorchScriptModel((dir.path() / "rayfusion.pt").string())->metadata();
+  EXPECT_EQ(m.state_samples_shape, (std::vector<int64_t>{1, 2, kH, kW}));
+  EXPECT_NE(m.ToJson().find("\"state_samples\""), std::string::npos);
+  // Without accumulation the file keeps the 7-input signature.
+  ExportAndCompare("rayfusion_no_fusion", dir.path());
+  EXPECT_TRUE(LoadTorchScriptModel((dir.path() / "rayfusion_no_fusion.pt").string())->metadata().state_samples_shape.empty());
 }
 
 TEST(TorchScriptExport, VariantsWithoutOrWithOtherFusionExportWithTheSameSignature) {
