@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "core/non_copyable.h"
+
 namespace rayfusion {
 
 // One call of an op: its own time and the sizes of its tensor inputs (non-tensor inputs empty).
@@ -29,13 +31,11 @@ struct OpStats {
   double flops = 0.0;
 };
 
-class OpProfile {
+class OpProfile : NonCopyable {
  public:
   // Starts recording the ops of the calling thread; one OpProfile per thread at a time.
   OpProfile();
   ~OpProfile();
-  OpProfile(const OpProfile&) = delete;
-  OpProfile& operator=(const OpProfile&) = delete;
 
   // Stops recording (idempotent); the statistics stay readable.
   void Stop();

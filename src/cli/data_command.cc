@@ -16,6 +16,7 @@
 #include "cli/command.h"
 #include "core/error.h"
 #include "core/config.h"
+#include "core/non_copyable.h"
 #include "core/option_binder.h"
 #include "core/system_info.h"
 #include "data/data_options.h"
@@ -122,7 +123,7 @@ std::string ToText(const FrameSummary& s, SparsePolicy policy) {
 }
 
 // With --json, stdout carries only the JSON document: log lines go to stderr meanwhile.
-class LogToStderr {
+class LogToStderr : NonCopyable {
  public:
   LogToStderr() : previous_(spdlog::default_logger()) {
     auto logger = std::make_shared<spdlog::logger>("rayfusion_data_json",
@@ -131,8 +132,6 @@ class LogToStderr {
     spdlog::set_default_logger(logger);
   }
   ~LogToStderr() { spdlog::set_default_logger(previous_); }
-  LogToStderr(const LogToStderr&) = delete;
-  LogToStderr& operator=(const LogToStderr&) = delete;
 
  private:
   std::shared_ptr<spdlog::logger> previous_;

@@ -18,6 +18,8 @@
 #include <ostream>
 #include <string>
 
+#include "core/non_copyable.h"
+
 namespace rayfusion {
 
 // kRenameOnly: a killed process never leaves a partial file (enough for outputs that can be made again);
@@ -50,12 +52,10 @@ void SyncFolder(const std::filesystem::path& folder);
 // hidden file in the target's folder with the target's extension, so such libraries pick the same format),
 // then Commit(). Destroyed without a Commit (an error on the way), the temporary file is removed and the
 // target is left as it was.
-class PendingFile {
+class PendingFile : NonCopyable {
  public:
   explicit PendingFile(std::filesystem::path target);
   ~PendingFile();
-  PendingFile(const PendingFile&) = delete;
-  PendingFile& operator=(const PendingFile&) = delete;
 
   const std::filesystem::path& target() const { return target_; }
   const std::filesystem::path& temp_path() const { return temp_; }
@@ -75,12 +75,10 @@ class PendingFile {
 
 // Test hook at the file layer: while one is alive, every file written by AtomicWriteFile fails with
 // `error_number` (default ENOSPC, "No space left on device") once `bytes` bytes of it have been written.
-class ScopedWriteFault {
+class ScopedWriteFault : NonCopyable {
  public:
   explicit ScopedWriteFault(int64_t bytes, int error_number = ENOSPC);
   ~ScopedWriteFault();
-  ScopedWriteFault(const ScopedWriteFault&) = delete;
-  ScopedWriteFault& operator=(const ScopedWriteFault&) = delete;
 };
 
 }  // namespace rayfusion

@@ -11,6 +11,8 @@
 #include <utility>
 #include <vector>
 
+#include "core/non_copyable.h"
+
 namespace rayfusion {
 
 struct SubprocessOptions {
@@ -28,13 +30,11 @@ struct ExitStatus {
   std::string Describe() const;  // "exit code 1" / "killed by signal 9 (Killed)"
 };
 
-class Subprocess {
+class Subprocess : NonCopyable {
  public:
   // Starts the child; throws rayfusion::Error naming the program when it cannot be started.
   explicit Subprocess(const SubprocessOptions& options);
   ~Subprocess();  // a child still running gets SIGKILL and is reaped
-  Subprocess(const Subprocess&) = delete;
-  Subprocess& operator=(const Subprocess&) = delete;
 
   pid_t pid() const { return pid_; }
   // The exit status once the child has ended; nullopt while it runs (does not block).

@@ -14,6 +14,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/non_copyable.h"
 #include "data/batch.h"
 #include "data/clip_dataset.h"
 
@@ -37,13 +38,11 @@ struct PrefetchLoaderOptions {
   void Bind(OptionBinder& b);
 };
 
-class PrefetchLoader {
+class PrefetchLoader : NonCopyable {
  public:
   // `clips` must outlive the loader.
   PrefetchLoader(const ClipDataset& clips, PrefetchLoaderOptions options);
   ~PrefetchLoader();  // stops and joins the workers, also mid-epoch
-  PrefetchLoader(const PrefetchLoader&) = delete;
-  PrefetchLoader& operator=(const PrefetchLoader&) = delete;
 
   // Starts (or restarts) epoch `epoch`: new shuffle, workers begin preparing batches.
   void StartEpoch(int64_t epoch);

@@ -13,6 +13,7 @@
 #include <string>
 
 #include "core/atomic_file.h"
+#include "core/non_copyable.h"
 #include "eval/depth_visualization.h"
 
 namespace rayfusion {
@@ -22,7 +23,7 @@ namespace rayfusion {
 // Its width and height are even (a column / row of black is added where needed: encoders want that).
 cv::Mat ComposeDepthVideoFrame(const cv::Mat& rgb, const cv::Mat& sparse_m, const cv::Mat& depth_m, const ColorRange& range);
 
-class DepthVideoWriter {
+class DepthVideoWriter : NonCopyable {
  public:
   // Opens `path` for frames of `frame_size` (the size of the recording's frames, e.g. 512 x 384) at `fps`.
   // The colour range: infer.color_range=fixed -> [infer.color_min_m, infer.color_max_m]; percentile (the
@@ -30,8 +31,6 @@ class DepthVideoWriter {
   // Throws naming the path when OpenCV cannot open a writer for it (no folder, no mp4v encoder, ...).
   DepthVideoWriter(const std::string& path, cv::Size frame_size, double fps, const VisualizationOptions& vis);
   ~DepthVideoWriter();
-  DepthVideoWriter(const DepthVideoWriter&) = delete;
-  DepthVideoWriter& operator=(const DepthVideoWriter&) = delete;
 
   // Appends one frame; inputs of another size than `frame_size` (a later sequence) are resized to it.
   void Add(const cv::Mat& rgb, const cv::Mat& sparse_m, const cv::Mat& depth_m);

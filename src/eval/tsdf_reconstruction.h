@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "core/non_copyable.h"
 #include "data/frame.h"
 #include "geometry/intrinsics.h"
 #include "geometry/pose.h"
@@ -56,12 +57,10 @@ struct TriangleMeshData {
 void WriteMeshPly(const std::filesystem::path& path, const TriangleMeshData& mesh);
 
 // Depth maps integrated one by one into a colour TSDF volume.
-class TsdfFusion {
+class TsdfFusion : NonCopyable {
  public:
   explicit TsdfFusion(const TsdfOptions& options);
   ~TsdfFusion();
-  TsdfFusion(const TsdfFusion&) = delete;
-  TsdfFusion& operator=(const TsdfFusion&) = delete;
 
   // depth_m: CV_32F metres, 0 = none; rgb: CV_8UC3 in RGB order of the same size, or empty (grey mesh).
   // K in pixels at that resolution; cam_to_world in metres. Throws naming the problem on a size or type

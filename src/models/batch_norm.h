@@ -17,6 +17,7 @@
 
 #include <memory>
 
+#include "core/non_copyable.h"
 #include "models/kernels/batch_norm_activation.h"  // NormActivation
 
 namespace rayfusion {
@@ -30,12 +31,10 @@ class BatchNormReducer {
 };
 
 // Installs `reducer` process-wide for the object's lifetime (null = ordinary per-process statistics).
-class ScopedBatchNormReducer {
+class ScopedBatchNormReducer : NonCopyable {
  public:
   explicit ScopedBatchNormReducer(std::shared_ptr<BatchNormReducer> reducer);
   ~ScopedBatchNormReducer();
-  ScopedBatchNormReducer(const ScopedBatchNormReducer&) = delete;
-  ScopedBatchNormReducer& operator=(const ScopedBatchNormReducer&) = delete;
 
  private:
   std::shared_ptr<BatchNormReducer> previous_;

@@ -15,6 +15,8 @@
 
 #include <string>
 
+#include "core/non_copyable.h"
+#include "core/scoped_setting.h"
 #include "models/fused_conv.h"  // ConvActivation
 
 namespace rayfusion {
@@ -33,29 +35,16 @@ void SetComputePrecision(ComputePrecision precision);
 ComputePrecision GetComputePrecision();
 
 // Sets the precision for a scope (tests), restoring the previous one.
-class ComputePrecisionGuard {
- public:
-  explicit ComputePrecisionGuard(ComputePrecision precision) : previous_(GetComputePrecision()) {
-    SetComputePrecision(precision);
-  }
-  ~ComputePrecisionGuard() { SetComputePrecision(previous_); }
-  ComputePrecisionGuard(const ComputePrecisionGuard&) = delete;
-  ComputePrecisionGuard& operator=(const ComputePrecisionGuard&) = delete;
-
- private:
-  ComputePrecision previous_;
-};
+using ComputePrecisionGuard = ScopedSetting<ComputePrecision, &GetComputePrecision, &SetComputePrecision>;
 
 // Within its scope this thread's convolutions run in fp32 whatever system.precision says: for the layers
 // whose input bf16 would quantise too coarsely. The RGB-D encoder's first conv reads the sparse depth in
 // metres, and bf16's 8-bit mantissa rounds 10 m to 4 cm steps (an fp32-trained model lost 10 % MAE in
 // bf16 before this; docs/history/real-data-ablations.md). Backward follows what forward ran.
-class Fp32Scope {
+class Fp32Scope : NonCopyable {
  public:
   Fp32Scope();
   ~Fp32Scope();
-  Fp32Scope(const Fp32Scope&) = delete;
-  Fp32Scope& operator=(const Fp32Scope&) = delete;
 };
 
 // True when a float32 CPU activation x is to be computed in bf16 without gradients: system.precision=bf16,

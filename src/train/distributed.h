@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "core/non_copyable.h"
 #include "models/batch_norm.h"
 #include "train/train_options.h"
 
@@ -23,14 +24,12 @@ namespace rayfusion {
 // True when this binary was built with Gloo (RAYFUSION_WITH_DISTRIBUTED).
 bool DistributedAvailable();
 
-class DistributedContext {
+class DistributedContext : NonCopyable {
  public:
   // Joins the process group (rank 0 serves the TCPStore); waits for every rank up to timeout_s. Fails
   // clearly when built without Gloo. A world of 1 opens no socket and every call below is local.
   explicit DistributedContext(const DistributedOptions& options);
   ~DistributedContext();
-  DistributedContext(const DistributedContext&) = delete;
-  DistributedContext& operator=(const DistributedContext&) = delete;
 
   int rank() const { return options_.rank; }
   int world_size() const { return options_.world_size; }

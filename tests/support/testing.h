@@ -7,15 +7,15 @@
 #include <functional>
 #include <string>
 
+#include "core/non_copyable.h"
+
 namespace rayfusion::testing {
 
 // A fresh, empty folder under the system temp dir, removed when the object dies.
-class TempDir {
+class TempDir : NonCopyable {
  public:
   TempDir();
   ~TempDir();
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
   const std::filesystem::path& path() const { return path_; }
   std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
 

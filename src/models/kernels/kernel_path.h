@@ -10,6 +10,9 @@
 
 #include <torch/torch.h>
 
+#include "core/non_copyable.h"
+#include "core/scoped_setting.h"
+
 namespace rayfusion {
 namespace kernels {
 
@@ -28,18 +31,7 @@ void SetCpuTrainingKernelsEnabled(bool enabled);
 bool CpuTrainingKernelsEnabled();
 
 // Sets system.cpu_training_kernels for a scope, restoring it on exit.
-class CpuTrainingKernelsGuard {
- public:
-  explicit CpuTrainingKernelsGuard(bool enabled) : previous_(CpuTrainingKernelsEnabled()) {
-    SetCpuTrainingKernelsEnabled(enabled);
-  }
-  ~CpuTrainingKernelsGuard() { SetCpuTrainingKernelsEnabled(previous_); }
-  CpuTrainingKernelsGuard(const CpuTrainingKernelsGuard&) = delete;
-  CpuTrainingKernelsGuard& operator=(const CpuTrainingKernelsGuard&) = delete;
-
- private:
-  bool previous_;
-};
+using CpuTrainingKernelsGuard = ScopedSetting<bool, &CpuTrainingKernelsEnabled, &SetCpuTrainingKernelsEnabled>;
 
 // The conditions the ops build their choice from (for kernels/*.cc; modules call the ops).
 // An inference kernel fits t: CPU, float32 (or bf16 where `bf16` is true), gradients off, not traced.
@@ -62,12 +54,10 @@ namespace testing {
 
 // Forces `path` on every kernel op for the scope (process-wide; restores the previous one on exit). An op
 // whose kernel does not fit still runs the torch ops.
-class ForceKernelPath {
+class ForceKernelPath : NonCopyable {
  public:
   explicit ForceKernelPath(KernelPath path);
   ~ForceKernelPath();
-  ForceKernelPath(const ForceKernelPath&) = delete;
-  ForceKernelPath& operator=(const ForceKernelPath&) = delete;
 
  private:
   KernelPath previous_;
