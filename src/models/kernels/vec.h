@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstdint>
+#include <type_traits>
 
 #include "models/kernels/scalar_math.h"
 
@@ -74,39 +75,55 @@ inline __attribute__((always_inline)) VU16 NarrowToBf16(VF x) {
   return __builtin_convertvector(x == x ? bits : VU32{} + 0x7FC0u, VU16);
 }
 
-// kLanes floats or bf16 values (raw bits) as floats, and floats stored as either (unaligned).
-inline __attribute__((always_inline)) VecF LoadVec(const float* p) {
-  VecF x;
-  __builtin_memcpy(&x, p, sizeof(x));
-  return x;
+// The uint32_t and uint16_t vectors with the lane count of the float vector VF (VecF or VecF8).
+template <typename VF>
+struct LanesOf;
+template <>
+struct LanesOf<VecF> {
+  using U32 = VecU32;
+  using U16 = VecU16;
+};
+template <>
+struct LanesOf<VecF8> {
+  using U32 = VecU32x8;
+  using U16 = VecU16x8;
+};
+
+// VF's lane count of consecutive floats or bf16 values (raw bits, T = uint16_t) as floats, and floats
+// stored as either (unaligned).
+template <typename VF, typename T>
+inline __attribute__((always_inline)) VF LoadLanes(const T* p) {
+  static_assert(std::is_same_v<T, float> || std::is_same_v<T, uint16_t>, "floats or bf16 bits");
+  if constexpr (std::is_same_v<T, float>) {
+    VF x;
+    __builtin_memcpy(&x, p, sizeof(x));
+    return x;
+  } else {
+    typename LanesOf<VF>::U16 h;
+    __builtin_memcpy(&h, p, sizeof(h));
+    return WidenBf16<VF, typename LanesOf<VF>::U32>(h);
+  }
 }
-inline __attribute__((always_inline)) VecF LoadVec(const uint16_t* p) {
-  VecU16 h;
-  __builtin_memcpy(&h, p, sizeof(h));
-  return WidenBf16<VecF, VecU32>(h);
-}
-inline __attribute__((always_inline)) void StoreVec(VecF x, float* p) { __builtin_memcpy(p, &x, sizeof(x)); }
-inline __attribute__((always_inline)) void StoreVec(VecF x, uint16_t* p) {
-  const VecU16 h = NarrowToBf16<VecU32, VecU16>(x);
-  __builtin_memcpy(p, &h, sizeof(h));
+template <typename VF, typename T>
+inline __attribute__((always_inline)) void StoreLanes(VF x, T* p) {
+  static_assert(std::is_same_v<T, float> || std::is_same_v<T, uint16_t>, "floats or bf16 bits");
+  if constexpr (std::is_same_v<T, float>) {
+    __builtin_memcpy(p, &x, sizeof(x));
+  } else {
+    const typename LanesOf<VF>::U16 h = NarrowToBf16<typename LanesOf<VF>::U32, typename LanesOf<VF>::U16>(x);
+    __builtin_memcpy(p, &h, sizeof(h));
+  }
 }
 
-// 8 consecutive floats or bf16 values as floats, and stored back as either.
-inline __attribute__((always_inline)) VecF8 LoadHalfVec(const float* p) {
-  VecF8 x;
-  __builtin_memcpy(&x, p, sizeof(x));
-  return x;
-}
-inline __attribute__((always_inline)) VecF8 LoadHalfVec(const uint16_t* p) {
-  VecU16x8 h;
-  __builtin_memcpy(&h, p, sizeof(h));
-  return WidenBf16<VecF8, VecU32x8>(h);
-}
-inline __attribute__((always_inline)) void StoreHalfVec(VecF8 x, float* p) { __builtin_memcpy(p, &x, sizeof(x)); }
-inline __attribute__((always_inline)) void StoreHalfVec(VecF8 x, uint16_t* p) {
-  const VecU16x8 h = NarrowToBf16<VecU32x8, VecU16x8>(x);
-  __builtin_memcpy(p, &h, sizeof(h));
-}
+// kLanes (LoadVec, StoreVec) or 8 (LoadHalfVec, StoreHalfVec: 8 consecutive channels) floats or bf16 values.
+template <typename T>
+inline __attribute__((always_inline)) VecF LoadVec(const T* p) { return LoadLanes<VecF>(p); }
+template <typename T>
+inline __attribute__((always_inline)) void StoreVec(VecF x, T* p) { StoreLanes(x, p); }
+template <typename T>
+inline __attribute__((always_inline)) VecF8 LoadHalfVec(const T* p) { return LoadLanes<VecF8>(p); }
+template <typename T>
+inline __attribute__((always_inline)) void StoreHalfVec(VecF8 x, T* p) { StoreLanes(x, p); }
 
 // Whether this CPU runs the RAYFUSION_AVX512 functions.
 inline bool CpuHasAvx512() {
