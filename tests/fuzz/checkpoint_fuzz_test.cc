@@ -8,7 +8,6 @@
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <fstream>
-#include <iostream>
 
 #include "cli/command.h"
 #include "core/config.h"
@@ -310,9 +309,7 @@ TEST(CheckpointFuzz, EveryMutationIsAnErrorNamingTheCheckpoint) {
                                      "--output", (root / "model.pt").string()}));
     ++sampled;
   }
-  std::cout << tally.Summary("checkpoint loader") << "\n" << children.Summary("checkpoint `rayfusion export` (child processes)") << std::endl;
-  for (const std::string& f : tally.failures()) ADD_FAILURE() << f;
-  for (const std::string& f : children.failures()) ADD_FAILURE() << "`rayfusion export`: " << f;
+  ReportTallies(tally, "checkpoint loader", children, "checkpoint `rayfusion export` (child processes)", "`rayfusion export`: ");
   EXPECT_GE(tally.cases(), 40);
 }
 

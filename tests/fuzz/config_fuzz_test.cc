@@ -6,7 +6,6 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
-#include <iostream>
 
 #include "core/config.h"
 #include "core/error.h"
@@ -241,9 +240,7 @@ TEST(ConfigFuzz, EveryMutationLoadsOrIsAnErrorNamingTheFile) {
     }
     children.Add(c, r);
   }
-  std::cout << tally.Summary("config parser") << "\n" << children.Summary("config `rayfusion info` (child processes)") << std::endl;
-  for (const std::string& f : tally.failures()) ADD_FAILURE() << f;
-  for (const std::string& f : children.failures()) ADD_FAILURE() << "`rayfusion info`: " << f;
+  ReportTallies(tally, "config parser", children, "config `rayfusion info` (child processes)", "`rayfusion info`: ");
   EXPECT_GE(tally.cases(), 100);
 }
 

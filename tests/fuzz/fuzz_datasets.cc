@@ -49,6 +49,16 @@ FileTarget FourByFour(const fs::path& rel) {
   return t;
 }
 
+// A dataset `name` whose valid files are under `dir`, opened with `overrides` (data.root aside); its
+// targets are added as its files are written.
+FuzzDataset Dataset(std::string name, const fs::path& dir, std::vector<std::string> overrides) {
+  FuzzDataset d;
+  d.name = std::move(name);
+  d.pristine = dir;
+  d.overrides = std::move(overrides);
+  return d;
+}
+
 std::string Stem10(int i) {
   char s[16];
   std::snprintf(s, sizeof(s), "%010d", i);
@@ -58,11 +68,8 @@ std::string Stem10(int i) {
 }  // namespace
 
 FuzzDataset MakeScanNetDataset(const fs::path& dir) {
-  FuzzDataset d;
-  d.name = "scannet";
-  d.pristine = dir;
+  FuzzDataset d = Dataset("scannet", dir, {"data.name=scannet", "data.train_split=scannetv2_train.txt"});
   GenerateSyntheticDataset(testing::TinySyntheticOptions(1, 0, 0, 2, kW, kH), dir);
-  d.overrides = {"data.name=scannet", "data.train_split=scannetv2_train.txt"};
   const fs::path scene = fs::path("scans") / SyntheticSceneId(Split::kTrain, 0);
   for (int i = 0; i < 2; ++i) {
     const std::string n = std::to_string(i);
@@ -80,10 +87,7 @@ FuzzDataset MakeScanNetDataset(const fs::path& dir) {
 }
 
 FuzzDataset MakeVoidDataset(const fs::path& dir) {
-  FuzzDataset d;
-  d.name = "void";
-  d.pristine = dir;
-  d.overrides = {"data.name=void", "data.void.density=150", "data.train_split=train"};
+  FuzzDataset d = Dataset("void", dir, {"data.name=void", "data.void.density=150", "data.train_split=train"});
   const fs::path seq = fs::path("void_150") / "data" / "room";
   testing::WriteFile(dir / seq / "K.txt", KText());
   const char* const columns[] = {"image", "sparse_depth", "validity_map", "ground_truth", "absolute_pose", "intrinsics"};
@@ -118,10 +122,7 @@ FuzzDataset MakeVoidDataset(const fs::path& dir) {
 }
 
 FuzzDataset MakeKittiDataset(const fs::path& dir) {
-  FuzzDataset d;
-  d.name = "kitti";
-  d.pristine = dir;
-  d.overrides = {"data.name=kitti", "data.train_split=train", "data.kitti.cameras=[image_02]"};
+  FuzzDataset d = Dataset("kitti", dir, {"data.name=kitti", "data.train_split=train", "data.kitti.cameras=[image_02]"});
   const std::string date = "2011_09_26", drive = "2011_09_26_drive_0001_sync";
   const fs::path calib = fs::path("raw") / date;
   // Only the keys the reader uses (plus the date line), so that every number of these files matters.
@@ -156,10 +157,8 @@ FuzzDataset MakeKittiDataset(const fs::path& dir) {
 }
 
 FuzzDataset MakeFolderDataset(const fs::path& dir, const std::string& pose_format) {
-  FuzzDataset d;
-  d.name = "folder (" + pose_format + " poses)";
-  d.pristine = dir;
-  d.overrides = {"data.name=folder", "data.folder.sparse_scale=1000", "data.folder.gt_scale=1000"};
+  FuzzDataset d = Dataset("folder (" + pose_format + " poses)", dir,
+                          {"data.name=folder", "data.folder.sparse_scale=1000", "data.folder.gt_scale=1000"});
   const bool all = pose_format == "matrix";
   testing::WriteFile(dir / "K.txt", KText());
   if (all) d.targets.push_back({"K.txt", FileKind::kNumbers});
@@ -199,11 +198,8 @@ FuzzDataset MakeFolderDataset(const fs::path& dir, const std::string& pose_forma
 }
 
 FuzzDataset MakeTumDataset(const fs::path& dir) {
-  FuzzDataset d;
-  d.name = "tum";
-  d.pristine = dir;
   // data.root is the sequence folder itself; the case's folder name holds no camera name, so say it.
-  d.overrides = {"data.name=tum", "data.tum.camera=fr1"};
+  FuzzDataset d = Dataset("tum", dir, {"data.name=tum", "data.tum.camera=fr1"});
   const testing::TumTestRecording rec = testing::SimpleTumRecording(2, cv::Size(640, 480));
   rec.Write(dir);
   for (size_t i = 0; i < rec.depth_times.size(); ++i) {
@@ -219,10 +215,7 @@ FuzzDataset MakeTumDataset(const fs::path& dir) {
 }
 
 FuzzDataset MakeSevenScenesDataset(const fs::path& dir) {
-  FuzzDataset d;
-  d.name = "sevenscenes";
-  d.pristine = dir;
-  d.overrides = {"data.name=sevenscenes"};
+  FuzzDataset d = Dataset("sevenscenes", dir, {"data.name=sevenscenes"});
   testing::WriteSevenScenesSequence(dir / "chess", 1, 2);
   testing::WriteFile(dir / "chess" / "TrainSplit.txt", "sequence1\n");
   for (int i = 0; i < 2; ++i) {

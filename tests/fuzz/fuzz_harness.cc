@@ -87,6 +87,16 @@ void ReplaceByFolder(const fs::path& file) {
   WriteBytes(file / "inside.txt", "a folder where a file should be\n");
 }
 
+// The case of a text target replaced by a folder.
+Case FolderCase(const FileTarget& t) {
+  const fs::path rel = t.rel;
+  Case dir;
+  dir.name = t.rel.string() + ": a folder where the file should be";
+  dir.rel = rel;
+  dir.apply = [rel](const fs::path& root) { ReplaceByFolder(root / rel); };
+  return dir;
+}
+
 // ---- text ----
 
 struct Token {
@@ -246,11 +256,7 @@ void AddNumberCases(const FileTarget& t, const fs::path& pristine, Rng& rng, std
     }
     add("random bytes in its numbers", changed);
   }
-  Case dir;
-  dir.name = t.rel.string() + ": a folder where the file should be";
-  dir.rel = rel;
-  dir.apply = [rel](const fs::path& root) { ReplaceByFolder(root / rel); };
-  cases.push_back(std::move(dir));
+  cases.push_back(FolderCase(t));
 }
 
 void AddListCases(const FileTarget& t, const fs::path& pristine, Rng& rng, std::vector<Case>& cases) {
@@ -298,11 +304,7 @@ void AddListCases(const FileTarget& t, const fs::path& pristine, Rng& rng, std::
     for (int n = 0; n < 3 && !lines[k].empty(); ++n) changed[start + rng.Below(lines[k].size())] = NonNumberByte(rng);
     add(StrCat("random bytes in line ", k + 1), changed);
   }
-  Case dir;
-  dir.name = t.rel.string() + ": a folder where the file should be";
-  dir.rel = rel;
-  dir.apply = [rel](const fs::path& root) { ReplaceByFolder(root / rel); };
-  cases.push_back(std::move(dir));
+  cases.push_back(FolderCase(t));
 }
 
 // TUM's timestamped lists: what a recording's files meet (lines cut or unparsable, a missing file,
@@ -493,6 +495,13 @@ std::string Tally::Summary(const std::string& what) const {
   for (Outcome o : {Outcome::kError, Outcome::kSkip, Outcome::kValid, Outcome::kFailure})
     out += StrCat(count(o), " ", OutcomeName(o), o == Outcome::kFailure ? "" : ", ");
   return out;
+}
+
+void ReportTallies(const Tally& tally, const std::string& what, const Tally& children, const std::string& children_what,
+                   const std::string& child_prefix) {
+  std::cout << tally.Summary(what) << "\n" << children.Summary(children_what) << std::endl;
+  for (const std::string& f : tally.failures()) ADD_FAILURE() << f;
+  for (const std::string& f : children.failures()) ADD_FAILURE() << child_prefix << f;
 }
 
 void ResetCopy(const fs::path& pristine, const fs::path& root) {

@@ -15,6 +15,8 @@
 #include <utility>
 #include <vector>
 
+#include "core/non_copyable.h"
+
 namespace rayfusion::fuzz {
 
 namespace fs = std::filesystem;
@@ -106,16 +108,19 @@ class Tally {
   std::vector<std::string> failures_;
 };
 
+// Prints the summaries of the in-process cases (`what`) and of the child processes (`children_what`), and
+// fails the test with each failure, a child's preceded by `child_prefix`.
+void ReportTallies(const Tally& tally, const std::string& what, const Tally& children, const std::string& children_what,
+                   const std::string& child_prefix);
+
 // Copies the pristine dataset to `root` (replacing what is there), for one case.
 void ResetCopy(const fs::path& pristine, const fs::path& root);
 
 // Captures what spdlog logs (every level) while alive, so that a skip's warning can be checked.
-class LogCapture {
+class LogCapture : NonCopyable {
  public:
   LogCapture();
   ~LogCapture();
-  LogCapture(const LogCapture&) = delete;
-  LogCapture& operator=(const LogCapture&) = delete;
   std::string Text() const;
   void Clear();
 
@@ -143,12 +148,10 @@ std::string RayfusionBinary();
 
 // While alive, the address space of this process may grow by at most `extra_bytes` (RLIMIT_AS): a loader that
 // allocates for an absurd header fails instead of taking the machine's memory.
-class ScopedMemoryBound {
+class ScopedMemoryBound : NonCopyable {
  public:
   explicit ScopedMemoryBound(uint64_t extra_bytes);
   ~ScopedMemoryBound();
-  ScopedMemoryBound(const ScopedMemoryBound&) = delete;
-  ScopedMemoryBound& operator=(const ScopedMemoryBound&) = delete;
 
  private:
   uint64_t previous_soft_ = 0;
