@@ -46,6 +46,15 @@ Config BenchmarkConfig(int threads, const std::string& cpu_allocator) {
   return cfg;
 }
 
+Config BenchmarkModelConfig(int threads, const std::string& cpu_allocator, const std::string& variant, int64_t num_planes,
+                            const std::string& precision) {
+  Config cfg = BenchmarkConfig(threads, cpu_allocator);
+  cfg.Set("model.name", variant);
+  cfg.Set("model.num_planes", num_planes);
+  cfg.Set("system.precision", precision);
+  return cfg;
+}
+
 torch::Tensor BenchmarkIntrinsics(int64_t batch, int64_t H, int64_t W) {
   return torch::tensor({0.9 * W, 0.0, 0.5 * (W - 1), 0.0, 0.9 * W, 0.5 * (H - 1), 0.0, 0.0, 1.0}, torch::kFloat32)
       .view({1, 3, 3})
@@ -71,20 +80,15 @@ nlohmann::json ProfileJson(const std::vector<ProfiledOp>& top_ops, const std::ve
   return {{"top_ops", ops}, {"slowest_calls", calls}};
 }
 
+// The JSON of the results: one key a member, named as the member (nlohmann::json sorts the keys).
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(ModelBenchmarkResult, variant, height_px, width_px, num_planes, threads, cpu_allocator,
+                                   precision, parameters, frame_ms, median_ms, peak_rss_mib, tensor_peak_mib, stage_ms)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(AttentionMemoryResult, volume_h, volume_w, planes, channels, heads, per_ray_score_bytes,
+                                   whole_volume_score_bytes, whole_volume_ran, per_ray_rss_delta_mib,
+                                   whole_volume_rss_delta_mib, per_ray_ms, per_ray_kernel_ms, whole_volume_ms)
+
 std::string ModelBenchmarkResult::ToJson() const {
-  nlohmann::json j = {{"variant", variant},
-                      {"height_px", height_px},
-                      {"width_px", width_px},
-                      {"num_planes", num_planes},
-                      {"threads", threads},
-                      {"cpu_allocator", cpu_allocator},
-                      {"precision", precision},
-                      {"parameters", parameters},
-                      {"frame_ms", frame_ms},
-                      {"median_ms", median_ms},
-                      {"peak_rss_mib", peak_rss_mib},
-                      {"tensor_peak_mib", tensor_peak_mib},
-                      {"stage_ms", stage_ms}};
+  nlohmann::json j = *this;  // the profile's keys only with a profile
   if (!top_ops.empty()) {
     j.update(ProfileJson(top_ops, slowest_calls));
     j["counted_gflop"] = counted_gflop;
@@ -95,10 +99,8 @@ std::string ModelBenchmarkResult::ToJson() const {
 }
 
 ModelBenchmarkResult RunModelBenchmark(const ModelBenchmarkOptions& options) {
-  Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
-  cfg.Set("model.name", options.variant);
-  cfg.Set("model.num_planes", options.num_planes);
-  cfg.Set("system.precision", options.precision);
+  const Config cfg =
+      BenchmarkModelConfig(options.threads, options.cpu_allocator, options.variant, options.num_planes, options.precision);
   DepthVideoModel model = BuildModel(cfg);
   model->eval();
   ModelBenchmarkResult result;
@@ -181,22 +183,7 @@ SgemmResult MeasureSgemm(int threads, int64_t n, int repeats) {
   return result;
 }
 
-std::string AttentionMemoryResult::ToJson() const {
-  nlohmann::json j = {{"volume_h", volume_h},
-                      {"volume_w", volume_w},
-                      {"planes", planes},
-                      {"channels", channels},
-                      {"heads", heads},
-                      {"per_ray_score_bytes", per_ray_score_bytes},
-                      {"whole_volume_score_bytes", whole_volume_score_bytes},
-                      {"whole_volume_ran", whole_volume_ran},
-                      {"per_ray_rss_delta_mib", per_ray_rss_delta_mib},
-                      {"whole_volume_rss_delta_mib", whole_volume_rss_delta_mib},
-                      {"per_ray_ms", per_ray_ms},
-                      {"per_ray_kernel_ms", per_ray_kernel_ms},
-                      {"whole_volume_ms", whole_volume_ms}};
-  return j.dump();
-}
+std::string AttentionMemoryResult::ToJson() const { return nlohmann::json(*this).dump(); }
 
 namespace {
 

@@ -26,6 +26,9 @@ void ApplyBenchmarkSystem(Config& cfg, int threads, const std::string& cpu_alloc
 // The whole tree of defaults (config/config_tree.h's DefaultConfig, as every run starts from) with
 // ApplyBenchmarkSystem.
 Config BenchmarkConfig(int threads, const std::string& cpu_allocator);
+// BenchmarkConfig with the model under test: model.name = `variant`, model.num_planes and system.precision.
+Config BenchmarkModelConfig(int threads, const std::string& cpu_allocator, const std::string& variant, int64_t num_planes,
+                            const std::string& precision);
 
 // B x 3 x 3 intrinsics of the benchmarks' synthetic camera for H x W frames (fx = fy = 0.9 W, centred).
 torch::Tensor BenchmarkIntrinsics(int64_t batch, int64_t height_px, int64_t width_px);

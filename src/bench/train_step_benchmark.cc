@@ -38,11 +38,9 @@ std::string TrainStepBenchmarkResult::ToJson() const {
 }
 
 TrainStepBenchmarkResult RunTrainStepBenchmark(const TrainStepBenchmarkOptions& options) {
-  Config cfg = BenchmarkConfig(options.threads, options.cpu_allocator);
-  cfg.Set("model.name", options.variant);
-  cfg.Set("model.num_planes", options.num_planes);
+  Config cfg =
+      BenchmarkModelConfig(options.threads, options.cpu_allocator, options.variant, options.num_planes, options.precision);
   cfg.Set("system.cpu_training_kernels", options.cpu_training_kernels);
-  cfg.Set("system.precision", options.precision);
   DepthVideoModel model = BuildModel(cfg);
   model->train();
   TrainStepBenchmarkResult result;
