@@ -22,6 +22,7 @@
 #include "data/synthetic_generator.h"
 #include "models/model_registry.h"
 #include "support/cli_testing.h"
+#include "support/generated_data_test.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
@@ -34,16 +35,11 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 using nlohmann::json;
 
-class TrainCommandTest : public ::testing::Test {
- protected:
-  static void SetUpTestSuite() {
-    data_ = new testing::TempDir();
-    SyntheticOptions o = testing::TinySyntheticOptions(2, 1, 0, 5);
-    o.num_objects = 3;
-    GenerateSyntheticDataset(o, data_->path());
-  }
-  static void TearDownTestSuite() { delete data_; }
+class TrainCommandTest : public testing::GeneratedDataTest<TrainCommandTest> {
+ public:
+  static SyntheticOptions DataOptions() { return testing::TinyTrainingOptions(5); }
 
+ protected:
   void SetUp() override {
     ASSERT_TRUE(fs::exists(testing::RayfusionBinary()))
         << testing::RayfusionBinary() << " is missing: build the rayfusion target first";
@@ -51,24 +47,9 @@ class TrainCommandTest : public ::testing::Test {
 
   // Tiny data, 1 thread per process, a log record every step, a checkpoint every 2.
   static std::vector<std::string> Overrides(std::vector<std::string> extra) {
-    std::vector<std::string> o = {"data.name=scannet",
-                                  "data.root=" + data_->path().string(),
-                                  "data.train_split=scannetv2_train.txt",
-                                  "data.val_split=scannetv2_val.txt",
-                                  "data.sparse.num_points=40",
-                                  "data.clip.length=2",
-                                  "data.clip.stride=1",
-                                  "data.loader.num_workers=1",
-                                  "model.depth_max_m=8",
-                                  "model.spn.iterations=2",
-                                  "system.threads=1",
-                                  "train.log_every_steps=1",
-                                  "train.val_every_steps=0",
-                                  "train.val_max_frames=2",
-                                  "train.checkpoint_every_steps=2",
-                                  "system.log_level=info"};
+    std::vector<std::string> o = {"system.log_level=info"};
     o.insert(o.end(), extra.begin(), extra.end());
-    return o;
+    return testing::TinyTrainingOverrides(data_root(), o);
   }
 
   // Starts `rayfusion ARGS...` with its output in `log_file`.
@@ -146,10 +127,7 @@ class TrainCommandTest : public ::testing::Test {
     }
     return condition();
   }
-
-  static testing::TempDir* data_;
 };
-testing::TempDir* TrainCommandTest::data_ = nullptr;
 
 // Two ranks with one clip each train exactly like one process with both clips: synchronous BatchNorm
 // makes the batch statistics those of the combined batch, and the synthetic ground truth is dense, so

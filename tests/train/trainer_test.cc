@@ -14,6 +14,7 @@
 #include "core/file_util.h"
 #include "data/synthetic_generator.h"
 #include "models/model_registry.h"
+#include "support/generated_data_test.h"
 #include "support/pipeline_test_dataset.h"
 #include "support/testing.h"
 #include "train/checkpoint.h"
@@ -24,36 +25,15 @@ namespace {
 namespace fs = std::filesystem;
 
 // Tiny synthetic videos (the built-in generator) so a few training steps take seconds.
-class TrainerTest : public ::testing::Test {
- protected:
-  static void SetUpTestSuite() {
-    data_ = new testing::TempDir();
-    SyntheticOptions o = testing::TinySyntheticOptions(2, 1, 0, 4);
-    o.num_objects = 3;
-    GenerateSyntheticDataset(o, data_->path());
-  }
-  static void TearDownTestSuite() { delete data_; }
+class TrainerTest : public testing::GeneratedDataTest<TrainerTest> {
+ public:
+  static SyntheticOptions DataOptions() { return testing::TinyTrainingOptions(4); }
 
+ protected:
   static Config MakeConfig(std::vector<std::string> extra) {
-    std::vector<std::string> overrides = {"data.name=scannet",
-                                          "data.root=" + data_->path().string(),
-                                          "data.train_split=scannetv2_train.txt",
-                                          "data.val_split=scannetv2_val.txt",
-                                          "data.sparse.num_points=40",
-                                          "data.clip.length=2",
-                                          "data.clip.stride=2",
-                                          "data.loader.num_workers=1",
-                                          "model.depth_max_m=8",
-                                          "model.spn.iterations=2",
-                                          "system.threads=1",
-                                          "train.batch_size=2",
-                                          "train.log_every_steps=1",
-                                          "train.val_every_steps=0",
-                                          "train.val_max_frames=2",
-                                          "train.checkpoint_every_steps=2",
-                                          "system.log_level=warn"};
+    std::vector<std::string> overrides = {"data.clip.stride=2", "train.batch_size=2"};
     overrides.insert(overrides.end(), extra.begin(), extra.end());
-    Config cfg = LoadConfig("", overrides);
+    Config cfg = LoadConfig("", testing::TinyTrainingOverrides(data_root(), overrides));
     return cfg;
   }
 
@@ -66,10 +46,7 @@ class TrainerTest : public ::testing::Test {
     for (const auto& b : model->buffers()) w.push_back(b.detach().clone());
     return w;
   }
-
-  static testing::TempDir* data_;
 };
-testing::TempDir* TrainerTest::data_ = nullptr;
 
 TEST_F(TrainerTest, InterruptedAndResumedRunMatchesUninterruptedRun) {
   testing::TempDir runs;
