@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "models/kernels/kernel_path.h"
+#include "support/nlspn_test_util.h"
 
 namespace rayfusion {
 namespace {
@@ -112,13 +113,7 @@ TEST(NLSPN, TrainingKernelGradientsMatchTheTorchOps) {
     const torch::Tensor upstream = torch::randn({2, 1, 13, 18});
     auto run = [&](bool kernels) {
       kernels::CpuTrainingKernelsGuard guard(kernels);
-      spn->zero_grad();
-      const torch::Tensor depth = depth0.clone().requires_grad_(), conf = conf0.clone().requires_grad_();
-      const torch::Tensor out = spn->forward(depth, conf, rgb, sparse);
-      (out * upstream).sum().backward();
-      std::vector<torch::Tensor> result = {out.detach(), depth.grad(), conf.grad()};
-      for (const auto& p : spn->parameters()) result.push_back(p.grad().clone());
-      return result;
+      return testing::NlspnOutputAndGrads(spn, depth0, conf0, rgb, sparse, upstream);
     };
     const auto reference = run(false), kernel = run(true);
     ASSERT_EQ(reference.size(), kernel.size());

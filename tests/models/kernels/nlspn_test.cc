@@ -7,6 +7,7 @@
 #include "core/error.h"
 #include "models/nlspn.h"
 #include "support/kernel_paths_test_util.h"
+#include "support/nlspn_test_util.h"
 
 namespace rayfusion {
 namespace kernels {
@@ -120,13 +121,7 @@ TEST(NlspnKernels, ModuleOnTheScalarPathMatchesTheTorchOps) {
   const torch::Tensor conf = torch::rand({kB, 1, kH, kW}), up = torch::randn({kB, 1, kH, kW});
   auto run = [&](KernelPath path) {
     testing::ForceKernelPath force(path);
-    spn->zero_grad();
-    const torch::Tensor d = depth.clone().requires_grad_(), c = conf.clone().requires_grad_();
-    const torch::Tensor out = spn->forward(d, c, rgb, sparse);
-    (out * up).sum().backward();
-    std::vector<torch::Tensor> result = {out.detach(), d.grad(), c.grad()};
-    for (const auto& p : spn->parameters()) result.push_back(p.grad().clone());
-    return result;
+    return rayfusion::testing::NlspnOutputAndGrads(spn, depth, conf, rgb, sparse, up);
   };
   const auto reference = run(KernelPath::kTorchOps), scalar = run(KernelPath::kScalar);
   for (size_t i = 0; i < reference.size(); ++i) EXPECT_TRUE(Near(scalar[i], reference[i], 2e-4)) << i;
