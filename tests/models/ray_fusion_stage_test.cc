@@ -25,6 +25,15 @@ void ForBothAttentionPaths(Fn fn) {
   fn("inference kernel");
 }
 
+// The stage of options `o` in eval mode with its fusion gates open: as after training (closed, the previous
+// ray would add nothing).
+RayFusion OpenedFusion(const RayFusionOptions& o) {
+  RayFusion fusion(o);
+  testing::OpenFusionGates(*fusion);
+  fusion->eval();
+  return fusion;
+}
+
 TEST(RayAttention, MaskedKeysAreIgnored) {
   ForBothAttentionPaths([](const char* path) {
     torch::manual_seed(1);
@@ -44,9 +53,7 @@ TEST(RayFusion, RaysDoNotLeakIntoEachOther) {
   ForBothAttentionPaths([](const char* path) {
     torch::manual_seed(2);
     RayFusionOptions o;
-    RayFusion fusion(o);
-    testing::OpenFusionGates(*fusion);  // as after training: closed, the previous ray would add nothing
-    fusion->eval();
+    RayFusion fusion = OpenedFusion(o);
     const int64_t N = 20, D = 16, C = o.channels;
     torch::Tensor cur = torch::randn({1, D, N, C}), prev = torch::randn({1, D, N, C});
     const torch::Tensor mask = torch::rand({1, D, N}) > 0.3;
@@ -66,9 +73,7 @@ TEST(RayFusion, InferencePathMatchesTheTorchOps) {
   // the torch ops on the whole volume. B = 2 makes the plane chunks strided.
   torch::manual_seed(5);
   RayFusionOptions o;
-  RayFusion fusion(o);
-  testing::OpenFusionGates(*fusion);
-  fusion->eval();
+  RayFusion fusion = OpenedFusion(o);
   const int64_t B = 2, N = 23, D = 16, C = o.channels;
   const torch::Tensor cur = torch::randn({B, D, N, C}), prev = torch::randn({B, D, N, C});
   const torch::Tensor mask = torch::rand({B, D, N}) > 0.3;
@@ -85,9 +90,7 @@ TEST(RayFusion, InferencePathMatchesTheTorchOps) {
 TEST(RayFusion, AfterTheContextConvsOnlyRaysInTheReceptiveFieldChange) {
   torch::manual_seed(3);
   RayFusionOptions o;  // 2 pseudo-3D convs with 3x3 spatial kernels: receptive radius 2 pixels
-  RayFusion fusion(o);
-  testing::OpenFusionGates(*fusion);
-  fusion->eval();
+  RayFusion fusion = OpenedFusion(o);
   const int64_t h = 9, w = 11;
   torch::Tensor cur = torch::randn({1, o.channels, 16, h, w});
   torch::Tensor prev = torch::randn({1, o.channels, 16, h, w});
@@ -110,9 +113,7 @@ TEST(RayFusion, AfterTheContextConvsOnlyRaysInTheReceptiveFieldChange) {
 TEST(RayFusion, RaysWithoutValidPreviousVoxelsTakeTheSingleViewPath) {
   torch::manual_seed(4);
   RayFusionOptions o;
-  RayFusion fusion(o);
-  testing::OpenFusionGates(*fusion);
-  fusion->eval();
+  RayFusion fusion = OpenedFusion(o);
   const torch::Tensor cur = torch::randn({1, o.channels, 16, 4, 5});
   const torch::Tensor prev = torch::randn({1, o.channels, 16, 4, 5});
   torch::Tensor mask = torch::ones({1, 1, 16, 4, 5});
@@ -166,9 +167,7 @@ TEST(RayFusion, PreviousResidualCarriesTheSamePlaneOfValidVoxelsOnly) {
     torch::manual_seed(6);
     RayFusionOptions o;
     o.previous_residual = true;
-    RayFusion fusion(o);
-    testing::OpenFusionGates(*fusion);  // the same-plane path goes through the gate
-    fusion->eval();
+    RayFusion fusion = OpenedFusion(o);  // the same-plane path goes through the gate
     {
       // Without the attention outputs, what the previous ray brings goes through the same-plane path alone.
       torch::NoGradGuard no_grad;
