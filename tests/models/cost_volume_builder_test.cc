@@ -171,6 +171,22 @@ TEST(SparseFill, MeanOfTheSamplesInEachWindowAndWhetherItHoldsOne) {
         }
 }
 
+// The volume of `builder` for a random 32 x 48 image with one 3 m sample at (y, x), checked for its size and
+// finiteness; with the image and the sparse depth it came from.
+struct OneSampleVolume {
+  torch::Tensor rgb, sparse, volume;
+};
+OneSampleVolume VolumeOfOneSample(CostVolumeBuilder& builder, int64_t out_channels, int64_t y, int64_t x) {
+  OneSampleVolume r;
+  r.rgb = torch::rand({1, 3, 32, 48});
+  r.sparse = torch::zeros({1, 1, 32, 48});
+  r.sparse[0][0][y][x] = 3.0;
+  r.volume = builder->forward(r.rgb, r.sparse);
+  EXPECT_EQ(r.volume.sizes(), (std::vector<int64_t>{1, out_channels, 16, 8, 12}));
+  EXPECT_TRUE(torch::isfinite(r.volume).all().item<bool>());
+  return r;
+}
+
 TEST(CostVolumeBuilder, SparseFillWidensTheEncoderInput) {
   Config c = DefaultConfig();
   c.Set("model.cost_volume.encoder_sparse_fill_px", std::vector<int64_t>{5, 17});
@@ -187,12 +203,7 @@ TEST(CostVolumeBuilder, SparseFillWidensTheEncoderInput) {
     return int64_t{-1};
   };
   EXPECT_EQ(first_conv_inputs(), 8);
-  const torch::Tensor rgb = torch::rand({1, 3, 32, 48});
-  torch::Tensor sparse = torch::zeros({1, 1, 32, 48});
-  sparse[0][0][8][8] = 3.0;
-  const torch::Tensor a = builder->forward(rgb, sparse);
-  EXPECT_EQ(a.sizes(), (std::vector<int64_t>{1, options.out_channels, 16, 8, 12}));
-  EXPECT_TRUE(torch::isfinite(a).all().item<bool>());
+  VolumeOfOneSample(builder, options.out_channels, 8, 8);
   Config bad = DefaultConfig();
   bad.Set("model.cost_volume.encoder_sparse_fill_px", std::vector<int64_t>{6});
   EXPECT_THROW(ReadOptions<CostVolumeOptions>(bad), Error);
@@ -269,12 +280,7 @@ TEST(CostVolumeBuilder, NearestSamplePriorWidensTheEncoderAndTheUNetAndReachesTh
   torch::manual_seed(3);
   CostVolumeBuilder builder(options, planes);
   builder->eval();
-  const torch::Tensor rgb = torch::rand({1, 3, 32, 48});
-  torch::Tensor sparse = torch::zeros({1, 1, 32, 48});
-  sparse[0][0][4][4] = 3.0;
-  const torch::Tensor a = builder->forward(rgb, sparse);
-  EXPECT_EQ(a.sizes(), (std::vector<int64_t>{1, options.out_channels, 16, 8, 12}));
-  EXPECT_TRUE(torch::isfinite(a).all().item<bool>());
+  OneSampleVolume run = VolumeOfOneSample(builder, options.out_channels, 4, 4);
   // The encoder reads 2 more channels, the U-Net's first conv 2 more blocks (the tent and the distance).
   Config plain = DefaultConfig();
   CostVolumeBuilder without(ReadOptions<CostVolumeOptions>(plain), DepthPlanes::FromConfig(plain));
@@ -287,8 +293,8 @@ TEST(CostVolumeBuilder, NearestSamplePriorWidensTheEncoderAndTheUNetAndReachesTh
   EXPECT_EQ(first_weight_inputs(without, "encoder."), 4);
   EXPECT_EQ(first_weight_inputs(builder, "unet."), first_weight_inputs(without, "unet.") + 2);
   // The prior follows the sample's depth.
-  sparse[0][0][4][4] = 6.0;
-  EXPECT_GT((builder->forward(rgb, sparse) - a).abs().max().item<float>(), 1e-3);
+  run.sparse[0][0][4][4] = 6.0;
+  EXPECT_GT((builder->forward(run.rgb, run.sparse) - run.volume).abs().max().item<float>(), 1e-3);
   Config bad = DefaultConfig();
   EXPECT_THROW(bad.MergeOverrides({"model.cost_volume.sparse_prior=bilinear"}); ReadOptions<CostVolumeOptions>(bad), Error);
 }
