@@ -16,6 +16,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
+using testing::ContainsAll;
 using testing::RunRayfusion;
 
 // Three frames, 8x6, sparse in mm at two pixels, GT everywhere at 2 m except one invalid pixel, poses.
@@ -46,14 +47,13 @@ TEST(DataCommand, PrintsFramesAsText) {
   const auto r = RunRayfusion({"data", "data.name=folder", "data.root=" + dir.path().string(), "data.folder.gt_scale=1000",
                                "--limit", "2"});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("dataset folder"), std::string::npos) << r.out;
   // The default policy (random_points, 300) takes all 47 valid GT pixels; the reader's own map has 2.
-  EXPECT_NE(r.out.find("8x6 sparse=47 (policy random_points; dataset 2) gt_valid=97.9% gt=[2.000, 3.000] m"),
-            std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("sparse input (data.sparse.*): random_points (300 valid GT pixels)"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("K=[fx 8.00 fy 8.00 cx 3.50 cy 2.50]"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("cam=(0.000, 0.000, 0.010) m"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("read 2 of 3 frames"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {"dataset folder",
+                                  "8x6 sparse=47 (policy random_points; dataset 2) gt_valid=97.9% gt=[2.000, 3.000] m",
+                                  "sparse input (data.sparse.*): random_points (300 valid GT pixels)",
+                                  "K=[fx 8.00 fy 8.00 cx 3.50 cy 2.50]",
+                                  "cam=(0.000, 0.000, 0.010) m",
+                                  "read 2 of 3 frames"}));
 }
 
 TEST(DataCommand, JsonIsOneDocument) {
@@ -93,11 +93,9 @@ TEST(DataCommand, ScanNetLayoutShowsThePolicysSparsePoints) {
   text_args.push_back("data.sparse.num_points=123");
   auto r = RunRayfusion(text_args);
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("3 frames"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("sparse=123 (policy random_points; dataset 0)"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {"3 frames", "sparse=123 (policy random_points; dataset 0)", "skipped 1 frame: ",
+                                  "depth/2.png"}));
   EXPECT_EQ(r.out.find("sparse=0"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("skipped 1 frame: "), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("depth/2.png"), std::string::npos) << r.out;
 
   std::vector<std::string> json_args = common;
   for (const char* a : {"data.sparse.num_points=77", "--json"}) json_args.push_back(a);
@@ -142,18 +140,14 @@ TEST(DataCommand, PrintsATumRecording) {
   const std::vector<std::string> common = {"data", "data.name=tum", "data.root=" + seq.string()};
   auto r = RunRayfusion(common);
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("dataset tum (data.root="), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("sequence rgbd_dataset_freiburg1_desk: 4 frames"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {"dataset tum (data.root=", "sequence rgbd_dataset_freiburg1_desk: 4 frames"}));
   const std::string first = "rgbd_dataset_freiburg1_desk " + testing::TumStamp(rec.depth_times[0]) +
                             " [0] 640x480 sparse=300 (policy random_points; dataset 0) gt_valid=100.0% gt=[1.001, ";  // (0, 1): 5007
-  EXPECT_NE(r.out.find(first), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("K=[fx 517.30 fy 516.50 cx 318.60 cy 255.30]"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {first, "K=[fx 517.30 fy 516.50 cx 318.60 cy 255.30]"}));
   const cv::Vec3d c = testing::TumTestPose(testing::TumRounded(rec.depth_times[2])).t();
   char cam[128];
   std::snprintf(cam, sizeof(cam), "cam=(%.3f, %.3f, %.3f) m", c[0], c[1], c[2]);
-  EXPECT_NE(r.out.find(cam), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("read 4 of 4 frames"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("intrinsics of fr1 (data.tum.camera=auto"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {cam, "read 4 of 4 frames", "intrinsics of fr1 (data.tum.camera=auto"}));
 
   std::vector<std::string> json_args = common;
   json_args.push_back("--json");
@@ -177,9 +171,9 @@ TEST(DataCommand, PrintsATumRecording) {
   late.Write(seq);
   r = RunRayfusion(common);
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("3 frames"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("depth/" + testing::TumStamp(rec.depth_times[1]) + ".png"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("no colour frame"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {"3 frames",
+                                  "depth/" + testing::TumStamp(rec.depth_times[1]) + ".png",
+                                  "no colour frame"}));
 }
 
 TEST(DataCommand, PrintsASevenScenesScene) {
@@ -188,13 +182,12 @@ TEST(DataCommand, PrintsASevenScenesScene) {
   testing::WriteFile(dir / "office" / "TrainSplit.txt", "sequence1\n");
   const auto r = RunRayfusion({"data", "data.name=sevenscenes", "data.root=" + dir.path().string()});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("dataset sevenscenes"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("sequence office/seq-01: 2 frames"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("office/seq-01 frame-000001 [1] 640x480 sparse=300 (policy random_points; dataset 0)"),
-            std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("K=[fx 585.00 fy 585.00 cx 320.00 cy 240.00]"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("cam=(0.100, 0.010, -0.020) m"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("not registered"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {"dataset sevenscenes",
+                                  "sequence office/seq-01: 2 frames",
+                                  "office/seq-01 frame-000001 [1] 640x480 sparse=300 (policy random_points; dataset 0)",
+                                  "K=[fx 585.00 fy 585.00 cx 320.00 cy 240.00]",
+                                  "cam=(0.100, 0.010, -0.020) m",
+                                  "not registered"}));
 }
 
 TEST(DataCommand, ErrorsNameTheProblem) {

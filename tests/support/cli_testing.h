@@ -41,6 +41,16 @@ inline CliResult RunRayfusion(std::vector<std::string> args) {
   return r;
 }
 
+// Success when `text` (what a command printed) contains every one of `parts`; else a failure naming those
+// it lacks, then the text.
+inline ::testing::AssertionResult ContainsAll(const std::string& text, const std::vector<std::string>& parts) {
+  std::string missing;
+  for (const std::string& p : parts)
+    if (text.find(p) == std::string::npos) missing += "\n  '" + p + "'";
+  if (missing.empty()) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << "missing:" << missing << "\nin:\n" << text;
+}
+
 // A user's recording in the folder layout, made from synthetic frames: K.txt, rgb/, sparse/ (mm png),
 // gt/, poses.txt (flattened 4x4 per line).
 inline void WriteFolderRecording(const std::filesystem::path& synthetic_scene, const std::filesystem::path& out, int frames) {
