@@ -56,6 +56,13 @@ std::vector<json> Records(const fs::path& path, const std::string& type) {
   return out;
 }
 
+// The "step" of each record, in order.
+std::vector<int64_t> Steps(const std::vector<json>& records) {
+  std::vector<int64_t> steps;
+  for (const json& r : records) steps.push_back(r["step"].get<int64_t>());
+  return steps;
+}
+
 TEST(TrainLoop, RunsEveryEpochToItsEnd) {
   TrainLoopState s = MakeState(3, 4);
   TrainLoop loop({});
@@ -177,11 +184,7 @@ TEST(ValidationHook, ValidatesAtStartEveryNStepsAndAtTheEndOnce) {
   TrainLoop loop({&validation});
   RunCounting(loop, s);
   const auto vals = Records(dir / "log.jsonl", "val");
-  ASSERT_EQ(vals.size(), 4u);
-  EXPECT_EQ(vals[0]["step"], 0);
-  EXPECT_EQ(vals[1]["step"], 3);
-  EXPECT_EQ(vals[2]["step"], 6);
-  EXPECT_EQ(vals[3]["step"], 7);
+  ASSERT_EQ(Steps(vals), (std::vector<int64_t>{0, 3, 6, 7}));
   EXPECT_EQ(vals[0]["weights"], "averaged");
   EXPECT_DOUBLE_EQ(s.first_val_mae, 1.0);
   EXPECT_DOUBLE_EQ(s.last_val_mae, 0.5);
@@ -196,9 +199,7 @@ TEST(ValidationHook, ValidatesAtStartEveryNStepsAndAtTheEndOnce) {
   TrainLoop resumed({&again});
   RunCounting(resumed, r);
   const auto vals2 = Records(dir2 / "log.jsonl", "val");
-  ASSERT_EQ(vals2.size(), 2u);
-  EXPECT_EQ(vals2[0]["step"], 3);
-  EXPECT_EQ(vals2[1]["step"], 6);
+  EXPECT_EQ(Steps(vals2), (std::vector<int64_t>{3, 6}));
 
   // No validation split: nothing.
   testing::TempDir dir3;
@@ -219,10 +220,7 @@ TEST(LogHook, WritesATrainRecordEveryNStepsAndOnTheLastPlannedStep) {
   TrainLoop loop({&writer});
   RunCounting(loop, s, 1.0);
   const auto records = Records(dir / "log.jsonl", "train");
-  ASSERT_EQ(records.size(), 3u);
-  EXPECT_EQ(records[0]["step"], 2);
-  EXPECT_EQ(records[1]["step"], 4);
-  EXPECT_EQ(records[2]["step"], 5);
+  ASSERT_EQ(Steps(records), (std::vector<int64_t>{2, 4, 5}));
   for (const char* key : {"loss", "l1", "ce", "lr", "frames_per_s", "eta_s", "elapsed_s", "loader_wait_ms_per_step",
                           "frames", "grad_norm", "epoch"})
     EXPECT_TRUE(records[0].contains(key)) << key;
