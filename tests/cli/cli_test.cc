@@ -13,6 +13,7 @@
 namespace rayfusion {
 namespace {
 
+using testing::ContainsAll;
 using testing::RunRayfusion;
 
 const std::string kScannet = (testing::SourceDir() / "configs" / "scannet.yaml").string();
@@ -20,11 +21,8 @@ const std::string kScannet = (testing::SourceDir() / "configs" / "scannet.yaml")
 TEST(Cli, InfoJsonShowsOverride) {
   const auto r = RunRayfusion({"info", "--config", kScannet, "model.num_planes=32", "--json"});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("\"num_planes\": 32"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("\"libtorch_version\""), std::string::npos);
-  EXPECT_NE(r.out.find("\"blas\""), std::string::npos);
-  EXPECT_NE(r.out.find("\"datasets\""), std::string::npos);
-  EXPECT_NE(r.out.find("\"total\""), std::string::npos);
+  EXPECT_TRUE(
+      ContainsAll(r.out, {"\"num_planes\": 32", "\"libtorch_version\"", "\"blas\"", "\"datasets\"", "\"total\""}));
 }
 
 // The fused inference convolutions are optional (libdnnl-dev, scripts/setup.sh): a build configured without
@@ -68,10 +66,9 @@ TEST(Cli, ThreadsOptionSetsTorchThreads) {
 TEST(Cli, AllKeysListsDocs) {
   const auto r = RunRayfusion({"info", "--all-keys"});
   ASSERT_EQ(r.code, 0);
-  EXPECT_NE(r.out.find("model.num_planes (an integer)"), std::string::npos);
   // Ranges as a user writes them: integers as integers, reals in their shortest form.
-  EXPECT_NE(r.out.find("system.threads (an integer) in [0, 1024]"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("train.max_time_s (a number) in [0, 1e+12]"), std::string::npos) << r.out;
+  EXPECT_TRUE(ContainsAll(r.out, {"model.num_planes (an integer)", "system.threads (an integer) in [0, 1024]",
+                                  "train.max_time_s (a number) in [0, 1e+12]"}));
   EXPECT_EQ(r.out.find(".000000"), std::string::npos);
 }
 
