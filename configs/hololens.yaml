@@ -34,6 +34,12 @@ data:
     sparse_density_prob: 0.5
 model:
   depth_max_m: 10.0
+  # The fused path's sparse input keeps each frame's samples for 10 frames, reprojected with the poses
+  # (src/models/sample_accumulation.h; docs/history/sparsity.md, fourth sitting: at 30 points a frame fused
+  # 104.2 -> 58.8 mm, at 300 points 25.1 -> 20.6). Training frames see their own samples only
+  # (train.accumulate_samples: false), so the checkpoint is the one the recipe trained before.
+  sample_accumulation:
+    max_age_frames: 10
 system:
   # Convolutions in bf16 where the CPU has native bf16 (src/models/compute_precision.h; `rayfusion info`
   # says bf16: native), fp32 elsewhere: 1.4x the steps of fp32 in the same 30 minutes here. A checkpoint

@@ -98,9 +98,15 @@ CKPT=$OUT/run/checkpoints/best.pt
 # see-through and noisy returns that the ground truth filters; re-imposing them spreads them).
 MODEL_EVAL=()
 [ "$KITTI" = 1 ] && MODEL_EVAL=(model.spn.reset_sparse=false)
+# The baselines fill from each frame's own samples; where the recipe carries samples between frames
+# (model.sample_accumulation), nearest fill of the same carried samples is scored too (eval_nearest_carried*).
+BASE_EVAL=(model.sample_accumulation.max_age_frames=0)
+CARRIES=0
+grep -q "max_age_frames: [1-9]" "$CONFIG" && CARRIES=1
 echo "== 3/4 evaluating on the held-out test frames"
-$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest > /dev/null
-$RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic > /dev/null
+$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest "${BASE_EVAL[@]}" > /dev/null
+$RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic "${BASE_EVAL[@]}" > /dev/null
+[ "$CARRIES" = 1 ] && $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried > /dev/null
 $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view --save-images 4 "${MODEL_EVAL[@]}" > /dev/null
 $RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion --save-images 4 "${MODEL_EVAL[@]}" > /dev/null
 
@@ -121,7 +127,9 @@ if [ "$REAL" = 1 ] || [ "$KITTI" = 1 ]; then
   echo "== 5/5 sparsity: ${NAMES[*]}"
   for i in 0 1; do
     # shellcheck disable=SC2086  # each THIN entry is a list of KEY=VALUE overrides
-    $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_${NAMES[$i]} ${THIN[$i]} > /dev/null
+    $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_${NAMES[$i]} ${THIN[$i]} "${BASE_EVAL[@]}" > /dev/null
+    # shellcheck disable=SC2086
+    [ "$CARRIES" = 1 ] && $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried_${NAMES[$i]} ${THIN[$i]} > /dev/null
     # shellcheck disable=SC2086
     $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view_${NAMES[$i]} ${THIN[$i]} "${MODEL_EVAL[@]}" > /dev/null
     # shellcheck disable=SC2086

@@ -71,10 +71,15 @@ else
   TRAIN="$RF train --config $CONFIG --output $OUT/run train.max_time_s=$SECONDS_"
   SUFFIX=""
   [ "$MODE" = real ] && SUFFIX=", 300 points"
+  BASE=" model.sample_accumulation.max_age_frames=0"  # demo.sh: baselines fill from each frame's own samples
   collect "${PREFIX}_nearest" "$OUT/eval_nearest" "$TABLE" "nearest fill$SUFFIX" \
-    "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest"
+    "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest$BASE"
   collect "${PREFIX}_ip_basic" "$OUT/eval_ip_basic" "$TABLE" "IP-Basic$SUFFIX" \
-    "$RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic"
+    "$RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic$BASE"
+  CARRIED=0
+  [ -f "$OUT/eval_nearest_carried/metrics.json" ] && CARRIED=1
+  [ "$CARRIED" = 1 ] && collect "${PREFIX}_nearest_carried" "$OUT/eval_nearest_carried" "$TABLE" \
+    "nearest fill of the carried samples$SUFFIX" "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried"
   collect "${PREFIX}_single_view" "$OUT/eval_single_view" "$TABLE" "RayFusion single-view$SUFFIX" \
     "$RF eval --config $CONFIG --checkpoint $CKPT --single-view --output $OUT/eval_single_view --save-images 4$MODEL_EVAL" "$TRAIN"
   collect "${PREFIX}_fusion" "$OUT/eval_fusion" "$TABLE" "RayFusion fused$SUFFIX" \
@@ -90,7 +95,10 @@ else
     for i in 0 1; do
       n=${NAMES[$i]}
       collect "${PREFIX}_nearest_$n" "$OUT/eval_nearest_$n" "$TABLE" "nearest fill${LABELS[$i]}" \
-        "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_$n ${THIN[$i]}"
+        "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_$n ${THIN[$i]}$BASE"
+      [ "$CARRIED" = 1 ] && collect "${PREFIX}_nearest_carried_$n" "$OUT/eval_nearest_carried_$n" "$TABLE" \
+        "nearest fill of the carried samples${LABELS[$i]}" \
+        "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried_$n ${THIN[$i]}"
       collect "${PREFIX}_single_view_$n" "$OUT/eval_single_view_$n" "$TABLE" "RayFusion single-view${LABELS[$i]}" \
         "$RF eval --config $CONFIG --checkpoint $CKPT --single-view --output $OUT/eval_single_view_$n ${THIN[$i]}$MODEL_EVAL" "$TRAIN"
       collect "${PREFIX}_fusion_$n" "$OUT/eval_fusion_$n" "$TABLE" "RayFusion fused${LABELS[$i]}" \

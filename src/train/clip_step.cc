@@ -122,6 +122,7 @@ ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl
       const FrameResult f = RunFrame(model, loss, frames[t], gt_m[t], state, options.has_refinement, &r.phase_ms);
       Record(r, f, gt_m[t], planes, fused, diagnose);
       state = f.out.state;
+      if (!options.accumulate_samples) state.samples = torch::Tensor();
       if (options.detach_state) {
         // No gradient crosses frames: back-propagate this frame now and free its graph.
         const auto start = Clock::now();
@@ -158,6 +159,7 @@ ClipStepResult ForwardBackwardClip(DepthVideoModelImpl& model, RayFusionLossImpl
     total = total.defined() ? total + outputs[0] : outputs[0];
     state = next;
     state.volume = outputs.size() > 1 ? outputs[1] : torch::Tensor();
+    if (!options.accumulate_samples) state.samples = torch::Tensor();
   }
   if (total.defined()) {
     const auto start = Clock::now();

@@ -37,6 +37,9 @@ struct ClipStepOptions {
   bool detach_state = false;           // train.detach_state
   Recompute recompute = Recompute::kNone;  // train.recompute
   bool has_refinement = true;          // the model has an SPN: its L1 term is part of the loss
+  // Whether a clip's frames carry model.sample_accumulation's samples to the next frame (false: every training
+  // frame sees its own samples only, as without accumulation, so a recipe can accumulate at inference alone).
+  bool accumulate_samples = false;     // train.accumulate_samples
   // train.detach_state, train.recompute (core/option_binder.h).
   void Bind(OptionBinder& b);
 };

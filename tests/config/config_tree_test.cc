@@ -78,7 +78,7 @@ TEST(ConfigTree, EachStructReadFromTheDefaultsIsItsDefaultConstructedSelf) {
 
 TEST(ConfigTree, HoldsEveryKeyWithItsDefaultDocAndRange) {
   const Config tree = DefaultConfig();
-  EXPECT_EQ(tree.Entries().size(), 155u);
+  EXPECT_EQ(tree.Entries().size(), 156u);
   for (const auto& [key, e] : tree.Entries()) EXPECT_FALSE(e.doc.empty()) << key;
 
   const ConfigEntry& planes = tree.Entry("model.num_planes");

@@ -50,6 +50,11 @@ TEST(CheckpointModel, TheConfigIsTheCheckpointsOwnUnlessAFileIsGivenWhoseModelKe
   EXPECT_DOUBLE_EQ(file.GetDouble("model.depth_max_m"), 8.0) << "but the network stays the trained one";
   EXPECT_EQ(file.GetInt("model.spn.iterations"), 2) << "even where the file is silent";
   EXPECT_EQ(file.GetInt("model.num_planes"), 12) << "the command line still changes a model key";
+  testing::WriteFile(s.dir / "carry.yaml", "model:\n  sample_accumulation:\n    max_age_frames: 7\n");
+  EXPECT_EQ(ResolveConfigWithCheckpoint((s.dir / "carry.yaml").string(), {}, s.path)
+                .GetInt("model.sample_accumulation.max_age_frames"),
+            7)
+      << "the file says how samples are carried: the network's input, not the network";
   EXPECT_NO_THROW(LoadModelFromCheckpoint(ResolveConfigWithCheckpoint((s.dir / "run.yaml").string(), {}, s.path), s.path))
       << "a config file of another network (other modules) still loads the checkpoint";
   EXPECT_DOUBLE_EQ(ResolveConfigWithCheckpoint("", {}, "").GetDouble("model.depth_max_m"),

@@ -96,6 +96,31 @@ class ClipStepTest : public ::testing::Test {
   std::vector<torch::Tensor> initial_buffers_;
 };
 
+// With sample accumulation on, the clip's later frames see the earlier frames' samples only when
+// train.accumulate_samples says so; the first frame never does.
+TEST_F(ClipStepTest, CarriesTheSamplesBetweenFramesOnlyWhenAskedTo) {
+  Build({"model.sample_accumulation.max_age_frames=4"}, /*open_gates=*/true);
+  ClipStepOptions own, carried;
+  own.detach_state = carried.detach_state = true;
+  carried.accumulate_samples = true;
+  const Gradients a = Run(own), b = Run(carried);
+  Build({}, /*open_gates=*/true);
+  const Gradients plain = Run(own);
+  ASSERT_EQ(a.result.frame_terms.size(), 3u);
+  for (size_t t = 0; t < 3; ++t) {
+    EXPECT_NEAR(a.result.frame_terms[t].at("total"), plain.result.frame_terms[t].at("total"), 1e-6) << "frame " << t;
+    if (t == 0) {
+      EXPECT_NEAR(b.result.frame_terms[t].at("total"), a.result.frame_terms[t].at("total"), 1e-6);
+    } else {
+      EXPECT_GT(std::abs(b.result.frame_terms[t].at("total") - a.result.frame_terms[t].at("total")), 1e-4) << "frame " << t;
+    }
+  }
+  Config cfg = DefaultConfig();
+  EXPECT_FALSE(ReadOptions<ClipStepOptions>(cfg).accumulate_samples);
+  cfg.MergeOverrides({"train.accumulate_samples=true"});
+  EXPECT_TRUE(ReadOptions<ClipStepOptions>(cfg).accumulate_samples);
+}
+
 TEST_F(ClipStepTest, RecomputingEachFrameGivesTheGradientsOfTheWholeGraph) {
   Build({}, /*open_gates=*/true);
   ClipStepOptions plain, recompute;
