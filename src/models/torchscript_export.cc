@@ -96,6 +96,41 @@ c10::IValue TensorTuple(const std::vector<torch::Tensor>& tensors) {
 
 torch::Tensor Element(const c10::IValue& tuple, size_t i) { return tuple.toTupleRef().elements().at(i).toTensor(); }
 
+// The traced function: the forward's inputs as a stack -> the step's outputs as one tuple.
+torch::jit::Stack RunStep(RayFusionModelImpl& model, const torch::jit::Stack& in, bool carries_samples) {
+  StepInput si;
+  si.rgb = in[0].toTensor();
+  si.sparse_depth_m = in[1].toTensor();
+  si.K = in[2].toTensor();
+  si.cam_to_world = in[3].toTensor();
+  FusionState state;
+  state.volume = in[4].toTensor();
+  state.cam_to_world = in[5].toTensor();
+  state.valid = in[6].toTensor();
+  if (carries_samples) state.samples = in[7].toTensor();
+  const StepOutput out = model.Step(si, state);
+  std::vector<torch::Tensor> results = {out.depth_m, out.confidence, out.state.volume, out.state.cam_to_world,
+                                        out.state.valid};
+  if (carries_samples) results.push_back(out.state.samples);
+  return {TensorTuple(results)};
+}
+
+// initial_state(): the first frame's state, so users need not know its shapes (samples_shape empty: none).
+void DefineInitialState(torch::jit::Module& module, const std::vector<int64_t>& state_shape,
+                        const std::vector<int64_t>& samples_shape, int64_t B) {
+  auto list = [](const std::vector<int64_t>& sizes) {
+    std::string text;
+    for (int64_t s : sizes) text += StrCat(text.empty() ? "" : ", ", s);
+    return text;
+  };
+  module.define(StrCat("def initial_state(self):\n",
+                       "    return (torch.zeros([", list(state_shape), "]), torch.eye(4).unsqueeze(0).repeat([", B,
+                       ", 1, 1]), ",
+                       "torch.zeros([", B, "]) > 0.0",  // a bool false per sample (no resolver for torch.bool here)
+                       samples_shape.empty() ? std::string() : StrCat(", torch.zeros([", list(samples_shape), "])"),
+                       ")\n"));
+}
+
 }  // namespace
 
 std::string TorchScriptMetadata::ToJson() const {
@@ -189,23 +224,7 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
 
   auto cu = std::make_shared<torch::jit::CompilationUnit>();
   torch::jit::Module module = MirrorModule(model, "RayFusionStep", cu);
-  auto step = [&model, carries](torch::jit::Stack in) -> torch::jit::Stack {
-    StepInput si;
-    si.rgb = in[0].toTensor();
-    si.sparse_depth_m = in[1].toTensor();
-    si.K = in[2].toTensor();
-    si.cam_to_world = in[3].toTensor();
-    FusionState state;
-    state.volume = in[4].toTensor();
-    state.cam_to_world = in[5].toTensor();
-    state.valid = in[6].toTensor();
-    if (carries) state.samples = in[7].toTensor();
-    const StepOutput out = model.Step(si, state);
-    std::vector<torch::Tensor> results = {out.depth_m, out.confidence, out.state.volume, out.state.cam_to_world,
-                                          out.state.valid};
-    if (carries) results.push_back(out.state.samples);
-    return {TensorTuple(results)};
-  };
+  auto step = [&model, carries](torch::jit::Stack in) { return RunStep(model, in, carries); };
   std::shared_ptr<torch::jit::tracer::TracingState> tracing;
   try {
     tracing = torch::jit::tracer::trace(
@@ -222,17 +241,7 @@ torch::jit::Module TraceStep(RayFusionModelImpl& model, const TorchScriptExportO
   torch::jit::Function* forward = module._ivalue()->compilation_unit()->create_function(
       c10::QualifiedName(*module.type()->name(), "forward"), graph);
   module.type()->addMethod(forward);
-  // The first frame's state, so users need not know the volume's shape.
-  auto list = [](const std::vector<int64_t>& sizes) {
-    std::string text;
-    for (int64_t s : sizes) text += StrCat(text.empty() ? "" : ", ", s);
-    return text;
-  };
-  module.define(StrCat("def initial_state(self):\n",
-                       "    return (torch.zeros([", list(state_shape), "]), torch.eye(4).unsqueeze(0).repeat([", B,
-                       ", 1, 1]), ",
-                       "torch.zeros([", B, "]) > 0.0",  // a bool false per sample (no resolver for torch.bool here)
-                       carries ? StrCat(", torch.zeros([", list(samples_shape), "])") : std::string(), ")\n"));
+  DefineInitialState(module, state_shape, samples_shape, B);
   module.eval();
   if (was_training) model.train();
 
