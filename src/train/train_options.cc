@@ -47,9 +47,7 @@ Recompute ParseRecompute(const std::string& name) {
 
 void ClipStepOptions::Bind(OptionBinder& b) {
   b.Bool("train.detach_state", &detach_state, "detach the fused state between the frames of a clip (truncate backprop through time)");
-  b.Bool("train.accumulate_samples", &accumulate_samples,
-         "carry the sparse samples between a clip's frames when model.sample_accumulation.max_age_frames > 0 "
-         "(false: training frames see their own samples only; evaluation and inference accumulate either way)");
+  b.Bool("train.accumulate_samples", &accumulate_samples, "carry model.sample_accumulation's samples between a clip's frames (false: each frame's own)");
   b.Enum("train.recompute", &recompute,
          "with the state not detached: frame = keep only each frame's inputs and run it again in backward "
          "(the memory of about one frame for one more forward per frame) | none = keep the clip's graph "
