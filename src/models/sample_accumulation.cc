@@ -1,7 +1,5 @@
 #include "models/sample_accumulation.h"
 
-#include <limits>
-
 #include "core/error.h"
 #include "core/option_binder.h"
 #include "models/volume_alignment.h"
@@ -55,18 +53,19 @@ torch::Tensor ReprojectSamples(const torch::Tensor& samples, const torch::Tensor
                                                      ur.clamp(0, W - 1).to(torch::kLong),
                                            spare)
                                   .reshape({B * HW});
-  const double inf = std::numeric_limits<double>::infinity();
-  const torch::Tensor z_kept = torch::where(keep, z, torch::full_like(z, inf)).reshape({B * HW});
-  // z-buffer: the nearest sample wins a pixel; its age goes with it (the youngest among equal depths).
-  const torch::Tensor nearest = torch::full({B * HW + 1}, inf, f32).scatter_reduce(0, index, z_kept, "amin");
-  const torch::Tensor wins = keep.reshape({B * HW}) & (z_kept == nearest.gather(0, index));
-  const torch::Tensor age_won = torch::where(wins, age.reshape({B * HW}), torch::full({B * HW}, inf, f32));
-  const torch::Tensor youngest =
-      torch::full({B * HW + 1}, inf, f32).scatter_reduce(0, torch::where(wins, index, spare.reshape({B * HW})),
-                                                         age_won, "amin");
-  const torch::Tensor hit = torch::isfinite(nearest.index({Slice(0, B * HW)}));
-  const torch::Tensor out_depth = torch::where(hit, nearest.index({Slice(0, B * HW)}), torch::zeros({B * HW}, f32));
-  const torch::Tensor out_age = torch::where(hit, youngest.index({Slice(0, B * HW)}), torch::zeros({B * HW}, f32));
+  // z-buffer: the nearest sample wins a pixel. One sort by (pixel, depth), packed into one float64 key
+  // (pixel * scale + depth, depth < scale: exact to far below a millimetre), then the first of each pixel's
+  // run; unlike scatter_reduce (beta in LibTorch 1.13, with a warning) it writes each pixel once.
+  const torch::Tensor z_flat = torch::where(keep, z, torch::zeros_like(z)).reshape({B * HW});
+  const double scale = 2.0 * depth_max_m + 1.0;
+  const torch::Tensor order = torch::argsort(index.to(torch::kFloat64) * scale + z_flat.to(torch::kFloat64));
+  const torch::Tensor sorted = index.index({order});
+  const torch::Tensor first = torch::cat({torch::ones({1}, sorted.options().dtype(torch::kBool)),
+                                          sorted.narrow(0, 1, B * HW - 1) != sorted.narrow(0, 0, B * HW - 1)});
+  const torch::Tensor won = order.index({first & (sorted < B * HW)});
+  const torch::Tensor pixel = index.index({won});
+  const torch::Tensor out_depth = torch::zeros({B * HW}, f32).index_put_({pixel}, z_flat.index({won}));
+  const torch::Tensor out_age = torch::zeros({B * HW}, f32).index_put_({pixel}, age.reshape({B * HW}).index({won}));
   return torch::stack({out_depth.view({B, H, W}), out_age.view({B, H, W})}, 1).to(samples.scalar_type());
 }
 
