@@ -50,7 +50,8 @@ TABLES = [
          collect="`scripts/demo.sh --real`, then `scripts/results_collect_demo.sh --real`"),
     dict(id="walk_bands", kind="metrics", units="mm", readme=False,
          title="Real walk by distance band",
-         about="The walk's checkpoint at 300 points, scored per distance band (`eval.distance_bands_m: "
+         about="The walk's checkpoint at 300 points (fused rows and the carried nearest fill: with the previous 10 "
+               "frames' samples, as the recipe runs), scored per distance band (`eval.distance_bands_m: "
                "[0, 1.5, 2.5, 10]`, metrics pooled over each band's pixels in all frames). The D_t row scores the "
                "regression's depth before NLSPN (`eval.output=coarse`).",
          collect="an eval folder of `rayfusion eval --config configs/hololens.yaml ...` (the config sets the bands)"),
