@@ -174,11 +174,9 @@ EvaluationResult EvaluateBaseline(const std::string& baseline, const SequenceDat
     cv::Mat sparse_depth_m = frame.sparse_depth_m;
     if (accumulation.enabled()) {
       const FrameBatch batch = MakeFrameBatch({frame});
-      samples = first || !frame.has_pose || !samples.defined()
-                    ? OwnSamples(batch.sparse_depth_m)
-                    : MergeSamples(batch.sparse_depth_m,
-                                   ReprojectSamples(samples, previous_cam_to_world, batch.cam_to_world, batch.K,
-                                                    accumulation.max_age_frames, 0.0, max_depth_m));
+      samples = CarrySamples(first || !frame.has_pose ? torch::Tensor() : samples, previous_cam_to_world,
+                             torch::Tensor(), batch.sparse_depth_m, batch.cam_to_world, batch.K, accumulation, 0.0,
+                             max_depth_m);
       previous_cam_to_world = batch.cam_to_world;
       sparse_depth_m = DepthTensorToMat(samples.narrow(1, 0, 1));
     }

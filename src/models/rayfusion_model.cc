@@ -149,17 +149,12 @@ StepOutput RayFusionModelImpl::Step(const StepInput& raw_input, const FusionStat
   stage_clock_ = std::chrono::steady_clock::now();
   torch::Tensor samples;  // this frame's carried samples (sample accumulation only)
   if (options_.sample_accumulation.enabled()) {
-    samples = OwnSamples(input.sparse_depth_m);
-    if (FusesPrevious(previous) && previous.samples.defined()) {
-      torch::Tensor reprojected =
-          ReprojectSamples(previous.samples.to(options), previous.cam_to_world.to(options), input.cam_to_world,
-                           input.K, options_.sample_accumulation.max_age_frames, planes_.depth_min_m(),
-                           planes_.depth_max_m());
-      if (previous.valid.defined())
-        reprojected = reprojected * previous.valid.to(options).view({-1, 1, 1, 1});
-      samples = MergeSamples(input.sparse_depth_m, reprojected);
-      input.sparse_depth_m = samples.index({Slice(), Slice(0, 1)}).contiguous();
-    }
+    const bool carried = FusesPrevious(previous) && previous.samples.defined();
+    samples = CarrySamples(carried ? previous.samples.to(options) : torch::Tensor(),
+                           carried ? previous.cam_to_world.to(options) : torch::Tensor(), previous.valid,
+                           input.sparse_depth_m, input.cam_to_world, input.K, options_.sample_accumulation,
+                           planes_.depth_min_m(), planes_.depth_max_m());
+    if (carried) input.sparse_depth_m = samples.index({Slice(), Slice(0, 1)}).contiguous();
   }
   torch::Tensor volume = cost_volume->forward(input.rgb, input.sparse_depth_m);
   LapStage("cost_volume");

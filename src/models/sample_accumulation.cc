@@ -46,7 +46,7 @@ torch::Tensor ReprojectSamples(const torch::Tensor& samples, const torch::Tensor
   const torch::Tensor vr = (moved.index({Slice(), 1}) / z_safe * fy + cy).round();
   const torch::Tensor keep = (depth > 0) & (age <= static_cast<double>(max_age_frames)) & (z > depth_min_m) &
                              (z <= depth_max_m) & (ur >= 0) & (ur <= W - 1) & (vr >= 0) & (vr <= H - 1);
-  // A flat index per sample into B x H x W, and one spare slot (B * HW) that every dropped sample writes.
+  // A flat index per sample into B x H x W; every dropped sample gets B * HW, past the last pixel.
   const torch::Tensor batch = torch::arange(B, f32.dtype(torch::kLong)).view({B, 1}) * HW;
   const torch::Tensor spare = torch::full({B, HW}, B * HW, f32.dtype(torch::kLong));
   const torch::Tensor index = torch::where(keep, batch + vr.clamp(0, H - 1).to(torch::kLong) * W +
@@ -62,8 +62,8 @@ torch::Tensor ReprojectSamples(const torch::Tensor& samples, const torch::Tensor
   const torch::Tensor sorted = index.index({order});
   const torch::Tensor first = torch::cat({torch::ones({1}, sorted.options().dtype(torch::kBool)),
                                           sorted.narrow(0, 1, B * HW - 1) != sorted.narrow(0, 0, B * HW - 1)});
-  const torch::Tensor won = order.index({first & (sorted < B * HW)});
-  const torch::Tensor pixel = index.index({won});
+  const torch::Tensor wins = first & (sorted < B * HW);
+  const torch::Tensor won = order.index({wins}), pixel = sorted.index({wins});
   const torch::Tensor out_depth = torch::zeros({B * HW}, f32).index_put_({pixel}, z_flat.index({won}));
   const torch::Tensor out_age = torch::zeros({B * HW}, f32).index_put_({pixel}, age.reshape({B * HW}).index({won}));
   return torch::stack({out_depth.view({B, H, W}), out_age.view({B, H, W})}, 1).to(samples.scalar_type());
@@ -80,6 +80,17 @@ torch::Tensor MergeSamples(const torch::Tensor& sparse_depth_m, const torch::Ten
   return torch::cat({torch::where(own, sparse_depth_m, rep.index({Slice(), Slice(0, 1)})),
                      torch::where(own, torch::zeros_like(sparse_depth_m), rep.index({Slice(), Slice(1, 2)}))},
                     1);
+}
+
+torch::Tensor CarrySamples(const torch::Tensor& previous, const torch::Tensor& previous_cam_to_world,
+                           const torch::Tensor& previous_valid, const torch::Tensor& sparse_depth_m,
+                           const torch::Tensor& cam_to_world, const torch::Tensor& K,
+                           const SampleAccumulationOptions& options, double depth_min_m, double depth_max_m) {
+  if (!previous.defined()) return OwnSamples(sparse_depth_m);
+  torch::Tensor reprojected = ReprojectSamples(previous, previous_cam_to_world, cam_to_world, K, options.max_age_frames,
+                                               depth_min_m, depth_max_m);
+  if (previous_valid.defined()) reprojected = reprojected * previous_valid.to(reprojected.options()).view({-1, 1, 1, 1});
+  return MergeSamples(sparse_depth_m, reprojected);
 }
 
 }  // namespace rayfusion

@@ -39,4 +39,13 @@ torch::Tensor ReprojectSamples(const torch::Tensor& samples, const torch::Tensor
 // The frame's own samples (B x 1 x H x W, 0 = none) over the reprojected ones (B x 2 x H x W).
 torch::Tensor MergeSamples(const torch::Tensor& sparse_depth_m, const torch::Tensor& reprojected);
 
+// One step of the accumulation, what the model and the baselines both run: this frame's carried map, its own
+// samples (sparse_depth_m, B x 1 x H x W) over `previous` (B x 2 x H x W in previous_cam_to_world) reprojected
+// into cam_to_world. `previous` undefined: its own samples only; `previous_valid` (B, bool; undefined = all)
+// false for a sample: its carried samples are dropped.
+torch::Tensor CarrySamples(const torch::Tensor& previous, const torch::Tensor& previous_cam_to_world,
+                           const torch::Tensor& previous_valid, const torch::Tensor& sparse_depth_m,
+                           const torch::Tensor& cam_to_world, const torch::Tensor& K,
+                           const SampleAccumulationOptions& options, double depth_min_m, double depth_max_m);
+
 }  // namespace rayfusion

@@ -32,6 +32,13 @@ Config EmbeddedConfig(const std::string& embedded_yaml, const std::string& sourc
   return cfg;
 }
 
+// Whether `key` configures the trained network, so that a checkpoint's embedded value is the one that holds:
+// every model.* key but model.sample_accumulation.*, which shapes the network's input (sample_accumulation.h),
+// so that a config file says how a recording is run.
+bool IsTrainedNetworkKey(const std::string& key) {
+  return key.rfind("model.", 0) == 0 && key.rfind("model.sample_accumulation.", 0) != 0;
+}
+
 }  // namespace
 
 Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vector<std::string>& overrides,
@@ -43,12 +50,10 @@ Config ResolveConfigWithEmbedded(const std::string& config_file, const std::vect
   } else if (!embedded_yaml.empty()) {
     // The weights were trained as the embedded model.*: a config file names the data and the evaluation, not
     // the network (a file's other model keys would fail the strict load or silently change the planes).
-    // Only the command line changes a model key of a trained model. model.sample_accumulation.* is the
-    // exception: it shapes the input a trained network sees (sample_accumulation.h), not the network, so the
-    // file says how a recording is run.
+    // Only the command line changes a model key of a trained model (IsTrainedNetworkKey).
     const Config trained = EmbeddedConfig(embedded_yaml, source);
     for (const auto& [key, entry] : trained.Entries()) {
-      if (key.rfind("model.", 0) != 0 || key.rfind("model.sample_accumulation.", 0) == 0) continue;
+      if (!IsTrainedNetworkKey(key)) continue;
       const ConfigEntry& current = cfg.Entry(key);
       if (current.source == kCommandLineSource || current.value == entry.value) continue;
       spdlog::info("{}: {} = {} as trained ({} says {})", source, key, trained.ToYamlValue(key), current.source,
@@ -78,7 +83,7 @@ DepthVideoModel LoadModelFromCheckpoint(const Config& cfg, const std::string& ch
   // shape), so a checkpoint can load into a differently configured model: say so, key by key.
   const Config trained = EmbeddedConfig(info.config_yaml, checkpoint);
   for (const auto& [key, entry] : cfg.Entries()) {
-    if (key.rfind("model.", 0) != 0 || key == "model.name" || key.rfind("model.sample_accumulation.", 0) == 0) continue;
+    if (!IsTrainedNetworkKey(key) || key == "model.name") continue;
     if (trained.Entry(key).value != entry.value)
       spdlog::warn("{}: trained with {} = {}, now run with {}: results may not match the trained model", checkpoint, key,
                    trained.ToYamlValue(key), cfg.ToYamlValue(key));
