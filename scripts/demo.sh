@@ -99,19 +99,24 @@ CKPT=$OUT/run/checkpoints/best.pt
 MODEL_EVAL=()
 [ "$KITTI" = 1 ] && MODEL_EVAL=(model.spn.reset_sparse=false)
 # The baselines fill from each frame's own samples; where the recipe carries samples between frames
-# (model.sample_accumulation), nearest fill of the same carried samples is scored too (eval_nearest_carried*).
+# (model.sample_accumulation), nearest and neighbour fill of the same carried samples are scored too
+# (eval_*_carried*). Whether it carries is read from the resolved config (a _base_ may set it).
 BASE_EVAL=(model.sample_accumulation.max_age_frames=0)
-CARRIES=0
-grep -q "max_age_frames: [1-9]" "$CONFIG" && CARRIES=1
+CARRIES=$($RF info --config $CONFIG --json 2>/dev/null | python3 -c \
+  'import json,sys; print(int(json.load(sys.stdin)["config"]["model"]["sample_accumulation"]["max_age_frames"] > 0))')
 echo "== 3/4 evaluating on the held-out test frames"
 $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest "${BASE_EVAL[@]}" > /dev/null
 $RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic "${BASE_EVAL[@]}" > /dev/null
-[ "$CARRIES" = 1 ] && $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried > /dev/null
+$RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours "${BASE_EVAL[@]}" > /dev/null
+if [ "$CARRIES" = 1 ]; then
+  $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried > /dev/null
+  $RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours_carried > /dev/null
+fi
 $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view --save-images 4 "${MODEL_EVAL[@]}" > /dev/null
 $RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion --save-images 4 "${MODEL_EVAL[@]}" > /dev/null
 
 echo "== 4/4 report -> $OUT/report"
-$RF report $OUT/eval_nearest $OUT/eval_ip_basic $OUT/eval_single_view $OUT/eval_fusion \
+$RF report $OUT/eval_nearest $OUT/eval_ip_basic $OUT/eval_neighbours $OUT/eval_single_view $OUT/eval_fusion \
   --output $OUT/report --training-log $OUT/run/log.jsonl --images $OUT/eval_single_view/images $OUT/eval_fusion/images
 
 # The same checkpoint on thinner inputs than it trained on: a third and a tenth of the walk's 300 points, a
@@ -129,7 +134,13 @@ if [ "$REAL" = 1 ] || [ "$KITTI" = 1 ]; then
     # shellcheck disable=SC2086  # each THIN entry is a list of KEY=VALUE overrides
     $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_${NAMES[$i]} ${THIN[$i]} "${BASE_EVAL[@]}" > /dev/null
     # shellcheck disable=SC2086
-    [ "$CARRIES" = 1 ] && $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried_${NAMES[$i]} ${THIN[$i]} > /dev/null
+    $RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours_${NAMES[$i]} ${THIN[$i]} "${BASE_EVAL[@]}" > /dev/null
+    if [ "$CARRIES" = 1 ]; then
+      # shellcheck disable=SC2086
+      $RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried_${NAMES[$i]} ${THIN[$i]} > /dev/null
+      # shellcheck disable=SC2086
+      $RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours_carried_${NAMES[$i]} ${THIN[$i]} > /dev/null
+    fi
     # shellcheck disable=SC2086
     $RF eval --config $CONFIG --checkpoint "$CKPT" --single-view --output $OUT/eval_single_view_${NAMES[$i]} ${THIN[$i]} "${MODEL_EVAL[@]}" > /dev/null
     # shellcheck disable=SC2086

@@ -76,10 +76,14 @@ else
     "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest$BASE"
   collect "${PREFIX}_ip_basic" "$OUT/eval_ip_basic" "$TABLE" "IP-Basic$SUFFIX" \
     "$RF eval --config $CONFIG --baseline ip_basic --output $OUT/eval_ip_basic$BASE"
-  CARRIED=0
-  [ -f "$OUT/eval_nearest_carried/metrics.json" ] && CARRIED=1
-  [ "$CARRIED" = 1 ] && collect "${PREFIX}_nearest_carried" "$OUT/eval_nearest_carried" "$TABLE" \
+  # Folders written before the neighbour baseline (or without carried samples) are skipped, not errors.
+  has() { [ -f "$OUT/$1/metrics.json" ]; }
+  has eval_neighbours && collect "${PREFIX}_neighbours" "$OUT/eval_neighbours" "$TABLE" "neighbour fill$SUFFIX" \
+    "$RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours$BASE"
+  has eval_nearest_carried && collect "${PREFIX}_nearest_carried" "$OUT/eval_nearest_carried" "$TABLE" \
     "nearest fill of the carried samples$SUFFIX" "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried"
+  has eval_neighbours_carried && collect "${PREFIX}_neighbours_carried" "$OUT/eval_neighbours_carried" "$TABLE" \
+    "neighbour fill of the carried samples$SUFFIX" "$RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours_carried"
   collect "${PREFIX}_single_view" "$OUT/eval_single_view" "$TABLE" "RayFusion single-view$SUFFIX" \
     "$RF eval --config $CONFIG --checkpoint $CKPT --single-view --output $OUT/eval_single_view --save-images 4$MODEL_EVAL" "$TRAIN"
   collect "${PREFIX}_fusion" "$OUT/eval_fusion" "$TABLE" "RayFusion fused$SUFFIX" \
@@ -96,9 +100,15 @@ else
       n=${NAMES[$i]}
       collect "${PREFIX}_nearest_$n" "$OUT/eval_nearest_$n" "$TABLE" "nearest fill${LABELS[$i]}" \
         "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_$n ${THIN[$i]}$BASE"
-      [ "$CARRIED" = 1 ] && collect "${PREFIX}_nearest_carried_$n" "$OUT/eval_nearest_carried_$n" "$TABLE" \
+      has "eval_neighbours_$n" && collect "${PREFIX}_neighbours_$n" "$OUT/eval_neighbours_$n" "$TABLE" \
+        "neighbour fill${LABELS[$i]}" \
+        "$RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours_$n ${THIN[$i]}$BASE"
+      has "eval_nearest_carried_$n" && collect "${PREFIX}_nearest_carried_$n" "$OUT/eval_nearest_carried_$n" "$TABLE" \
         "nearest fill of the carried samples${LABELS[$i]}" \
         "$RF eval --config $CONFIG --baseline nearest --output $OUT/eval_nearest_carried_$n ${THIN[$i]}"
+      has "eval_neighbours_carried_$n" && collect "${PREFIX}_neighbours_carried_$n" "$OUT/eval_neighbours_carried_$n" "$TABLE" \
+        "neighbour fill of the carried samples${LABELS[$i]}" \
+        "$RF eval --config $CONFIG --baseline neighbours --output $OUT/eval_neighbours_carried_$n ${THIN[$i]}"
       collect "${PREFIX}_single_view_$n" "$OUT/eval_single_view_$n" "$TABLE" "RayFusion single-view${LABELS[$i]}" \
         "$RF eval --config $CONFIG --checkpoint $CKPT --single-view --output $OUT/eval_single_view_$n ${THIN[$i]}$MODEL_EVAL" "$TRAIN"
       collect "${PREFIX}_fusion_$n" "$OUT/eval_fusion_$n" "$TABLE" "RayFusion fused${LABELS[$i]}" \

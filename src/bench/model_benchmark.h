@@ -33,18 +33,22 @@ Config BenchmarkModelConfig(int threads, const std::string& cpu_allocator, const
 // B x 3 x 3 intrinsics of the benchmarks' synthetic camera for H x W frames (fx = fy = 0.9 W, centred).
 torch::Tensor BenchmarkIntrinsics(int64_t batch, int64_t height_px, int64_t width_px);
 
-struct ModelBenchmarkOptions {
+// What the inference and the training-step measurements share (the flags `rayfusion bench` gives both).
+struct BenchmarkSetup {
   std::string variant = "rayfusion";
-  int64_t height_px = 384;
-  int64_t width_px = 512;
   int64_t num_planes = 16;                // D (model.num_planes)
-  int64_t frames = 3;                     // timed frames, each carrying the state of the previous one
-  int64_t warmup_frames = 1;              // untimed frames before them
   int threads = 0;                        // intra-op threads (0 = all cores)
   std::string cpu_allocator = "caching";  // system.cpu_allocator: caching | default
   std::string precision = "fp32";         // system.precision: fp32 | bf16
-  bool profile = false;                   // one more frame under OpProfile: per-op times and FLOPs
-  int64_t profile_top_ops = 12;           // ops listed, by self time
+  bool profile = false;                   // one more frame (step) under OpProfile: per-op times and FLOPs
+  int64_t profile_top_ops = 12;           // ops and single calls listed, by self time
+};
+
+struct ModelBenchmarkOptions : BenchmarkSetup {
+  int64_t height_px = 384;
+  int64_t width_px = 512;
+  int64_t frames = 3;         // timed frames, each carrying the state of the previous one
+  int64_t warmup_frames = 1;  // untimed frames before them
 };
 
 struct ProfiledOp {

@@ -12,23 +12,16 @@
 
 namespace rayfusion {
 
-struct TrainStepBenchmarkOptions {
-  std::string variant = "rayfusion";
-  int64_t height_px = 240;     // training crop height, pixels
-  int64_t width_px = 320;      // training crop width, pixels
-  int64_t num_planes = 16;     // D (model.num_planes)
-  int64_t clip_length = 3;     // T (data.clip.length)
-  int64_t batch_size = 1;      // clips per step (train.batch_size)
-  int64_t steps = 2;           // timed steps
-  int64_t warmup_steps = 1;    // untimed steps before them
-  std::string precision = "fp32";    // system.precision: fp32 | bf16
+struct TrainStepBenchmarkOptions : BenchmarkSetup {
+  int64_t height_px = 240;           // training crop height, pixels
+  int64_t width_px = 320;            // training crop width, pixels
+  int64_t clip_length = 3;           // T (data.clip.length)
+  int64_t batch_size = 1;            // clips per step (train.batch_size)
+  int64_t steps = 2;                 // timed steps
+  int64_t warmup_steps = 1;          // untimed steps before them
   bool detach_state = false;         // train.detach_state: each frame back-propagated at once
   std::string recompute = "none";    // train.recompute: none | frame
   bool cpu_training_kernels = true;  // system.cpu_training_kernels: false = LibTorch's ops throughout
-  bool profile = false;        // one more step under OpProfile: per-op self times, forward and backward
-  int64_t profile_top_ops = 12;  // ops and single calls listed, by self time
-  int threads = 0;             // intra-op threads (0 = all cores)
-  std::string cpu_allocator = "caching";
 };
 
 struct TrainStepBenchmarkResult {

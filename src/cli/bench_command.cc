@@ -89,15 +89,10 @@ void RunBench(const BenchFlags& f) {
   }
   if (f.train_step) {
     TrainStepBenchmarkOptions t = f.train;
-    t.variant = m.variant;
-    t.num_planes = m.num_planes;
-    if (size_given) t.height_px = f.height_px, t.width_px = f.width_px;
-    t.threads = m.threads;
-    t.cpu_allocator = m.cpu_allocator;
-    t.steps = m.frames;
-    t.precision = m.precision;
+    static_cast<BenchmarkSetup&>(t) = m;  // the shared flags (variant, planes, threads, allocator, precision, --top)
     t.profile = f.profile;
-    t.profile_top_ops = m.profile_top_ops;
+    if (size_given) t.height_px = f.height_px, t.width_px = f.width_px;
+    t.steps = m.frames;
     const TrainStepBenchmarkResult r = RunTrainStepBenchmark(t);
     if (f.json) {
       std::cout << r.ToJson() << "\n";

@@ -19,7 +19,7 @@ void AddEvalCommand(CLI::App& app) {
   auto reconstruction = std::make_shared<bool>(false);
   AddConfigOptions(cmd, options.get());
   cmd->add_option("--checkpoint", *checkpoint, "checkpoint to evaluate (its embedded config is used when --config is omitted)");
-  cmd->add_option("--baseline", run->baseline, "evaluate an interpolation baseline instead: nearest | ip_basic");
+  cmd->add_option("--baseline", run->baseline, "evaluate an interpolation baseline instead: nearest | ip_basic | neighbours");
   cmd->add_option("-o,--output", run->output_dir, "folder for metrics.json, per_frame.csv and images")->required();
   cmd->add_option("--split", run->split, "split to evaluate: train | val | test (default test)");
   cmd->add_flag("--single-view", *single_view, "drop the fused state every frame (the paper's single-view rows)");

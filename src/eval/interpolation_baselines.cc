@@ -2,7 +2,10 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <cstring>
+
 #include "core/error.h"
+#include "models/cost_volume_builder.h"
 
 namespace rayfusion {
 
@@ -80,12 +83,24 @@ cv::Mat IpBasicFill(const cv::Mat& sparse_m, double max_depth_m) {
   return out;
 }
 
-std::vector<std::string> BaselineNames() { return {"nearest", "ip_basic"}; }
+cv::Mat NeighbourFill(const cv::Mat& sparse_m) {
+  CheckSparse(sparse_m, "neighbour fill");
+  const cv::Mat contiguous = sparse_m.isContinuous() ? sparse_m : sparse_m.clone();
+  const torch::Tensor sparse =
+      torch::from_blob(const_cast<float*>(contiguous.ptr<float>()), {1, 1, sparse_m.rows, sparse_m.cols}, torch::kFloat32);
+  const torch::Tensor fill = NeighbourSampleFill(sparse).narrow(1, 0, 1).contiguous();
+  cv::Mat dense(sparse_m.size(), CV_32F);
+  std::memcpy(dense.ptr<float>(), fill.data_ptr<float>(), sizeof(float) * dense.total());
+  return dense;
+}
+
+std::vector<std::string> BaselineNames() { return {"nearest", "ip_basic", "neighbours"}; }
 
 cv::Mat RunBaseline(const std::string& name, const cv::Mat& sparse_m, double max_depth_m) {
   if (name == "nearest") return NearestNeighborFill(sparse_m);
   if (name == "ip_basic") return IpBasicFill(sparse_m, max_depth_m);
-  Fail("unknown baseline '", name, "'; known: nearest, ip_basic");
+  if (name == "neighbours") return NeighbourFill(sparse_m);
+  Fail("unknown baseline '", name, "'; known: nearest, ip_basic, neighbours");
 }
 
 }  // namespace rayfusion

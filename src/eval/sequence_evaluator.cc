@@ -106,7 +106,7 @@ void EvaluationOptions::Bind(OptionBinder& b) {
          "which depth of the model is scored and written: refined (the final output) or coarse (the regression D_t "
          "before refinement, to see what each stage contributes)",
          {{"refined", false}, {"coarse", true}});
-  b.Strs("eval.baselines", &baselines, "reference baselines evaluated beside the model: nearest | ip_basic");
+  b.Strs("eval.baselines", &baselines, "reference baselines evaluated beside the model: nearest | ip_basic | neighbours");
   b.Int("eval.max_frame_pixels", &max_frame_pixels,
         "largest frame (width x height, pixels) the model is run on; a larger one is an error naming the frame before "
         "any memory is spent on it (the step's memory grows with the pixels: 384x512 peaks near 0.45 GiB in fp32); "

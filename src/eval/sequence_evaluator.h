@@ -66,7 +66,7 @@ EvaluationResult EvaluateModel(DepthVideoModelImpl& model, const SequenceDataset
                                const SparseSampler& sampler, const EvaluationOptions& options,
                                const FrameCallback& callback = nullptr);
 
-// Runs an interpolation baseline ("nearest" | "ip_basic") on the same frames. With `accumulation` on, on
+// Runs an interpolation baseline ("nearest" | "ip_basic" | "neighbours") on the same frames. With `accumulation` on, on
 // the samples a model with the same model.sample_accumulation.* would see (its own reprojection), so that
 // the fused path is compared with nearest fill of the same points.
 EvaluationResult EvaluateBaseline(const std::string& baseline, const SequenceDataset& dataset,

@@ -90,23 +90,34 @@ torch::Tensor SparseFillChannels(const torch::Tensor& sparse_depth_m, const std:
   return torch::cat(channels, 1);
 }
 
-torch::Tensor NearestSamplePrior(const torch::Tensor& sparse_depth_m) {
-  RAYFUSION_CHECK(sparse_depth_m.dim() == 4 && sparse_depth_m.size(1) == 1,
-                  "nearest-sample prior: expected B x 1 x H x W sparse depth, got ", sparse_depth_m.sizes());
-  // Jump flooding (Rong & Tan 2006) in torch ops, so that the prior traces (TorchScript export) and runs on
-  // any device: each pixel keeps the nearest of the seeds its 8 neighbours at distance k hold, for k = the
-  // half size down to 1, and one more pass at k = 1 (JFA+1, which repairs almost every miss).
-  const torch::Tensor depth = sparse_depth_m.detach().to(torch::kFloat32);
-  const int64_t B = depth.size(0), H = depth.size(2), W = depth.size(3);
-  const auto options = depth.options();
-  constexpr double kFar = 1e9;  // the seed coordinate of "no seed yet": its distance dwarfs any real one
-  const torch::Tensor rows = torch::arange(H, options).view({1, 1, H, 1}).expand({B, 1, H, W});
-  const torch::Tensor cols = torch::arange(W, options).view({1, 1, 1, W}).expand({B, 1, H, W});
-  const torch::Tensor is_sample = depth > 0;
-  torch::Tensor seed = torch::cat({torch::where(is_sample, rows, torch::full_like(rows, kFar)),
-                                   torch::where(is_sample, cols, torch::full_like(cols, kFar))}, 1);  // B x 2 x H x W
-  auto squared_distance = [&](const torch::Tensor& s) {
-    return (s.narrow(1, 0, 1) - rows).square() + (s.narrow(1, 1, 1) - cols).square();
+namespace {
+
+// Each pixel's nearest sample by jump flooding (Rong & Tan 2006) in torch ops, so that it traces (TorchScript
+// export) and runs on any device: each pixel keeps the nearest of the seeds its 8 neighbours at distance k
+// hold, for k = the half size down to 1, and one more pass at k = 1 (JFA+1, which repairs almost every miss).
+struct NearestSeeds {
+  torch::Tensor depth;             // B x 1 x H x W float32, the sparse input
+  torch::Tensor rows, cols;        // B x 1 x H x W, each pixel's own coordinates (float32)
+  torch::Tensor index;             // B x 1 x H x W long, flat index y * W + x of the nearest sample
+  torch::Tensor squared_distance;  // B x 1 x H x W, px^2 to it; >= kFar where the frame has no sample
+  torch::Tensor found;             // B x 1 x H x W bool, false only in a frame without samples
+};
+constexpr double kFar = 1e9;  // the seed coordinate of "no seed yet": its distance dwarfs any real one
+
+NearestSeeds FloodNearestSamples(const torch::Tensor& sparse_depth_m, const char* who) {
+  RAYFUSION_CHECK(sparse_depth_m.dim() == 4 && sparse_depth_m.size(1) == 1, who,
+                  ": expected B x 1 x H x W sparse depth, got ", sparse_depth_m.sizes());
+  NearestSeeds s;
+  s.depth = sparse_depth_m.detach().to(torch::kFloat32);
+  const int64_t B = s.depth.size(0), H = s.depth.size(2), W = s.depth.size(3);
+  const auto options = s.depth.options();
+  s.rows = torch::arange(H, options).view({1, 1, H, 1}).expand({B, 1, H, W});
+  s.cols = torch::arange(W, options).view({1, 1, 1, W}).expand({B, 1, H, W});
+  const torch::Tensor is_sample = s.depth > 0;
+  torch::Tensor seed = torch::cat({torch::where(is_sample, s.rows, torch::full_like(s.rows, kFar)),
+                                   torch::where(is_sample, s.cols, torch::full_like(s.cols, kFar))}, 1);  // B x 2 x H x W
+  auto squared_distance = [&](const torch::Tensor& c) {
+    return (c.narrow(1, 0, 1) - s.rows).square() + (c.narrow(1, 1, 1) - s.cols).square();
   };
   torch::Tensor best = squared_distance(seed);
   std::vector<int64_t> steps;
@@ -125,13 +136,63 @@ torch::Tensor NearestSamplePrior(const torch::Tensor& sparse_depth_m) {
       }
     }
   }
-  const torch::Tensor found = best < kFar;  // false only in a frame without samples
-  const torch::Tensor index = (seed.narrow(1, 0, 1) * static_cast<double>(W) + seed.narrow(1, 1, 1))
-                                  .clamp(0, static_cast<double>(H * W - 1)).to(torch::kLong).flatten(1);
-  const torch::Tensor nearest_depth = depth.flatten(1).gather(1, index).view({B, 1, H, W});
-  const torch::Tensor distance = torch::where(found, best.sqrt() / kPriorDistanceUnitPx,
-                                              torch::full_like(best, kPriorDistanceCap)).clamp_max(kPriorDistanceCap);
-  return torch::cat({torch::where(found, nearest_depth, torch::zeros_like(nearest_depth)), distance}, 1);
+  s.found = best < kFar;
+  s.index = (seed.narrow(1, 0, 1) * static_cast<double>(W) + seed.narrow(1, 1, 1))
+                .clamp(0, static_cast<double>(H * W - 1)).to(torch::kLong);
+  s.squared_distance = best;
+  return s;
+}
+
+// The distance channel of the prior: in kPriorDistanceUnitPx, capped (also where a frame has no sample).
+torch::Tensor PriorDistance(const NearestSeeds& s) {
+  return torch::where(s.found, s.squared_distance.sqrt() / kPriorDistanceUnitPx,
+                      torch::full_like(s.squared_distance, kPriorDistanceCap)).clamp_max(kPriorDistanceCap);
+}
+
+// Per pixel: the depth of the sample at flat index `index` (B x K x H x W) of `depth` (B x 1 x H x W).
+torch::Tensor DepthAt(const torch::Tensor& depth, const torch::Tensor& index) {
+  return depth.flatten(1).gather(1, index.flatten(1)).view(index.sizes());
+}
+
+}  // namespace
+
+torch::Tensor NearestSamplePrior(const torch::Tensor& sparse_depth_m) {
+  const NearestSeeds s = FloodNearestSamples(sparse_depth_m, "nearest-sample prior");
+  const torch::Tensor nearest_depth = DepthAt(s.depth, s.index);
+  return torch::cat({torch::where(s.found, nearest_depth, torch::zeros_like(nearest_depth)), PriorDistance(s)}, 1);
+}
+
+torch::Tensor NeighbourSampleFill(const torch::Tensor& sparse_depth_m) {
+  const NearestSeeds s = FloodNearestSamples(sparse_depth_m, "neighbour-sample fill");
+  const int64_t H = s.depth.size(2), W = s.depth.size(3);
+  // The candidates: the pixel's own nearest sample and those of the 8 pixels at its own nearest-sample
+  // distance r around it, which are (nearly always) the samples whose Voronoi cells border its own.
+  const torch::Tensor r = s.squared_distance.sqrt().round().clamp(1.0, static_cast<double>(std::max(H, W)));
+  std::vector<torch::Tensor> candidates = {s.index};
+  for (const int64_t dy : {-1, 0, 1}) {
+    for (const int64_t dx : {-1, 0, 1}) {
+      if (dy == 0 && dx == 0) continue;
+      const torch::Tensor y = (s.rows + static_cast<double>(dy) * r).clamp(0, static_cast<double>(H - 1));
+      const torch::Tensor x = (s.cols + static_cast<double>(dx) * r).clamp(0, static_cast<double>(W - 1));
+      candidates.push_back(s.index.flatten(1).gather(1, (y * static_cast<double>(W) + x).to(torch::kLong).flatten(1))
+                               .view(s.index.sizes()));
+    }
+  }
+  // Inverse squared distance weights, each distinct sample once (a sample seen by several neighbours would
+  // otherwise weigh several times), the distance floored at half a pixel so a sample's own pixel is finite.
+  torch::Tensor weighted_sum = torch::zeros_like(s.depth), weight_sum = torch::zeros_like(s.depth);
+  for (size_t a = 0; a < candidates.size(); ++a) {
+    torch::Tensor repeated = torch::zeros_like(s.found);
+    for (size_t b = 0; b < a; ++b) repeated = repeated.logical_or(candidates[a] == candidates[b]);
+    const torch::Tensor row = torch::div(candidates[a], W, "floor").to(torch::kFloat32);
+    const torch::Tensor col = torch::remainder(candidates[a], W).to(torch::kFloat32);
+    const torch::Tensor squared = ((row - s.rows).square() + (col - s.cols).square()).clamp_min(0.25);
+    const torch::Tensor weight = torch::where(repeated, torch::zeros_like(squared), squared.reciprocal());
+    weighted_sum += weight * DepthAt(s.depth, candidates[a]);
+    weight_sum += weight;
+  }
+  const torch::Tensor fill = weighted_sum / weight_sum.clamp_min(1e-12);
+  return torch::cat({torch::where(s.found, fill, torch::zeros_like(fill)), PriorDistance(s)}, 1);
 }
 
 torch::Tensor PlaneTent(const torch::Tensor& depth_m, const DepthPlanes& planes) {

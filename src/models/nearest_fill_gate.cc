@@ -7,7 +7,10 @@ namespace rayfusion {
 
 namespace nn = torch::nn;
 
-NearestFillGateImpl::NearestFillGateImpl(const DepthPlanes& planes) : planes_(planes) {
+NearestFillGateImpl::NearestFillGateImpl(const DepthPlanes& planes, const std::string& fill)
+    : planes_(planes), fill_(fill) {
+  RAYFUSION_CHECK(fill == "nearest" || fill == "neighbours", "nearest-fill gate: fill must be nearest or neighbours, got '",
+                  fill, "'");
   conv1 = register_module("conv1", nn::Conv2d(nn::Conv2dOptions(3, 16, 3).padding(1)));
   conv2 = register_module("conv2", nn::Conv2d(nn::Conv2dOptions(16, 1, 3).padding(1)));
   torch::NoGradGuard no_grad;
@@ -21,7 +24,8 @@ torch::Tensor NearestFillGateImpl::forward(const torch::Tensor& depth_m, const t
                       confidence.sizes() == depth_m.sizes(),
                   "nearest-fill gate: depth ", depth_m.sizes(), ", confidence ", confidence.sizes(), " and sparse depth ",
                   sparse_depth_m.sizes(), " must all be B x 1 x H x W");
-  const torch::Tensor prior = NearestSamplePrior(sparse_depth_m).to(depth_m.scalar_type());  // no gradient
+  const torch::Tensor prior =  // no gradient
+      (fill_ == "nearest" ? NearestSamplePrior(sparse_depth_m) : NeighbourSampleFill(sparse_depth_m)).to(depth_m.scalar_type());
   const torch::Tensor nearest_m = prior.narrow(1, 0, 1), distance = prior.narrow(1, 1, 1);
   const torch::Tensor difference = depth_m - nearest_m;
   const torch::Tensor features =

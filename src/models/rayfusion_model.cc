@@ -25,6 +25,10 @@ void RayFusionModelOptions::Bind(OptionBinder& b) {
   b.Bool("model.nearest_fill_gate", &nearest_fill_gate,
          "a learnt per-pixel fall-back of the regressed depth to the nearest sample's depth, before the refinement "
          "(false = the paper's regression)");
+  b.Choice("model.nearest_fill_gate_fill", &nearest_fill_gate_fill,
+           "what the gate falls back to: the nearest sample's depth, or the inverse-distance blend of the samples "
+           "around the pixel (its Voronoi neighbours)",
+           {"nearest", "neighbours"});
 }
 
 RayFusionModelOptions RayFusionModelOptions::FromConfig(const Config& cfg, const std::string& name,
@@ -45,7 +49,7 @@ RayFusionModelImpl::RayFusionModelImpl(const RayFusionModelOptions& options)
     conv_gru = register_module("fusion", ConvGruFusion(options.cost_volume.out_channels));
   }
   regression = register_module("regression", DepthRegression(options.cost_volume.out_channels, planes_));
-  if (options.nearest_fill_gate) gate = register_module("nearest_fill_gate", NearestFillGate(planes_));
+  if (options.nearest_fill_gate) gate = register_module("nearest_fill_gate", NearestFillGate(planes_, options.nearest_fill_gate_fill));
   if (options.use_spn) spn = register_module("refinement", NLSPN(options.spn));
 }
 

@@ -64,6 +64,7 @@ struct RayFusionModelOptions {
   NLSPNOptions spn;
   SampleAccumulationOptions sample_accumulation;
   bool nearest_fill_gate = false;  // a learnt fall-back of D_t to nearest fill (nearest_fill_gate.h); off = the paper's R
+  std::string nearest_fill_gate_fill = "nearest";  // nearest | neighbours: what the gate falls back to
   // model.* (core/option_binder.h): model.pad_mode, the planes (documented by geometry's DepthPlaneOptions)
   // and the stages' options; not the name, `fusion` and `use_spn`, which come from the variant.
   void Bind(OptionBinder& b);

@@ -41,19 +41,25 @@ void WriteRecording(const fs::path& dir) {
   testing::WriteFile(dir / "poses.txt", poses);
 }
 
+// `rayfusion ARGS`'s standard output; the test fails where it exits non-zero.
+std::string OutputOf(const std::vector<std::string>& args) {
+  const auto r = RunRayfusion(args);
+  EXPECT_EQ(r.code, 0) << r.err;
+  return r.out;
+}
+
 TEST(DataCommand, PrintsFramesAsText) {
   testing::TempDir dir;
   WriteRecording(dir.path());
-  const auto r = RunRayfusion({"data", "data.name=folder", "data.root=" + dir.path().string(), "data.folder.gt_scale=1000",
-                               "--limit", "2"});
-  ASSERT_EQ(r.code, 0) << r.err;
   // The default policy (random_points, 300) takes all 47 valid GT pixels; the reader's own map has 2.
-  EXPECT_TRUE(ContainsAll(r.out, {"dataset folder",
-                                  "8x6 sparse=47 (policy random_points; dataset 2) gt_valid=97.9% gt=[2.000, 3.000] m",
-                                  "sparse input (data.sparse.*): random_points (300 valid GT pixels)",
-                                  "K=[fx 8.00 fy 8.00 cx 3.50 cy 2.50]",
-                                  "cam=(0.000, 0.000, 0.010) m",
-                                  "read 2 of 3 frames"}));
+  const std::string out = OutputOf(
+      {"data", "data.name=folder", "data.root=" + dir.path().string(), "data.folder.gt_scale=1000", "--limit", "2"});
+  EXPECT_TRUE(ContainsAll(out, {"dataset folder",
+                                "8x6 sparse=47 (policy random_points; dataset 2) gt_valid=97.9% gt=[2.000, 3.000] m",
+                                "sparse input (data.sparse.*): random_points (300 valid GT pixels)",
+                                "K=[fx 8.00 fy 8.00 cx 3.50 cy 2.50]",
+                                "cam=(0.000, 0.000, 0.010) m",
+                                "read 2 of 3 frames"}));
 }
 
 TEST(DataCommand, JsonIsOneDocument) {
@@ -180,14 +186,13 @@ TEST(DataCommand, PrintsASevenScenesScene) {
   testing::TempDir dir;
   testing::WriteSevenScenesSequence(dir / "office", 1, 2);
   testing::WriteFile(dir / "office" / "TrainSplit.txt", "sequence1\n");
-  const auto r = RunRayfusion({"data", "data.name=sevenscenes", "data.root=" + dir.path().string()});
-  ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_TRUE(ContainsAll(r.out, {"dataset sevenscenes",
-                                  "sequence office/seq-01: 2 frames",
-                                  "office/seq-01 frame-000001 [1] 640x480 sparse=300 (policy random_points; dataset 0)",
-                                  "K=[fx 585.00 fy 585.00 cx 320.00 cy 240.00]",
-                                  "cam=(0.100, 0.010, -0.020) m",
-                                  "not registered"}));
+  EXPECT_TRUE(ContainsAll(OutputOf({"data", "data.name=sevenscenes", "data.root=" + dir.path().string()}),
+                          {"dataset sevenscenes",
+                           "sequence office/seq-01: 2 frames",
+                           "office/seq-01 frame-000001 [1] 640x480 sparse=300 (policy random_points; dataset 0)",
+                           "K=[fx 585.00 fy 585.00 cx 320.00 cy 240.00]",
+                           "cam=(0.100, 0.010, -0.020) m",
+                           "not registered"}));
 }
 
 TEST(DataCommand, ErrorsNameTheProblem) {

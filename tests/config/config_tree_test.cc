@@ -78,7 +78,7 @@ TEST(ConfigTree, EachStructReadFromTheDefaultsIsItsDefaultConstructedSelf) {
 
 TEST(ConfigTree, HoldsEveryKeyWithItsDefaultDocAndRange) {
   const Config tree = DefaultConfig();
-  EXPECT_EQ(tree.Entries().size(), 156u);
+  EXPECT_EQ(tree.Entries().size(), 157u);
   for (const auto& [key, e] : tree.Entries()) EXPECT_FALSE(e.doc.empty()) << key;
 
   const ConfigEntry& planes = tree.Entry("model.num_planes");

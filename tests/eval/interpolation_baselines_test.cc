@@ -46,10 +46,26 @@ TEST(Baselines, EmptySparseMapAndUnknownNameAreErrors) {
   const cv::Mat empty = cv::Mat::zeros(4, 4, CV_32F);
   EXPECT_THROW(NearestNeighborFill(empty), Error);
   EXPECT_THROW(IpBasicFill(empty, 10.0), Error);
+  EXPECT_THROW(NeighbourFill(empty), Error);
   cv::Mat one = empty.clone();
   one.at<float>(0, 0) = 1.0f;
   EXPECT_THROW(RunBaseline("bilinear", one, 10.0), Error);
   EXPECT_EQ(RunBaseline("nearest", one, 10.0).at<float>(3, 3), 1.0f);
+}
+
+TEST(NeighbourFill, BlendsTheTwoSamplesHalfWayWhereNearestFillPicksOne) {
+  cv::Mat sparse = cv::Mat::zeros(1, 9, CV_32F);
+  sparse.at<float>(0, 0) = 2.0f;
+  sparse.at<float>(0, 8) = 4.0f;
+  const cv::Mat dense = RunBaseline("neighbours", sparse, 10.0);
+  ASSERT_EQ(dense.size(), sparse.size());
+  EXPECT_FLOAT_EQ(dense.at<float>(0, 0), 2.0f);
+  EXPECT_NEAR(dense.at<float>(0, 4), 3.0f, 1e-5);
+  EXPECT_FLOAT_EQ(dense.at<float>(0, 8), 4.0f);
+  // A non-contiguous view (a column slice) reads the same.
+  cv::Mat wide = cv::Mat::zeros(1, 12, CV_32F);
+  sparse.copyTo(wide.colRange(2, 11));
+  EXPECT_NEAR(NeighbourFill(wide.colRange(2, 11)).at<float>(0, 4), 3.0f, 1e-5);
 }
 
 }  // namespace

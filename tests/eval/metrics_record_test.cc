@@ -96,17 +96,11 @@ TEST(MetricsRecord, ReadsAnOldMetricsJsonAndWritesItBackUnchanged) {
 
 TEST(MetricsRecord, DistanceBandsRoundTripThroughMetricsJson) {
   EvaluationResult result = SomeResult();
-  DistanceBandMetrics near, far;
-  near.min_m = 0;
-  near.max_m = 20;
+  DistanceBandMetrics near{0, 20, {}, 7}, far{40, 80, {}, 3};  // min_m, max_m, mean, frames
   near.mean.mae = 310.5;
   near.mean.imae = 2.25;
   near.mean.valid_pixels = 9000;
-  near.frames = 7;
-  far.min_m = 40;
-  far.max_m = 80;
   far.mean.rmse = 4100.0;
-  far.frames = 3;
   result.bands = {near, far};
   MetricOptions metric;
   metric.units = "mm";

@@ -82,16 +82,10 @@ TEST(NpyFile, RoundTripsAFloatMapWithAnAlignedHeaderAndRefusesACutFile) {
 
 TEST(ReportTable, DistanceBandsGetTheirOwnTableWithEmptyCellsWhereARowHasNone) {
   MetricsRecord fused = Record("rayfusion", 0.5, 2.5, 20), nearest = Record("nearest", 0.7, 3.3, 20);
-  DistanceBandMetrics near_band, far_band;
-  near_band.min_m = 0;
-  near_band.max_m = 20;
+  DistanceBandMetrics near_band{0, 20, {}, 20}, far_band{20, 40, {}, 20};  // min_m, max_m, mean, frames
   near_band.mean.mae = 0.25;
   near_band.mean.imae = 0.0125;
-  near_band.frames = 20;
-  far_band.min_m = 20;
-  far_band.max_m = 40;
   far_band.mean.mae = 1.5;
-  far_band.frames = 20;
   fused.bands = {near_band, far_band};
   nearest.bands = {near_band};
   nearest.bands[0].mean.mae = 0.375;

@@ -254,6 +254,36 @@ TEST(NearestSamplePrior, EveryPixelTakesItsNearestSampleAndItsDistance) {
   }
 }
 
+TEST(NeighbourSampleFill, BlendsTheSamplesAroundEachPixelByInverseSquaredDistance) {
+  // One row, samples at x = 0 (2 m) and x = 8 (4 m).
+  const torch::Tensor sparse = torch::tensor({2.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 4.0f}).view({1, 1, 1, 9});
+  const torch::Tensor fill = NeighbourSampleFill(sparse);
+  ASSERT_EQ(fill.sizes(), (std::vector<int64_t>{1, 2, 1, 9}));
+  // A sample's own pixel keeps its depth exactly (its neighbours at 1 px see the same sample).
+  EXPECT_FLOAT_EQ(fill[0][0][0][0].item<float>(), 2.0f);
+  EXPECT_FLOAT_EQ(fill[0][0][0][8].item<float>(), 4.0f);
+  // x = 3: nearest is x = 0 at 3 px; the pixel 3 px to the right (x = 6) sees x = 8, 5 px away.
+  const double w0 = 1.0 / 9.0, w8 = 1.0 / 25.0;
+  EXPECT_NEAR(fill[0][0][0][3].item<float>(), (2.0 * w0 + 4.0 * w8) / (w0 + w8), 1e-5);
+  // Half-way the two weigh the same; nearest fill would give either 2 or 4.
+  EXPECT_NEAR(fill[0][0][0][4].item<float>(), 3.0, 1e-5);
+  // The distance channel is the prior's.
+  EXPECT_TRUE(torch::allclose(fill.narrow(1, 1, 1), NearestSamplePrior(sparse).narrow(1, 1, 1)));
+}
+
+TEST(NeighbourSampleFill, KeepsAConstantSceneAndFramesWithoutSamples) {
+  torch::manual_seed(5);
+  const torch::Tensor sparse =
+      torch::where(torch::rand({2, 1, 20, 30}) < 0.02, torch::full({2, 1, 20, 30}, 3.5f), torch::zeros({2, 1, 20, 30}));
+  sparse[0][0][0][0] = 3.5f;
+  sparse[1] = 0.0f;  // the second frame has none
+  const torch::Tensor fill = NeighbourSampleFill(sparse);
+  EXPECT_TRUE(torch::allclose(fill[0][0], torch::full({20, 30}, 3.5f), 0.0, 1e-5));
+  EXPECT_TRUE(fill[1][0].eq(0).all().item<bool>());
+  EXPECT_TRUE(fill[1][1].eq(kPriorDistanceCap).all().item<bool>());
+  EXPECT_THROW(NeighbourSampleFill(torch::zeros({1, 2, 4, 4})), Error);
+}
+
 TEST(NearestSamplePrior, TentOverThePlanesPutsTheDepthBetweenItsTwoPlanes) {
   const DepthPlanes planes(1.0, 16.0, 16);  // step 1 m
   torch::Tensor depth = torch::zeros({1, 1, 1, 4});

@@ -12,7 +12,7 @@ namespace {
 
 TEST(NearestFillGate, FreshGatePassesNinetyFivePercentOfTheRegressedDepth) {
   const DepthPlanes planes(0.1, 10.0, 16);
-  NearestFillGate gate(planes);
+  NearestFillGate gate(planes, "nearest");
   torch::Tensor sparse = torch::zeros({1, 1, 6, 8});
   sparse[0][0][1][1] = 2.0f;  // nearest sample of the left half
   sparse[0][0][4][7] = 5.0f;  // of the right half
@@ -30,7 +30,7 @@ TEST(NearestFillGate, FreshGatePassesNinetyFivePercentOfTheRegressedDepth) {
 TEST(NearestFillGate, LearnsToFallBackWhereTheRegressionIsWrong) {
   // The regression is 1 m off everywhere, nearest fill is right: a few steps of SGD close the gate.
   const DepthPlanes planes(0.1, 10.0, 16);
-  NearestFillGate gate(planes);
+  NearestFillGate gate(planes, "nearest");
   torch::Tensor sparse = torch::zeros({1, 1, 8, 8});
   sparse[0][0][0][0] = 4.0f;
   const torch::Tensor gt = torch::full({1, 1, 8, 8}, 4.0f), depth = torch::full({1, 1, 8, 8}, 5.0f);
@@ -70,6 +70,28 @@ TEST(NearestFillGate, ModelOptionAddsTheGateBeforeTheRefinement) {
         p.value().grad().abs().sum().item<double>() > 0)
       ++with_gradient;
   EXPECT_EQ(with_gradient, 2) << "conv2's weight and bias (conv1's gradient is zero while conv2 is)";
+}
+
+TEST(NearestFillGate, NeighboursFillFallsBackToTheBlendOfTheSurroundingSamples) {
+  const DepthPlanes planes(0.1, 10.0, 16);
+  NearestFillGate gate(planes, "neighbours");
+  torch::Tensor sparse = torch::zeros({1, 1, 1, 9});
+  sparse[0][0][0][0] = 2.0f;
+  sparse[0][0][0][8] = 4.0f;
+  const torch::Tensor depth = torch::full({1, 1, 1, 9}, 3.5f);
+  const torch::Tensor out = gate->forward(depth, torch::full({1, 1, 1, 9}, 0.5f), sparse);
+  const double g = 1.0 / (1.0 + std::exp(-NearestFillGateImpl::kInitialLogit));
+  // Half-way the fill is 3 m (nearest fill would be 2 or 4).
+  EXPECT_NEAR(out[0][0][0][4].item<float>(), 3.0 + g * 0.5, 1e-5);
+  EXPECT_THROW(NearestFillGate(planes, "bilinear"), Error);
+  Config cfg = DefaultConfig();
+  cfg.Set("model.name", "rayfusion");
+  EXPECT_THROW(
+      {
+        cfg.MergeOverrides({"model.nearest_fill_gate=true", "model.nearest_fill_gate_fill=bilinear"});
+        BuildModel(cfg);
+      },
+      Error);
 }
 
 }  // namespace

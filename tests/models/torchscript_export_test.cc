@@ -114,9 +114,12 @@ TEST(TorchScriptExport, TheNearestSamplePriorTracesAndFollowsEachFramesSamples) 
   ExportAndCompare("rayfusion", dir.path(), nullptr, {"model.cost_volume.sparse_prior=nearest"});
 }
 
-TEST(TorchScriptExport, CarriedSamplesAndTheNearestFillGateTraceWithTheStateSamplesInput) {
+TEST(TorchScriptExport, CarriedSamplesAndTheNeighbourFillGateTraceWithTheStateSamplesInput) {
   testing::TempDir dir;
-  const std::vector<std::string> overrides = {"model.sample_accumulation.max_age_frames=5", "model.nearest_fill_gate=true"};
+  // The gate's neighbour fill (NeighbourSampleFill: jump flooding, gathers, integer division) traces too;
+  // the nearest-sample prior test above covers the plain nearest fill.
+  const std::vector<std::string> overrides = {"model.sample_accumulation.max_age_frames=5", "model.nearest_fill_gate=true",
+                                              "model.nearest_fill_gate_fill=neighbours"};
   double fused_effect = 0.0;
   ExportAndCompare("rayfusion", dir.path(), &fused_effect, overrides);
   EXPECT_GT(fused_effect, 1e-4);
