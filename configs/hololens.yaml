@@ -29,11 +29,17 @@ data:
     hflip: false
     color_jitter: 0.0
     # Density augmentation (docs/history/sparsity.md): half of the clips keep a share of their 300 points drawn
-    # log-uniformly in [0.1, 1] (30-300 points), so that one checkpoint serves sparser and varying inputs.
-    sparse_density_min: 0.1
+    # log-uniformly in [0.05, 1] (15-300 points), so that one checkpoint serves sparser and varying inputs, and
+    # the fall-back gate below sees pixels far from every sample.
+    sparse_density_min: 0.05
     sparse_density_prob: 0.5
 model:
   depth_max_m: 10.0
+  # A learnt per-pixel fall-back of D_t, before NLSPN, to the inverse-distance blend of the samples around
+  # each pixel (src/models/nearest_fill_gate.h; docs/history/sparsity.md, fifth sitting): far from every
+  # sample the regression alone is worse than nearest fill (157 against 112 mm single-view at 30 points).
+  nearest_fill_gate: true
+  nearest_fill_gate_fill: neighbours
   # The fused path's sparse input keeps each frame's samples for 10 frames, reprojected with the poses
   # (src/models/sample_accumulation.h; docs/history/sparsity.md, fourth sitting: at 30 points a frame fused
   # 104.2 -> 58.8 mm, at 300 points 25.1 -> 20.6). Training frames see their own samples only

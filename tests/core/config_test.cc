@@ -159,7 +159,10 @@ TEST(Config, ShippedConfigsLoad) {
   EXPECT_EQ(real.GetIntList("data.test_frames"), (std::vector<int64_t>{31, 41}));
   EXPECT_DOUBLE_EQ(real.GetDouble("eval.max_pose_jump_m"), 5.0);
   const Config walk = LoadConfig((testing::SourceDir() / "configs" / "hololens.yaml").string());
-  EXPECT_DOUBLE_EQ(walk.GetDouble("data.augment.sparse_density_min"), 0.1);
+  EXPECT_DOUBLE_EQ(walk.GetDouble("data.augment.sparse_density_min"), 0.05);
+  EXPECT_TRUE(walk.GetBool("model.nearest_fill_gate"));
+  EXPECT_EQ(walk.GetString("model.nearest_fill_gate_fill"), "neighbours");
+  EXPECT_EQ(walk.GetInt("model.sample_accumulation.max_age_frames"), 10);
 }
 
 }  // namespace
