@@ -146,7 +146,7 @@ if [ "$REAL" = 1 ] || [ "$KITTI" = 1 ]; then
     # shellcheck disable=SC2086
     $RF eval --config $CONFIG --checkpoint "$CKPT" --output $OUT/eval_fusion_${NAMES[$i]} ${THIN[$i]} "${MODEL_EVAL[@]}" > /dev/null
     # One report per density: the report pairs "NAME" with "NAME (single-view)" by name.
-    $RF report $OUT/eval_nearest_${NAMES[$i]} $OUT/eval_single_view_${NAMES[$i]} $OUT/eval_fusion_${NAMES[$i]} \
+    $RF report $OUT/eval_nearest_${NAMES[$i]} $OUT/eval_neighbours_${NAMES[$i]} $OUT/eval_single_view_${NAMES[$i]} $OUT/eval_fusion_${NAMES[$i]} \
       --output $OUT/report_${NAMES[$i]}
   done
 fi

@@ -43,14 +43,15 @@ TABLES = [
                "time-of-flight depth as ground truth), resized to 270x180 at load. The model trains on frames "
                "0-139 (`configs/hololens.yaml`, 30 minutes on the CPU by `scripts/demo.sh --real`) and is scored "
                "on frames 150-199, which it never saw. The sparse input is the row's number of random ground-truth "
-               "pixels per frame (other pixels every frame), the same for every method; the fused rows and \"nearest fill "
-               "of the carried samples\" also use the previous 10 frames' samples, reprojected with the poses "
-               "(`model.sample_accumulation.max_age_frames: 10` in the recipe). Per-image metrics averaged over the "
-               "frames.",
+               "pixels per frame (other pixels every frame), the same for every method; the fused rows and the \"carried samples\" "
+               "fills also use the previous 10 frames' samples, reprojected with the poses "
+               "(`model.sample_accumulation.max_age_frames: 10` in the recipe). Neighbour fill: the inverse-distance "
+               "blend of the samples around each pixel (`--baseline neighbours`), which the recipe's learnt gate falls "
+               "back to far from the samples. Per-image metrics averaged over the frames.",
          collect="`scripts/demo.sh --real`, then `scripts/results_collect_demo.sh --real`"),
     dict(id="walk_bands", kind="metrics", units="mm", readme=False,
          title="Real walk by distance band",
-         about="The walk's checkpoint at 300 points (fused rows and the carried nearest fill: with the previous 10 "
+         about="The walk's checkpoint at 300 points (fused rows and the carried fills: with the previous 10 "
                "frames' samples, as the recipe runs), scored per distance band (`eval.distance_bands_m: "
                "[0, 1.5, 2.5, 10]`, metrics pooled over each band's pixels in all frames). The D_t row scores the "
                "regression's depth before NLSPN (`eval.output=coarse`).",
