@@ -37,7 +37,8 @@ model:
   depth_max_m: 10.0
   # A learnt per-pixel fall-back of D_t, before NLSPN, to the inverse-distance blend of the samples around
   # each pixel (src/models/nearest_fill_gate.h; docs/history/sparsity.md, fifth sitting): far from every
-  # sample the regression alone is worse than nearest fill (157 against 112 mm single-view at 30 points).
+  # sample the regression alone is worse than nearest fill (157 against 112 mm single-view at 30 points;
+  # with the gate 97.7, fused 53.7, and at 300 points 26.0 / 18.4 mm).
   nearest_fill_gate: true
   nearest_fill_gate_fill: neighbours
   # The fused path's sparse input keeps each frame's samples for 10 frames, reprojected with the poses
