@@ -31,9 +31,10 @@ void CostVolumeOptions::Bind(OptionBinder& b) {
          "within it and whether it holds a sample (for very sparse input; empty = off, the paper's encoder)",
          1, 255);
   b.Choice("model.cost_volume.sparse_prior", &sparse_prior,
-           "nearest-sample prior for very sparse input: none (the paper's cost volume) or nearest (each pixel's "
-           "nearest sample depth and distance enter the 2D encoder, and the U-Net as a tent over the planes)",
-           {"none", "nearest"});
+           "nearest-sample prior for very sparse input: none (the paper's cost volume), nearest (each pixel's "
+           "nearest sample depth and distance enter the 2D encoder, and the U-Net as a tent over the planes) or "
+           "neighbours (the same with the neighbour fill's depth)",
+           {"none", "nearest", "neighbours"});
   for (const int64_t k : encoder_sparse_fill_px)
     RAYFUSION_CHECK(k % 2 == 1, "model.cost_volume.encoder_sparse_fill_px: windows must be odd (centred), got ", k);
   RAYFUSION_CHECK(encoder_channels.size() == 3, "model.cost_volume.encoder_channels: need 3 values (1/1, 1/2, 1/4), got ",
@@ -244,7 +245,8 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
   }
   torch::Tensor prior;  // B x 2 x H x W: nearest sample depth (m), distance (kPriorDistanceUnitPx)
   if (options_.PriorChannels() > 0) {
-    prior = NearestSamplePrior(sparse_depth_m).to(sparse_depth_m.scalar_type());
+    prior = (options_.sparse_prior == "nearest" ? NearestSamplePrior(sparse_depth_m) : NeighbourSampleFill(sparse_depth_m))
+                .to(sparse_depth_m.scalar_type());
     encoder_input.push_back(prior * torch::tensor({depth_scale, 1.0}, prior.options()).view({1, 2, 1, 1}));
   }
   const torch::Tensor image_features = encoder->forward(  // B x F x h x w

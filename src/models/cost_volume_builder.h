@@ -41,19 +41,20 @@ struct CostVolumeOptions {
   // channels bring the nearest samples to every pixel (the multi-scale pooling of KBNet-style VOID models).
   // Empty = off (the paper's encoder).
   std::vector<int64_t> encoder_sparse_fill_px;
-  // A nearest-sample prior (none | nearest): each pixel's nearest sample depth and its distance to it
+  // A nearest-sample prior (none | nearest | neighbours): each pixel's nearest sample depth and its distance to it
   // (NearestSamplePrior) enter the 2D encoder beside RGB, and the U-Net as one more volume channel (the
   // prior depth as a tent over its two nearest planes) and one map (the distance). Far from every sample
   // (30 points a frame: 20-45 px) the paper's cost volume holds nothing, and a model trained at 300 points
   // answers worse than nearest fill there, biased near (docs/history/sparsity.md); the prior gives it nearest
-  // fill's unbiased answer to correct. none = the paper's cost volume.
+  // fill's unbiased answer to correct. neighbours: the same channels with the neighbour fill's depth
+  // (NeighbourSampleFill) instead of the nearest sample's. none = the paper's cost volume.
   std::string sparse_prior = "none";
   // model.cost_volume.* (core/option_binder.h).
   void Bind(OptionBinder& b);
   // Channels per plane of the downsampled sparse volume (32 for unshuffle, 2 for pool).
   int64_t SparseChannels() const { return sparse_downsample == "pool" ? 2 : 32; }
   // Channels the nearest-sample prior adds to the encoder's input and to the U-Net's (0 when off).
-  int64_t PriorChannels() const { return sparse_prior == "nearest" ? 2 : 0; }
+  int64_t PriorChannels() const { return sparse_prior == "none" ? 0 : 2; }
   // Channels of the 2D encoder's input: RGB, the sparse depth, two per sparse-fill window, the prior's.
   int64_t EncoderInputChannels() const {
     return 4 + 2 * static_cast<int64_t>(encoder_sparse_fill_px.size()) + PriorChannels();

@@ -325,6 +325,17 @@ TEST(CostVolumeBuilder, NearestSamplePriorWidensTheEncoderAndTheUNetAndReachesTh
   // The prior follows the sample's depth.
   run.sparse[0][0][4][4] = 6.0;
   EXPECT_GT((builder->forward(run.rgb, run.sparse) - run.volume).abs().max().item<float>(), 1e-3);
+  // The neighbour fill as the prior: the same widths, another volume once two samples blend.
+  Config n = c;
+  n.Set("model.cost_volume.sparse_prior", std::string("neighbours"));
+  const CostVolumeOptions neighbour_options = ReadOptions<CostVolumeOptions>(n);
+  EXPECT_EQ(neighbour_options.EncoderInputChannels(), 6);
+  torch::manual_seed(3);
+  CostVolumeBuilder neighbour(neighbour_options, planes);
+  neighbour->eval();
+  run.sparse[0][0][12][12] = 2.0;
+  EXPECT_GT((neighbour->forward(run.rgb, run.sparse) - builder->forward(run.rgb, run.sparse)).abs().max().item<float>(),
+            1e-4);
   Config bad = DefaultConfig();
   EXPECT_THROW(bad.MergeOverrides({"model.cost_volume.sparse_prior=bilinear"}); ReadOptions<CostVolumeOptions>(bad), Error);
 }
