@@ -2,9 +2,8 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include <cstring>
-
 #include "core/error.h"
+#include "eval/sequence_evaluator.h"  // DepthMatToTensor, DepthTensorToMat
 #include "models/cost_volume_builder.h"
 
 namespace rayfusion {
@@ -85,13 +84,7 @@ cv::Mat IpBasicFill(const cv::Mat& sparse_m, double max_depth_m) {
 
 cv::Mat NeighbourFill(const cv::Mat& sparse_m) {
   CheckSparse(sparse_m, "neighbour fill");
-  const cv::Mat contiguous = sparse_m.isContinuous() ? sparse_m : sparse_m.clone();
-  const torch::Tensor sparse =
-      torch::from_blob(const_cast<float*>(contiguous.ptr<float>()), {1, 1, sparse_m.rows, sparse_m.cols}, torch::kFloat32);
-  const torch::Tensor fill = NeighbourSampleFill(sparse).narrow(1, 0, 1).contiguous();
-  cv::Mat dense(sparse_m.size(), CV_32F);
-  std::memcpy(dense.ptr<float>(), fill.data_ptr<float>(), sizeof(float) * dense.total());
-  return dense;
+  return DepthTensorToMat(NeighbourSampleFill(DepthMatToTensor(sparse_m)).narrow(1, 0, 1));
 }
 
 std::vector<std::string> BaselineNames() { return {"nearest", "ip_basic", "neighbours"}; }

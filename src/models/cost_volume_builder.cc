@@ -196,6 +196,12 @@ torch::Tensor NeighbourSampleFill(const torch::Tensor& sparse_depth_m) {
   return torch::cat({torch::where(s.found, fill, torch::zeros_like(fill)), PriorDistance(s)}, 1);
 }
 
+torch::Tensor SampleFillPrior(const torch::Tensor& sparse_depth_m, const std::string& fill) {
+  if (fill == "nearest") return NearestSamplePrior(sparse_depth_m);
+  if (fill == "neighbours") return NeighbourSampleFill(sparse_depth_m);
+  Fail("sample fill: '", fill, "' is neither nearest nor neighbours");
+}
+
 torch::Tensor PlaneTent(const torch::Tensor& depth_m, const DepthPlanes& planes) {
   const int64_t D = planes.size();
   const torch::Tensor coordinate =
@@ -245,8 +251,7 @@ torch::Tensor CostVolumeBuilderImpl::forward(const torch::Tensor& rgb, const tor
   }
   torch::Tensor prior;  // B x 2 x H x W: nearest sample depth (m), distance (kPriorDistanceUnitPx)
   if (options_.PriorChannels() > 0) {
-    prior = (options_.sparse_prior == "nearest" ? NearestSamplePrior(sparse_depth_m) : NeighbourSampleFill(sparse_depth_m))
-                .to(sparse_depth_m.scalar_type());
+    prior = SampleFillPrior(sparse_depth_m, options_.sparse_prior).to(sparse_depth_m.scalar_type());
     encoder_input.push_back(prior * torch::tensor({depth_scale, 1.0}, prior.options()).view({1, 2, 1, 1}));
   }
   const torch::Tensor image_features = encoder->forward(  // B x F x h x w

@@ -82,9 +82,13 @@ torch::Tensor NearestSamplePrior(const torch::Tensor& sparse_depth_m);
 // The same B x 2 x H x W layout with an interpolated first channel: each pixel's depth by inverse squared
 // distance weighting of its nearest sample and of the nearest samples of the 8 pixels at that sample's
 // distance around it (an approximation of its Voronoi neighbours), each distinct sample once. On the walk's
-// frames 150-199 at 30 random points a frame: 98.6 mm MAE against nearest fill's 112.1 (at 300 points 34.1
-// against 35.2; docs/history/sparsity.md, fifth sitting). Not differentiable (an input).
+// frames 150-199 at 30 random points a frame: 98.6 mm MAE against nearest fill's 112.4 (at 300 points 27.6
+// against 36.2; docs/history/sparsity.md, fifth sitting). Not differentiable (an input).
 torch::Tensor NeighbourSampleFill(const torch::Tensor& sparse_depth_m);
+
+// NearestSamplePrior for fill "nearest", NeighbourSampleFill for "neighbours" (the prior's and the gate's
+// choice); another name is an error.
+torch::Tensor SampleFillPrior(const torch::Tensor& sparse_depth_m, const std::string& fill);
 
 // The prior's depth (B x 1 x h x w, metres, 0 = none) as a tent over the planes: B x 1 x D x h x w, weight
 // 1 - |i - c| on the two planes around c = (d - d_min) / step (clamped to the planes), 0 where d = 0.

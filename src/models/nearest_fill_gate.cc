@@ -24,8 +24,7 @@ torch::Tensor NearestFillGateImpl::forward(const torch::Tensor& depth_m, const t
                       confidence.sizes() == depth_m.sizes(),
                   "nearest-fill gate: depth ", depth_m.sizes(), ", confidence ", confidence.sizes(), " and sparse depth ",
                   sparse_depth_m.sizes(), " must all be B x 1 x H x W");
-  const torch::Tensor prior =  // no gradient
-      (fill_ == "nearest" ? NearestSamplePrior(sparse_depth_m) : NeighbourSampleFill(sparse_depth_m)).to(depth_m.scalar_type());
+  const torch::Tensor prior = SampleFillPrior(sparse_depth_m, fill_).to(depth_m.scalar_type());  // no gradient
   const torch::Tensor nearest_m = prior.narrow(1, 0, 1), distance = prior.narrow(1, 1, 1);
   const torch::Tensor difference = depth_m - nearest_m;
   const torch::Tensor features =
